@@ -1,0 +1,3 @@
+"""The motion-analogy engine: pure numpy/scipy/numba, no storage, no orchestration."""
+
+ENGINE_VERSION = "1"

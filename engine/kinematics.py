@@ -1,0 +1,171 @@
+"""Local transforms from BVH channels, forward kinematics, and the way back to channels.
+
+Conventions: rotation matrices act on column vectors, a joint's world rotation is
+``R_world[parent] @ R_local``, and its world position is
+``p_world[parent] + R_world[parent] @ t_local``. Angles in BVH channels are degrees.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .motion import AXIS, Motion, Skeleton
+
+
+def _axis_rotations(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices about coordinate axes.
+
+    Parameters
+    ----------
+    axis : ndarray of int, (k,)
+        0, 1, 2 for X, Y, Z.
+    angle : ndarray, (frames, k)
+        Radians.
+
+    Returns
+    -------
+    ndarray, (frames, k, 3, 3)
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.zeros(angle.shape + (3, 3))
+    i = axis
+    j = (axis + 1) % 3
+    k = (axis + 2) % 3
+    cols = np.arange(axis.size)
+    out[:, cols, i, i] = 1.0
+    out[:, cols, j, j] = c
+    out[:, cols, k, k] = c
+    out[:, cols, j, k] = -s
+    out[:, cols, k, j] = s
+    return out
+
+
+def local_rotations(motion: Motion) -> np.ndarray:
+    """Each joint's rotation in its parent's frame, (frames, joints, 3, 3).
+
+    BVH Euler angles are intrinsic in the order the channels are listed, per joint (NOTES 8).
+    """
+    sk = motion.skeleton
+    n, nj = motion.n_frames, sk.n_joints
+    out = np.broadcast_to(np.eye(3), (n, nj, 3, 3)).copy()
+    # Group joints by how many rotation channels they have so each product is one einsum.
+    by_count: dict[int, list[int]] = {}
+    for j, order in enumerate(sk.rotation_orders):
+        if order:
+            by_count.setdefault(len(order), []).append(j)
+    for count, joints in by_count.items():
+        cols = np.stack([sk.rotation_columns[j] for j in joints])  # (k, count)
+        axes = np.array([[AXIS[a] for a in sk.rotation_orders[j]] for j in joints])
+        ang = np.deg2rad(motion.channels[:, cols])  # (frames, k, count)
+        mats = _axis_rotations(axes.reshape(-1), ang.reshape(n, -1)).reshape(n, len(joints), count, 3, 3)
+        r = mats[:, :, 0]
+        for m in range(1, count):
+            r = r @ mats[:, :, m]
+        out[:, joints] = r
+    return out
+
+
+def local_translations(motion: Motion) -> np.ndarray:
+    """Each joint's translation in its parent's frame, (frames, joints, 3), skeleton units.
+
+    Position channels replace the OFFSET on that axis; they are not added to it (NOTES 8).
+    """
+    sk = motion.skeleton
+    out = np.broadcast_to(sk.offsets, (motion.n_frames, sk.n_joints, 3)).copy()
+    for j, cols in enumerate(sk.position_columns):
+        have = cols >= 0
+        if have.any():
+            out[:, j, have] = motion.channels[:, cols[have]]
+    return out
+
+
+def forward_kinematics(
+    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations and positions of every joint.
+
+    Parameters
+    ----------
+    rotations : ndarray, (frames, joints, 3, 3)
+        Local rotations.
+    translations : ndarray, (frames, joints, 3)
+        Local translations, skeleton units.
+
+    Returns
+    -------
+    world_rot : ndarray, (frames, joints, 3, 3)
+    world_pos : ndarray, (frames, joints, 3)
+    """
+    n, nj = translations.shape[:2]
+    wr = np.empty((n, nj, 3, 3))
+    wp = np.empty((n, nj, 3))
+    for j, p in enumerate(skeleton.parents):
+        if p < 0:
+            wr[:, j] = rotations[:, j]
+            wp[:, j] = translations[:, j]
+        else:
+            wr[:, j] = wr[:, p] @ rotations[:, j]
+            wp[:, j] = wp[:, p] + np.einsum("fab,fb->fa", wr[:, p], translations[:, j])
+    return wr, wp
+
+
+def positions(motion: Motion) -> np.ndarray:
+    """World positions of all joints then all End Sites, (frames, joints + end_sites, 3)."""
+    sk = motion.skeleton
+    wr, wp = forward_kinematics(sk, local_rotations(motion), local_translations(motion))
+    if sk.end_parents.size == 0:
+        return wp
+    ends = wp[:, sk.end_parents] + np.einsum("feab,eb->fea", wr[:, sk.end_parents], sk.end_offsets)
+    return np.concatenate([wp, ends], axis=1)
+
+
+def body_height(motion: Motion, up: int = 1) -> float:
+    """Mean vertical extent of the body over the clip (skeleton units): the scale for tolerances."""
+    p = positions(motion)[..., up]
+    return float(np.mean(p.max(axis=1) - p.min(axis=1)))
+
+
+def euler_channels(skeleton: Skeleton, joint: int, rot: Rotation) -> np.ndarray:
+    """Euler angles in degrees for one joint's rotation channels, in listed order, (frames, k).
+
+    At gimbal lock (middle angle ±90°) any equivalent angles are returned: the pose is exact.
+    Angles are unwrapped over frames so curves stay continuous for animators.
+    """
+    order = skeleton.rotation_orders[joint]
+    if not order:
+        return np.zeros((len(rot), 0))
+    full = order + "".join(a for a in "XYZ" if a not in order)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # scipy's gimbal-lock notice
+        ang = rot.as_euler(full, degrees=True)[:, : len(order)]
+    return np.unwrap(ang, period=360.0, axis=0)
+
+
+def motion_from_local(
+    skeleton: Skeleton,
+    rotations: Rotation | list[Rotation],
+    translations: np.ndarray,
+    frame_time: float,
+    name: str = "",
+) -> Motion:
+    """Build a Motion from local rotations and translations (the inverse of the two readers above).
+
+    Parameters
+    ----------
+    rotations : list of scipy Rotation, one per joint, each of length frames
+    translations : ndarray, (frames, joints, 3)
+        Written into each joint's position channels; joints without them keep their OFFSET.
+    """
+    n = translations.shape[0]
+    ch = np.zeros((n, skeleton.n_channels))
+    for j in range(skeleton.n_joints):
+        cols = skeleton.rotation_columns[j]
+        if cols.size:
+            ch[:, cols] = euler_channels(skeleton, j, rotations[j])
+        pc = skeleton.position_columns[j]
+        have = pc >= 0
+        ch[:, pc[have]] = translations[:, j, have]
+    return Motion(skeleton, ch, frame_time, name)
