@@ -102,7 +102,8 @@ def forward_kinematics(
     n, nj = translations.shape[:2]
     wr = np.empty((n, nj, 3, 3))
     wp = np.empty((n, nj, 3))
-    for j, p in enumerate(skeleton.parents):
+    # A prefix of the joints (parents precede children) is enough for the root's transform.
+    for j, p in enumerate(skeleton.parents[:nj]):
         if p < 0:
             wr[:, j] = rotations[:, j]
             wp[:, j] = translations[:, j]
@@ -128,11 +129,12 @@ def body_height(motion: Motion, up: int = 1) -> float:
     return float(np.mean(p.max(axis=1) - p.min(axis=1)))
 
 
-def euler_channels(skeleton: Skeleton, joint: int, rot: Rotation) -> np.ndarray:
+def euler_channels(skeleton: Skeleton, joint: int, rot: Rotation, near: np.ndarray | None = None) -> np.ndarray:
     """Euler angles in degrees for one joint's rotation channels, in listed order, (frames, k).
 
     At gimbal lock (middle angle ±90°) any equivalent angles are returned: the pose is exact.
-    Angles are unwrapped over frames so curves stay continuous for animators.
+    Angles are unwrapped over frames so curves stay continuous for animators, and shifted by
+    whole turns so the first frame is nearest ``near`` (k,) degrees when given.
     """
     order = skeleton.rotation_orders[joint]
     if not order:
@@ -141,7 +143,10 @@ def euler_channels(skeleton: Skeleton, joint: int, rot: Rotation) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # scipy's gimbal-lock notice
         ang = rot.as_euler(full, degrees=True)[:, : len(order)]
-    return np.unwrap(ang, period=360.0, axis=0)
+    ang = np.unwrap(ang, period=360.0, axis=0)
+    if near is not None:
+        ang -= 360.0 * np.round((ang[0] - near) / 360.0)
+    return ang
 
 
 def motion_from_local(
@@ -150,6 +155,7 @@ def motion_from_local(
     translations: np.ndarray,
     frame_time: float,
     name: str = "",
+    near: np.ndarray | None = None,
 ) -> Motion:
     """Build a Motion from local rotations and translations (the inverse of the two readers above).
 
@@ -158,13 +164,16 @@ def motion_from_local(
     rotations : list of scipy Rotation, one per joint, each of length frames
     translations : ndarray, (frames, joints, 3)
         Written into each joint's position channels; joints without them keep their OFFSET.
+    near : ndarray, (n_channels,), optional
+        A frame row (degrees) the first frame's Euler angles should be nearest to, so a clip
+        rebuilt from another keeps its angle branches.
     """
     n = translations.shape[0]
     ch = np.zeros((n, skeleton.n_channels))
     for j in range(skeleton.n_joints):
         cols = skeleton.rotation_columns[j]
         if cols.size:
-            ch[:, cols] = euler_channels(skeleton, j, rotations[j])
+            ch[:, cols] = euler_channels(skeleton, j, rotations[j], None if near is None else near[cols])
         pc = skeleton.position_columns[j]
         have = pc >= 0
         ch[:, pc[have]] = translations[:, j, have]

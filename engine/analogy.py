@@ -1,0 +1,255 @@
+"""A : A' :: B → B', end to end (paper §3.1–3.6).
+
+1. Represent every clip as a DOF matrix (§3.1, ``represent.py``).
+2. Align A' to A and A to B by slope-limited DTW and compose them (§3.2, NOTES 13), so both
+   examples are sampled once per B frame; warp them onto B's timeline (``warp.py``).
+3. Fit a(t), b(t) per DOF (§3.3–3.4, ``model.py``) and transform B (§3.5, Eq. 7).
+4. Analogise the timing curves, refine and invert them, and resample B̃' onto B''s own
+   timeline (§3.6, ``timing.py``).
+
+Several (A, A') pairs may be given (several takes of one example): each is aligned to B on
+its own and their data terms add up in one fit.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from .align import Alignment, dtw, required_slope
+from .features import pose_features, standardise
+from .kinematics import body_height
+from .model import LinearModel, Weights, fit
+from .motion import ROTATION_CHANNELS, Motion
+from .represent import Layout, from_matrix, make_layout, to_matrix
+from .timing import Retiming, retime
+from .warp import compose, resample, source_times, warp
+
+
+class AnalogyError(ValueError):
+    """The inputs cannot make an analogy (mismatched skeletons, unknown DOF, bad range …)."""
+
+
+@dataclass(frozen=True)
+class AnalogyConfig:
+    """What ``analogize`` does.
+
+    Attributes
+    ----------
+    align : str
+        ``"auto"``: DTW on z-normalised root-relative joint positions (NOTES 10); or one BVH
+        channel ``"JOINT.CHANNEL"`` (``"Hips.Xrotation"``), the paper's single DOF.
+    weights : Weights
+        Smoothness weights w_a, w_b and the prior μ toward a = 1 (normalised units).
+    root : "transfer" or "keep"
+        Transfer the root's path (heading and ground motion) from the examples, as the paper
+        does, or keep B's own path and transfer only the poses (NOTES 18).
+    root_mode : "local" or "world"
+        Root DOFs in the character's own frame (NOTES 7) or the paper's world-frame deltas.
+    model : "full" or "offset"
+        The paper's time-varying a(t), b(t), or the baseline a = 1, b constant.
+    retime : bool
+        Apply §3.6 (B' gets its own length and rhythm); off keeps B's timeline.
+    slope : int
+        DTW slope limit (the paper's 3). Pairs whose lengths differ by more get a wider limit,
+        reported in the diagnostics (NOTES 19).
+    band : int or None
+        Optional Sakoe-Chiba half-width for DTW, in frames.
+    """
+
+    align: str = "auto"
+    weights: Weights = field(default_factory=Weights)
+    root: Literal["transfer", "keep"] = "transfer"
+    root_mode: Literal["local", "world"] = "local"
+    model: Literal["full", "offset"] = "full"
+    retime: bool = True
+    slope: int = 3
+    band: int | None = None
+
+
+@dataclass
+class Diagnostics:
+    """What happened, for reports and provenance.
+
+    ``alignment_costs``: DTW cost per frame of path, per alignment (feature units², z-normalised
+    for ``align="auto"``). ``slopes``: the limit each alignment used; ``widened`` lists those
+    beyond ``config.slope``. ``fit_residual``: RMS misfit of the examples (normalised units).
+    ``length_ratio``: len(B') / len(B). ``stage_ms``: wall time per stage.
+    """
+
+    frames: dict[str, list[int] | int]
+    alignment_costs: dict[str, float]
+    slopes: dict[str, int]
+    widened: list[str]
+    fit_residual: float
+    length_ratio: float
+    stage_ms: dict[str, float]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(eq=False)
+class AnalogyResult:
+    """B' and how it was made: the layout of DOFs, the fitted model a(t), b(t) on B's
+    timeline, the retiming, and diagnostics."""
+
+    motion: Motion
+    layout: Layout
+    model: LinearModel
+    retiming: Retiming
+    diagnostics: Diagnostics
+
+
+def _as_list(x: Motion | list[Motion] | tuple[Motion, ...]) -> list[Motion]:
+    return [x] if isinstance(x, Motion) else list(x)
+
+
+def _trim(m: Motion, rng: tuple[int | None, int | None] | None) -> Motion:
+    if rng is None:
+        return m
+    start, end = rng
+    if (start is not None and not 0 <= start < m.n_frames) or (end is not None and not 0 < end <= m.n_frames):
+        raise AnalogyError(f"{m.name}: range {start}:{end} is outside its {m.n_frames} frames")
+    try:
+        return m.trim(start, end)
+    except ValueError as e:
+        raise AnalogyError(str(e)) from None
+
+
+def _channel_feature(m: Motion, spec: str) -> np.ndarray:
+    joint, _, channel = spec.rpartition(".")
+    sk = m.skeleton
+    if joint not in sk.names:
+        raise AnalogyError(f"--align {spec}: no joint {joint!r} in {m.name}")
+    j = sk.names.index(joint)
+    if channel not in sk.channels[j]:
+        raise AnalogyError(f"--align {spec}: joint {joint!r} has channels {' '.join(sk.channels[j])}")
+    x = m.channels[:, sk.channel_start[j] + sk.channels[j].index(channel)]
+    return np.unwrap(x, period=360.0) if channel in ROTATION_CHANNELS else x
+
+
+def _align(fx: np.ndarray, fy: np.ndarray, config: AnalogyConfig, name: str, diag: Diagnostics) -> Alignment:
+    fx, fy = standardise([fx, fy])
+    slope = max(config.slope, required_slope(fx.shape[0], fy.shape[0]))
+    if slope > config.slope:
+        diag.widened.append(name)
+    al = dtw(fx, fy, slope=slope, band=config.band)
+    diag.alignment_costs[name] = al.cost / al.path_x.size
+    diag.slopes[name] = slope
+    return al
+
+
+def analogize(
+    a: Motion | list[Motion],
+    a_prime: Motion | list[Motion],
+    b: Motion,
+    config: AnalogyConfig | None = None,
+    *,
+    range_a: tuple[int | None, int | None] | list | None = None,
+    range_a_prime: tuple[int | None, int | None] | list | None = None,
+    range_b: tuple[int | None, int | None] | None = None,
+) -> AnalogyResult:
+    """Make B' from B as A' is made from A.
+
+    Parameters
+    ----------
+    a, a_prime : Motion, or lists of Motions of equal length (several example pairs)
+    b : Motion
+        The target; B' is written on its skeleton, starting where and facing the way it does.
+    config : AnalogyConfig
+    range_a, range_a_prime, range_b : (start, end) frames, end exclusive, optional
+        Trim the clips first (the paper lets the user pick start and end frames). For several
+        pairs, ``range_a`` / ``range_a_prime`` may be lists of ranges.
+
+    Returns
+    -------
+    AnalogyResult
+
+    Raises
+    ------
+    AnalogyError
+        Mismatched skeletons or frame rates, an unknown alignment channel, a bad range.
+    """
+    config = config or AnalogyConfig()
+    stage: dict[str, float] = {}
+    t0 = time.perf_counter()
+    a_list, ap_list = _as_list(a), _as_list(a_prime)
+    if len(a_list) != len(ap_list) or not a_list:
+        raise AnalogyError(f"need as many A as A' clips (got {len(a_list)} and {len(ap_list)})")
+    ra = range_a if isinstance(range_a, list) else [range_a] * len(a_list)
+    rap = range_a_prime if isinstance(range_a_prime, list) else [range_a_prime] * len(ap_list)
+    a_list = [_trim(m, r) for m, r in zip(a_list, ra, strict=True)]
+    ap_list = [_trim(m, r) for m, r in zip(ap_list, rap, strict=True)]
+    b = _trim(b, range_b)
+    for m in [*a_list, *ap_list]:
+        try:
+            m.skeleton.check_same_topology(b.skeleton, f"{m.name} vs {b.name}")
+        except ValueError as e:
+            raise AnalogyError(str(e)) from None
+        if not np.isclose(m.frame_time, b.frame_time, rtol=1e-3):
+            raise AnalogyError(
+                f"{m.name} vs {b.name}: frame rates differ ({m.fps:.4g} vs {b.fps:.4g} fps); resample first"
+            )
+
+    layout = make_layout(b.skeleton, [*a_list, *ap_list, b], reference_motions=a_list, root_mode=config.root_mode)
+    xa = [to_matrix(m, layout) for m in a_list]
+    xap = [to_matrix(m, layout) for m in ap_list]
+    xb = to_matrix(b, layout)
+    stage["represent"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if config.align == "auto":
+        feats = {id(m): pose_features(m, layout.root) for m in [*a_list, *ap_list, b]}
+    else:
+        feats = {id(m): _channel_feature(m, config.align) for m in [*a_list, *ap_list, b]}
+    diag = Diagnostics(
+        frames={"a": [m.n_frames for m in a_list], "a_prime": [m.n_frames for m in ap_list], "b": b.n_frames},
+        alignment_costs={},
+        slopes={},
+        widened=[],
+        fit_residual=0.0,
+        length_ratio=1.0,
+        stage_ms={},
+    )
+    n_b = b.n_frames
+    wa, wap, sa, sap = [], [], [], []
+    for p, (ma, map_) in enumerate(zip(a_list, ap_list, strict=True)):
+        al_ab = _align(feats[id(ma)], feats[id(b)], config, f"A{p}->B", diag)
+        al_apa = _align(feats[id(map_)], feats[id(ma)], config, f"A'{p}->A{p}", diag)
+        ap_b = compose((al_apa.path_x, al_apa.path_y), (al_ab.path_x, al_ab.path_y))
+        wa.append(warp(xa[p], al_ab.path_x, al_ab.path_y, n_b, layout.delta))
+        wap.append(warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta))
+        sa.append(source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0])
+        sap.append(source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0])
+    stage["align_warp"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    height = body_height(b)
+    floor = np.where(layout.angular, 1e-2, 1e-3 * height)
+    model = fit(wa, wap, config.weights, floor=floor, kind=config.model)
+    bt = model.apply(xb)
+    if config.root == "keep":
+        bt[:, layout.path] = xb[:, layout.path]
+    diag.fit_residual = model.residual
+    stage["fit_transform"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if config.retime:
+        slope = max(diag.slopes.values())
+        retiming = retime(sa, sap, config.weights, slope_limit=slope)
+        xbp = resample(bt, retiming.b_of_b_prime, layout.delta)
+    else:
+        frames = np.arange(n_b, dtype=float)
+        retiming = Retiming(b_prime_of_b=frames, b_of_b_prime=frames)
+        xbp = bt
+    motion = from_matrix(xbp, layout, template=b)
+    motion.name = f"{b.name}'"
+    stage["retime"] = time.perf_counter() - t0
+
+    diag.length_ratio = motion.n_frames / n_b
+    diag.stage_ms = {k: v * 1e3 for k, v in stage.items()}
+    return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)

@@ -1,0 +1,48 @@
+"""Pose features for alignment and scoring (NOTES 10 and "How a result is scored").
+
+World joint positions by FK; per frame, the travelling root's horizontal position is
+subtracted and the pose is turned about the vertical so the root's heading is zero; joints
+above the root are dropped. Two clips facing or walking different ways then compare pose to
+pose.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .kinematics import forward_kinematics, local_rotations, local_translations, positions
+from .motion import Motion
+from .represent import heading_split, rotate_xz
+
+
+def pose_features(motion: Motion, root: int) -> np.ndarray:
+    """Root-relative, heading-normalised joint and End Site positions, (frames, points, 3).
+
+    Units are the skeleton's (cm for Bandai).
+    """
+    sk = motion.skeleton
+    pos = positions(motion)
+    wr, _ = forward_kinematics(sk, local_rotations(motion)[:, : root + 1], local_translations(motion)[:, : root + 1])
+    psi, _ = heading_split(Rotation.from_matrix(wr[:, root]))
+    keep = np.ones(pos.shape[1], dtype=bool)
+    keep[:root] = False
+    # End Sites of joints above the root are still; drop them too.
+    keep[sk.n_joints :] = sk.end_parents >= root
+    rel = pos[:, keep] - pos[:, root : root + 1] * np.array([1.0, 0.0, 1.0])
+    xz = rotate_xz(rel[..., [0, 2]], -psi[:, None])
+    return np.stack([xz[..., 0], rel[..., 1], xz[..., 1]], axis=-1)
+
+
+def standardise(features: list[np.ndarray], min_std: float = 1e-6) -> list[np.ndarray]:
+    """z-normalise flattened features for DTW: each clip's own mean removed, a pooled scale.
+
+    Removing each clip's mean lets a clip with another posture (a stooped elderly walk) still
+    align phase to phase; the scale is pooled so that a feature one clip barely moves is not
+    amplified into noise. Features that no clip moves are dropped.
+    """
+    flat = [f.reshape(f.shape[0], -1) for f in features]
+    centred = [f - f.mean(axis=0) for f in flat]
+    scale = np.sqrt(np.mean(np.concatenate(centred) ** 2, axis=0))
+    keep = scale > min_std * max(scale.max(initial=0.0), 1e-300)
+    return [c[:, keep] / scale[keep] for c in centred]

@@ -1,0 +1,209 @@
+"""The ``mana`` command line.
+
+Imports of the engine are deferred to the command that needs them, so ``mana --help`` and
+a one-off ``mana analogize`` start quickly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import __version__
+
+
+class UsageError(Exception):
+    """A user error: reported as one line, exit status 1, no traceback."""
+
+
+def _range(text: str) -> tuple[int | None, int | None]:
+    """Parse ``S:E`` (end exclusive; either side may be empty)."""
+    start, sep, end = text.partition(":")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"range {text!r} is not START:END")
+    try:
+        return (int(start) if start else None, int(end) if end else None)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"range {text!r} is not START:END with whole frame numbers") from None
+
+
+def _weights(text: str) -> tuple[float, float]:
+    try:
+        wa, wb = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"weights {text!r} are not WA,WB (two numbers)") from None
+    if wa < 0 or wb < 0:
+        raise argparse.ArgumentTypeError("weights must be non-negative")
+    return wa, wb
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mana", description="Motion analogies: A : A' :: B : B'.")
+    p.add_argument("--version", action="version", version=f"mana {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    an = sub.add_parser(
+        "analogize",
+        help="make B' from B as A' is made from A (one-off, BVH files in and out)",
+        description="Learn what changes from A to A' (poses, timing, path) and apply it to B, "
+        "writing B' on B's skeleton.",
+    )
+    an.add_argument("a", metavar="A.bvh", type=Path)
+    an.add_argument("a_prime", metavar="A_PRIME.bvh", type=Path)
+    an.add_argument("b", metavar="B.bvh", type=Path)
+    an.add_argument("-o", "--output", metavar="OUT.bvh", type=Path, required=True)
+    an.add_argument(
+        "--pair",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("A2.bvh", "A2_PRIME.bvh"),
+        type=Path,
+        help="another example pair (another take); repeatable, fitted together with A, A'",
+    )
+    an.add_argument(
+        "--align",
+        default="auto",
+        metavar="auto|JOINT.CHANNEL",
+        help="align on z-normalised joint positions (auto, default) or on one channel, e.g. Hips.Xrotation",
+    )
+    an.add_argument("--range-a", type=_range, metavar="S:E", help="use frames S..E-1 of A")
+    an.add_argument("--range-a-prime", type=_range, metavar="S:E", help="use frames S..E-1 of A'")
+    an.add_argument("--range-b", type=_range, metavar="S:E", help="use frames S..E-1 of B")
+    an.add_argument("--weights", type=_weights, metavar="WA,WB", help="smoothness weights of a(t) and b(t)")
+    an.add_argument("--prior", type=float, metavar="MU", help="pull of a(t) toward 1 (NOTES 4)")
+    an.add_argument(
+        "--root",
+        choices=("transfer", "keep"),
+        default="transfer",
+        help="transfer the root path from the examples, or keep B's path (default: transfer)",
+    )
+    an.add_argument(
+        "--root-frame",
+        choices=("local", "world"),
+        default="local",
+        help="root DOFs in the character's own frame (default) or the paper's world deltas",
+    )
+    an.add_argument("--model", choices=("full", "offset"), default="full", help="a(t)·x+b(t) or a constant offset")
+    an.add_argument("--no-retime", action="store_true", help="keep B's timeline (skip §3.6)")
+    an.add_argument("--report", metavar="REPORT.json", type=Path, help="write diagnostics as JSON")
+    an.add_argument("--format", choices=("text", "json"), default="text", help="what to print")
+    an.set_defaults(func=_analogize)
+    return p
+
+
+def _read(path: Path):
+    from engine.bvh import read_bvh
+
+    if not path.is_file():
+        raise UsageError(f"{path}: no such file")
+    return read_bvh(path)
+
+
+def _analogize(args: argparse.Namespace) -> int:
+    from engine.analogy import AnalogyConfig, analogize
+    from engine.bvh import write_bvh
+    from engine.model import Weights
+
+    a = [_read(args.a)] + [_read(p) for p, _ in args.pair]
+    ap = [_read(args.a_prime)] + [_read(q) for _, q in args.pair]
+    b = _read(args.b)
+    w = Weights()
+    if args.weights:
+        w = Weights(w_a=args.weights[0], w_b=args.weights[1], mu=w.mu)
+    if args.prior is not None:
+        if args.prior < 0:
+            raise UsageError("--prior must be non-negative")
+        w = Weights(w_a=w.w_a, w_b=w.w_b, mu=args.prior)
+    config = AnalogyConfig(
+        align=args.align,
+        weights=w,
+        root=args.root,
+        root_mode=args.root_frame,
+        model=args.model,
+        retime=not args.no_retime,
+    )
+    n_pairs = len(a)
+    result = analogize(
+        a,
+        ap,
+        b,
+        config,
+        range_a=[args.range_a] + [None] * (n_pairs - 1),
+        range_a_prime=[args.range_a_prime] + [None] * (n_pairs - 1),
+        range_b=args.range_b,
+    )
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    write_bvh(result.motion, args.output)
+    d = result.diagnostics
+    report = {
+        "output": str(args.output),
+        "inputs": {
+            "a": [str(args.a)] + [str(p) for p, _ in args.pair],
+            "a_prime": [str(args.a_prime)] + [str(q) for _, q in args.pair],
+            "b": str(args.b),
+        },
+        "config": {
+            "align": config.align,
+            "weights": {"w_a": w.w_a, "w_b": w.w_b, "mu": w.mu},
+            "root": config.root,
+            "root_frame": config.root_mode,
+            "model": config.model,
+            "retime": config.retime,
+        },
+        "frames": {"b": b.n_frames if args.range_b is None else d.frames["b"], "b_prime": result.motion.n_frames},
+        "diagnostics": d.to_dict(),
+    }
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(json.dumps(report, indent=2) + "\n")
+    if args.format == "json":
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"A  : {', '.join(report['inputs']['a'])}")
+    print(f"A' : {', '.join(report['inputs']['a_prime'])}")
+    print(f"B  : {args.b}  ({d.frames['b']} frames)")
+    print(
+        f"B' : {args.output}  ({result.motion.n_frames} frames, {result.motion.fps:.4g} fps, "
+        f"length ratio {d.length_ratio:.3f})"
+    )
+    costs = ", ".join(f"{k} {v:.3g}" for k, v in d.alignment_costs.items())
+    print(f"alignment cost per frame: {costs}")
+    if d.widened:
+        print(f"slope limit widened for: {', '.join(f'{k} (to {d.slopes[k]})' for k in d.widened)}")
+    print(f"fit residual (normalised RMS): {d.fit_residual:.4f}")
+    print("time per stage: " + ", ".join(f"{k} {v:.1f} ms" for k, v in d.stage_ms.items()))
+    if args.report:
+        print(f"report: {args.report}")
+    return 0
+
+
+def _user_errors() -> tuple[type[Exception], ...]:
+    """The engine's errors that describe bad input in one line naming the file or clip."""
+    from engine.align import AlignmentError
+    from engine.analogy import AnalogyError
+    from engine.bvh import BvhError
+    from engine.motion import SkeletonMismatch
+
+    return (AlignmentError, AnalogyError, BvhError, SkeletonMismatch)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as e:
+        print(f"mana {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except Exception as e:
+        if not isinstance(e, (OSError, *_user_errors())):
+            raise
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"mana {args.command}: error: {msg}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
