@@ -60,7 +60,9 @@ def local_rotations(motion: Motion) -> np.ndarray:
         cols = np.stack([sk.rotation_columns[j] for j in joints])  # (k, count)
         axes = np.array([[AXIS[a] for a in sk.rotation_orders[j]] for j in joints])
         ang = np.deg2rad(motion.channels[:, cols])  # (frames, k, count)
-        mats = _axis_rotations(axes.reshape(-1), ang.reshape(n, -1)).reshape(n, len(joints), count, 3, 3)
+        # Explicit width, not -1: reshape(0, -1) is ambiguous and fails for a zero-frame clip.
+        flat = ang.reshape(n, len(joints) * count)
+        mats = _axis_rotations(axes.reshape(-1), flat).reshape(n, len(joints), count, 3, 3)
         r = mats[:, :, 0]
         for m in range(1, count):
             r = r @ mats[:, :, m]

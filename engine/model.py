@@ -32,8 +32,9 @@ import numpy as np
 from scipy import sparse
 
 BAND = 4  # half-bandwidth of the interleaved system: S^T S couples t with t ± 2, i.e. ±4 unknowns
-# A DOF that A never moves leaves a singular system when mu = 0 (NOTES 4); this much prior
-# keeps it solvable and changes nothing measurable elsewhere.
+# With mu = 0 the system is singular for a DOF that A never moves (NOTES 4), and for every DOF
+# when a smoothness weight is 0. There, and only there, this much prior keeps it solvable; it
+# is not applied elsewhere because even 1e-8 visibly biases a timing curve (NOTES 14).
 MIN_PRIOR = 1e-8
 
 
@@ -176,7 +177,8 @@ def _fit_normalised(an: np.ndarray, apn: np.ndarray, w: Weights) -> tuple[np.nda
     _, n, d = an.shape
     g0, g1, g2 = _smoothness_gram(n)
     lower = np.zeros((d, 2 * n, BAND + 1))
-    mu = max(w.mu, MIN_PRIOR)
+    singular = (an.std(axis=(0, 1)) < 1e-6) | (min(w.w_a, w.w_b) == 0.0)
+    mu = np.where(singular, max(w.mu, MIN_PRIOR), w.mu)[:, None]  # (dofs, 1)
     lower[:, 0::2, 0] = (an**2).mean(axis=0).T + mu + w.w_a * g0
     lower[:, 1::2, 0] = 1.0 + w.w_b * g0
     lower[:, 1::2, 1] = an.mean(axis=0).T

@@ -19,8 +19,10 @@ from scipy.interpolate import make_interp_spline
 
 from .represent import differentiate_deltas, integrate_deltas
 
+Pairs = tuple[np.ndarray, np.ndarray]
 
-def compose(first: tuple[np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+
+def compose(first: Pairs, second: Pairs) -> Pairs:
     """Compose alignments X→Y and Y→Z into X→Z (NOTES 13).
 
     Parameters

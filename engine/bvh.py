@@ -1,0 +1,578 @@
+"""Reading and writing BVH motion-capture files (our own parser; no third-party BVH library).
+
+The reader keeps the file's channel values exactly (Euler angles in degrees, positions in the
+file's units), with per-joint channel lists and rotation orders as written, so a clip can be
+written back without loss. The writer prints every number as the shortest decimal that reads
+back to the same float64 (Python ``repr``), so read → write → read is exact.
+
+Layout of what we accept::
+
+    HIERARCHY
+    ROOT <name>
+    {
+        OFFSET <x> <y> <z>
+        CHANNELS <n> <channel> ...       # any mix/order of X/Y/Z position and rotation
+        JOINT <name> { ... }             # any number, nested
+        End Site { OFFSET <x> <y> <z> }  # any number
+    }
+    MOTION
+    Frames: <frames>
+    Frame Time: <seconds>
+    <one row of n_channels numbers per frame>
+
+Keywords and channel names are matched case-insensitively, tokens may be separated by any
+whitespace (tabs, CRLF), and a joint name is the rest of its line (so names may contain ``:``,
+``.``, ``-`` and even single spaces). Anything else is refused with a :class:`BvhError` that
+names the file and the line.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import secrets
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
+
+__all__ = ["BvhError", "format_bvh", "parse_bvh", "read_bvh", "write_bvh"]
+
+# Same grammar as NumPy's loadtxt float parser (ASCII digits only, no underscores or hex), so the
+# slow per-line scan that locates an error agrees with the fast vectorised read.
+_NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)", re.IGNORECASE)
+_INTEGER = re.compile(r"[0-9]+")
+_FRAMES = re.compile(r"\s*frames\s*:\s*(\S*)\s*", re.IGNORECASE)
+_FRAME_TIME = re.compile(r"\s*frame\s+time\s*:\s*(\S*)\s*", re.IGNORECASE)
+_CHANNEL_NAMES = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNELS}
+_KEYWORDS = {"hierarchy", "root", "joint", "offset", "channels", "end", "site", "motion", "{", "}"}
+
+
+class BvhError(ValueError):
+    """A BVH file that cannot be read.
+
+    The message is one line, ``"{path}:{line}: {what}"``, or ``"{path}: {what}"`` when no single
+    line is to blame.
+
+    Attributes
+    ----------
+    path : str
+        The file (or ``"<string>"``) as given to the reader.
+    line : int or None
+        1-based line number of the problem.
+    what : str
+        The problem, without the location.
+    """
+
+    def __init__(self, path: str, line: int | None, what: str) -> None:
+        self.path = str(path)
+        self.line = line
+        # Keep the message on one line whatever a token contained.
+        self.what = " ".join(what.split())
+        where = self.path if line is None else f"{self.path}:{line}"
+        super().__init__(f"{where}: {self.what}")
+
+    def __reduce__(self) -> tuple[type[BvhError], tuple[str, int | None, str]]:
+        # The default pickling would call BvhError(message); batch workers need it to survive.
+        return type(self), (self.path, self.line, self.what)
+
+
+def _show(token: str) -> str:
+    """A token quoted for an error message, shortened so a binary blob cannot flood it."""
+    return repr(token if len(token) <= 40 else token[:37] + "...")
+
+
+class _Tokens:
+    """The hierarchy part of a file as a token stream with line numbers.
+
+    Tokenising stops at the first line that starts with ``MOTION``; that line's index is kept
+    so the motion block can be read line-wise (and fast) afterwards.
+    """
+
+    def __init__(self, lines: list[str], path: str) -> None:
+        self.path = path
+        self.tokens: list[str] = []
+        self.line_of: list[int] = []
+        self.line_end: list[int] = []  # index one past the last token on the same line
+        self.motion_index: int | None = None
+        for i, text in enumerate(lines):
+            parts = text.split()
+            if not parts:
+                continue
+            if parts[0].upper() == "MOTION":
+                self.motion_index = i
+                break
+            end = len(self.tokens) + len(parts)
+            self.tokens.extend(parts)
+            self.line_of.extend([i + 1] * len(parts))
+            self.line_end.extend([end] * len(parts))
+        self.pos = 0
+
+    @property
+    def stop_line(self) -> int:
+        """Line where the token stream ends: the MOTION line, else the last line with a token."""
+        if self.motion_index is not None:
+            return self.motion_index + 1
+        return self.line_of[-1] if self.line_of else 1
+
+    def error(self, line: int | None, what: str) -> BvhError:
+        return BvhError(self.path, line, what)
+
+    def peek(self) -> tuple[str | None, int]:
+        if self.pos < len(self.tokens):
+            return self.tokens[self.pos], self.line_of[self.pos]
+        return None, self.stop_line
+
+    def next(self) -> tuple[str | None, int]:
+        tok, line = self.peek()
+        if tok is not None:
+            self.pos += 1
+        return tok, line
+
+    def rest_of_line(self) -> list[str]:
+        """Tokens after the last consumed one that are on the same line (not consumed)."""
+        if self.pos == 0 or self.pos >= len(self.tokens):
+            return []
+        if self.line_of[self.pos] != self.line_of[self.pos - 1]:
+            return []
+        return self.tokens[self.pos : self.line_end[self.pos]]
+
+    def ended(self, inside: str) -> BvhError:
+        """The error for running out of hierarchy tokens while ``inside`` is still open."""
+        if self.motion_index is not None:
+            return self.error(self.stop_line, f"MOTION reached while {inside} is not closed (missing '}}')")
+        return self.error(self.stop_line, f"unexpected end of file: {inside} is not closed (missing '}}')")
+
+    def expect_open(self, inside: str) -> int:
+        tok, line = self.next()
+        if tok is None:
+            raise self.ended(inside)
+        if tok != "{":
+            raise self.error(line, f"expected '{{' after {inside}, found {_show(tok)}")
+        return line
+
+    def numbers(self, count: int, what: str) -> list[float]:
+        out = []
+        for _ in range(count):
+            tok, line = self.next()
+            if tok is None:
+                raise self.error(line, f"unexpected end of file in {what}")
+            if not _NUMBER.fullmatch(tok):
+                raise self.error(line, f"{what} needs {count} numbers, found {_show(tok)}")
+            value = float(tok)
+            if not np.isfinite(value):
+                raise self.error(line, f"{what} has a non-finite value {_show(tok)}")
+            out.append(value)
+        return out
+
+
+class _HierarchyParser:
+    """Recursive-descent parser for HIERARCHY ... (up to MOTION), filling Skeleton fields."""
+
+    def __init__(self, tokens: _Tokens) -> None:
+        self.tk = tokens
+        self.names: list[str] = []
+        self.name_lines: dict[str, int] = {}
+        self.parents: list[int] = []
+        self.offsets: list[list[float] | None] = []
+        self.channels: list[tuple[str, ...] | None] = []
+        self.end_parents: list[int] = []
+        self.end_offsets: list[list[float]] = []
+        self.root_line = 1
+
+    def parse(self) -> Skeleton:
+        tk = self.tk
+        tok, line = tk.next()
+        if tok is None or tok.upper() != "HIERARCHY":
+            found = "MOTION" if tok is None else tok
+            raise tk.error(line, f"not a BVH file: expected HIERARCHY, found {_show(found)}")
+        tok, line = tk.next()
+        if tok is None:
+            if tk.motion_index is None:
+                raise tk.error(line, "no ROOT joint after HIERARCHY")
+            raise tk.error(line, "no ROOT joint between HIERARCHY and MOTION")
+        if tok.upper() != "ROOT":
+            raise tk.error(line, f"expected ROOT after HIERARCHY, found {_show(tok)}")
+        self.root_line = line
+        self.joint(-1, "ROOT", line)
+        tok, line = tk.peek()
+        if tok is not None:
+            if tok.upper() == "ROOT":
+                raise tk.error(line, "several ROOT hierarchies are not supported")
+            if tok == "}":
+                raise tk.error(line, "unbalanced braces: '}' without a matching '{'")
+            raise tk.error(line, f"unexpected {_show(tok)} after the ROOT hierarchy (expected MOTION)")
+        return Skeleton(
+            names=tuple(self.names),
+            parents=np.array(self.parents, dtype=np.int64),
+            offsets=np.array(self.offsets, dtype=np.float64).reshape(-1, 3),
+            channels=tuple(c if c is not None else () for c in self.channels),
+            end_parents=np.array(self.end_parents, dtype=np.int64),
+            end_offsets=np.array(self.end_offsets, dtype=np.float64).reshape(-1, 3),
+        )
+
+    def joint(self, parent: int, keyword: str, keyword_line: int) -> None:
+        tk = self.tk
+        rest = tk.rest_of_line()
+        name_tokens = rest[:-1] if rest and rest[-1] == "{" else rest
+        if not name_tokens:
+            raise tk.error(keyword_line, f"{keyword} without a joint name")
+        name = " ".join(name_tokens)
+        tk.pos += len(name_tokens)
+        if name in self.name_lines:
+            raise tk.error(keyword_line, f"duplicate joint name {name!r} (first at line {self.name_lines[name]})")
+        self.name_lines[name] = keyword_line
+        j = len(self.names)
+        self.names.append(name)
+        self.parents.append(parent)
+        self.offsets.append(None)
+        self.channels.append(None)
+        inside = f"joint {name!r} (line {keyword_line})"
+        tk.expect_open(inside)
+        while True:
+            tok, line = tk.next()
+            if tok is None:
+                raise tk.ended(inside)
+            up = tok.upper()
+            if tok == "}":
+                break
+            if up == "OFFSET":
+                if self.offsets[j] is not None:
+                    raise tk.error(line, f"second OFFSET in joint {name!r}")
+                self.offsets[j] = tk.numbers(3, "OFFSET")
+            elif up == "CHANNELS":
+                if self.channels[j] is not None:
+                    raise tk.error(line, f"second CHANNELS in joint {name!r}")
+                self.channels[j] = self.channel_list(line)
+            elif up == "JOINT":
+                self.joint(j, "JOINT", line)
+            elif up == "END":
+                self.end_site(j, line)
+            elif tok == "{":
+                raise tk.error(line, f"unbalanced braces: unexpected '{{' in joint {name!r}")
+            elif up == "ROOT":
+                raise tk.error(line, f"ROOT inside joint {name!r}")
+            else:
+                raise tk.error(line, f"unknown keyword {_show(tok)} in joint {name!r}")
+        if self.offsets[j] is None:
+            raise tk.error(keyword_line, f"joint {name!r} has no OFFSET")
+
+    def channel_list(self, line: int) -> tuple[str, ...]:
+        tk = self.tk
+        tok, tok_line = tk.next()
+        if tok is None or not _INTEGER.fullmatch(tok):
+            found = "nothing" if tok is None else _show(tok)
+            raise tk.error(tok_line if tok is not None else line, f"CHANNELS needs a count, found {found}")
+        count = int(tok)
+        out: list[str] = []
+        for _ in range(count):
+            tok, tok_line = tk.next()
+            name = None if tok is None else _CHANNEL_NAMES.get(tok.lower())
+            if name is None:
+                if tok is None or tok.lower() in _KEYWORDS or _NUMBER.fullmatch(tok):
+                    raise tk.error(line, f"CHANNELS declares {count} channels but lists {len(out)}")
+                raise tk.error(tok_line, f"unknown channel name {_show(tok)}")
+            if name in out:
+                raise tk.error(tok_line, f"channel {name} listed twice")
+            out.append(name)
+        tok, _ = tk.peek()
+        if tok is not None and tok.lower() in _CHANNEL_NAMES:
+            raise tk.error(line, f"CHANNELS declares {count} channels but lists more")
+        return tuple(out)
+
+    def end_site(self, parent: int, line: int) -> None:
+        tk = self.tk
+        tok, tok_line = tk.next()
+        if tok is None or tok.upper() != "SITE":
+            found = "nothing" if tok is None else _show(tok)
+            raise tk.error(tok_line, f"expected 'Site' after 'End', found {found}")
+        # Some exporters name their End Sites ("End Site Head_end"); the name is not kept.
+        rest = tk.rest_of_line()
+        if rest and rest[0] != "{":
+            tk.pos += len(rest) - (rest[-1] == "{")
+        inside = f"End Site (line {line})"
+        tk.expect_open(inside)
+        offset = None
+        while True:
+            tok, tok_line = tk.next()
+            if tok is None:
+                raise tk.ended(inside)
+            if tok == "}":
+                break
+            if tok.upper() == "OFFSET":
+                if offset is not None:
+                    raise tk.error(tok_line, "second OFFSET in End Site")
+                offset = tk.numbers(3, "OFFSET")
+            elif tok == "{":
+                raise tk.error(tok_line, "unbalanced braces: unexpected '{' in End Site")
+            else:
+                raise tk.error(tok_line, f"unknown keyword {_show(tok)} in End Site")
+        if offset is None:
+            raise tk.error(line, "End Site has no OFFSET")
+        self.end_parents.append(parent)
+        self.end_offsets.append(offset)
+
+
+def _next_content_line(lines: list[str], start: int) -> int:
+    """Index of the first non-blank line at or after ``start`` (len(lines) if none)."""
+    i = start
+    while i < len(lines) and not lines[i].strip():
+        i += 1
+    return i
+
+
+def _locate_bad_row(path: str, rows: list[str], first_line: int, n_channels: int) -> None:
+    """Raise a BvhError for the first frame row that is not n_channels finite numbers, if any."""
+    row = 0
+    for k, text in enumerate(rows):
+        parts = text.split()
+        if not parts:
+            continue
+        row += 1
+        line = first_line + k
+        if len(parts) != n_channels:
+            raise BvhError(
+                path, line, f"frame row {row} has {len(parts)} values, expected {n_channels} (one per channel)"
+            )
+        for tok in parts:
+            if not _NUMBER.fullmatch(tok):
+                raise BvhError(path, line, f"frame row {row}: {_show(tok)} is not a number")
+            if not np.isfinite(float(tok)):
+                raise BvhError(path, line, f"frame row {row}: non-finite value {_show(tok)}")
+
+
+def parse_bvh(text: str, path: str = "<string>") -> Motion:
+    """Parse the text of a BVH file.
+
+    Parameters
+    ----------
+    text : str
+        Whole file contents; LF, CRLF or CR line endings.
+    path : str
+        Where the text came from, for error messages; its base name becomes ``Motion.name``.
+
+    Returns
+    -------
+    Motion
+        ``channels`` is (frames, n_channels) in file column order: degrees and file units.
+
+    Raises
+    ------
+    BvhError
+        With the file and line of the first problem found.
+    """
+    path = str(path)
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    if not text.strip():
+        raise BvhError(path, None, "empty file")
+    if "\n" not in text and "\r" in text:
+        text = text.replace("\r", "\n")  # classic Mac line endings
+    # CR of CRLF stays on each line; str.split() treats it as whitespace, so nothing else cares.
+    lines = text.split("\n")
+
+    tokens = _Tokens(lines, path)
+    parser = _HierarchyParser(tokens)
+    skeleton = parser.parse()
+    if tokens.motion_index is None:
+        raise BvhError(path, tokens.stop_line, "missing MOTION section after the hierarchy")
+    motion_line = tokens.motion_index + 1
+    if len(lines[tokens.motion_index].split()) != 1:
+        raise BvhError(path, motion_line, "unexpected text after MOTION")
+    if skeleton.n_channels == 0:
+        raise BvhError(path, parser.root_line, "no joint has any CHANNELS")
+
+    i = _next_content_line(lines, tokens.motion_index + 1)
+    m = _FRAMES.fullmatch(lines[i]) if i < len(lines) else None
+    if m is None:
+        raise BvhError(path, min(i + 1, len(lines)), "expected 'Frames: <count>' after MOTION")
+    if not _INTEGER.fullmatch(m.group(1)):
+        raise BvhError(path, i + 1, f"Frames: needs a whole number, found {_show(m.group(1))}")
+    n_frames = int(m.group(1))
+    frames_line = i + 1
+
+    i = _next_content_line(lines, i + 1)
+    m = _FRAME_TIME.fullmatch(lines[i]) if i < len(lines) else None
+    if m is None:
+        raise BvhError(path, min(i + 1, len(lines)), "expected 'Frame Time: <seconds>' after Frames:")
+    if not _NUMBER.fullmatch(m.group(1)):
+        raise BvhError(path, i + 1, f"Frame Time: needs a number, found {_show(m.group(1))}")
+    frame_time = float(m.group(1))
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise BvhError(path, i + 1, f"Frame Time must be a positive number of seconds, found {m.group(1)}")
+
+    rows = lines[i + 1 :]
+    first_row_line = i + 2
+    n_ch = skeleton.n_channels
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # loadtxt's "input contained no data"
+            # One C-level pass parses every number and checks every row has the same width.
+            data = np.loadtxt(rows, dtype=np.float64, comments=None, ndmin=2)
+    except ValueError as exc:
+        _locate_bad_row(path, rows, first_row_line, n_ch)
+        raise BvhError(path, None, f"unreadable frame data ({exc})") from exc
+    if data.size == 0:
+        data = np.zeros((0, n_ch))
+    if data.shape[1] != n_ch:
+        _locate_bad_row(path, rows, first_row_line, n_ch)
+        raise BvhError(path, None, f"frame rows have {data.shape[1]} values, expected {n_ch}")
+    if data.shape[0] != n_frames:
+        raise BvhError(path, frames_line, f"Frames: says {n_frames} but the file has {data.shape[0]} frame rows")
+    if not np.isfinite(data).all():
+        _locate_bad_row(path, rows, first_row_line, n_ch)
+        raise BvhError(path, None, "non-finite value in the frame data")
+    return Motion(skeleton, data, frame_time, os.path.basename(path))
+
+
+def read_bvh(path: str | os.PathLike[str]) -> Motion:
+    """Read a BVH file.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The file. Text is UTF-8 (with or without BOM); other bytes are read as Latin-1.
+
+    Returns
+    -------
+    Motion
+        ``name`` is the file's base name (e.g. ``"131_02.bvh"``).
+
+    Raises
+    ------
+    BvhError
+        When the file is not a BVH file we can read (message names file and line).
+    OSError
+        When the file cannot be opened.
+    """
+    raw = Path(path).read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        # Latin-1 maps every byte, so a binary file still gets a "not a BVH file" message.
+        text = raw.decode("latin-1")
+    return parse_bvh(text, str(path))
+
+
+def _num(x: float) -> str:
+    # Shortest text that reads back to the same float64: lossless, and compact for file values.
+    return repr(float(x))
+
+
+def _check_writable(motion: Motion) -> None:
+    sk = motion.skeleton
+    what = motion.name or "motion"
+    roots = np.flatnonzero(sk.parents < 0)
+    if roots.size != 1:
+        raise ValueError(f"{what}: BVH needs exactly one root joint, the skeleton has {roots.size}")
+    for name in sk.names:
+        # The reader takes a name as the rest of its line, joined by single spaces.
+        if not name or " ".join(name.split()) != name or name.endswith("{"):
+            raise ValueError(f"{what}: joint name {name!r} cannot be written to BVH")
+    for name, ch in zip(sk.names, sk.channels, strict=True):
+        if len(set(ch)) != len(ch) or any(c not in _CHANNEL_NAMES.values() for c in ch):
+            raise ValueError(f"{what}: joint {name!r} has invalid channels {ch}")
+    if not np.isfinite(sk.offsets).all() or not np.isfinite(sk.end_offsets).all():
+        raise ValueError(f"{what}: non-finite OFFSET")
+    if not np.isfinite(motion.channels).all():
+        raise ValueError(f"{what}: non-finite channel values cannot be written to BVH")
+    if not (np.isfinite(motion.frame_time) and motion.frame_time > 0):
+        raise ValueError(f"{what}: frame time {motion.frame_time} is not a positive number of seconds")
+
+
+def format_bvh(motion: Motion) -> str:
+    """The BVH text of a motion (tab-indented, LF line endings).
+
+    Joints are written depth-first (each joint's child joints, then its End Sites), which is the
+    skeleton's own order for anything read from BVH; otherwise the frame columns are reordered to
+    match, and re-reading gives the joints (and End Sites) in that depth-first order. Numbers are
+    written losslessly (shortest round-trip decimal).
+
+    Parameters
+    ----------
+    motion : Motion
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        If the motion cannot be expressed as BVH (several roots, bad names, non-finite values).
+    """
+    _check_writable(motion)
+    sk = motion.skeleton
+    children: list[list[int]] = [[] for _ in sk.names]
+    for j, p in enumerate(sk.parents.tolist()):
+        if p >= 0:
+            children[p].append(j)
+    end_sites: list[list[int]] = [[] for _ in sk.names]
+    for e, p in enumerate(sk.end_parents.tolist()):
+        end_sites[p].append(e)
+
+    out = ["HIERARCHY"]
+    order: list[int] = []
+
+    def emit(j: int, depth: int) -> None:
+        order.append(j)
+        ind = "\t" * depth
+        ch = sk.channels[j]
+        out.append(f"{ind}{'JOINT' if depth else 'ROOT'} {sk.names[j]}")
+        out.append(f"{ind}{{")
+        out.append(f"{ind}\tOFFSET {' '.join(map(_num, sk.offsets[j].tolist()))}")
+        out.append(f"{ind}\tCHANNELS {len(ch)}{''.join(' ' + c for c in ch)}")
+        for c in children[j]:
+            emit(c, depth + 1)
+        for e in end_sites[j]:
+            out.append(f"{ind}\tEnd Site")
+            out.append(f"{ind}\t{{")
+            out.append(f"{ind}\t\tOFFSET {' '.join(map(_num, sk.end_offsets[e].tolist()))}")
+            out.append(f"{ind}\t}}")
+        out.append(f"{ind}}}")
+
+    emit(int(np.flatnonzero(sk.parents < 0)[0]), 0)
+    data = motion.channels
+    if order != list(range(sk.n_joints)):
+        start = sk.channel_start
+        data = data[:, np.concatenate([np.arange(start[j], start[j + 1]) for j in order])]
+    out.append("MOTION")
+    out.append(f"Frames: {motion.n_frames}")
+    out.append(f"Frame Time: {_num(motion.frame_time)}")
+    out.extend(" ".join(map(repr, row)) for row in data.tolist())
+    return "\n".join(out) + "\n"
+
+
+def write_bvh(motion: Motion, path: str | os.PathLike[str]) -> None:
+    """Write a motion as a BVH file, atomically.
+
+    The text goes to a temporary file in the same folder, which is flushed to disk and then
+    renamed over ``path``, so readers never see a half-written file.
+
+    Parameters
+    ----------
+    motion : Motion
+    path : str or PathLike
+        Destination; its folder must exist.
+
+    Raises
+    ------
+    ValueError
+        If the motion cannot be expressed as BVH (see :func:`format_bvh`).
+    """
+    text = format_bvh(motion)  # validate before touching the disk
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    # os.open with 0o666 lets the umask decide permissions, as for a normally created file.
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
