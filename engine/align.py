@@ -21,18 +21,21 @@ A general ``slope = k + 1`` (max_run = k) is supported because clips whose lengt
 more than 3x cannot be aligned under slope 3 (NOTES 19): :func:`required_slope` gives the
 smallest limit that works, and the caller widens the limit and reports it.
 
-Memory is O(n x W) with W the widest row of the band (int8 backpointers), plus O(m) rolling
-cost rows; the n x m distance or cost matrix is never allocated.
+Memory is O(n x W) with W the widest row of the band (int8 backpointers), plus O(m x slope)
+rolling cost rows and a transposed copy of y; no n x m distance or cost matrix is allocated,
+and local distances are computed inside the kernel, row by row, for the band cells only.
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-__all__ = ["Alignment", "AlignmentError", "dtw", "required_slope", "band_rows"]
+__all__ = ["Alignment", "AlignmentError", "band_rows", "dtw", "dtw_kernel", "required_slope"]
 
 
 class AlignmentError(ValueError):
@@ -134,158 +137,156 @@ def band_rows(n: int, m: int, slope: int, band: int | None = None) -> tuple[np.n
     return np.maximum(lo, 0), np.minimum(hi, m - 1)
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def _sqdist(x: np.ndarray, i: int, y: np.ndarray, j: int) -> float:
-    # reassoc only (no nnan/ninf): lets LLVM vectorise the feature sum while the DP's inf
-    # sentinels keep their IEEE meaning.
-    acc = 0.0
-    for f in range(x.shape[1]):
-        t = x[i, f] - y[j, f]
-        acc += t * t
-    return acc
-
-
 @numba.njit(cache=True, nogil=True)
-def _dtw_kernel(
-    x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_run: int, back: np.ndarray
-) -> float:
-    """Fill backpointers inside the band and return the accumulated cost at (n-1, m-1).
+def _row_distances(x: np.ndarray, i: int, yt: np.ndarray, lo: int, w: int, dd: np.ndarray) -> None:
+    """dd[t] = |x[i] - y[lo + t]|^2 for t < w, with y given transposed, yt = y.T, (k, m).
 
-    Parameters
-    ----------
+    Looping over features outside and columns inside makes every inner loop a contiguous,
+    branch-free pass that LLVM vectorises whatever k is (a per-cell feature sum leaves a scalar
+    tail, e.g. 60 = 7 x 8 + 4). Features are added in order, so the sum is exactly
+    sum_f (x_if - y_jf)^2 evaluated left to right, with no fast-math reassociation.
+    """
+    k = x.shape[1]
+    for t in range(w):
+        dd[t] = 0.0
+    f = 0
+    while f + 4 <= k:
+        x0 = x[i, f]
+        x1 = x[i, f + 1]
+        x2 = x[i, f + 2]
+        x3 = x[i, f + 3]
+        r0 = yt[f, lo : lo + w]
+        r1 = yt[f + 1, lo : lo + w]
+        r2 = yt[f + 2, lo : lo + w]
+        r3 = yt[f + 3, lo : lo + w]
+        for t in range(w):
+            u0 = x0 - r0[t]
+            u1 = x1 - r1[t]
+            u2 = x2 - r2[t]
+            u3 = x3 - r3[t]
+            dd[t] = (((dd[t] + u0 * u0) + u1 * u1) + u2 * u2) + u3 * u3
+        f += 4
+    while f < k:
+        xf = x[i, f]
+        r = yt[f, lo : lo + w]
+        for t in range(w):
+            u = xf - r[t]
+            dd[t] += u * u
+        f += 1
+
+
+@functools.cache
+def dtw_kernel(max_run: int) -> Callable[..., float]:
+    """The banded DP kernel for ``max_run = slope - 1``, compiled with max_run as a constant.
+
+    With max_run fixed at compile time the per-cell loops over run lengths unroll and each row
+    becomes a few contiguous, branch-free passes that LLVM vectorises: 2-5x faster (1-D, slopes
+    3 and 4) than one kernel taking max_run at run time. numba's on-disk cache keys closures by the values they
+    capture, so every slope is compiled once per machine.
+
+    The returned kernel is ``kernel(x, yt, lo, hi, back) -> cost`` with
+
     x : (n, k) float64, C-contiguous
-    y : (m, k) float64, C-contiguous
-    lo, hi : (n,) int64, non-decreasing per-row column ranges, lo[0] = hi[0] = 0
-    max_run : int >= 0, longest horizontal/vertical run (slope - 1)
+    yt : (k, m) float64, C-contiguous; y transposed
+    lo, hi : (n,) int64, the non-decreasing per-row column ranges of :func:`band_rows`
     back : (n, W) int8 (int16 for slope > 64), out
         back[i, j - lo[i]] = 0 for a diagonal move into (i, j), r for a diagonal + r horizontal
-        steps, max_run + r for a diagonal + r vertical steps.
+        steps, max_run + r for a diagonal + r vertical steps; cells past hi[i] are not touched.
+    cost : accumulated cost at (n-1, m-1), inf if no path lies inside the band.
 
-    Notes
-    -----
     A run move costs E(i, j-r) + d(i, j-r+1) + ... + d(i, j), where E(i, c) = D(i-1, c-1) +
     2 d(i, c) is "entered (i, c) by a diagonal". So with A_0 = B_0 = E, A_r(i, j) =
     A_{r-1}(i, j-1) + d(i, j) and B_r(i, j) = B_{r-1}(i-1, j) + d(i, j), D = min(E, A_1..A_k,
-    B_1..B_k). Each cell's distance is needed only at that cell, computed once, and the
-    costs only from the previous row: rolling rows of length m + 1 (index = column + 1, so
-    column -1 is an inf sentinel) replace an (n, W) cost array.
+    B_1..B_k), ties going to the first in that order. Each cell's distance is needed only at
+    that cell, and costs only from the previous row, so the costs live in rolling rows of
+    length m + 1 (index = column + 1: column -1 is an inf sentinel) instead of an (n, W) array.
     """
-    n = x.shape[0]
-    m = y.shape[0]
-    inf = np.inf
-    kb = max(max_run, 1)
-    d_prev = np.full(m + 1, inf)
-    d_cur = np.full(m + 1, inf)
-    b_prev = np.full((kb, m + 1), inf)
-    b_cur = np.full((kb, m + 1), inf)
-    a = np.empty(kb + 1)
+    if max_run < 0:
+        raise ValueError(f"max_run must be >= 0, got {max_run}")
+    K = max_run  # a compile-time constant inside the kernel
+    KB = max(K, 1)  # rows B_0..B_{K-1}; one (unused) row when K = 0
+    code_t = np.int8 if 2 * K <= np.iinfo(np.int8).max else np.int16
 
-    # The start cell is not entered by a diagonal, so no run may leave it: B_0 = A_0 = inf there.
-    d_prev[1] = _sqdist(x, 0, y, 0)
-    back[0, 0] = 0
-    for i in range(1, n):
-        lo_i = lo[i]
-        hi_i = hi[i]
-        # Columns < lo_i - 1 may hold values from two rows back; the next row reads from
-        # column lo_{i+1} - 1 >= lo_i - 1 on, so one sentinel suffices. Columns > hi_i were
-        # never written (hi is non-decreasing) and are still inf.
-        d_cur[lo_i] = inf
-        for r in range(kb + 1):
-            a[r] = inf
-        row_back = back[i]
-        for j in range(lo_i, hi_i + 1):
-            dd = _sqdist(x, i, y, j)
-            e = d_prev[j] + 2.0 * dd
-            best = e
-            code = 0
-            for r in range(max_run, 0, -1):
-                a[r] = a[r - 1] + dd
-            a[0] = e
-            for r in range(1, max_run + 1):
-                if a[r] < best:
-                    best = a[r]
-                    code = r
-            for r in range(1, max_run + 1):
-                v = b_prev[r - 1, j + 1] + dd
-                if v < best:
-                    best = v
-                    code = max_run + r
-                if r < max_run:
-                    b_cur[r, j + 1] = v
-            b_cur[0, j + 1] = e
-            d_cur[j + 1] = best
-            row_back[j - lo_i] = code
-        d_prev, d_cur = d_cur, d_prev
-        b_prev, b_cur = b_cur, b_prev
-    return d_prev[m]
+    @numba.njit(cache=True, nogil=True)
+    def kernel(x: np.ndarray, yt: np.ndarray, lo: np.ndarray, hi: np.ndarray, back: np.ndarray) -> float:
+        n = x.shape[0]
+        m = yt.shape[1]
+        width = back.shape[1]
+        inf = np.inf
+        d_prev = np.full(m + 1, inf)
+        d_cur = np.full(m + 1, inf)
+        b_prev = np.full((KB, m + 1), inf)
+        b_cur = np.full((KB, m + 1), inf)
+        dd = np.empty(width)
+        # A_r of the current row at offset K: the first K entries are never written and stay
+        # inf, so reads of column t - r at the row's left edge mean "outside the band".
+        a = np.full((K + 1, width + K), inf)
 
+        # The start cell is not entered by a diagonal, so no run may leave it: A_0 = B_0 = inf.
+        _row_distances(x, 0, yt, 0, 1, dd)
+        d_prev[1] = dd[0]
+        back[0, 0] = 0
+        for i in range(1, n):
+            lo_i = lo[i]
+            w = hi[i] - lo_i + 1
+            # Columns < lo_i - 1 may hold values from two rows back; the next row reads from
+            # column lo_{i+1} - 1 >= lo_i - 1 on, so one sentinel suffices. Columns > hi_i were
+            # never written (hi is non-decreasing) and are still inf.
+            d_cur[lo_i] = inf
+            _row_distances(x, i, yt, lo_i, w, dd)
+            dp = d_prev[lo_i : lo_i + w]  # D(i-1, j-1)
+            a0 = a[0, K : K + w]
+            for t in range(w):
+                a0[t] = dp[t] + 2.0 * dd[t]
+            for r in range(1, K + 1):
+                src = a[r - 1, K - 1 : K - 1 + w]
+                dst = a[r, K : K + w]
+                for t in range(w):
+                    dst[t] = src[t] + dd[t]
+            av = a[:, K : K + w]
+            bp = b_prev[:, lo_i + 1 : lo_i + 1 + w]
+            bc = b_cur[:, lo_i + 1 : lo_i + 1 + w]
+            dc = d_cur[lo_i + 1 : lo_i + 1 + w]
+            row_back = back[i]
+            for t in range(w):
+                d = dd[t]
+                best = av[0, t]
+                code = code_t(0)
+                # Branch-free first minimum (selects, not jumps: the winner is unpredictable).
+                for r in range(1, K + 1):
+                    v = av[r, t]
+                    c = v < best
+                    best = v if c else best
+                    code = code_t(r) if c else code
+                for r in range(1, K + 1):
+                    v = bp[r - 1, t] + d
+                    c = v < best
+                    best = v if c else best
+                    code = code_t(K + r) if c else code
+                    if r < K:
+                        bc[r, t] = v
+                bc[0, t] = av[0, t]
+                dc[t] = best
+                row_back[t] = code
+            d_prev, d_cur = d_cur, d_prev
+            b_prev, b_cur = b_cur, b_prev
+        return d_prev[m]
 
-@numba.njit(cache=True, nogil=True)
-def _dtw_kernel_run2(
-    x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray, back: np.ndarray
-) -> float:
-    """:func:`_dtw_kernel` specialised to max_run = 2 (the paper's slope 3) with scalar state.
-
-    The generic kernel keeps the run chains in small arrays with runtime-length loops; here
-    they are registers, which roughly doubles the throughput on 1-D features.
-    """
-    n = x.shape[0]
-    m = y.shape[0]
-    inf = np.inf
-    d_prev = np.full(m + 1, inf)
-    d_cur = np.full(m + 1, inf)
-    b0_prev = np.full(m + 1, inf)
-    b0_cur = np.full(m + 1, inf)
-    b1_prev = np.full(m + 1, inf)
-    b1_cur = np.full(m + 1, inf)
-    d_prev[1] = _sqdist(x, 0, y, 0)
-    back[0, 0] = 0
-    for i in range(1, n):
-        lo_i = lo[i]
-        hi_i = hi[i]
-        d_cur[lo_i] = inf
-        a0 = inf  # E at the previous column
-        a1 = inf  # A_1 at the previous column
-        row_back = back[i]
-        for j in range(lo_i, hi_i + 1):
-            dd = _sqdist(x, i, y, j)
-            e = d_prev[j] + 2.0 * dd
-            h2 = a1 + dd
-            h1 = a0 + dd
-            v1 = b0_prev[j + 1] + dd
-            v2 = b1_prev[j + 1] + dd
-            best = e
-            code = 0
-            if h1 < best:
-                best = h1
-                code = 1
-            if h2 < best:
-                best = h2
-                code = 2
-            if v1 < best:
-                best = v1
-                code = 3
-            if v2 < best:
-                best = v2
-                code = 4
-            a1 = h1
-            a0 = e
-            b0_cur[j + 1] = e
-            b1_cur[j + 1] = v1
-            d_cur[j + 1] = best
-            row_back[j - lo_i] = code
-        d_prev, d_cur = d_cur, d_prev
-        b0_prev, b0_cur = b0_cur, b0_prev
-        b1_prev, b1_cur = b1_cur, b1_prev
-    return d_prev[m]
+    return kernel
 
 
 @numba.njit(cache=True, nogil=True)
 def _traceback(back: np.ndarray, lo: np.ndarray, m: int, max_run: int) -> tuple[np.ndarray, np.ndarray]:
-    """Walk the backpointers from (n-1, m-1) to (0, 0), emitting every unit-step cell."""
+    """Walk the backpointers from (n-1, m-1) to (0, 0), emitting every unit-step cell.
+
+    A valid path has at most n + m - 1 cells and every move ends inside the band; the checks
+    make a kernel bug an exception instead of a write past the end of an array.
+    """
     n = back.shape[0]
-    px = np.empty(n + m - 1, dtype=np.int64)
-    py = np.empty(n + m - 1, dtype=np.int64)
+    width = back.shape[1]
+    cap = n + m - 1
+    px = np.empty(cap, dtype=np.int64)
+    py = np.empty(cap, dtype=np.int64)
     i = n - 1
     j = m - 1
     p = 0
@@ -293,19 +294,23 @@ def _traceback(back: np.ndarray, lo: np.ndarray, m: int, max_run: int) -> tuple[
     py[p] = j
     p += 1
     while i > 0 or j > 0:
-        code = back[i, j - lo[i]]
-        if code > max_run:
-            for _ in range(code - max_run):
+        col = j - lo[i]
+        if col < 0 or col >= width:
+            raise RuntimeError("DTW traceback left the band")
+        code = back[i, col]
+        run = code - max_run if code > max_run else code
+        if code < 0 or run > max_run or i - (code > max_run) * run < 1 or j - (code <= max_run) * run < 1:
+            raise RuntimeError("DTW traceback found an invalid move")
+        if p + run + 1 > cap:
+            raise RuntimeError("DTW traceback is longer than n + m - 1")
+        for _ in range(run):
+            if code > max_run:
                 i -= 1
-                px[p] = i
-                py[p] = j
-                p += 1
-        else:
-            for _ in range(code):
+            else:
                 j -= 1
-                px[p] = i
-                py[p] = j
-                p += 1
+            px[p] = i
+            py[p] = j
+            p += 1
         i -= 1
         j -= 1
         px[p] = i
@@ -352,6 +357,16 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
     AlignmentError
         If no path exists: the lengths differ by more than the slope limit allows, or the band
         is too narrow.
+    ValueError
+        On malformed input (shapes, NaN/inf, bad slope or band) or a float64 overflow.
+
+    Notes
+    -----
+    Only the cells of :func:`band_rows` are evaluated (about half of n x m for equal lengths
+    under slope 3, fewer with a band). Memory: (n, W) int8 backpointers, W the widest band row,
+    plus O(m k) for a transposed copy of y and O(m slope) rolling cost rows; no n x m array.
+    Ties between equal-cost moves go to the diagonal, then shorter horizontal runs, then
+    shorter vertical runs, so the result is deterministic.
     """
     if isinstance(slope, bool) or not isinstance(slope, int | np.integer) or slope < 1:
         raise ValueError(f"slope must be an int >= 1, got {slope!r}")
@@ -365,13 +380,6 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
     if xf.shape[1] != yf.shape[1]:
         raise ValueError(f"x has {xf.shape[1]} features and y has {yf.shape[1]}")
     n, m = xf.shape[0], yf.shape[0]
-    if xf.shape[1] > 8 and xf.shape[1] % 8:
-        # Zero feature columns leave every distance unchanged, and a multiple of 8 lets the
-        # vectorised feature sum run without a scalar tail (60 -> 64 features: ~20% faster).
-        pad = 8 - xf.shape[1] % 8
-        xf = np.pad(xf, ((0, 0), (0, pad)))
-        yf = np.pad(yf, ((0, 0), (0, pad)))
-
     if (n == 1) != (m == 1) or (n > 1 and (n - 1 > slope * (m - 1) or m - 1 > slope * (n - 1))):
         try:
             need = f"needs slope >= {required_slope(n, m)}"
@@ -391,11 +399,10 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
     # Codes go up to 2 * max_run; int8 covers every slope up to 64.
     code_type = np.int8 if 2 * max_run <= np.iinfo(np.int8).max else np.int16
     back = np.empty((n, int(width.max())), dtype=code_type)
-    if max_run == 2:
-        cost = _dtw_kernel_run2(xf, yf, lo, hi, back)
-    else:
-        cost = _dtw_kernel(xf, yf, lo, hi, max_run, back)
+    cost = dtw_kernel(max_run)(xf, np.ascontiguousarray(yf.T), lo, hi, back)
     if not np.isfinite(cost):
+        if band is None:  # the parallelogram always holds a path, so the sums overflowed
+            raise ValueError(f"accumulated cost overflows float64 aligning lengths {n} and {m}; rescale the features")
         raise AlignmentError(
             f"no alignment of lengths {n} and {m} under slope limit {slope} within band={band}; widen the band"
         )

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .kinematics import forward_kinematics, local_rotations, local_translations, positions
+from .kinematics import positions, world_transforms
 from .motion import Motion
 from .represent import heading_split, rotate_xz
 
@@ -23,8 +23,7 @@ def pose_features(motion: Motion, root: int) -> np.ndarray:
     """
     sk = motion.skeleton
     pos = positions(motion)
-    wr, _ = forward_kinematics(sk, local_rotations(motion)[:, : root + 1], local_translations(motion)[:, : root + 1])
-    psi, _ = heading_split(Rotation.from_matrix(wr[:, root]))
+    psi, _ = heading_split(Rotation.from_matrix(world_transforms(motion)[0][:, root]))
     keep = np.ones(pos.shape[1], dtype=bool)
     keep[:root] = False
     # End Sites of joints above the root are still; drop them too.

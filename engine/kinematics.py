@@ -44,10 +44,14 @@ def _axis_rotations(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 def local_rotations(motion: Motion) -> np.ndarray:
-    """Each joint's rotation in its parent's frame, (frames, joints, 3, 3).
+    """Each joint's rotation in its parent's frame, (frames, joints, 3, 3), shared: copy before changing.
 
     BVH Euler angles are intrinsic in the order the channels are listed, per joint (NOTES 8).
     """
+    return motion.derived("local_rotations", _local_rotations)
+
+
+def _local_rotations(motion: Motion) -> np.ndarray:
     sk = motion.skeleton
     n, nj = motion.n_frames, sk.n_joints
     out = np.broadcast_to(np.eye(3), (n, nj, 3, 3)).copy()
@@ -71,10 +75,14 @@ def local_rotations(motion: Motion) -> np.ndarray:
 
 
 def local_translations(motion: Motion) -> np.ndarray:
-    """Each joint's translation in its parent's frame, (frames, joints, 3), skeleton units.
+    """Each joint's translation in its parent's frame, (frames, joints, 3), skeleton units, shared: copy before changing.
 
     Position channels replace the OFFSET on that axis; they are not added to it (NOTES 8).
     """
+    return motion.derived("local_translations", _local_translations)
+
+
+def _local_translations(motion: Motion) -> np.ndarray:
     sk = motion.skeleton
     out = np.broadcast_to(sk.offsets, (motion.n_frames, sk.n_joints, 3)).copy()
     for j, cols in enumerate(sk.position_columns):
@@ -115,10 +123,17 @@ def forward_kinematics(
     return wr, wp
 
 
+def world_transforms(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (frames, joints, 3, 3) and positions (frames, joints, 3) of all joints."""
+    return motion.derived(
+        "world", lambda m: forward_kinematics(m.skeleton, local_rotations(m), local_translations(m))
+    )
+
+
 def positions(motion: Motion) -> np.ndarray:
     """World positions of all joints then all End Sites, (frames, joints + end_sites, 3)."""
     sk = motion.skeleton
-    wr, wp = forward_kinematics(sk, local_rotations(motion), local_translations(motion))
+    wr, wp = world_transforms(motion)
     if sk.end_parents.size == 0:
         return wp
     ends = wp[:, sk.end_parents] + np.einsum("feab,eb->fea", wr[:, sk.end_parents], sk.end_offsets)
@@ -131,21 +146,30 @@ def body_height(motion: Motion, up: int = 1) -> float:
     return float(np.mean(p.max(axis=1) - p.min(axis=1)))
 
 
-def euler_channels(skeleton: Skeleton, joint: int, rot: Rotation, near: np.ndarray | None = None) -> np.ndarray:
-    """Euler angles in degrees for one joint's rotation channels, in listed order, (frames, k).
+def euler_channels(order: str, rot: Rotation, k: int = 1, near: np.ndarray | None = None) -> np.ndarray:
+    """Euler angles in degrees for rotation channels listed in ``order`` ("ZXY"), in that order.
+
+    Parameters
+    ----------
+    rot : Rotation, (frames * k,)
+        Frame-major rotations of k joints sharing the order (k = 1 for one joint).
+    near : ndarray, (k, len(order)), optional
+        Degrees the first frame's angles should be nearest to.
+
+    Returns
+    -------
+    ndarray, (frames, k, len(order))
 
     At gimbal lock (middle angle ±90°) any equivalent angles are returned: the pose is exact.
     Angles are unwrapped over frames so curves stay continuous for animators, and shifted by
-    whole turns so the first frame is nearest ``near`` (k,) degrees when given.
+    whole turns toward ``near``. Joints with fewer than three rotation channels get the
+    listed angles of a full decomposition (the other axes are dropped).
     """
-    order = skeleton.rotation_orders[joint]
-    if not order:
-        return np.zeros((len(rot), 0))
     full = order + "".join(a for a in "XYZ" if a not in order)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # scipy's gimbal-lock notice
         ang = rot.as_euler(full, degrees=True)[:, : len(order)]
-    ang = np.unwrap(ang, period=360.0, axis=0)
+    ang = np.unwrap(ang.reshape(-1, k, len(order)), period=360.0, axis=0)
     if near is not None:
         ang -= 360.0 * np.round((ang[0] - near) / 360.0)
     return ang
@@ -153,7 +177,7 @@ def euler_channels(skeleton: Skeleton, joint: int, rot: Rotation, near: np.ndarr
 
 def motion_from_local(
     skeleton: Skeleton,
-    rotations: Rotation | list[Rotation],
+    rotations: np.ndarray,
     translations: np.ndarray,
     frame_time: float,
     name: str = "",
@@ -163,7 +187,8 @@ def motion_from_local(
 
     Parameters
     ----------
-    rotations : list of scipy Rotation, one per joint, each of length frames
+    rotations : ndarray, (frames, joints, 4)
+        Local rotations as quaternions (x, y, z, w), scipy's order.
     translations : ndarray, (frames, joints, 3)
         Written into each joint's position channels; joints without them keep their OFFSET.
     near : ndarray, (n_channels,), optional
@@ -172,11 +197,18 @@ def motion_from_local(
     """
     n = translations.shape[0]
     ch = np.zeros((n, skeleton.n_channels))
-    for j in range(skeleton.n_joints):
-        cols = skeleton.rotation_columns[j]
-        if cols.size:
-            ch[:, cols] = euler_channels(skeleton, j, rotations[j], None if near is None else near[cols])
-        pc = skeleton.position_columns[j]
+    by_order: dict[str, list[int]] = {}
+    for j, order in enumerate(skeleton.rotation_orders):
+        if order:
+            by_order.setdefault(order, []).append(j)
+    for order, joints in by_order.items():
+        k = len(joints)
+        rot = Rotation.from_quat(rotations[:, joints].reshape(-1, 4))
+        cols = np.stack([skeleton.rotation_columns[j] for j in joints], axis=1)  # (len(order), k)
+        ch[:, cols.T.ravel()] = euler_channels(
+            order, rot, k, None if near is None else near[cols.T.ravel()].reshape(k, -1)
+        ).reshape(n, -1)
+    for j, pc in enumerate(skeleton.position_columns):
         have = pc >= 0
         ch[:, pc[have]] = translations[:, j, have]
     return Motion(skeleton, ch, frame_time, name)

@@ -138,14 +138,28 @@ class Motion:
     channels: np.ndarray
     frame_time: float
     name: str = ""
+    _derived: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self.channels = np.asarray(self.channels, dtype=np.float64)
+        # A private read-only copy: derived quantities (rotation matrices, FK) are memoised
+        # below, so the channel data must not change under them.
+        self.channels = np.array(self.channels, dtype=np.float64)
+        self.channels.flags.writeable = False
         if self.channels.ndim != 2 or self.channels.shape[1] != self.skeleton.n_channels:
             raise ValueError(
                 f"{self.name or 'motion'}: channel data {self.channels.shape} does not fit "
                 f"{self.skeleton.n_channels} channels"
             )
+
+    def derived(self, key: str, compute):
+        """``compute(self)``, computed once per Motion (the channels are read-only).
+
+        The result is shared: callers must copy before modifying it. (It is not flagged
+        read-only because scipy's Rotation.apply refuses read-only buffers.)
+        """
+        if key not in self._derived:
+            self._derived[key] = compute(self)
+        return self._derived[key]
 
     @property
     def n_frames(self) -> int:

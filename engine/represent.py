@@ -26,7 +26,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .kinematics import forward_kinematics, local_rotations, local_translations, motion_from_local
+from .kinematics import local_rotations, local_translations, motion_from_local, world_transforms
 from .motion import Motion, Skeleton
 
 RootMode = Literal["local", "world"]
@@ -49,21 +49,34 @@ def travelling_root(skeleton: Skeleton, motions: list[Motion]) -> int:
         j = int(children[0])
 
 
-def continuous_rotvec(rot: Rotation) -> np.ndarray:
-    """Rotation vectors without the 2π jumps of ``as_rotvec`` (NOTES 6), (frames, 3) radians.
+def continuous_rotvec(rot: Rotation | np.ndarray) -> np.ndarray:
+    """Rotation vectors without the 2π jumps of ``as_rotvec`` (NOTES 6), radians.
+
+    Parameters
+    ----------
+    rot : Rotation of length frames, or ndarray (frames, ..., 3) of rotation vectors
+
+    Returns
+    -------
+    ndarray, (frames, ..., 3)
 
     The axis sign is made consistent frame to frame (a running product of sign flips), then
     the signed angle is unwrapped: each frame takes the branch ``r + 2πk r̂`` nearest its
     predecessor.
     """
-    rv = rot.as_rotvec().reshape(-1, 3)
-    theta = np.linalg.norm(rv, axis=1)
+    rv = rot.as_rotvec() if isinstance(rot, Rotation) else np.asarray(rot, dtype=float)
+    theta = np.linalg.norm(rv, axis=-1)
     safe = theta > 1e-12
-    u = np.where(safe[:, None], rv / np.where(safe, theta, 1.0)[:, None], [1.0, 0.0, 0.0])
-    flips = np.where(np.einsum("ij,ij->i", u[1:], u[:-1]) < 0, -1.0, 1.0)
-    sign = np.concatenate([[1.0], np.cumprod(flips)])
-    angle = np.unwrap(sign * theta, period=TWO_PI)
-    return u * (sign * angle)[:, None]
+    u = np.where(safe[..., None], rv / np.where(safe, theta, 1.0)[..., None], [1.0, 0.0, 0.0])
+    flips = np.where(np.sum(u[1:] * u[:-1], axis=-1) < 0, -1.0, 1.0)
+    sign = np.concatenate([np.ones_like(theta[:1]), np.cumprod(flips, axis=0)])
+    angle = np.unwrap(sign * theta, period=TWO_PI, axis=0)
+    return u * (sign * angle)[..., None]
+
+
+def _tile(rot: Rotation, frames: int) -> Rotation:
+    """Per-joint rotations (k,) repeated for every frame, frame-major: (frames * k,)."""
+    return Rotation.from_quat(np.tile(rot.as_quat(), (frames, 1)))
 
 
 def heading_split(world_rot: Rotation) -> tuple[np.ndarray, Rotation]:
@@ -171,6 +184,18 @@ _ROOT_DOFS = {
 }
 
 
+def mean_rotations(matrices: np.ndarray) -> Rotation:
+    """Per-joint mean rotation over frames, (joints,), from matrices (frames, joints, 3, 3).
+
+    The quaternion mean (Markley et al.; what ``Rotation.mean`` computes): the dominant
+    eigenvector of the summed outer products, for all joints at once.
+    """
+    f, j = matrices.shape[:2]
+    q = Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_quat().reshape(f, j, 4)
+    _, vecs = np.linalg.eigh(np.einsum("fji,fjk->jik", q, q))
+    return Rotation.from_quat(vecs[:, :, -1])
+
+
 def make_layout(
     skeleton: Skeleton,
     motions: list[Motion],
@@ -199,11 +224,10 @@ def make_layout(
     )
 
     local = np.concatenate([local_rotations(m) for m in refs])  # (frames, joints, 3, 3)
-    means = [Rotation.from_matrix(local[:, j]).mean() for j in range(skeleton.n_joints)]
     if root_mode == "world":
-        world = np.concatenate([_root_world(m, root)[0] for m in refs])
-        means[root] = Rotation.from_matrix(world).mean()
-    reference = Rotation.concatenate(means)
+        local = local.copy()
+        local[:, root] = np.concatenate([_root_world(m, root)[0] for m in refs])
+    reference = mean_rotations(local)
 
     spec = list(_ROOT_DOFS[root_mode])
     spec += [(f"{skeleton.names[j]}.r{a}", False, False, True) for j in rot_joints for a in "xyz"]
@@ -226,8 +250,7 @@ def make_layout(
 def _root_world(motion: Motion, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """World rotation (frames, 3, 3) and position (frames, 3) of the root, and its parent's
     (constant) world rotation (3, 3) and position (3,)."""
-    rot, trans = local_rotations(motion), local_translations(motion)
-    wr, wp = forward_kinematics(motion.skeleton, rot[:, : root + 1], trans[:, : root + 1])
+    wr, wp = world_transforms(motion)
     p = motion.skeleton.parents[root]
     if p < 0:
         return wr[:, root], wp[:, root], np.eye(3), np.zeros(3)
@@ -254,10 +277,11 @@ def to_matrix(motion: Motion, layout: Layout) -> np.ndarray:
     root_block = np.concatenate(cols, axis=1)
     root_block[0, layout.delta[:6]] = root_block[1, layout.delta[:6]] if n > 1 else 0.0
 
-    rv = np.empty((n, layout.rot_joints.size, 3))
-    for k, j in enumerate(layout.rot_joints):
-        rel = layout.reference[j].inv() * Rotation.from_matrix(rot[:, j])
-        rv[:, k] = continuous_rotvec(rel)
+    k = layout.rot_joints.size
+    rel = _tile(layout.reference[layout.rot_joints].inv(), n) * Rotation.from_matrix(
+        rot[:, layout.rot_joints].reshape(-1, 3, 3)
+    )
+    rv = continuous_rotvec(rel.as_rotvec().reshape(n, k, 3))
     tr = trans[:, layout.trans_joints]
     return np.concatenate([root_block, rv.reshape(n, -1), tr.reshape(n, -1)], axis=1)
 
@@ -278,7 +302,7 @@ def from_matrix(x: np.ndarray, layout: Layout, template: Motion, frame_time: flo
     n = x.shape[0]
     t_root_rot, t_root_pos, parent_rot, parent_pos = _root_world(template, layout.root)
     t_rot, t_trans = local_rotations(template), local_translations(template)
-    rots = [Rotation.from_matrix(np.repeat(t_rot[:1, j], n, axis=0)) for j in range(sk.n_joints)]
+    quats = np.repeat(Rotation.from_matrix(t_rot[0]).as_quat()[None], n, axis=0)  # (frames, joints, 4)
     trans = np.repeat(t_trans[:1], n, axis=0)
 
     if layout.root_mode == "local":
@@ -293,18 +317,16 @@ def from_matrix(x: np.ndarray, layout: Layout, template: Motion, frame_time: flo
     xz = t_root_pos[0, [0, 2]] + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
     world_pos = np.stack([xz[:, 0], x[:, 3], xz[:, 1]], axis=1)
     p_inv = Rotation.from_matrix(parent_rot).inv()
-    rots[layout.root] = p_inv * world
+    quats[:, layout.root] = (p_inv * world).as_quat()
     trans[:, layout.root] = p_inv.apply(world_pos - parent_pos)
 
-    c = 6
-    for j in layout.rot_joints:
-        rots[j] = layout.reference[j] * Rotation.from_rotvec(x[:, c : c + 3])
-        c += 3
-    for j in layout.trans_joints:
-        trans[:, j] = x[:, c : c + 3]
-        c += 3
+    k, t = layout.rot_joints.size, layout.trans_joints.size
+    rv = x[:, 6 : 6 + 3 * k].reshape(-1, 3)
+    joint_rot = _tile(layout.reference[layout.rot_joints], n) * Rotation.from_rotvec(rv)
+    quats[:, layout.rot_joints] = joint_rot.as_quat().reshape(n, k, 4)
+    trans[:, layout.trans_joints] = x[:, 6 + 3 * k : 6 + 3 * (k + t)].reshape(n, t, 3)
     ft = template.frame_time if frame_time is None else frame_time
-    return motion_from_local(sk, rots, trans, ft, template.name, near=template.channels[0])
+    return motion_from_local(sk, quats, trans, ft, template.name, near=template.channels[0])
 
 
 def integrate_deltas(x: np.ndarray, delta: np.ndarray) -> np.ndarray:

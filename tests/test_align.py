@@ -12,7 +12,7 @@ import itertools
 import numpy as np
 import pytest
 
-from engine.align import Alignment, AlignmentError, band_rows, dtw, required_slope
+from engine.align import Alignment, AlignmentError, band_rows, dtw, dtw_kernel, required_slope
 
 
 def local_distances(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -293,6 +293,65 @@ def test_band_keeps_memory_linear() -> None:
     d = (x[al.path_x] - y[al.path_y]) ** 2
     w = np.where((np.diff(al.path_x) == 1) & (np.diff(al.path_y) == 1), 2.0, 1.0)
     assert al.cost == pytest.approx(d[0] + (w * d[1:]).sum(), rel=1e-12)
+
+
+# --- larger inputs against an independent DP -------------------------------------------
+
+
+def reference_dp(d: np.ndarray, slope: int, allowed: np.ndarray) -> float:
+    """Plain O(n m slope^2) DP over composite-move endpoints, no band bookkeeping, no tricks."""
+    n, m = d.shape
+    k = slope - 1
+    big = np.full((n, m), np.inf)
+    big[0, 0] = d[0, 0]
+    for i in range(1, n):
+        for j in range(1, m):
+            if not allowed[i, j]:
+                continue
+            cands = [big[i - 1, j - 1] + 2 * d[i, j]]
+            for r in range(1, k + 1):
+                if j - 1 - r >= 0 and allowed[i, j - r : j + 1].all():
+                    cands.append(big[i - 1, j - 1 - r] + 2 * d[i, j - r] + d[i, j - r + 1 : j + 1].sum())
+                if i - 1 - r >= 0 and allowed[i - r : i + 1, j].all():
+                    cands.append(big[i - 1 - r, j - 1] + 2 * d[i - r, j] + d[i - r + 1 : i + 1, j].sum())
+            big[i, j] = min(cands)
+    return float(big[n - 1, m - 1])
+
+
+@pytest.mark.parametrize(
+    ("n", "m", "k", "slope", "band"),
+    [(60, 90, 1, 3, None), (70, 50, 5, 3, None), (60, 65, 2, 3, 6), (40, 100, 1, 4, None), (50, 55, 3, 5, 4),
+     (45, 45, 9, 2, None)],
+)
+def test_matches_reference_dp(n: int, m: int, k: int, slope: int, band: int | None) -> None:
+    rng = np.random.default_rng(n * m + k)
+    x, y = random_walk(rng, n, k), random_walk(rng, m, k)
+    d = local_distances(x, y)
+    ii, jj = np.indices((n, m))
+    allowed = np.ones((n, m), bool) if band is None else np.abs(jj * (n - 1) - ii * (m - 1)) <= band * (n - 1)
+    al = dtw(x, y, slope=slope, band=band)
+    assert al.cost == pytest.approx(reference_dp(d, slope, allowed), rel=1e-12)
+    check_slope_limited(al, n, m, slope)
+    assert allowed[al.path_x, al.path_y].all()
+
+
+def test_kernels_are_compiled_once_per_slope() -> None:
+    assert dtw_kernel(2) is dtw_kernel(2)
+    assert dtw_kernel(2) is not dtw_kernel(3)
+
+
+def test_very_wide_slope_uses_wide_codes() -> None:
+    # 2 x 141 frames need one run of 139 horizontal steps: codes up to 278 need int16.
+    x, y = np.array([0.0, 1.0]), np.linspace(0.0, 1.0, 141)
+    assert required_slope(2, 141) == 140
+    al = dtw(x, y, slope=140)
+    assert steps(al.path_x, al.path_y) == ["D"] + ["H"] * 139
+    assert al.cost == pytest.approx(((x[1] - y[1:]) ** 2).sum() + (x[1] - y[1]) ** 2)
+
+
+def test_overflowing_features_are_refused() -> None:
+    with pytest.raises(ValueError, match="overflow"):
+        dtw(np.full(5, 1e200), np.full(5, -1e200))
 
 
 # --- API ---------------------------------------------------------------------------------

@@ -276,7 +276,8 @@ def test_gimbal_lock_round_trip(tmp_path: Path) -> None:
     ]
     trans = np.broadcast_to(sk.offsets, (2, 4, 3)).copy()
     trans[:, 0] = [[12.5, 90.25, -300.125], [1000.5, 95.0, 2000.75]]
-    m = motion_from_local(sk, rots, trans, 1 / 120, "gimbal.bvh")
+    quats = np.stack([r.as_quat() for r in rots], axis=1)  # (frames, joints, 4)
+    m = motion_from_local(sk, quats, trans, 1 / 120, "gimbal.bvh")
 
     # Expected FK straight from the rotations, not from any Euler angles.
     wr, wp = forward_kinematics(sk, np.stack([r.as_matrix() for r in rots], axis=1), trans)
@@ -444,8 +445,9 @@ def test_write_is_atomic_and_refuses_unwritable(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.bvh"]
     np.testing.assert_array_equal(read_bvh(path).channels, m.channels)
 
-    bad = Motion(m.skeleton, m.channels.copy(), m.frame_time, "bad")
-    bad.channels[1, 3] = np.nan
+    values = m.channels.copy()
+    values[1, 3] = np.nan
+    bad = Motion(m.skeleton, values, m.frame_time, "bad")
     before = path.read_text()
     with pytest.raises(ValueError, match="non-finite"):
         write_bvh(bad, path)
@@ -455,8 +457,10 @@ def test_write_is_atomic_and_refuses_unwritable(tmp_path: Path) -> None:
 
 def test_large_values_keep_precision() -> None:
     # A few fixed decimals would lose ~1e-7 relative here; the writer must keep all of it.
-    m = parse_bvh(GOOD, "good.bvh")
-    m.channels[:, :3] = [[123456.789012345, -98765.4321098765, 1e-7]]
-    m.channels[:, 3:] = 1 / 3
+    good = parse_bvh(GOOD, "good.bvh")
+    values = good.channels.copy()
+    values[:, :3] = [[123456.789012345, -98765.4321098765, 1e-7]]
+    values[:, 3:] = 1 / 3
+    m = Motion(good.skeleton, values, good.frame_time, "big.bvh")
     back = parse_bvh(format_bvh(m))
     np.testing.assert_array_equal(back.channels, m.channels)

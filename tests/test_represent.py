@@ -21,7 +21,7 @@ def _turn_and_shift(m: Motion, degrees: float, shift=(0.0, 0.0), spin: float = 0
     local = Rotation.from_matrix(K.local_rotations(m)[:, root])
     pos = K.local_translations(m)[:, root]
     ch = m.channels.copy()
-    ch[:, sk.rotation_columns[root]] = K.euler_channels(sk, root, turn * local)
+    ch[:, sk.rotation_columns[root]] = K.euler_channels(sk.rotation_orders[root], turn * local)[:, 0]
     new_pos = turn.apply(pos) + np.array([shift[0], 0.0, shift[1]])
     ch[:, sk.position_columns[root]] = new_pos
     return Motion(sk, ch, m.frame_time, m.name)
