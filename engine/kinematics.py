@@ -75,7 +75,8 @@ def _local_rotations(motion: Motion) -> np.ndarray:
 
 
 def local_translations(motion: Motion) -> np.ndarray:
-    """Each joint's translation in its parent's frame, (frames, joints, 3), skeleton units, shared: copy before changing.
+    """Each joint's translation in its parent's frame, (frames, joints, 3), skeleton units (shared: copy
+    before changing).
 
     Position channels replace the OFFSET on that axis; they are not added to it (NOTES 8).
     """

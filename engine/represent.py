@@ -74,9 +74,25 @@ def continuous_rotvec(rot: Rotation | np.ndarray) -> np.ndarray:
     return u * (sign * angle)[..., None]
 
 
-def _tile(rot: Rotation, frames: int) -> Rotation:
-    """Per-joint rotations (k,) repeated for every frame, frame-major: (frames * k,)."""
-    return Rotation.from_quat(np.tile(rot.as_quat(), (frames, 1)))
+def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions (..., 4) in scipy's (x, y, z, w) order, broadcasting.
+
+    scipy's ``Rotation.__mul__`` costs about a millisecond per call on a clip's worth of
+    joints; this is the same product, vectorised over frames and joints at once.
+    """
+    pv, pw = p[..., :3], p[..., 3:]
+    qv, qw = q[..., :3], q[..., 3:]
+    return np.concatenate([pw * qv + qw * pv + np.cross(pv, qv), pw * qw - np.sum(pv * qv, -1, keepdims=True)], -1)
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """Principal rotation vectors (..., 3), |r| <= π, of quaternions (..., 4) (x, y, z, w)."""
+    q = np.where(q[..., 3:] < 0, -q, q)
+    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., 3:])
+    # angle / sin(angle / 2) → 2 as the angle → 0
+    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return q[..., :3] * scale
 
 
 def heading_split(world_rot: Rotation) -> tuple[np.ndarray, Rotation]:
@@ -278,10 +294,9 @@ def to_matrix(motion: Motion, layout: Layout) -> np.ndarray:
     root_block[0, layout.delta[:6]] = root_block[1, layout.delta[:6]] if n > 1 else 0.0
 
     k = layout.rot_joints.size
-    rel = _tile(layout.reference[layout.rot_joints].inv(), n) * Rotation.from_matrix(
-        rot[:, layout.rot_joints].reshape(-1, 3, 3)
-    )
-    rv = continuous_rotvec(rel.as_rotvec().reshape(n, k, 3))
+    ref = layout.reference[layout.rot_joints].as_matrix()  # (k, 3, 3)
+    rel = np.einsum("kba,fkbc->fkac", ref, rot[:, layout.rot_joints])  # reference⁻¹ · R
+    rv = continuous_rotvec(quat_to_rotvec(Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_quat()).reshape(n, k, 3))
     tr = trans[:, layout.trans_joints]
     return np.concatenate([root_block, rv.reshape(n, -1), tr.reshape(n, -1)], axis=1)
 
@@ -322,8 +337,8 @@ def from_matrix(x: np.ndarray, layout: Layout, template: Motion, frame_time: flo
 
     k, t = layout.rot_joints.size, layout.trans_joints.size
     rv = x[:, 6 : 6 + 3 * k].reshape(-1, 3)
-    joint_rot = _tile(layout.reference[layout.rot_joints], n) * Rotation.from_rotvec(rv)
-    quats[:, layout.rot_joints] = joint_rot.as_quat().reshape(n, k, 4)
+    rel = Rotation.from_rotvec(rv).as_quat().reshape(n, k, 4)
+    quats[:, layout.rot_joints] = quat_mul(layout.reference[layout.rot_joints].as_quat(), rel)
     trans[:, layout.trans_joints] = x[:, 6 + 3 * k : 6 + 3 * (k + t)].reshape(n, t, 3)
     ft = template.frame_time if frame_time is None else frame_time
     return motion_from_local(sk, quats, trans, ft, template.name, near=template.channels[0])

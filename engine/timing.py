@@ -59,7 +59,7 @@ def timing_curve(
     return model.apply(j)[:, 0]
 
 
-def monotone_quadratic_fit(y: np.ndarray, slope_limit: float, knot_every: int = 4) -> np.ndarray:
+def monotone_quadratic_fit(y: np.ndarray, slope_limit: float, knot_every: int = 6) -> np.ndarray:
     """Least-squares uniform quadratic B-spline fit to y(j), strictly increasing (NOTES 12).
 
     A quadratic B-spline is monotone iff its control points are; the local slope lies between
