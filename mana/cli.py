@@ -91,6 +91,10 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--report", metavar="REPORT.json", type=Path, help="write diagnostics as JSON")
     an.add_argument("--format", choices=("text", "json"), default="text", help="what to print")
     an.set_defaults(func=_analogize)
+
+    from .catalog_commands import add_commands
+
+    add_commands(sub)
     return p
 
 
@@ -187,7 +191,12 @@ def _user_errors() -> tuple[type[Exception], ...]:
     from engine.bvh import BvhError
     from engine.motion import SkeletonMismatch
 
-    return (AlignmentError, AnalogyError, BvhError, SkeletonMismatch)
+    errors: tuple[type[Exception], ...] = (AlignmentError, AnalogyError, BvhError, SkeletonMismatch)
+    if "catalog" in sys.modules:
+        from catalog import CatalogError
+
+        errors += (CatalogError,)
+    return errors
 
 
 def main(argv: list[str] | None = None) -> int:

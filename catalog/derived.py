@@ -1,0 +1,102 @@
+"""Writing derived clips (B') with their provenance (used by the pipeline)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from engine import ENGINE_VERSION
+from engine.motion import Motion
+from mana import __version__ as MANA_VERSION
+
+from .store import Catalog, StagedClip, _now, clip_id_of, motion_digest, skeleton_id
+
+
+@dataclass(frozen=True)
+class Parent:
+    role: str  # "a", "a_prime" or "b"
+    clip_id: str
+    digest: str
+    pair: int = 0
+
+
+@dataclass
+class DerivedClip:
+    """A B' to add: the motion, where it came from, and how good it is.
+
+    ``set_tags`` are the recipe's output tags (``style:elderly``): each replaces B's tag with
+    the same key. ``run`` carries the Prefect flow run id/name and deployment name when known.
+    """
+
+    motion: Motion
+    parents: list[Parent]
+    recipe: str
+    params: dict
+    b_tags: list[str]
+    set_tags: list[str] = field(default_factory=list)
+    metrics: dict[str, float | None] = field(default_factory=dict)
+    run: dict[str, str | None] = field(default_factory=dict)
+
+
+def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[str]:
+    """B's tags with the recipe's applied, plus ``kind:derived`` and ``recipe:<name>``."""
+    override = {t.partition(":")[0]: t for t in [*set_tags, "kind:derived", f"recipe:{recipe}"]}
+    kept = [t for t in b_tags if t.partition(":")[0] not in override]
+    return sorted(set(kept) | set(override.values()))
+
+
+def git_commit() -> str | None:
+    """The checkout's commit, when mana runs from a git checkout."""
+    here = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
+    digest = motion_digest(item.motion)
+    now = _now()
+    m = item.motion
+    row = {
+        "clip_id": clip_id_of(digest),
+        "digest": digest,
+        "kind": "derived",
+        "skeleton_id": skeleton_id(m.skeleton),
+        "joints": m.skeleton.n_joints,
+        "channels": m.skeleton.n_channels,
+        "frames": m.n_frames,
+        "fps": m.fps,
+        "duration": m.n_frames * m.frame_time,
+        "tags": derived_tags(item.b_tags, item.set_tags, item.recipe),
+        "ingested_at": now,
+        "created_at": now,
+        "recipe": item.recipe,
+        "parents": [{"role": p.role, "pair": p.pair, "clip_id": p.clip_id, "digest": p.digest} for p in item.parents],
+        "params": json.dumps(item.params, sort_keys=True),
+        "engine_version": ENGINE_VERSION,
+        "mana_version": MANA_VERSION,
+        "git_commit": commit,
+        "flow_run_id": item.run.get("flow_run_id"),
+        "flow_run_name": item.run.get("flow_run_name"),
+        "deployment_name": item.run.get("deployment_name"),
+        "fit_residual": item.metrics.get("fit_residual"),
+        "length_ratio": item.metrics.get("length_ratio"),
+        "foot_slide": item.metrics.get("foot_slide"),
+    }
+    provenance = {k: v for k, v in row.items() if k not in ("ingested_at", "created_at")}
+    provenance["created_at"] = now.isoformat()
+    provenance["params"] = item.params
+    return StagedClip(row=row, motion=m, provenance=json.dumps(provenance, sort_keys=True))
+
+
+def add_derived(catalog: Catalog, items: list[DerivedClip]) -> list[dict]:
+    """Commit B' clips in one batch; returns the rows added (a B' already present is skipped)."""
+    commit = os.environ.get("MANA_GIT_COMMIT") or git_commit()
+    return catalog.commit([stage_derived(i, commit) for i in items])

@@ -1,0 +1,54 @@
+"""The index's explicit, versioned pyarrow schema (one row per clip; see catalog/README.md)."""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+INDEX_VERSION = "1"
+
+PARENT = pa.struct(
+    [
+        pa.field("role", pa.string()),  # "a", "a_prime" or "b"
+        pa.field("pair", pa.int32()),  # which example pair (0 for b)
+        pa.field("clip_id", pa.string()),
+        pa.field("digest", pa.string()),
+    ]
+)
+
+INDEX_SCHEMA = pa.schema(
+    [
+        pa.field("clip_id", pa.string(), nullable=False),
+        pa.field("digest", pa.string(), nullable=False),
+        pa.field("kind", pa.string(), nullable=False),  # "captured" | "derived"
+        pa.field("skeleton_id", pa.string(), nullable=False),
+        pa.field("shard", pa.string(), nullable=False),
+        pa.field("joints", pa.int32(), nullable=False),
+        pa.field("channels", pa.int32(), nullable=False),
+        pa.field("frames", pa.int32(), nullable=False),
+        pa.field("fps", pa.float64(), nullable=False),
+        pa.field("duration", pa.float64(), nullable=False),  # seconds
+        pa.field("tags", pa.list_(pa.string()), nullable=False),
+        pa.field("source", pa.string()),  # absolute path of the ingested file (captured)
+        pa.field("replaces", pa.string()),  # clip earlier ingested from the same source path
+        pa.field("ingested_at", pa.timestamp("us", tz="UTC"), nullable=False),
+        pa.field("batch", pa.string(), nullable=False),  # the commit that added the row
+        # provenance of derived clips (null for captured)
+        pa.field("recipe", pa.string()),
+        pa.field("parents", pa.list_(PARENT)),
+        pa.field("params", pa.string()),  # JSON
+        pa.field("engine_version", pa.string()),
+        pa.field("mana_version", pa.string()),
+        pa.field("git_commit", pa.string()),
+        pa.field("flow_run_id", pa.string()),
+        pa.field("flow_run_name", pa.string()),
+        pa.field("deployment_name", pa.string()),
+        pa.field("created_at", pa.timestamp("us", tz="UTC")),
+        # quality metrics of derived clips
+        pa.field("fit_residual", pa.float64()),
+        pa.field("length_ratio", pa.float64()),
+        pa.field("foot_slide", pa.float64()),  # cm per contact frame (footskate issue)
+    ],
+    metadata={"mana.index.version": INDEX_VERSION},
+)
+
+COLUMNS = tuple(INDEX_SCHEMA.names)

@@ -1,0 +1,1 @@
+"""Thin Prefect tasks over engine/ and catalog/ (the pipeline issue)."""
