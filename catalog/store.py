@@ -76,7 +76,9 @@ def skeleton_from_json(text: str, offsets: np.ndarray | None = None, end_offsets
         offsets=np.zeros((n, 3)) if offsets is None else np.asarray(offsets, dtype=np.float64).reshape(n, 3),
         channels=tuple(tuple(c) for c in d["channels"]),
         end_parents=np.array(d["end_parents"], dtype=np.int64),
-        end_offsets=np.zeros((e, 3)) if end_offsets is None else np.asarray(end_offsets, dtype=np.float64).reshape(e, 3),
+        end_offsets=np.zeros((e, 3))
+        if end_offsets is None
+        else np.asarray(end_offsets, dtype=np.float64).reshape(e, 3),
     )
 
 

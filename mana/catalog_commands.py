@@ -61,7 +61,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_show)
 
-    p = sub.add_parser("lineage", help="a clip's chain of parents", description="Show the parents of a clip, recursively.")
+    p = sub.add_parser(
+        "lineage", help="a clip's chain of parents", description="Show the parents of a clip, recursively."
+    )
     catalog_arg(p)
     p.add_argument("clip", metavar="CLIP")
     p.add_argument("--format", choices=("table", "json"), default="table")
@@ -113,19 +115,36 @@ def _ingest(args: argparse.Namespace) -> int:
 
     cat = Catalog.create(args.catalog)
     with Progress(
-        TextColumn("parsing"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=_console_err(), transient=True, disable=args.format == "json" or not sys.stderr.isatty(),
+        TextColumn("parsing"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=_console_err(),
+        transient=True,
+        disable=args.format == "json" or not sys.stderr.isatty(),
     ) as bar:
         task = bar.add_task("parse", total=None)
         report = ingest(
-            cat, args.folders, tags=args.tag, label_pattern=args.label_pattern, workers=args.workers,
+            cat,
+            args.folders,
+            tags=args.tag,
+            label_pattern=args.label_pattern,
+            workers=args.workers,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     if args.format == "json":
-        print(json.dumps({
-            "added": len(report.added), "already_present": report.already_present, "failed": len(report.failed),
-            "failures": [{"path": p, "reason": r} for p, r in report.failed], "clips": report.added,
-        }, indent=2))
+        print(
+            json.dumps(
+                {
+                    "added": len(report.added),
+                    "already_present": report.already_present,
+                    "failed": len(report.failed),
+                    "failures": [{"path": p, "reason": r} for p, r in report.failed],
+                    "clips": report.added,
+                },
+                indent=2,
+            )
+        )
     else:
         from rich.table import Table
 
@@ -257,7 +276,9 @@ def _fsck(args: argparse.Namespace) -> int:
 
     r = fsck(_open(args.catalog), repair=args.repair)
     if args.format == "json":
-        print(json.dumps({"rows": r.rows, "problems": r.problems, "orphans": r.orphans, "removed": r.removed}, indent=2))
+        print(
+            json.dumps({"rows": r.rows, "problems": r.problems, "orphans": r.orphans, "removed": r.removed}, indent=2)
+        )
     else:
         print(f"{r.rows} index rows checked: {len(r.problems)} problem(s), {len(r.orphans)} orphan file(s)")
         for line in r.problems:
