@@ -153,7 +153,8 @@ class Catalog:
             raise CatalogError(f"{self.root}: catalog.json is not a {FORMAT} file")
         if str(info.get("index_version")) != INDEX_VERSION:
             raise CatalogError(
-                f"{self.root}: index version {info.get('index_version')} is not supported (this mana reads {INDEX_VERSION})"
+                f"{self.root}: index version {info.get('index_version')} is not supported "
+                f"(this mana reads {INDEX_VERSION})"
             )
         self._index_cache: tuple[tuple[str, ...], pa.Table] | None = None
         self._skeletons: dict[str, str] = {}
