@@ -39,6 +39,7 @@ class DerivedClip:
     set_tags: list[str] = field(default_factory=list)
     metrics: dict[str, float | None] = field(default_factory=dict)
     run: dict[str, str | None] = field(default_factory=dict)
+    derivation_key: str | None = None
 
 
 def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[str]:
@@ -76,6 +77,7 @@ def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
         "ingested_at": now,
         "created_at": now,
         "recipe": item.recipe,
+        "derivation_key": item.derivation_key,
         "parents": [{"role": p.role, "pair": p.pair, "clip_id": p.clip_id, "digest": p.digest} for p in item.parents],
         "params": json.dumps(item.params, sort_keys=True),
         "engine_version": ENGINE_VERSION,

@@ -85,6 +85,11 @@ def _parse(path: Path) -> tuple[Path, Motion | None, str | None]:
         return path, None, f"not a BVH file: {e}"
 
 
+def parse_files(paths: list[Path]) -> list[tuple[Path, Motion | None, str | None]]:
+    """Parse files in this process; each result is (path, motion or None, reason or None)."""
+    return [_parse(p) for p in paths]
+
+
 @dataclass
 class IngestReport:
     """What an ingest did: ids added, how many were already present, and each failure."""
@@ -143,26 +148,8 @@ def ingest(
     batch : clips per commit
     progress : called as ``progress(done, total)`` after each file is parsed
     """
-    user_tags = [check_tag(t) for t in tags]
-    rx = label_regex(label_pattern)
     paths = scan(folders)
-    report = IngestReport()
-    frame = catalog.frame()
-    previous = {}
-    if len(frame):
-        captured = frame[frame["kind"] == "captured"].sort_values("ingested_at")
-        previous = dict(zip(captured["source"], captured["clip_id"], strict=True))
-    present = set(frame["clip_id"]) if len(frame) else set()
-
-    pending: list[StagedClip] = []
-
-    def flush() -> None:
-        if pending:
-            added = catalog.commit(pending)
-            report.added.extend(r["clip_id"] for r in added)
-            report.already_present += len(pending) - len(added)
-            pending.clear()
-
+    sink = IngestSink(catalog, tags, label_pattern, batch)
     workers = workers or os.cpu_count() or 1
     results: Iterable[tuple[Path, Motion | None, str | None]]
     pool = None
@@ -172,22 +159,52 @@ def ingest(
     else:
         results = map(_parse, paths)
     try:
-        for done, (path, motion, error) in enumerate(results, 1):
+        for done, parsed in enumerate(results, 1):
             if progress:
                 progress(done, len(paths))
-            if motion is None:
-                report.failed.append((str(path), error or "unknown error"))
-                continue
-            staged = stage(path, motion, [*label_tags(path.stem, rx), *user_tags], previous)
-            if staged.row["clip_id"] in present:
-                report.already_present += 1
-                continue
-            present.add(staged.row["clip_id"])
-            pending.append(staged)
-            if len(pending) >= batch:
-                flush()
-        flush()
+            sink.add(*parsed)
+        sink.flush()
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    return report
+    return sink.report
+
+
+class IngestSink:
+    """The single writer of an ingest: labels parsed clips, skips known ones, commits in batches."""
+
+    def __init__(
+        self, catalog: Catalog, tags: Iterable[str] = (), label_pattern: str | None = None, batch: int = BATCH
+    ):
+        self.catalog = catalog
+        self.user_tags = [check_tag(t) for t in tags]
+        self.rx = label_regex(label_pattern)
+        self.batch = batch
+        self.report = IngestReport()
+        frame = catalog.frame()
+        self.previous: dict[str, str] = {}
+        if len(frame):
+            captured = frame[frame["kind"] == "captured"].sort_values("ingested_at")
+            self.previous = dict(zip(captured["source"], captured["clip_id"], strict=True))
+        self.present = set(frame["clip_id"]) if len(frame) else set()
+        self.pending: list[StagedClip] = []
+
+    def add(self, path: Path, motion: Motion | None, error: str | None) -> None:
+        if motion is None:
+            self.report.failed.append((str(path), error or "unknown error"))
+            return
+        staged = stage(path, motion, [*label_tags(path.stem, self.rx), *self.user_tags], self.previous)
+        if staged.row["clip_id"] in self.present:
+            self.report.already_present += 1
+            return
+        self.present.add(staged.row["clip_id"])
+        self.pending.append(staged)
+        if len(self.pending) >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.pending:
+            added = self.catalog.commit(self.pending)
+            self.report.added.extend(r["clip_id"] for r in added)
+            self.report.already_present += len(self.pending) - len(added)
+            self.pending.clear()

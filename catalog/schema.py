@@ -34,6 +34,7 @@ INDEX_SCHEMA = pa.schema(
         pa.field("batch", pa.string(), nullable=False),  # the commit that added the row
         # provenance of derived clips (null for captured)
         pa.field("recipe", pa.string()),
+        pa.field("derivation_key", pa.string()),  # content key of (recipe, params, engine, inputs)
         pa.field("parents", pa.list_(PARENT)),
         pa.field("params", pa.string()),  # JSON
         pa.field("engine_version", pa.string()),

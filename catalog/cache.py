@@ -1,0 +1,64 @@
+"""A content-addressed cache of per-target results inside the catalog (``CAT/cache/results``).
+
+Keys are derivation keys (recipe, parameters, engine version, input digests): never paths or
+Prefect's hashing of arguments. A result is written the moment it is computed, atomically, so
+a run killed mid-batch keeps everything it finished and a rerun recomputes only the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CachedResult:
+    channels: np.ndarray  # (frames, channels) BVH values of B'
+    frame_time: float
+    diagnostics: dict
+
+
+class ResultCache:
+    def __init__(self, root: str | os.PathLike[str]):
+        self.root = Path(root)
+
+    def _path(self, key: str) -> Path:
+        return self.root / key[:2] / f"{key}.npz"
+
+    def get(self, key: str) -> CachedResult | None:
+        path = self._path(key)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return CachedResult(
+                    channels=z["channels"],
+                    frame_time=float(z["frame_time"]),
+                    diagnostics=json.loads(str(z["diagnostics"])),
+                )
+        except (OSError, KeyError, ValueError):
+            return None  # absent, or a file a killed writer never finished renaming
+
+    def put(self, key: str, result: CachedResult) -> None:
+        path = self._path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".tmp-{uuid.uuid4().hex}.npz")
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(
+                    f,
+                    channels=np.asarray(result.channels),
+                    frame_time=np.float64(result.frame_time),
+                    diagnostics=np.str_(json.dumps(result.diagnostics)),
+                )
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    def __contains__(self, key: str) -> bool:
+        return self._path(key).is_file()

@@ -1,0 +1,292 @@
+"""Recipes: one enrichment job as a TOML file, checked before any work is done.
+
+```toml
+name = "elderly"                       # required; the recipe tag on every B'
+description = "an elderly version of every run"
+
+[examples]                             # one or several (A, A') pairs
+a = ["content:walk", "style:normal"]   # a tag query …
+a_prime = ["content:walk", "style:elderly"]
+pair_by = "take"                       # … paired by this tag's value (default "take")
+# or explicit pairs by clip id:
+# pairs = [["c0123…", "c4567…"], ["c89ab…", "ccdef…"]]
+
+[targets]
+tags = ["content:run", "style:normal"] # every tag required
+any_tags = []                          # at least one of these, if given
+exclude = ["take:002"]                 # none of these
+kind = "captured"                      # default: captured clips only
+
+[output]
+set_tags = ["style:elderly"]           # replace B's tag with the same key
+
+[engine]                               # AnalogyConfig fields (all optional)
+align = "auto"
+w_a = 8.0
+w_b = 8.0
+mu = 0.1
+root = "transfer"                      # or "keep"
+root_mode = "local"                    # or "world"
+model = "full"                         # or "offset"
+retime = true
+```
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from engine import ENGINE_VERSION
+from engine.analogy import AnalogyConfig
+from engine.model import Weights
+
+from .query import select
+from .store import Catalog, CatalogError
+
+_TOP = {"name", "description", "examples", "targets", "output", "engine"}
+_EXAMPLES = {"a", "a_prime", "pair_by", "pairs"}
+_TARGETS = {"tags", "any_tags", "exclude", "kind"}
+_OUTPUT = {"set_tags"}
+_ENGINE = {
+    "align": str,
+    "w_a": float,
+    "w_b": float,
+    "mu": float,
+    "root": str,
+    "root_mode": str,
+    "model": str,
+    "retime": bool,
+    "slope": int,
+    "band": int,
+}
+_CHOICES = {"root": ("transfer", "keep"), "root_mode": ("local", "world"), "model": ("full", "offset")}
+
+
+class RecipeError(CatalogError):
+    """A broken recipe: one line naming the recipe and the field."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    description: str = ""
+    a: tuple[str, ...] = ()
+    a_prime: tuple[str, ...] = ()
+    pair_by: str = "take"
+    pairs: tuple[tuple[str, str], ...] = ()
+    target_tags: tuple[str, ...] = ()
+    target_any: tuple[str, ...] = ()
+    exclude: tuple[str, ...] = ()
+    target_kind: str | None = "captured"
+    set_tags: tuple[str, ...] = ()
+    engine: dict = field(default_factory=dict)
+    source: str = "<recipe>"
+
+    def config(self) -> AnalogyConfig:
+        e = dict(self.engine)
+        d = Weights()
+        w = Weights(w_a=float(e.pop("w_a", d.w_a)), w_b=float(e.pop("w_b", d.w_b)), mu=float(e.pop("mu", d.mu)))
+        return AnalogyConfig(weights=w, **e)
+
+    def params(self) -> dict:
+        """The engine parameters in full (defaults filled in): part of every cache key."""
+        c = self.config()
+        return {
+            "align": c.align,
+            "w_a": c.weights.w_a,
+            "w_b": c.weights.w_b,
+            "mu": c.weights.mu,
+            "root": c.root,
+            "root_mode": c.root_mode,
+            "model": c.model,
+            "retime": c.retime,
+            "slope": c.slope,
+            "band": c.band,
+        }
+
+
+def _fail(source: str, where: str, what: str) -> RecipeError:
+    return RecipeError(f"recipe {source}: {where}: {what}")
+
+
+def _tags(source: str, where: str, value) -> tuple[str, ...]:
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not all(isinstance(t, str) for t in value):
+        raise _fail(source, where, "must be a list of KEY:VALUE strings")
+    for t in value:
+        key, sep, val = t.partition(":")
+        if not (sep and key and val):
+            raise _fail(source, where, f"tag {t!r} is not KEY:VALUE")
+    return tuple(value)
+
+
+def _unknown(source: str, where: str, table: dict, allowed: set) -> None:
+    extra = sorted(set(table) - allowed)
+    if extra:
+        raise _fail(source, f"{where}{extra[0]}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+
+
+def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
+    """Validate a recipe's contents (the parsed TOML) and build a Recipe."""
+    _unknown(source, "", data, _TOP)
+    name = data.get("name")
+    if not isinstance(name, str) or not name or any(c.isspace() or c == ":" for c in name):
+        raise _fail(source, "name", "required: a word without spaces or ':'")
+    ex = data.get("examples")
+    if not isinstance(ex, dict):
+        raise _fail(source, "examples", "required table ([examples] with a/a_prime or pairs)")
+    _unknown(source, "examples.", ex, _EXAMPLES)
+    pairs: tuple[tuple[str, str], ...] = ()
+    if "pairs" in ex:
+        raw = ex["pairs"]
+        if (
+            not isinstance(raw, list)
+            or not raw
+            or not all(isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p) for p in raw)
+        ):
+            raise _fail(source, "examples.pairs", "must be a non-empty list of [A, A'] clip id pairs")
+        pairs = tuple((p[0], p[1]) for p in raw)
+        if "a" in ex or "a_prime" in ex:
+            raise _fail(source, "examples", "give either pairs or a/a_prime, not both")
+    else:
+        for k in ("a", "a_prime"):
+            if k not in ex:
+                raise _fail(source, f"examples.{k}", "required (a tag query), or give examples.pairs")
+    a = _tags(source, "examples.a", ex["a"]) if "a" in ex else ()
+    ap = _tags(source, "examples.a_prime", ex["a_prime"]) if "a_prime" in ex else ()
+    if "pairs" not in ex and (not a or not ap):
+        raise _fail(source, "examples", "empty query")
+    pair_by = ex.get("pair_by", "take")
+    if not isinstance(pair_by, str) or not pair_by:
+        raise _fail(source, "examples.pair_by", "must be a tag key such as 'take'")
+
+    tg = data.get("targets")
+    if not isinstance(tg, dict):
+        raise _fail(source, "targets", "required table ([targets] with tags)")
+    _unknown(source, "targets.", tg, _TARGETS)
+    t_tags = _tags(source, "targets.tags", tg.get("tags", []))
+    t_any = _tags(source, "targets.any_tags", tg.get("any_tags", []))
+    if not t_tags and not t_any:
+        raise _fail(source, "targets", "empty query: give tags or any_tags")
+    kind = tg.get("kind", "captured")
+    if kind not in ("captured", "derived", "any"):
+        raise _fail(source, "targets.kind", "must be 'captured', 'derived' or 'any'")
+
+    out = data.get("output", {})
+    if not isinstance(out, dict):
+        raise _fail(source, "output", "must be a table")
+    _unknown(source, "output.", out, _OUTPUT)
+    set_tags = _tags(source, "output.set_tags", out.get("set_tags", []))
+
+    eng = data.get("engine", {})
+    if not isinstance(eng, dict):
+        raise _fail(source, "engine", "must be a table")
+    _unknown(source, "engine.", eng, set(_ENGINE))
+    for k, v in eng.items():
+        typ = _ENGINE[k]
+        ok = isinstance(v, typ) and not (typ is int and isinstance(v, bool))
+        if typ is float and isinstance(v, int) and not isinstance(v, bool):
+            ok = True
+        if not ok:
+            raise _fail(source, f"engine.{k}", f"must be {typ.__name__}, not {v!r}")
+        if k in _CHOICES and v not in _CHOICES[k]:
+            raise _fail(source, f"engine.{k}", f"must be one of {', '.join(_CHOICES[k])}")
+        if k in ("w_a", "w_b", "mu") and v < 0:
+            raise _fail(source, f"engine.{k}", "must be non-negative")
+    return Recipe(
+        name=name,
+        description=str(data.get("description", "")),
+        a=a,
+        a_prime=ap,
+        pair_by=pair_by,
+        pairs=pairs,
+        target_tags=t_tags,
+        target_any=t_any,
+        exclude=_tags(source, "targets.exclude", tg.get("exclude", [])),
+        target_kind=None if kind == "any" else kind,
+        set_tags=set_tags,
+        engine=dict(eng),
+        source=source,
+    )
+
+
+def load_recipe(path: str | Path) -> Recipe:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise RecipeError(f"recipe {path}: cannot read ({e.strerror})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise RecipeError(f"recipe {path}: not valid TOML ({e})") from None
+    return parse_recipe(data, str(path))
+
+
+@dataclass(frozen=True)
+class Resolved:
+    """A recipe against a catalog: example pairs and targets as index rows."""
+
+    recipe: Recipe
+    pairs: tuple[tuple[dict, dict], ...]
+    targets: tuple[dict, ...]
+
+    @property
+    def example_digests(self) -> list[list[str]]:
+        return [[a["digest"], ap["digest"]] for a, ap in self.pairs]
+
+    def derivation_key(self, target: dict) -> str:
+        """Content key of one B': recipe name, engine parameters and version, example and
+        target digests. Same inputs → same key, whatever the files are called."""
+        payload = {
+            "recipe": self.recipe.name,
+            "params": self.recipe.params(),
+            "engine_version": ENGINE_VERSION,
+            "examples": self.example_digests,
+            "target": target["digest"],
+        }
+        return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
+    """Find the recipe's example pairs and targets; refuse empty queries and examples whose
+    skeletons differ (targets on another skeleton fail one by one, later)."""
+    table = catalog.table()
+    src = recipe.source
+    if recipe.pairs:
+        pairs = []
+        for k, (a, ap) in enumerate(recipe.pairs):
+            try:
+                pairs.append((catalog.row(a), catalog.row(ap)))
+            except CatalogError as e:
+                raise _fail(src, f"examples.pairs[{k}]", str(e)) from None
+    else:
+        rows_a = select(table, recipe.a).to_pylist()
+        rows_ap = select(table, recipe.a_prime).to_pylist()
+        if not rows_a:
+            raise _fail(src, "examples.a", f"query {list(recipe.a)} matches no clip")
+        if not rows_ap:
+            raise _fail(src, "examples.a_prime", f"query {list(recipe.a_prime)} matches no clip")
+
+        def key(row: dict) -> str | None:
+            hits = [t.partition(":")[2] for t in row["tags"] if t.startswith(recipe.pair_by + ":")]
+            return hits[0] if hits else None
+
+        by_key = {}
+        for r in rows_ap:
+            by_key.setdefault(key(r), r)
+        pairs = [(r, by_key[key(r)]) for r in sorted(rows_a, key=lambda r: str(key(r))) if key(r) in by_key]
+        if not pairs:
+            raise _fail(src, "examples.pair_by", f"no A and A' clips share a {recipe.pair_by!r} tag value")
+    skeletons = {r["skeleton_id"] for p in pairs for r in p}
+    if len(skeletons) > 1:
+        raise _fail(src, "examples", f"example clips have {len(skeletons)} different skeletons")
+    targets = select(table, recipe.target_tags, recipe.target_any, kind=recipe.target_kind)
+    excluded = set(recipe.exclude)
+    rows = [r for r in targets.to_pylist() if not excluded & set(r["tags"])]
+    if not rows:
+        raise _fail(src, "targets", "query matches no clip")
+    return Resolved(recipe=recipe, pairs=tuple(pairs), targets=tuple(rows))

@@ -1,0 +1,159 @@
+"""The enrich and nightly flows: orchestration only (logic in catalog.enrich, tasks in tasks/).
+
+enrich: plan the recipe (skip targets already derived with the same derivation key), map
+coarse batches of targets onto the task runner, and commit each batch as it completes — the
+flow process is the catalog's single writer. Per-target failures are recorded, not raised.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+
+from prefect import flow, get_run_logger, runtime, unmapped
+from prefect.artifacts import (
+    create_markdown_artifact,
+    create_progress_artifact,
+    create_table_artifact,
+    update_progress_artifact,
+)
+from prefect.futures import as_completed
+
+from catalog import Catalog
+from catalog.enrich import batches, commit_outcomes
+from catalog.recipes import Recipe, load_recipe, parse_recipe
+from catalog.store import _atomic_write
+from tasks.enrich import analogize_batch, plan_recipe
+
+BATCH_SIZE = 8
+
+# In-process listeners for progress (the CLI's progress bar). Not a flow parameter: callables
+# are not serialisable for the API or a deployment.
+_listeners: list[Callable[[int, int, str], None]] = []
+
+
+def add_progress_listener(fn: Callable[[int, int, str], None]) -> None:
+    _listeners.append(fn)
+
+
+def _progress(done: int, total: int, recipe: str) -> None:
+    for fn in _listeners:
+        fn(done, total, recipe)
+
+
+def _recipe(recipe: str | dict) -> Recipe:
+    return load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe.get("name", "<ad hoc>"))
+
+
+def _run_info() -> dict:
+    return {
+        "flow_run_id": str(runtime.flow_run.id) if runtime.flow_run.id else None,
+        "flow_run_name": runtime.flow_run.name,
+        "deployment_name": runtime.deployment.name,
+    }
+
+
+@flow(name="enrich")
+def enrich(catalog: str, recipe: str | dict, batch_size: int = BATCH_SIZE, dry_run: bool = False) -> dict:
+    """Enrich a catalog with one recipe (a TOML path or the recipe as a dict)."""
+    log = get_run_logger()
+    the_recipe = _recipe(recipe)
+    the_plan = plan_recipe(catalog, the_recipe)
+    n = len(the_plan.todo)
+    summary: dict = {
+        "recipe": the_recipe.name,
+        "run_id": _run_info()["flow_run_id"] or uuid.uuid4().hex,
+        "targets": len(the_plan.resolved.targets),
+        "computed": 0,
+        "cached": 0,
+        "skipped": len(the_plan.done),
+        "failed": 0,
+        "failures": [],
+        "clips": [],
+        "rows": [{"target": t, "b_prime": c, "status": "already derived"} for t, c in the_plan.done.items()],
+    }
+    if dry_run:
+        summary["would_compute"] = [j.target for j in the_plan.todo]
+        return summary
+    log.info(
+        "recipe %s: %d targets, %d already derived, %d to do",
+        the_recipe.name,
+        summary["targets"],
+        len(the_plan.done),
+        n,
+    )
+    progress_id = create_progress_artifact(progress=0.0, description=f"enrich {the_recipe.name}")
+    _progress(0, n, the_recipe.name)
+    pairs = the_plan.pair_ids()
+    work = batches(the_plan.todo, batch_size)
+    futures = analogize_batch.map(unmapped(catalog), unmapped(the_recipe), unmapped(pairs), work) if n else []
+    cat = Catalog(catalog)
+    done = 0
+    for fut in as_completed(futures):
+        outcomes = fut.result()
+        ids = commit_outcomes(cat, the_plan, outcomes, _run_info())
+        for o in outcomes:
+            if o.status == "failed":
+                summary["failed"] += 1
+                summary["failures"].append({"target": o.job.target, "reason": o.error})
+            else:
+                summary[o.status] += 1
+                summary["clips"].append(ids[o.job.target])
+            summary["rows"].append(
+                {
+                    "target": o.job.target,
+                    "b_prime": ids.get(o.job.target),
+                    "status": o.status,
+                    "fit_residual": o.diagnostics.get("fit_residual"),
+                    "length_ratio": o.diagnostics.get("length_ratio"),
+                    "foot_slide": o.diagnostics.get("foot_slide_after"),
+                    "reason": o.error,
+                }
+            )
+        done += len(outcomes)
+        update_progress_artifact(artifact_id=progress_id, progress=100.0 * done / max(n, 1))
+        _progress(done, n, the_recipe.name)
+    update_progress_artifact(artifact_id=progress_id, progress=100.0)
+    _publish(cat, summary)
+    return summary
+
+
+def _publish(cat: Catalog, summary: dict) -> None:
+    """A table artifact for the Prefect UI, and the run's record in CAT/runs/ (for reports)."""
+    table = [{k: ("" if v is None else v) for k, v in r.items()} for r in summary["rows"]]
+    key = "enrich-" + "".join(c if c.isalnum() else "-" for c in summary["recipe"].lower())
+    create_table_artifact(table=table, key=key, description=f"enrich {summary['recipe']}")
+    runs = cat.root / "runs"
+    runs.mkdir(exist_ok=True)
+    path = runs / f"{summary['run_id']}.json"
+    _atomic_write(path, lambda p: p.write_text(json.dumps(summary, indent=2, default=str) + "\n"))
+    create_markdown_artifact(
+        markdown=(
+            f"**{summary['recipe']}**: {summary['computed']} computed, {summary['cached']} cached, "
+            f"{summary['skipped']} already derived, {summary['failed']} failed.\n\nRun record: `{path}`"
+        ),
+        key=key + "-summary",
+    )
+
+
+@flow(name="nightly")
+def nightly(catalog: str, recipes: str, batch_size: int = BATCH_SIZE) -> dict:
+    """Every ``*.toml`` recipe in a folder, one after the other, then a summary."""
+    folder = Path(recipes)
+    paths = sorted(folder.glob("*.toml"))
+    results, broken = [], []
+    for p in paths:
+        try:
+            results.append(enrich(catalog, str(p), batch_size))
+        except ValueError as e:  # a broken recipe stops only itself
+            broken.append({"recipe": str(p), "reason": str(e).splitlines()[0]})
+    total = {k: sum(r[k] for r in results) for k in ("computed", "cached", "skipped", "failed")}
+    create_table_artifact(
+        table=[{"recipe": r["recipe"], **{k: r[k] for k in total}} for r in results]
+        + [{"recipe": b["recipe"], "computed": 0, "cached": 0, "skipped": 0, "failed": b["reason"]} for b in broken],
+        key="nightly-summary",
+    )
+    return {"recipes": results, "broken": broken, **total, "pid": os.getpid()}

@@ -1,0 +1,25 @@
+"""Prefect tasks for enrichment: thin wrappers over catalog.enrich.
+
+Tasks take the catalog's path, never an open catalog or HDF5 handle, so they run the same on
+a thread, a local process or a remote Dask worker. ``NO_CACHE``: caching is by content key
+inside ``compute_batch`` (catalog/cache.py), never Prefect's hashing of arguments.
+"""
+
+from __future__ import annotations
+
+from prefect import task
+from prefect.cache_policies import NO_CACHE
+
+from catalog import Catalog
+from catalog.enrich import Job, Outcome, Plan, compute_batch, plan
+from catalog.recipes import Recipe
+
+
+@task(name="plan-recipe", cache_policy=NO_CACHE)
+def plan_recipe(catalog_root: str, recipe: Recipe) -> Plan:
+    return plan(Catalog(catalog_root), recipe)
+
+
+@task(name="analogize-batch", cache_policy=NO_CACHE)
+def analogize_batch(catalog_root: str, recipe: Recipe, pairs: list[tuple[str, str]], jobs: list[Job]) -> list[Outcome]:
+    return compute_batch(catalog_root, recipe, pairs, jobs)
