@@ -18,15 +18,12 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	@mkdir -p $(OUT)
-	@echo "== walk normal : walk elderly :: run normal -> elderly run"
+	@echo "== the pipeline on data_samples/: catalog, recipe, query, export"
+	$(BIN)/mana demo --catalog $(OUT)/catalog --export $(OUT)/export
+	@echo "== a one-off analogy from files: walk normal : walk elderly :: run normal"
 	$(BIN)/mana analogize $(SAMPLES)/dataset-2_walk_normal_001.bvh $(SAMPLES)/dataset-2_walk_elderly_001.bvh \
 		$(SAMPLES)/dataset-2_run_normal_001.bvh -o $(OUT)/run_elderly.bvh --report $(OUT)/run_elderly.json
-	@echo "== same style, keeping B's own path: turning walk -> elderly turning walk"
-	$(BIN)/mana analogize $(SAMPLES)/dataset-2_walk_normal_001.bvh $(SAMPLES)/dataset-2_walk_elderly_001.bvh \
-		$(SAMPLES)/dataset-2_walk-turn-left_normal_001.bvh --root keep \
-		-o $(OUT)/walk-turn-left_elderly.bvh --report $(OUT)/walk-turn-left_elderly.json
-	@echo "== outputs in $(OUT)/:"; ls -1 $(OUT)
+	@echo "== outputs in $(OUT)/"
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -92,9 +92,10 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--format", choices=("text", "json"), default="text", help="what to print")
     an.set_defaults(func=_analogize)
 
-    from .catalog_commands import add_commands
+    from . import catalog_commands, pipeline_commands
 
-    add_commands(sub)
+    catalog_commands.add_commands(sub)
+    pipeline_commands.add_commands(sub)
     return p
 
 

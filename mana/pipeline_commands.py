@@ -1,0 +1,354 @@
+"""`mana enrich | nightly | serve | demo`: the Prefect pipeline from the command line.
+
+Embedded by default: with no PREFECT_API_URL, Prefect runs a temporary local API for the
+duration of the command, with its state (PREFECT_HOME) inside the catalog. Nothing needs a
+server to be set up, nor the network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def prefect_environment(catalog: Path, verbose: bool = False) -> None:
+    """Settings for an embedded run; must be applied before Prefect is imported."""
+    env = {
+        "PREFECT_HOME": str(catalog.resolve() / ".prefect"),
+        "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+        "PREFECT_LOGGING_LEVEL": "INFO" if verbose else "WARNING",
+        "PREFECT_LOGGING_SERVER_LEVEL": "CRITICAL",
+        "PREFECT_LOGGING_TO_API_ENABLED": "false" if not verbose else "true",
+    }
+    for k, v in env.items():
+        os.environ.setdefault(k, v)
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "enrich",
+        help="run a recipe over a catalog (Prefect flow)",
+        description="Derive B' for every target of a recipe that is not derived yet. Give a recipe file, "
+        "or the ad-hoc form: --name, --a/--a-prime pairs, --target-tag, --set-tag.",
+    )
+    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
+    p.add_argument("--recipe", metavar="R.toml", type=Path)
+    p.add_argument("--name", help="ad-hoc recipe name")
+    p.add_argument("--a", action="append", default=[], metavar="CLIP", help="example A (repeat with --a-prime)")
+    p.add_argument("--a-prime", action="append", default=[], metavar="CLIP", help="example A' paired with --a")
+    p.add_argument("--target-tag", action="append", default=[], metavar="TAG", help="targets must have these")
+    p.add_argument("--exclude-tag", action="append", default=[], metavar="TAG", help="targets must not have these")
+    p.add_argument("--set-tag", action="append", default=[], metavar="KEY:VALUE", help="output tags")
+    _runner_args(p)
+    p.add_argument("--batch-size", type=int, default=8, metavar="N", help="targets per task (default 8)")
+    p.add_argument("--dry-run", action="store_true", help="list what would be computed and what is done")
+    p.add_argument("--format", choices=("table", "json"), default="table")
+    p.add_argument("--verbose", action="store_true", help="show Prefect's logs")
+    p.set_defaults(func=_enrich)
+
+    p = sub.add_parser(
+        "nightly", help="run every recipe in a folder", description="Run every *.toml recipe in a folder."
+    )
+    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
+    p.add_argument("--recipes", metavar="DIR", type=Path, required=True)
+    _runner_args(p)
+    p.add_argument("--format", choices=("table", "json"), default="table")
+    p.add_argument("--verbose", action="store_true")
+    p.set_defaults(func=_nightly)
+
+    p = sub.add_parser(
+        "serve",
+        help="serve the nightly flow on a schedule (needs a Prefect server)",
+        description="Serve the nightly flow as a Prefect deployment with a cron schedule. Uses the server at "
+        "PREFECT_API_URL, or starts `prefect server start` on 127.0.0.1 for you.",
+    )
+    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
+    p.add_argument("--recipes", metavar="DIR", type=Path, required=True)
+    p.add_argument("--cron", default="0 2 * * *", help="schedule (default: 02:00 every night)")
+    p.add_argument("--interval", type=float, metavar="SECONDS", help="run every N seconds instead of --cron")
+    p.add_argument("--name", default="nightly", help="deployment name")
+    p.add_argument("--port", type=int, default=4200, help="port for the server mana starts (default 4200)")
+    p.set_defaults(func=_serve)
+
+    p = sub.add_parser(
+        "demo",
+        help="the whole job on data_samples/",
+        description="Build a catalog from data_samples/, enrich it with a demo recipe, query and export the results.",
+    )
+    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, default=Path("out/demo/catalog"))
+    p.add_argument("--samples", type=Path, default=ROOT / "data_samples")
+    p.add_argument("--recipe", type=Path, default=ROOT / "recipes" / "style-elderly.toml")
+    p.add_argument("--export", type=Path, default=Path("out/demo/export"))
+    p.set_defaults(func=_demo)
+
+
+def _runner_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--runner", choices=("local", "dask"), default="local", help="task runner (default: local)")
+    p.add_argument("--address", metavar="tcp://HOST:PORT", help="dask scheduler of an existing cluster")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 2, metavar="N", help="local parallelism")
+
+
+def task_runner(runner: str, address: str | None, workers: int):
+    """The task runner for a run: threads on this machine, or a dask.distributed cluster."""
+    if runner == "dask":
+        from prefect_dask import DaskTaskRunner
+
+        if address:
+            return DaskTaskRunner(address=address)
+        return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True})
+    if address:
+        from .cli import UsageError
+
+        raise UsageError("--address needs --runner dask")
+    from prefect.task_runners import ThreadPoolTaskRunner
+
+    return ThreadPoolTaskRunner(max_workers=workers)
+
+
+def _adhoc_recipe(args: argparse.Namespace) -> dict:
+    from .cli import UsageError
+
+    if not args.name:
+        raise UsageError("give --recipe R.toml, or --name with --a/--a-prime/--target-tag for an ad-hoc recipe")
+    if not args.a or len(args.a) != len(args.a_prime):
+        raise UsageError("--a and --a-prime must be given the same number of times (one pair each)")
+    return {
+        "name": args.name,
+        "examples": {"pairs": [[a, ap] for a, ap in zip(args.a, args.a_prime, strict=True)]},
+        "targets": {"tags": args.target_tag, "exclude": args.exclude_tag},
+        "output": {"set_tags": args.set_tag},
+    }
+
+
+def _silence_shutdown_noise() -> None:
+    import logging
+
+    for name in ("sqlalchemy", "sqlalchemy.pool", "prefect.server", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def run_enrich(catalog: Path, recipe, runner, batch_size: int, dry_run: bool, progress: bool) -> dict:
+    from catalog import Catalog  # checks the catalog before Prefect starts
+
+    Catalog(catalog)
+    from flows.enrich import add_progress_listener, enrich
+
+    if progress:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        bar = Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True
+        )
+        task = bar.add_task("enrich", total=None)
+        add_progress_listener(
+            lambda done, total, name: bar.update(task, completed=done, total=total, description=f"enrich {name}")
+        )
+        with bar:
+            return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run)
+    return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run)
+
+
+def _enrich(args: argparse.Namespace) -> int:
+    prefect_environment(args.catalog, args.verbose)
+    recipe = str(args.recipe) if args.recipe else _adhoc_recipe(args)
+    if args.recipe:
+        from catalog.recipes import load_recipe
+
+        load_recipe(args.recipe)  # a broken recipe fails here, before Prefect starts
+    runner = task_runner(args.runner, args.address, args.workers)
+    _silence_shutdown_noise()
+    summary = run_enrich(
+        args.catalog, recipe, runner, args.batch_size, args.dry_run, args.format == "table" and sys.stderr.isatty()
+    )
+    _print_summary(summary, args.format, args.dry_run)
+    return 1 if summary["failed"] else 0
+
+
+def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
+    already = summary["skipped"] + summary["cached"]
+    if fmt == "json":
+        out = {
+            "recipe": summary["recipe"],
+            "run_id": summary["run_id"],
+            "computed": summary["computed"],
+            "skipped": already,
+            "failed": summary["failed"],
+            "failures": summary["failures"],
+            "clips": summary["clips"],
+            "cached": summary["cached"],
+            "already_derived": summary["skipped"],
+        }
+        if dry_run:
+            out["would_compute"] = summary["would_compute"]
+        print(json.dumps(out, indent=2))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    if dry_run:
+        con.print(
+            f"recipe {summary['recipe']}: {len(summary['would_compute'])} to compute, "
+            f"{summary['skipped']} already derived"
+        )
+        for t in summary["would_compute"]:
+            con.print(f"  would compute {t}")
+        return
+    t = Table(
+        "target", "B'", "status", "fit residual", "length ratio", "foot slide", title=f"recipe {summary['recipe']}"
+    )
+    for r in summary["rows"]:
+
+        def num(v):
+            return "" if v is None else f"{v:.3g}"
+
+        t.add_row(
+            r["target"],
+            r.get("b_prime") or "",
+            r["status"],
+            num(r.get("fit_residual")),
+            num(r.get("length_ratio")),
+            num(r.get("foot_slide")),
+        )
+    con.print(t)
+    con.print(
+        f"computed {summary['computed']}, already done {already} "
+        f"({summary['skipped']} derived before, {summary['cached']} from cache), failed {summary['failed']}"
+    )
+    for f in summary["failures"]:
+        con.print(f"  failed {f['target']}: {f['reason']}")
+    if summary["clips"]:
+        con.print("new clips: " + " ".join(summary["clips"]))
+
+
+def _nightly(args: argparse.Namespace) -> int:
+    prefect_environment(args.catalog, args.verbose)
+    from catalog import Catalog
+
+    Catalog(args.catalog)
+    from flows.enrich import nightly
+
+    _silence_shutdown_noise()
+    result = nightly.with_options(task_runner=task_runner(args.runner, args.address, args.workers))(
+        str(args.catalog), str(args.recipes)
+    )
+    if args.format == "json":
+        print(json.dumps({k: v for k, v in result.items() if k != "pid"}, indent=2, default=str))
+    else:
+        for s in result["recipes"]:
+            _print_summary(s, "table")
+        for b in result["broken"]:
+            print(f"broken recipe {b['recipe']}: {b['reason']}")
+        print(
+            f"nightly: {result['computed']} computed, {result['failed']} failed, {len(result['broken'])} broken recipe(s)"
+        )
+    return 1 if result["failed"] or result["broken"] else 0
+
+
+def _free_port(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) != 0
+
+
+def start_server(port: int, home: Path) -> subprocess.Popen:
+    """`prefect server start` on 127.0.0.1:port, waiting until its API answers."""
+    import urllib.request
+
+    env = {**os.environ, "PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
+    prefect = shutil.which("prefect", path=str(Path(sys.executable).parent)) or "prefect"
+    proc = subprocess.Popen(
+        [prefect, "server", "start", "--host", "127.0.0.1", "--port", str(port)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    url = f"http://127.0.0.1:{port}/api/health"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"prefect server exited with status {proc.returncode}")
+        try:
+            with urllib.request.urlopen(url, timeout=2) as r:
+                if r.status == 200:
+                    return proc
+        except OSError:
+            time.sleep(0.5)
+    proc.kill()
+    raise RuntimeError(f"prefect server did not answer on port {port} within 90 s")
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from catalog import Catalog
+    from catalog.recipes import load_recipe
+
+    Catalog(args.catalog)
+    recipes = sorted(args.recipes.glob("*.toml"))
+    if not recipes:
+        from .cli import UsageError
+
+        raise UsageError(f"{args.recipes}: no *.toml recipes")
+    for r in recipes:
+        load_recipe(r)
+    server = None
+    if not os.environ.get("PREFECT_API_URL"):
+        if not _free_port(args.port):
+            from .cli import UsageError
+
+            raise UsageError(f"port {args.port} is busy; set PREFECT_API_URL to that server or pick --port")
+        home = args.catalog.resolve() / ".prefect-server"
+        print(f"starting prefect server on 127.0.0.1:{args.port} (state in {home})", flush=True)
+        server = start_server(args.port, home)
+        os.environ["PREFECT_API_URL"] = f"http://127.0.0.1:{args.port}/api"
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    from flows.enrich import nightly
+
+    schedule = {"interval": args.interval} if args.interval else {"cron": args.cron}
+    print(f"serving deployment nightly/{args.name} ({schedule}) at {os.environ['PREFECT_API_URL']}", flush=True)
+    try:
+        nightly.serve(
+            name=args.name,
+            parameters={"catalog": str(args.catalog.resolve()), "recipes": str(args.recipes.resolve())},
+            **schedule,
+        )
+    finally:
+        if server is not None:
+            server.terminate()
+            server.wait(timeout=30)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from catalog import Catalog
+
+    if args.catalog.exists():
+        shutil.rmtree(args.catalog)
+    prefect_environment(args.catalog)
+    from catalog.export import export
+    from catalog.ingest import ingest
+    from catalog.query import query
+    from catalog.recipes import load_recipe
+
+    cat = Catalog.create(args.catalog)
+    report = ingest(cat, [args.samples])
+    print(f"ingested {len(report.added)} clips from {args.samples} into {args.catalog}")
+    recipe = load_recipe(args.recipe)
+    _silence_shutdown_noise()
+    summary = run_enrich(
+        args.catalog, str(args.recipe), task_runner("local", None, os.cpu_count() or 2), 8, False, sys.stderr.isatty()
+    )
+    _print_summary(summary, "table")
+    tags = " ".join(f"--tag {t}" for t in recipe.set_tags)
+    print(f"\nfind the results:  mana query --catalog {args.catalog} --kind derived --recipe {recipe.name} {tags}")
+    derived = query(cat, kind="derived", recipe=recipe.name)
+    for path in export(cat, list(derived["clip_id"][:3]), args.export):
+        print(f"exported {path}")
+    return 1 if summary["failed"] else 0
