@@ -249,7 +249,8 @@ def _nightly(args: argparse.Namespace) -> int:
         for b in result["broken"]:
             print(f"broken recipe {b['recipe']}: {b['reason']}")
         print(
-            f"nightly: {result['computed']} computed, {result['failed']} failed, {len(result['broken'])} broken recipe(s)"
+            f"nightly: {result['computed']} computed, {result['failed']} failed, "
+            f"{len(result['broken'])} broken recipe(s)"
         )
     return 1 if result["failed"] or result["broken"] else 0
 
