@@ -1,0 +1,210 @@
+"""The enrich pipeline in a real Prefect run (prefect_test_harness): results, provenance,
+incremental reruns by content, per-target failures, broken recipes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from prefect.testing.utilities import prefect_test_harness
+
+from catalog import Catalog
+from catalog.ingest import ingest
+from catalog.query import query
+from catalog.recipes import RecipeError, load_recipe, parse_recipe, resolve
+from engine.bvh import read_bvh, write_bvh
+from engine.motion import Motion
+from flows.enrich import enrich, nightly
+
+ROOT = Path(__file__).resolve().parents[1]
+BANDAI = ROOT / "data_samples" / "bandai"
+RECIPE = {
+    "name": "elderly",
+    "examples": {"a": ["content:walk", "style:normal"], "a_prime": ["content:walk", "style:elderly"]},
+    "targets": {"tags": ["style:normal"], "exclude": ["content:walk"]},
+    "output": {"set_tags": ["style:elderly"]},
+}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def harness():
+    with prefect_test_harness(server_startup_timeout=120):
+        yield
+
+
+def _catalog(tmp_path: Path, labels: list[str] | None = None) -> Catalog:
+    src = tmp_path / "src"
+    src.mkdir()
+    for f in sorted(BANDAI.glob("*.bvh")):
+        if labels is None or any(f.stem.endswith(lbl) for lbl in labels):
+            shutil.copy(f, src / f.name)
+    cat = Catalog.create(tmp_path / "cat")
+    assert ingest(cat, [src], workers=1).ok
+    return cat
+
+
+def _perturbed(src: Path, dst: Path, delta: float) -> None:
+    m = read_bvh(src)
+    values = m.channels.copy()
+    values[:, 4] += delta  # a small change of one rotation channel: a new clip by content
+    write_bvh(Motion(m.skeleton, values, m.frame_time), dst)
+
+
+def test_enrich_end_to_end_with_provenance(tmp_path):
+    cat = _catalog(tmp_path)
+    s = enrich(str(cat.root), RECIPE)
+    assert s["targets"] == 5 and s["computed"] == 5 and s["failed"] == 0 and s["skipped"] == 0
+    out = query(cat, tags_all=["style:elderly", "recipe:elderly"], kind="derived")
+    assert sorted(out["clip_id"]) == sorted(s["clips"])
+    b_rows = {r["target"]: r for r in s["rows"]}
+    for _, row in out.iterrows():
+        parents = {p["role"]: p for p in row["parents"]}
+        assert set(parents) == {"a", "a_prime", "b"}
+        b = cat.row(parents["b"]["clip_id"])
+        assert row["length_ratio"] == pytest.approx(row["frames"] / b["frames"])
+        assert row["fit_residual"] == pytest.approx(b_rows[b["clip_id"]]["fit_residual"])
+        assert row["flow_run_id"] == s["run_id"] and row["flow_run_name"]
+        assert json.loads(row["params"])["w_a"] == 8.0 and row["engine_version"] and row["derivation_key"]
+        assert "style:normal" not in row["tags"] and "kind:captured" not in row["tags"]
+    run = json.loads((cat.root / "runs" / f"{s['run_id']}.json").read_text())
+    assert run["computed"] == 5 and len(run["rows"]) == 5
+
+
+def test_reruns_compute_only_what_is_new(tmp_path):
+    cat = _catalog(tmp_path)
+    first = enrich(str(cat.root), RECIPE)
+    assert first["computed"] == 5
+    again = enrich(str(cat.root), RECIPE)
+    assert (again["computed"], again["cached"], again["skipped"]) == (0, 0, 5)
+    # three new targets
+    new = tmp_path / "new"
+    new.mkdir()
+    for k, lbl in enumerate(["run_normal_001", "wave-right-hand_normal_001", "raise-up-left-hand_normal_001"]):
+        _perturbed(BANDAI / f"dataset-2_{lbl}.bvh", new / f"dataset-2_{lbl.rsplit('_', 1)[0]}_00{k + 7}.bvh", 0.01)
+    assert len(ingest(cat, [new], workers=1).added) == 3
+    more = enrich(str(cat.root), RECIPE)
+    assert (more["computed"], more["skipped"]) == (3, 5)
+    # a changed parameter recomputes everything
+    changed = {**RECIPE, "engine": {"w_a": 4.0}}
+    assert enrich(str(cat.root), changed)["computed"] == 8
+    # a changed example clip changes every derivation key of the recipe
+    ex = tmp_path / "ex"
+    ex.mkdir()
+    _perturbed(BANDAI / "dataset-2_walk_elderly_001.bvh", ex / "dataset-2_walk_elderly_009.bvh", 0.01)
+    ingest(cat, [ex], workers=1)
+    pinned = {**RECIPE, "examples": {"pairs": [[_id(cat, "walk_normal_001"), _id(cat, "walk_elderly_009")]]}}
+    assert enrich(str(cat.root), pinned)["computed"] == 8
+
+
+def _id(cat: Catalog, label: str) -> str:
+    df = cat.frame()
+    return df[df["source"].str.endswith(f"dataset-2_{label}.bvh")]["clip_id"].iloc[0]
+
+
+def test_failing_targets_fail_alone(tmp_path):
+    cat = _catalog(tmp_path, ["walk_normal_001", "walk_elderly_001", "run_normal_001", "wave-right-hand_normal_001"])
+    ingest(cat, [ROOT / "data_samples" / "cmu"], tags=["style:normal"], workers=1)  # another skeleton
+    wave = _id(cat, "wave-right-hand_normal_001")
+    row = cat.row(wave)
+    with h5py.File(cat.shards / row["shard"], "r+") as f:
+        del f["clips"][wave]["channels"]  # a corrupt shard
+    s = enrich(
+        str(cat.root),
+        {**RECIPE, "targets": {"tags": ["style:normal"], "exclude": ["content:walk"], "kind": "captured"}},
+    )
+    assert s["computed"] == 1 and s["failed"] == 2
+    reasons = {f["target"]: f["reason"] for f in s["failures"]}
+    assert wave in reasons and "shard" in reasons[wave]
+    cmu = [t for t in reasons if t != wave][0]
+    assert "skeletons do not match" in reasons[cmu]
+    assert len(query(cat, kind="derived")) == 1
+
+
+def test_dry_run_lists_without_computing(tmp_path):
+    cat = _catalog(tmp_path)
+    s = enrich(str(cat.root), RECIPE, dry_run=True)
+    assert len(s["would_compute"]) == 5 and s["computed"] == 0 and len(query(cat, kind="derived")) == 0
+
+
+def test_nightly_runs_every_recipe_and_reports_broken_ones(tmp_path):
+    cat = _catalog(tmp_path)
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    for name in ("style-elderly.toml", "rhythm-exhausted.toml"):
+        shutil.copy(ROOT / "recipes" / name, recipes / name)
+    (recipes / "broken.toml").write_text('name = "broken"\n[examples]\na = ["content:walk"]\n')
+    r = nightly(str(cat.root), str(recipes))
+    assert [x["recipe"] for x in r["recipes"]] == ["rhythm-exhausted", "style-elderly"]
+    assert r["computed"] == 5 + 3
+    assert len(r["broken"]) == 1 and "broken.toml" in r["broken"][0]["reason"]
+
+
+def test_shipped_recipes_resolve_on_the_samples(tmp_path):
+    cat = _catalog(tmp_path)
+    counts = {}
+    for path in sorted((ROOT / "recipes").glob("*.toml")):
+        resolved = resolve(cat, load_recipe(path))
+        counts[path.stem] = (len(resolved.pairs), len(resolved.targets))
+    assert counts == {
+        "content-run": (1, 6),
+        "multi-masculine": (1, 5),
+        "rhythm-exhausted": (1, 3),
+        "style-elderly": (1, 5),
+    }
+
+
+@pytest.mark.parametrize(
+    ("data", "field"),
+    [
+        ({**RECIPE, "colour": "red"}, "colour: unknown key"),
+        ({**RECIPE, "engine": {"w_a": "much"}}, "engine.w_a: must be float"),
+        ({**RECIPE, "engine": {"root": "sideways"}}, "engine.root: must be one of"),
+        ({**RECIPE, "targets": {"tags": []}}, "targets: empty query"),
+        ({**RECIPE, "examples": {"a": ["content:walk"]}}, "examples.a_prime: required"),
+        ({**RECIPE, "examples": {"a": ["walk"], "a_prime": ["content:walk"]}}, "examples.a: tag 'walk' is not KEY:VALUE"),
+        ({k: v for k, v in RECIPE.items() if k != "name"}, "name: required"),
+    ],
+)
+def test_broken_recipes_name_the_field(data, field):
+    with pytest.raises(RecipeError, match="recipe bad.toml: " + field.replace("(", r"\(")):
+        parse_recipe(data, "bad.toml")
+
+
+def test_recipe_queries_are_checked_against_the_catalog(tmp_path):
+    cat = _catalog(tmp_path)
+    ingest(cat, [ROOT / "data_samples" / "cmu"], tags=["content:walk", "style:elderly", "take:002"], workers=1)
+    with pytest.raises(RecipeError, match="examples: example clips have 2 different skeletons"):
+        resolve(cat, parse_recipe(RECIPE, "r.toml"))
+    with pytest.raises(RecipeError, match="examples.a: query .* matches no clip"):
+        resolve(cat, parse_recipe({**RECIPE, "examples": {"a": ["content:fly"], "a_prime": ["content:walk"]}}, "r"))
+    p = subprocess.run(
+        [sys.executable, "-m", "mana.cli", "enrich", "--catalog", str(cat.root), "--recipe", str(tmp_path / "no.toml")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 1 and "no.toml: cannot read" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_cached_results_are_reused_by_content(tmp_path):
+    """A result computed but never committed (a killed run) is picked up from CAT/cache."""
+    cat = _catalog(tmp_path)
+    s = enrich(str(cat.root), RECIPE)
+    derived = query(cat, kind="derived")
+    # Forget the committed clips (as if the run died before its commit) but keep the cache.
+    for part in cat.index_dir.glob("part-*.parquet"):
+        import pyarrow.parquet as pq
+
+        if pq.read_table(part).column("kind").to_pylist()[0] == "derived":
+            part.unlink()
+    assert len(query(Catalog(cat.root), kind="derived")) == 0
+    again = enrich(str(cat.root), RECIPE)
+    assert (again["computed"], again["cached"]) == (0, 5)
+    assert sorted(again["clips"]) == sorted(s["clips"]) == sorted(derived["clip_id"])
+    assert np.isfinite(query(Catalog(cat.root), kind="derived")["fit_residual"]).all()
