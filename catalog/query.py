@@ -57,23 +57,34 @@ def query(
     tags_any: Iterable[str] = (),
     kind: str | None = None,
     recipe: str | None = None,
+    where: str | None = None,
 ) -> pd.DataFrame:
-    """Matching clips as a DataFrame, one row per clip, all index columns."""
-    return select(catalog.table(), tags_all, tags_any, kind, recipe).to_pandas()
+    """Matching clips as a DataFrame, one row per clip, all index columns.
+
+    ``where`` is an SQL condition on the index columns (``"foot_slide < 0.5"``), run by DuckDB.
+    """
+    table = select(catalog.table(), tags_all, tags_any, kind, recipe)
+    if where:
+        return _duckdb(table, f"SELECT * FROM clips WHERE {where}")
+    return table.to_pandas()
 
 
-def sql(catalog: Catalog, statement: str) -> pd.DataFrame:
-    """Run SQL over the index with DuckDB; the table is called ``clips`` (tags: a list column)."""
+def _duckdb(table: pa.Table, statement: str) -> pd.DataFrame:
     import duckdb
 
     con = duckdb.connect()
     try:
-        con.register("clips", catalog.table())
+        con.register("clips", table)
         return con.execute(statement).df()
     except duckdb.Error as e:
         raise CatalogError(f"SQL error: {str(e).splitlines()[0]}") from None
     finally:
         con.close()
+
+
+def sql(catalog: Catalog, statement: str) -> pd.DataFrame:
+    """Run SQL over the index with DuckDB; the table is called ``clips`` (tags: a list column)."""
+    return _duckdb(catalog.table(), statement)
 
 
 def lineage(catalog: Catalog, clip_id: str) -> dict:

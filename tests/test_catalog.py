@@ -197,6 +197,8 @@ def test_derived_clips_provenance_and_two_layer_lineage(tmp_path):
     assert b_node["clip_id"] == one and b_node["recipe"] == "elderly"
     assert [p["clip_id"] for p in b_node["parents"] if p["role"] == "b"] == [ids["run_normal_001"]]
     assert len(query(cat, kind="derived", recipe="elderly")) == 1
+    assert list(query(cat, kind="derived", where="length_ratio > 1.3 AND frames < 120")["clip_id"]) == [one]
+    assert len(query(cat, kind="derived", where="length_ratio > 100")) == 0
     assert len(query(cat, tags_all=["style:elderly", "content:run"], kind="derived")) == 2
     assert derived_tags(["style:normal", "take:1", "kind:captured"], ["style:elderly"], "r") == [
         "kind:derived",
