@@ -167,7 +167,10 @@ def test_shipped_recipes_resolve_on_the_samples(tmp_path):
         ({**RECIPE, "engine": {"root": "sideways"}}, "engine.root: must be one of"),
         ({**RECIPE, "targets": {"tags": []}}, "targets: empty query"),
         ({**RECIPE, "examples": {"a": ["content:walk"]}}, "examples.a_prime: required"),
-        ({**RECIPE, "examples": {"a": ["walk"], "a_prime": ["content:walk"]}}, "examples.a: tag 'walk' is not KEY:VALUE"),
+        (
+            {**RECIPE, "examples": {"a": ["walk"], "a_prime": ["content:walk"]}},
+            "examples.a: tag 'walk' is not KEY:VALUE",
+        ),
         ({k: v for k, v in RECIPE.items() if k != "name"}, "name: required"),
     ],
 )
