@@ -92,10 +92,11 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--format", choices=("text", "json"), default="text", help="what to print")
     an.set_defaults(func=_analogize)
 
-    from . import catalog_commands, pipeline_commands
+    from . import catalog_commands, pipeline_commands, viz_commands
 
     catalog_commands.add_commands(sub)
     pipeline_commands.add_commands(sub)
+    viz_commands.add_commands(sub)
     return p
 
 

@@ -68,13 +68,6 @@ def point_sides(skeleton: Skeleton) -> np.ndarray:
     return np.concatenate([sides, sides[skeleton.end_parents]])
 
 
-def bones(skeleton: Skeleton) -> np.ndarray:
-    """(child, parent) index pairs of every segment of the skeleton's points, (bones, 2)."""
-    par = point_parents(skeleton)
-    child = np.flatnonzero(par >= 0)
-    return np.stack([child, par[child]], axis=1)
-
-
 @dataclass(frozen=True, eq=False)
 class Stick:
     """The drawable part of a clip: the travelling root and everything below it.

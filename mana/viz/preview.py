@@ -1,7 +1,7 @@
 """Filmstrip previews of stick figures: a PNG grid (one row per clip) or an animated GIF.
 
-Every panel uses one fixed orthographic camera (``Camera.three_quarter`` of the last clip's
-facing direction, B' when the clips are A, A', B, B'), one scale (pixels per skeleton unit)
+Every panel uses one fixed orthographic camera (``Camera.three_quarter`` of B's facing
+direction when the clips are A, A', B, B'; of the last clip otherwise), one scale (pixels per skeleton unit)
 and one floor height, so poses, heights and strides compare across rows. Each panel is
 centred horizontally on its own root's screen position at that moment, so a figure that
 travels stays in view; the tick marks on the floor are fixed in the world and scroll under
@@ -11,6 +11,7 @@ shows frame round(k / (N - 1) · (frames - 1)) of every clip, whatever its lengt
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,6 +57,9 @@ class PreviewLayout:
         The world screen-x shown at each panel's horizontal centre (that frame's root).
     n_images : int
         1 for a PNG; the number of GIF frames.
+    marker_px : float
+        Diameter of the joint dots: a figure's drawn extent is its FK extent times
+        ``px_per_unit`` plus this.
     """
 
     size: tuple[int, int]
@@ -66,6 +70,7 @@ class PreviewLayout:
     floor: float
     centres: dict[tuple[int, int], float] = field(default_factory=dict)
     n_images: int = 1
+    marker_px: float = 0.0
 
     def to_pixels(self, row: int, col: int, points: np.ndarray) -> np.ndarray:
         """Pixel (x, y) of world points (..., 3) in a panel, image origin top left."""
@@ -80,6 +85,27 @@ FLOOR_MARGIN_PX = 22
 HEADER_PX = 30
 LABEL_PX = 120
 TITLE_PX = 0
+
+
+def marker_px(line_px: float) -> float:
+    """Joint dot diameter for a bone width, pixels: a little wider than the bones, so joints show."""
+    return 1.6 * line_px
+
+
+def _fit(text: str, width_px: float, fontsize: float, lines: int) -> str:
+    """Wrap ``text`` to a width in pixels, at most ``lines`` lines, the last ending in "…" if cut.
+
+    File names have no spaces to wrap at, so long words break anywhere. The width per
+    character is DejaVu Sans' average, about 0.56 em.
+    """
+    per_line = max(4, int(width_px / (0.56 * fontsize * DPI / 72)))
+    out: list[str] = []
+    for para in text.splitlines() or [""]:
+        out += textwrap.wrap(para, per_line, break_long_words=True, break_on_hyphens=False) or [""]
+    if len(out) > lines:
+        out = out[:lines]
+        out[-1] = out[-1][: per_line - 1] + "…"
+    return "\n".join(out)
 
 
 def _moments(n_frames: int, n: int) -> list[int]:
@@ -122,7 +148,7 @@ class _Panel:
         ax.add_collection(self.ticks)
         self.lines = LineCollection([], linewidths=line_px * 72 / DPI, capstyle="round", zorder=3)
         ax.add_collection(self.lines)
-        self.dots = ax.scatter([], [], s=(line_px * 1.6 * 72 / DPI) ** 2, zorder=4, linewidths=0)
+        self.dots = ax.scatter([], [], s=(marker_px(line_px) * 72 / DPI) ** 2, zorder=4, linewidths=0)
         self.label = ax.text(0.03, 0.97, "", transform=ax.transAxes, ha="left", va="top", fontsize=7, color="#777777")
         for spine in ("left", "right", "top", "bottom"):
             ax.spines[spine].set_visible(False)
@@ -168,6 +194,11 @@ def _scale(motions: list[Motion], camera: Camera, floor: float, panel: tuple[int
     return min(usable_w / need_w, usable_h / need_h)
 
 
+def default_camera(motions: list[Motion]) -> Camera:
+    """The three-quarter view of B's facing: the third of four clips (A, A', B, B'), else the last."""
+    return Camera.three_quarter(forward_direction(motions[2] if len(motions) == 4 else motions[-1]))
+
+
 def _setup(
     motions: list[Motion], labels: list[str] | None, camera: Camera | None
 ) -> tuple[list[Motion], list[str], Camera, float, float]:
@@ -176,7 +207,7 @@ def _setup(
     labels = list(labels) if labels is not None else [m.name or f"clip {i}" for i, m in enumerate(motions)]
     if len(labels) != len(motions):
         raise VizError(f"preview: {len(labels)} labels for {len(motions)} motions")
-    camera = camera or Camera.three_quarter(forward_direction(motions[-1]))
+    camera = camera or default_camera(motions)
     floor = floor_height(motions)
     tick = 0.25 * float(np.median([body_height(m) for m in motions]))
     return motions, labels, camera, floor, tick
@@ -206,9 +237,9 @@ def preview(
         PNG: columns, matched moments in normalised time (first and last frame included).
     panel_px : (width, height)
         Pixel size of one panel. A PNG is ``LABEL_PX + moments·width`` by
-        ``HEADER_PX + rows·height``; a GIF image is ``rows·width`` by ``HEADER_PX + height``.
+        ``HEADER_PX + rows·height``; a GIF image is ``len(motions)·width`` by ``HEADER_PX + height``.
     camera : Camera, optional
-        Defaults to ``Camera.three_quarter(forward_direction(motions[-1]))``.
+        Defaults to ``default_camera(motions)``: B's three-quarter view.
     fps : float
         GIF: display rate. Every motion is shown at the same normalised time in each image,
         over the longest clip's duration, so shorter clips play slower (they all end together).
@@ -236,7 +267,7 @@ def _png(motions, labels, out_path, moments, panel_px, camera, ppu, floor, tick,
     pw, ph = panel_px
     w, h = LABEL_PX + moments * pw, HEADER_PX + len(motions) * ph
     fig = Figure(figsize=(w / DPI, h / DPI), dpi=DPI, facecolor=BACKGROUND)
-    layout = PreviewLayout((w, h), {}, [], camera, ppu, floor)
+    layout = PreviewLayout((w, h), {}, [], camera, ppu, floor, marker_px=marker_px(line_px))
     for k in range(moments):
         t = k / max(moments - 1, 1)
         fig.text(
@@ -255,12 +286,11 @@ def _png(motions, labels, out_path, moments, panel_px, camera, ppu, floor, tick,
         fig.text(
             8 / w,
             1 - (y0 + ph / 2) / h,
-            f"{label}\n{m.n_frames} frames\n{m.fps:.4g} fps",
+            _fit(label, LABEL_PX - 12, 8, lines=4) + f"\n{m.n_frames} frames\n{m.fps:.4g} fps",
             ha="left",
             va="center",
             fontsize=8,
             color=TEXT,
-            wrap=True,
         )
         for c, f in enumerate(frames):
             box = (LABEL_PX + c * pw, y0, LABEL_PX + (c + 1) * pw, y0 + ph)
@@ -281,13 +311,14 @@ def _gif(motions, labels, out_path, panel_px, camera, ppu, floor, tick, line_px,
     canvas = FigureCanvasAgg(fig)
     duration = max((m.n_frames - 1) * m.frame_time for m in motions)
     n_images = int(np.clip(round(duration * fps) + 1, 2, max_images))
-    layout = PreviewLayout((w, h), {}, [], camera, ppu, floor, n_images=n_images)
+    layout = PreviewLayout((w, h), {}, [], camera, ppu, floor, n_images=n_images, marker_px=marker_px(line_px))
     panels = []
     for c, (m, label) in enumerate(zip(motions, labels, strict=True)):
         box = (c * pw, HEADER_PX, (c + 1) * pw, HEADER_PX + ph)
         layout.panels[(0, c)] = box
         panels.append(_Panel(fig, box, (w, h), m, camera, ppu, floor, tick, line_px))
-        fig.text((c + 0.5) * pw / w, 1 - HEADER_PX / 2 / h, label, ha="center", va="center", fontsize=9, color=TEXT)
+        head = _fit(label, pw - 10, 8, lines=2)
+        fig.text((c + 0.5) * pw / w, 1 - HEADER_PX / 2 / h, head, ha="center", va="center", fontsize=8, color=TEXT)
     images = []
     for i in range(n_images):
         u = i / (n_images - 1)

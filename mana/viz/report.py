@@ -1,0 +1,324 @@
+"""One self-contained HTML file: the recipe, the example pairs, a sortable table of targets, and
+an in-page 3D player showing B and B' of the selected target.
+
+Nothing is fetched: the CSS, the JavaScript and the motion data are all inline, so the file
+can be mailed, archived or opened from a catalog folder as it is.
+
+Why it opens fast with a thousand targets: the page holds the table as one JSON array, and
+each clip's positions as its own ``<script type="application/x-mana-clip">`` block, which the
+browser's HTML parser skips over as plain text and the JavaScript engine never parses. Only
+the selected target's two blocks are decoded, when it is shown (one shared player canvas).
+Each clip is kept at no more than ``max_fps`` frames per second, positions relative to the
+root's first ground position are quantised (about 0.1 cm for a human-size skeleton in cm:
+1/1500 of the body height) to int16, differenced frame to frame, deflated, and base64-coded;
+the browser reverses that with its built-in ``DecompressionStream``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from engine.motion import Motion
+
+from ._figure import SIDE_COLOURS, Camera, Stick, forward_direction
+from ._report_assets import CSS, JS
+from .preview import VizError
+
+RESERVED = ("b", "b_prime")
+
+
+@dataclass(frozen=True, eq=False)
+class PlayerClip:
+    """Precomputed positions for the player, when there is no Motion at hand.
+
+    Attributes
+    ----------
+    positions : ndarray, (frames, points, 3)
+        World positions, Y up.
+    parents : ndarray of int, (points,)
+        Parent of each point, -1 for the root.
+    fps : float
+    name : str
+    sides : ndarray of int, (points,), optional
+        0 centre, 1 left, 2 right (colours); all centre if None.
+    root : int
+        The point the camera follows.
+    """
+
+    positions: np.ndarray
+    parents: np.ndarray
+    fps: float
+    name: str = ""
+    sides: np.ndarray | None = None
+    root: int = 0
+
+    @classmethod
+    def from_motion(cls, motion: Motion) -> PlayerClip:
+        """The drawable points of a Motion (the travelling root and below, see ``Stick``)."""
+        s = Stick.of(motion)
+        return cls(s.points, s.parents, motion.fps, motion.name, s.sides, s.root)
+
+
+def _as_clip(x: Motion | PlayerClip | None) -> PlayerClip | None:
+    if x is None or isinstance(x, PlayerClip):
+        return x
+    if isinstance(x, Motion):
+        return PlayerClip.from_motion(x)
+    raise VizError(f"report: a target's 'b' / 'b_prime' must be a Motion or a PlayerClip, not {type(x).__name__}")
+
+
+def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: float | None = None) -> tuple[dict, str]:
+    """The player's metadata for a clip and its data block (base64 of deflated int16 deltas).
+
+    Parameters
+    ----------
+    clip : PlayerClip
+    clip_id : str
+        The id of the ``<script>`` block that will hold the data.
+    max_fps : float
+        Keep every k-th frame, k the smallest step that brings the rate to at most this.
+    yaw : float, optional
+        Starting camera yaw (radians about +Y); the clip's own three-quarter view if None.
+
+    Returns
+    -------
+    meta : dict
+        JSON-ready; the JavaScript player reads ``frames``, ``points``, ``fps``, ``quantum``,
+        ``origin``, ``height``, ``floor``, ``root``, ``yaw`` …
+    data : str
+        Base64 text of ``zlib.compress`` of little-endian int16, frame-major (frames, points, 3),
+        frame 0 as values and every later frame as the difference from the one before.
+    """
+    # BVH frame times are rounded (0.0083333 s): 120.0005 fps over 15 is a step of 8, not 9.
+    step = max(1, math.ceil(clip.fps / max_fps - 1e-3))
+    p = np.asarray(clip.positions, dtype=np.float64)[::step]
+    if p.ndim != 3 or p.shape[-1] != 3 or p.shape[0] < 1:
+        raise VizError(f"report: positions of {clip.name or 'a clip'} must be (frames, points, 3), not {p.shape}")
+    vertical = p[..., 1]
+    height = float(np.mean(vertical.max(axis=1) - vertical.min(axis=1))) or 1.0
+    floor = float(np.median(vertical.min(axis=1)))
+    origin = np.array([p[0, clip.root, 0], 0.0, p[0, clip.root, 2]])
+    rel = p - origin
+    quantum = max(height / 1500.0, float(np.abs(rel).max()) / 32000.0)
+    q = np.round(rel / quantum).astype(np.int32)
+    d = np.diff(q, axis=0, prepend=np.zeros_like(q[:1]))
+    raw = (d & 0xFFFF).astype("<u2").tobytes()
+    data = base64.b64encode(zlib.compress(raw, 6)).decode("ascii")
+    if yaw is None:
+        yaw = _yaw_of(_forward_of(clip, height))
+    meta = {
+        "id": clip_id,
+        "name": clip.name,
+        "frames": int(p.shape[0]),
+        "points": int(p.shape[1]),
+        "fps": clip.fps / step,
+        "step": step,
+        "source_frames": int(np.asarray(clip.positions).shape[0]),
+        "source_fps": float(clip.fps),
+        "quantum": quantum,
+        "origin": [round(float(x), 4) for x in origin],
+        "height": round(height, 4),
+        "floor": round(floor, 4),
+        "root": int(clip.root),
+        "yaw": round(yaw, 4),
+    }
+    return meta, data
+
+
+def _yaw_of(forward: np.ndarray) -> float:
+    """The player's camera yaw (radians about +Y) for the previews' three-quarter view."""
+    v = Camera.three_quarter(forward).toward_viewer
+    return float(np.arctan2(v[0], v[2]))
+
+
+def _forward_of(clip: PlayerClip, height: float) -> np.ndarray:
+    """``forward_direction`` for bare positions: the travel direction, else the body's minor
+    horizontal axis (unsigned: without joint names there are no toes to tell front from back)."""
+    p = np.asarray(clip.positions, dtype=np.float64)
+    r = p[:, clip.root]
+    disp = r[-1, [0, 2]] - r[0, [0, 2]]
+    if np.hypot(*disp) > 0.5 * height:
+        f = disp
+    else:
+        rel = (p[..., [0, 2]] - r[:, None, [0, 2]]).reshape(-1, 2)
+        rel = rel - rel.mean(axis=0)
+        _, vecs = np.linalg.eigh(rel.T @ rel)
+        f = vecs[:, 0]
+    n = np.hypot(*f)
+    return np.array([0.0, 0.0, 1.0]) if n < 1e-12 else np.array([f[0] / n, 0.0, f[1] / n])
+
+
+def _cell(v: Any) -> Any:
+    """A table cell: JSON scalars as they are, NumPy scalars unwrapped, anything else as JSON text."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    if v is None or isinstance(v, (bool, int, str)):
+        return v
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    return json.dumps(v, default=str, separators=(",", ":"))
+
+
+def _script_json(obj: Any) -> str:
+    # "<" escaped so that no "</script>" or "<!--" can end the block early; still valid JSON.
+    return json.dumps(obj, separators=(",", ":"), default=str).replace("<", "\\u003c")
+
+
+def _kv_rows(d: dict) -> str:
+    out = []
+    for k, v in d.items():
+        text = v if isinstance(v, str) else json.dumps(v, default=str)
+        out.append(f"<tr><td>{html.escape(str(k))}</td><td><code>{html.escape(text)}</code></td></tr>")
+    return "\n".join(out)
+
+
+def write_report(
+    path: str | Path,
+    title: str,
+    recipe: dict,
+    examples: Sequence[tuple[str, str]],
+    targets: Sequence[dict],
+    *,
+    max_fps: float = 15.0,
+    canvas_px: tuple[int, int] = (1100, 430),
+) -> Path:
+    """Write the HTML report.
+
+    Parameters
+    ----------
+    path : path of the .html file
+    title : str
+    recipe : dict
+        Shown as a key/value table and as JSON.
+    examples : sequence of (label_a, label_a_prime)
+        The example pair(s).
+    targets : sequence of dict
+        One per target. ``"b"`` and ``"b_prime"`` are Motions or PlayerClips (``"b_prime"``
+        may be None, e.g. for a failed target); every other key is a table column, in the
+        order keys first appear (JSON scalars as they are, other values as JSON text).
+        ``"title"``, if present, is the player's heading for that target.
+    max_fps : float
+        Frame rate cap of the embedded clips.
+    canvas_px : (width, height)
+        The player canvas, in CSS pixels at its natural size.
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    columns: list[str] = []
+    for t in targets:
+        for k in t:
+            if k not in RESERVED and k not in columns:
+                columns.append(k)
+    rows = [[_cell(t.get(k)) for k in columns] for t in targets]
+
+    skeletons: list[dict] = []
+    skeleton_index: dict[tuple, int] = {}
+    players: list[dict] = []
+    blocks: list[str] = []
+    # The same Motion object under several targets is encoded once; each target still gets its
+    # own block, so the page's size is what distinct clips would cost.
+    encoded: dict[int, tuple[dict, str]] = {}
+    for i, t in enumerate(targets):
+        entry: dict[str, Any] = {"title": str(t.get("title") or t.get("target") or f"target {i + 1}")}
+        for key, role in (("b", "b"), ("b_prime", "bp")):
+            src = t.get(key)
+            clip = _as_clip(src)
+            if clip is None:
+                entry[role] = None
+                continue
+            cache_key = id(src)
+            if cache_key not in encoded:
+                if key == "b_prime" and entry.get("b"):
+                    yaw = entry["b"]["yaw"]  # B' starts from B's camera, so both views turn together
+                elif isinstance(src, Motion):
+                    yaw = _yaw_of(forward_direction(src))
+                else:
+                    yaw = None
+                encoded[cache_key] = encode_clip(clip, "", max_fps, yaw)
+            meta, data = encoded[cache_key]
+            sides = clip.sides if clip.sides is not None else np.zeros(len(clip.parents), dtype=np.int64)
+            sk_key = (tuple(int(x) for x in clip.parents), tuple(int(x) for x in sides))
+            if sk_key not in skeleton_index:
+                skeleton_index[sk_key] = len(skeletons)
+                skeletons.append({"parents": list(sk_key[0]), "sides": list(sk_key[1])})
+            cid = f"c{i}{role}"
+            entry[role] = {**meta, "id": cid, "skeleton": skeleton_index[sk_key]}
+            blocks.append(f'<script type="application/x-mana-clip" id="{cid}">{data}</script>')
+        players.append(entry)
+
+    page_meta = {
+        "columns": columns,
+        "rows": rows,
+        "targets": players,
+        "skeletons": skeletons,
+        "colours": list(SIDE_COLOURS),
+    }
+    examples_html = "\n".join(
+        f"<li><b>A</b> {html.escape(str(a))} &nbsp;:&nbsp; <b>A&prime;</b> {html.escape(str(ap))}</li>"
+        for a, ap in examples
+    )
+    when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    w, h = canvas_px
+    doc = f"""<!doctype html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>{html.escape(title)}</title>
+<style>{CSS}</style>
+</head>
+<body>
+<header>
+<h1>{html.escape(title)}</h1>
+<p class="sub">{len(targets)} target(s) · written {when} · self-contained: opens offline</p>
+</header>
+<section id="recipe">
+<h2>Recipe</h2>
+<table class="kv">
+{_kv_rows(recipe)}
+</table>
+<details><summary>recipe as JSON</summary><pre>{html.escape(json.dumps(recipe, indent=2, default=str))}</pre></details>
+<h2>Example pair{"s" if len(examples) != 1 else ""}</h2>
+<ul class="examples">
+{examples_html}
+</ul>
+</section>
+<section id="player">
+<div class="controls"><span id="ptitle"></span>
+<span class="hint">drag to orbit · wheel to zoom · click a row below to show it</span></div>
+<canvas id="view" width="{w}" height="{h}"></canvas>
+<div class="controls">
+<button id="play" type="button">Play</button>
+<input id="scrub" type="range" min="0" max="1000" value="0" aria-label="time">
+<span id="clock"></span>
+<label><input id="realtime" type="checkbox"> real time (else matched normalised time)</label>
+<button id="resetview" type="button">reset view</button>
+</div>
+</section>
+<section>
+<h2>Targets ({len(targets)})</h2>
+<div class="tablewrap"><table id="targets"><thead></thead><tbody></tbody></table></div>
+</section>
+<script type="application/json" id="mana-meta">{_script_json(page_meta)}</script>
+{chr(10).join(blocks)}
+<script>{JS}</script>
+</body>
+</html>
+"""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(doc, encoding="utf-8")
+    return path

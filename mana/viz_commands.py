@@ -1,0 +1,194 @@
+"""`mana preview | plot-dof | report-files`: look at motions.
+
+Imports of matplotlib and the engine are deferred to the command that runs, so `mana --help`
+stays quick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROLES = ("A", "A'", "B", "B'")
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    def catalog_arg(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--catalog", "-c", metavar="CAT", type=Path, help="read clips from this catalog: CLIPs are clip ids"
+        )
+
+    p = sub.add_parser(
+        "preview",
+        help="stick-figure filmstrip (PNG) or animation (GIF) of clips side by side",
+        description="Draw clips (usually A A' B B') from one fixed camera: a PNG with one row per clip and "
+        "columns at matched moments of normalised time, or an animated GIF with the clips side by side.",
+    )
+    p.add_argument("clips", metavar="CLIP", nargs="+", help="BVH files, or clip ids with --catalog")
+    p.add_argument("-o", "--output", metavar="OUT.png|OUT.gif", type=Path, required=True)
+    catalog_arg(p)
+    p.add_argument("--moments", type=int, default=6, metavar="N", help="PNG columns (default 6)")
+    p.add_argument("--fps", type=float, default=30.0, help="GIF display rate (default 30)")
+    p.set_defaults(func=_one_line(_preview))
+
+    p = sub.add_parser(
+        "plot-dof",
+        help="one DOF's curves for A, A', B, B' and the fitted a(t), b(t) (the paper's Fig. 4)",
+        description="Run the analogy A : A' :: B and plot one DOF: the curves of A, A', B and B' over "
+        "normalised time, and a(t), b(t) below. B' is the computed one unless B_PRIME is given.",
+    )
+    p.add_argument("clips", metavar="CLIP", nargs="+", help="A A_PRIME B [B_PRIME]: BVH files or clip ids")
+    p.add_argument(
+        "--dof",
+        required=True,
+        metavar="NAME",
+        help="a BVH channel (Hips.Xrotation: raw values, a(t), b(t) of the matching analogy DOF) "
+        "or an analogy DOF (Spine.rx, root.height)",
+    )
+    p.add_argument("-o", "--output", metavar="OUT.png", type=Path, required=True)
+    catalog_arg(p)
+    _analogy_args(p)
+    p.set_defaults(func=_one_line(_plot_dof))
+
+    p = sub.add_parser(
+        "report-files",
+        help="analogise each B with (A, A') and write one self-contained HTML report",
+        description="Make B' for every B from the example pair (A, A') and write an HTML file with the "
+        "recipe, a sortable table of the targets, and a 3D player of B and B' (no network needed).",
+    )
+    p.add_argument("a", metavar="A.bvh", type=Path)
+    p.add_argument("a_prime", metavar="A_PRIME.bvh", type=Path)
+    p.add_argument("targets", metavar="B.bvh", type=Path, nargs="+")
+    p.add_argument("-o", "--output", metavar="REPORT.html", type=Path, required=True)
+    p.add_argument("--title", help="page title (default: A : A')")
+    _analogy_args(p)
+    p.set_defaults(func=_one_line(_report_files))
+
+
+def _analogy_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--align", default="auto", metavar="auto|JOINT.CHANNEL", help="as for `mana analogize`")
+    p.add_argument("--root", choices=("transfer", "keep"), default="transfer", help="as for `mana analogize`")
+    p.add_argument("--no-retime", action="store_true", help="keep B's timeline (skip §3.6)")
+
+
+def _config(args: argparse.Namespace):
+    from engine.analogy import AnalogyConfig
+
+    return AnalogyConfig(align=args.align, root=args.root, retime=not args.no_retime)
+
+
+def _one_line(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """Report a VizError as one line and exit status 1, like the CLI's other user errors."""
+
+    @functools.wraps(func)
+    def run(args: argparse.Namespace) -> int:
+        from mana.viz import VizError
+
+        try:
+            return func(args)
+        except VizError as e:
+            print(f"mana {args.command}: error: {e}", file=sys.stderr)
+            return 1
+
+    return run
+
+
+def _load(refs: list[str] | list[Path], catalog: Path | None) -> list:
+    """Motions from BVH paths, or from clip ids (or unique prefixes) in a catalog."""
+    from mana.viz import VizError
+
+    if catalog is not None:
+        from catalog import Catalog
+
+        if not catalog.is_dir():
+            raise VizError(f"{catalog}: no such catalog")
+        cat = Catalog(catalog)
+        return [cat.read_motion(str(r)) for r in refs]
+    from engine.bvh import read_bvh
+
+    out = []
+    for r in refs:
+        path = Path(r)
+        if not path.is_file():
+            raise VizError(f"{path}: no such file")
+        out.append(read_bvh(path))
+    return out
+
+
+def _preview(args: argparse.Namespace) -> int:
+    from mana.viz import VizError, preview
+
+    if args.moments < 1:
+        raise VizError("--moments must be at least 1")
+    if args.fps <= 0:
+        raise VizError("--fps must be positive")
+    motions = _load(args.clips, args.catalog)
+    roles = ROLES if len(motions) == 4 else [f"#{i + 1}" for i in range(len(motions))]
+    names = [m.name.removesuffix(".bvh") for m in motions]
+    labels = [f"{role}: {n}" if n else role for role, n in zip(roles, names, strict=True)]
+    if args.output.suffix.lower() == ".png":
+        # Row labels sit in a narrow column: the role on its own line reads better there.
+        labels = [lab.replace(": ", "\n", 1) for lab in labels]
+    layout = preview(motions, labels, args.output, moments=args.moments, fps=args.fps)
+    w, h = layout.size
+    what = f"{layout.n_images} images" if layout.n_images > 1 else f"{len(motions)} rows × {args.moments} moments"
+    print(f"preview: {args.output}  ({w}×{h} px, {what})")
+    return 0
+
+
+def _plot_dof(args: argparse.Namespace) -> int:
+    from engine.analogy import analogize
+    from mana.viz import CurveInputs, VizError, plot_dof
+
+    if len(args.clips) not in (3, 4):
+        raise VizError(f"need A A_PRIME B [B_PRIME], got {len(args.clips)} clip(s)")
+    motions = _load(args.clips, args.catalog)
+    a, ap, b = motions[:3]
+    result = analogize(a, ap, b, _config(args))
+    inputs = CurveInputs(a, ap, b, result=result, b_prime=motions[3] if len(motions) == 4 else None)
+    plot = plot_dof(inputs, args.dof, args.output)
+    shown = f"channel {plot.channel}, a(t), b(t) of DOF {plot.dof}" if plot.channel else f"DOF {plot.dof}"
+    print(f"plot-dof: {args.output}  ({shown})")
+    return 0
+
+
+def _report_files(args: argparse.Namespace) -> int:
+    from engine.align import AlignmentError
+    from engine.analogy import AnalogyError, analogize
+    from mana.viz import write_report
+
+    a, ap = _load([args.a, args.a_prime], None)
+    bs = _load(args.targets, None)
+    config = _config(args)
+    targets = []
+    for path, b in zip(args.targets, bs, strict=True):
+        t0 = time.perf_counter()
+        row: dict = {"target": path.stem, "B' id": f"{path.stem}'", "status": "ok", "B frames": b.n_frames}
+        try:
+            result = analogize(a, ap, b, config)
+        except (AnalogyError, AlignmentError) as e:
+            row.update(status=f"failed: {str(e).splitlines()[0]}", frames=None, fit_residual=None, length_ratio=None)
+            row.update(b=b, b_prime=None)
+        else:
+            d = result.diagnostics
+            row.update(frames=result.motion.n_frames, fit_residual=d.fit_residual, length_ratio=d.length_ratio)
+            row.update(b=b, b_prime=result.motion)
+        row["ms"] = round((time.perf_counter() - t0) * 1e3, 1)
+        targets.append(row)
+    recipe = {
+        "a": str(args.a),
+        "a_prime": str(args.a_prime),
+        "align": config.align,
+        "root": config.root,
+        "retime": config.retime,
+        "weights": {"w_a": config.weights.w_a, "w_b": config.weights.w_b, "mu": config.weights.mu},
+    }
+    title = args.title or f"{args.a.stem} : {args.a_prime.stem}"
+    write_report(args.output, title, recipe, [(args.a.stem, args.a_prime.stem)], targets)
+    failed = sum(1 for t in targets if t["status"] != "ok")
+    print(f"report: {args.output}  ({len(targets)} target(s), {failed} failed)")
+    return 0

@@ -1,0 +1,391 @@
+"""The views on real clips: preview PNG/GIF pixels, the Fig. 4 curve plot, the HTML report in
+headless Chromium, and the CLI commands that write them."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import shutil
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from engine.analogy import analogize
+from engine.kinematics import positions
+from engine.represent import to_matrix, travelling_root
+from mana.viz import CurveInputs, PlayerClip, VizError, encode_clip, plot_dof, preview, write_report
+from mana.viz.preview import HEADER_PX, LABEL_PX
+
+SAMPLES = Path(__file__).resolve().parents[1] / "data_samples"
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
+
+
+def _s(label: str) -> Path:
+    return SAMPLES / "bandai" / f"dataset-2_{label}.bvh"
+
+
+@pytest.fixture(scope="module")
+def quad(clip):
+    """A : A' :: B → B' on real Bandai clips (walk → elderly walk, applied to a run)."""
+    a, ap, b = clip("walk_normal_001"), clip("walk_elderly_001"), clip("run_normal_001")
+    result = analogize(a, ap, b)
+    return a, ap, b, result
+
+
+def _figure_mask(rgb: np.ndarray) -> np.ndarray:
+    """Pixels of the stick figure: strongly saturated (the floor, frames and text are grey)."""
+    hsv = np.asarray(Image.fromarray(rgb).convert("HSV")).astype(int)
+    return hsv[..., 1] > 90
+
+
+def _drawn_points(m, frame: int) -> np.ndarray:
+    """FK positions of the points a figure draws: the travelling root and everything below it."""
+    sk = m.skeleton
+    root = travelling_root(sk, [m])
+    parents = np.concatenate([sk.parents, sk.end_parents])
+    keep = np.zeros(parents.size, dtype=bool)
+    keep[root] = True
+    for i in range(parents.size):
+        keep[i] |= parents[i] >= 0 and keep[parents[i]]
+    return positions(m)[frame][keep]
+
+
+# ---- preview ---------------------------------------------------------------------------------
+
+
+def test_preview_png_size_and_panels_differ(quad, tmp_path):
+    a, ap, b, result = quad
+    out = tmp_path / "p.png"
+    layout = preview([a, ap, b, result.motion], ["A", "A'", "B", "B'"], out, moments=6, panel_px=(170, 230))
+    img = np.asarray(Image.open(out).convert("RGB"))
+    assert img.shape[1::-1] == layout.size == (LABEL_PX + 6 * 170, HEADER_PX + 4 * 230)
+    assert len(layout.panels) == 24
+    # Matched moments: first and last frame of every clip, evenly between.
+    assert layout.frames[0] == [0, 54, 109, 163, 218, 272]
+    assert layout.frames[3][-1] == result.motion.n_frames - 1
+    for (r, c), (x0, y0, x1, y1) in layout.panels.items():
+        panel = img[y0:y1, x0:x1]
+        assert _figure_mask(panel).sum() > 150, f"panel {(r, c)} has no figure"
+        # The floor: a grey line across the panel near its bottom.
+        grey = (np.abs(panel.astype(int) - 0x7A).max(axis=2) < 12).mean(axis=1)
+        assert grey[-40:].max() > 0.8
+    x0, y0, x1, y1 = layout.panels[(0, 2)]
+    p_a = img[y0:y1, x0:x1].astype(float)
+    x0, y0, x1, y1 = layout.panels[(3, 2)]
+    p_bp = img[y0:y1, x0:x1].astype(float)
+    assert np.abs(p_a - p_bp).mean() > 1.0
+    assert _figure_mask(p_a.astype(np.uint8)).sum() != _figure_mask(p_bp.astype(np.uint8)).sum()
+
+
+@pytest.mark.parametrize("which", ["bandai", "cmu"])
+def test_preview_figure_extent_matches_forward_kinematics(which, quad, cmu_clip, tmp_path):
+    motions = list(quad[:3]) + [quad[3].motion] if which == "bandai" else [cmu_clip]
+    out = tmp_path / "p.png"
+    layout = preview(motions, None, out, moments=5)
+    img = np.asarray(Image.open(out).convert("RGB"))
+    slack = 3  # anti-aliased edges and pixel rounding
+    for (r, c), (x0, y0, x1, y1) in layout.panels.items():
+        m, frame = motions[r], layout.frames[r][c]
+        ys, xs = np.nonzero(_figure_mask(img[y0:y1, x0:x1]))
+        pts = _drawn_points(m, frame)
+        # Drawn extent = FK extent at the plotting scale, plus one joint dot (half at each end).
+        want_w = np.ptp(pts @ layout.camera.right) * layout.px_per_unit + layout.marker_px
+        want_h = np.ptp(pts[:, 1]) * layout.px_per_unit + layout.marker_px
+        got_w, got_h = np.ptp(xs), np.ptp(ys)
+        assert abs(got_w - want_w) < slack, (r, c, got_w, want_w)
+        assert abs(got_h - want_h) < slack, (r, c, got_h, want_h)
+        # And where: the FK bounding box mapped through the panel's own root centring.
+        px = layout.to_pixels(r, c, pts)
+        assert abs(x0 + xs.min() - (px[:, 0].min() - layout.marker_px / 2)) < slack
+        assert abs(y0 + ys.min() - (px[:, 1].min() - layout.marker_px / 2)) < slack
+    # The scale is what fits the tallest clip: its figure fills most of a panel's height.
+    tallest = max(np.ptp(positions(m)[..., 1], axis=1).max() for m in motions) * layout.px_per_unit
+    assert 0.5 * (230 - 22) < tallest <= 230 - 22
+
+
+def test_preview_gif_has_several_different_frames(quad, tmp_path):
+    a, ap, b, result = quad
+    out = tmp_path / "p.gif"
+    layout = preview([a, ap, b, result.motion], ["A", "A'", "B", "B'"], out, fps=10, max_images=40)
+    gif = Image.open(out)
+    assert gif.n_frames == layout.n_images == 40
+    assert gif.size == layout.size == (4 * 170, HEADER_PX + 230)
+    frames = []
+    for k in (0, 13, 26, 39):
+        gif.seek(k)
+        frames.append(np.asarray(gif.convert("RGB")).astype(int))
+    for f in frames:
+        assert _figure_mask(f.astype(np.uint8)).sum() > 400
+    for i in range(len(frames) - 1):
+        assert np.abs(frames[i] - frames[i + 1]).sum() > 1000
+
+
+def test_preview_rejects_what_it_cannot_write(quad, tmp_path):
+    with pytest.raises(VizError, match=r"\.png or \.gif"):
+        preview([quad[0]], None, tmp_path / "p.jpg")
+    with pytest.raises(VizError, match="labels"):
+        preview([quad[0]], ["A", "B"], tmp_path / "p.png")
+
+
+# ---- plot_dof --------------------------------------------------------------------------------
+
+
+def test_plot_dof_channel_name(quad, tmp_path):
+    a, ap, b, result = quad
+    out = tmp_path / "c.png"
+    plot = plot_dof(CurveInputs(a, ap, b, result=result), "Spine.Xrotation", out)
+    assert (plot.channel, plot.dof, plot.units) == ("Spine.Xrotation", "Spine.rx", "degrees")
+    col = result.layout.column("Spine.rx")
+    np.testing.assert_array_equal(plot.a, result.model.a[:, col])
+    np.testing.assert_array_equal(plot.b, result.model.b[:, col])
+    sk = result.motion.skeleton
+    j = sk.names.index("Spine")
+    raw = result.motion.channels[:, sk.channel_start[j] + sk.channels[j].index("Xrotation")]
+    np.testing.assert_allclose(plot.curves["B'"], np.unwrap(raw, period=360.0))
+    assert [plot.curves[k].size for k in ("A", "A'", "B", "B'")] == [
+        a.n_frames, ap.n_frames, b.n_frames, result.motion.n_frames
+    ]
+    img = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert img.shape[:2] == (720, 900)
+    # The B' curve (red) and a(t) (purple) are drawn.
+    red = (np.abs(img - [0xD0, 0x45, 0x2B]).max(axis=2) < 30).sum()
+    purple = (np.abs(img - [0x6A, 0x3D, 0x9A]).max(axis=2) < 30).sum()
+    assert red > 300 and purple > 300
+
+
+def test_plot_dof_root_channel_and_analogy_dof(quad, tmp_path):
+    a, ap, b, result = quad
+    plot = plot_dof(CurveInputs(a, ap, b, result=result), "Hips.Yposition", tmp_path / "h.png")
+    assert plot.dof == "root.height" and plot.units == "skeleton units"
+    plot = plot_dof(CurveInputs(a, ap, b, result=result), "UpperLeg_L.rz", tmp_path / "l.png")
+    assert plot.channel is None and plot.units == "rad"
+    col = result.layout.column("UpperLeg_L.rz")
+    np.testing.assert_allclose(plot.curves["B"], to_matrix(b, result.layout)[:, col])
+    with pytest.raises(VizError, match="no joint"):
+        plot_dof(CurveInputs(a, ap, b, result=result), "Tail.Xrotation", tmp_path / "x.png")
+    with pytest.raises(VizError, match="above the travelling root"):
+        plot_dof(CurveInputs(a, ap, b, result=result), "joint_Root.Xrotation", tmp_path / "x.png")
+
+
+def test_plot_dof_runs_the_analogy_from_plain_clips(quad, tmp_path):
+    a, ap, b, result = quad
+    plot = plot_dof([a, ap, b], "Hips.Xrotation", tmp_path / "c.png")
+    assert plot.dof == "root.tilt_x"
+    np.testing.assert_allclose(plot.a, result.model.a[:, result.layout.column("root.tilt_x")])
+
+
+# ---- report data -----------------------------------------------------------------------------
+
+
+def _decode(meta: dict, data: str) -> np.ndarray:
+    q = np.frombuffer(zlib.decompress(base64.b64decode(data)), dtype="<i2").reshape(meta["frames"], -1, 3)
+    q = np.cumsum(q.astype(np.int64), axis=0).astype(np.int16)  # the page's wrap-around sums
+    return q * meta["quantum"] + np.array(meta["origin"])
+
+
+def test_encoded_clip_round_trip(cmu_clip, clip):
+    for m in (cmu_clip, clip("walk-turn-left_normal_001")):
+        pc = PlayerClip.from_motion(m)
+        meta, data = encode_clip(pc, "c0", max_fps=15)
+        assert meta["fps"] <= 15.01
+        step = meta["step"]
+        assert step == (8 if m is cmu_clip else 2)
+        want = pc.positions[::step]
+        got = _decode(meta, data)
+        assert got.shape == want.shape
+        assert np.abs(got - want).max() <= meta["quantum"] / 2 + 1e-9
+        assert meta["quantum"] < 0.001 * meta["height"]
+
+
+# ---- the report in a browser -----------------------------------------------------------------
+
+
+def _playwright():
+    if not CHROMIUM.exists():
+        pytest.skip("/usr/bin/chromium is missing (apt-get install chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is missing (pip install playwright)")
+    return sync_playwright
+
+
+@pytest.fixture(scope="module")
+def report(quad, clip, cmu_clip, tmp_path_factory):
+    a, ap, _, _ = quad
+    targets = []
+    for label in ("run_normal_001", "walk-turn-left_normal_001", "wave-right-hand_normal_001", "run_active_001"):
+        b = clip(label)
+        r = analogize(a, ap, b)
+        d = r.diagnostics
+        targets.append(
+            {"target": label, "B' id": f"{label}'", "status": "ok", "frames": r.motion.n_frames,
+             "fit_residual": d.fit_residual, "length_ratio": d.length_ratio, "b": b, "b_prime": r.motion}
+        )
+    targets.append(
+        {"target": "131_01 <cmu>", "B' id": None, "status": "failed: skeletons do not match", "frames": None,
+         "fit_residual": None, "length_ratio": None, "b": cmu_clip, "b_prime": None}
+    )
+    path = tmp_path_factory.mktemp("report") / "report.html"
+    write_report(path, "walk : elderly walk", {"a": "walk_normal_001", "weights": {"w_a": 8}},
+                 [("walk_normal_001", "walk_elderly_001")], targets)
+    return path, targets
+
+
+@pytest.fixture(scope="module")
+def page(report):
+    sync_playwright = _playwright()
+    path, _ = report
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        pg = browser.new_page(viewport={"width": 1280, "height": 1000})
+        log = {"console": [], "requests": [], "url": path.resolve().as_uri()}
+        pg.on("console", lambda msg: log["console"].append((msg.type, msg.text)))
+        pg.on("pageerror", lambda err: log["console"].append(("pageerror", str(err))))
+        pg.on("request", lambda req: log["requests"].append(req.url))
+        pg.goto(log["url"])
+        pg.wait_for_function("window.manaFirstDraw !== undefined", timeout=15000)
+        yield pg, log
+        browser.close()
+
+
+def _canvas(pg) -> np.ndarray:
+    import io
+
+    return np.asarray(Image.open(io.BytesIO(pg.locator("#view").screenshot())).convert("RGB")).astype(int)
+
+
+def test_report_loads_offline_without_errors(page, report):
+    pg, log = page
+    assert [c for c in log["console"] if c[0] in ("error", "pageerror", "warning")] == []
+    assert set(log["requests"]) == {log["url"]}
+    path, targets = report
+    text = path.read_text()
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)
+
+
+def test_report_player_draws_and_plays(page):
+    pg, _ = page
+    still = _canvas(pg)
+    assert _figure_mask(still.astype(np.uint8)).sum() > 500  # both figures drawn
+    assert len(np.unique(still.reshape(-1, 3), axis=0)) > 20
+    pg.click("#play")
+    pg.wait_for_timeout(400)
+    one = _canvas(pg)
+    pg.wait_for_timeout(400)
+    two = _canvas(pg)
+    pg.click("#play")  # pause again
+    assert np.abs(one - two).sum() > 5000
+    assert np.abs(still - two).sum() > 5000
+
+
+def test_report_table_lists_every_target_and_sorts(page, report):
+    pg, _ = page
+    _, targets = report
+    cells = pg.locator("#targets tbody tr td:first-child").all_inner_texts()
+    assert sorted(cells) == sorted(t["target"] for t in targets)
+    headers = pg.locator("#targets th").all_inner_texts()
+    assert headers == ["target", "B' id", "status", "frames", "fit_residual", "length_ratio"]
+    k = headers.index("frames") + 1
+
+    def column() -> list[str]:
+        return pg.locator(f"#targets tbody tr td:nth-child({k})").all_inner_texts()
+
+    pg.click("#targets th:has-text('frames')")
+    asc = column()
+    nums = [int(v) for v in asc if v]
+    assert nums == sorted(nums) and asc[-1] == ""  # the failed target's empty cell last
+    pg.click("#targets th:has-text('frames')")
+    desc = [int(v) for v in column() if v]
+    assert desc == sorted(nums, reverse=True)
+    assert pg.get_attribute("#targets th:has-text('frames')", "aria-sort") == "descending"
+
+
+def test_report_selecting_a_row_shows_that_target(page):
+    pg, _ = page
+    before = _canvas(pg)
+    shown = "document.getElementById('view').dataset.shown"
+    pg.click("#targets tbody tr:has-text('wave-right-hand_normal_001')")
+    pg.wait_for_function(f"{shown} === '2:2'")  # target 2 (in the order given), B and B'
+    assert pg.text_content("#ptitle") == "wave-right-hand_normal_001"
+    assert np.abs(_canvas(pg) - before).sum() > 5000
+    assert pg.locator("#targets tbody tr.selected").inner_text().startswith("wave-right-hand_normal_001")
+    # A failed target has only B: the player shows it alone.
+    pg.click("#targets tbody tr:has-text('131_01')")
+    pg.wait_for_function(f"{shown} === '4:1'")
+    assert pg.text_content("#clock").count("B") == 1
+
+
+# ---- CLI -------------------------------------------------------------------------------------
+
+
+def _mana(*args) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mana.cli", *map(str, args)], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_cli_preview_plot_dof_and_report_files(tmp_path):
+    a, ap, b = _s("walk_normal_001"), _s("walk_elderly_001"), _s("walk-turn-left_normal_001")
+    bp = tmp_path / "bp.bvh"
+    assert _mana("analogize", a, ap, b, "-o", bp).returncode == 0
+    p = _mana("preview", a, ap, b, bp, "-o", tmp_path / "p.png", "--moments", "4")
+    assert p.returncode == 0, p.stderr
+    assert Image.open(tmp_path / "p.png").size == (LABEL_PX + 4 * 170, HEADER_PX + 4 * 230)
+    p = _mana("plot-dof", a, ap, b, bp, "--dof", "Hips.Xrotation", "-o", tmp_path / "c.png")
+    assert p.returncode == 0, p.stderr
+    assert "root.tilt_x" in p.stdout and Image.open(tmp_path / "c.png").size == (900, 720)
+    cmu = SAMPLES / "cmu" / "131_01.bvh"
+    p = _mana("report-files", a, ap, b, _s("run_normal_001"), cmu, "-o", tmp_path / "r.html")
+    assert p.returncode == 0, p.stderr
+    assert "3 target(s), 1 failed" in p.stdout
+    text = (tmp_path / "r.html").read_text()
+    data = json.loads(re.search(r'id="mana-meta">(.*?)</script>', text, re.S).group(1))
+    assert [r[0] for r in data["rows"]] == ["dataset-2_walk-turn-left_normal_001", "dataset-2_run_normal_001", "131_01"]
+    status = data["columns"].index("status")
+    assert [r[status] for r in data["rows"]][:2] == ["ok", "ok"] and data["rows"][2][status].startswith("failed")
+    assert data["targets"][2]["bp"] is None and data["targets"][0]["bp"]["frames"] > 0
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    p = _mana("preview", _s("walk_normal_001"), "-o", tmp_path / "p.jpg")
+    assert p.returncode == 1 and p.stderr.strip().count("\n") == 0 and ".png or .gif" in p.stderr
+    p = _mana("plot-dof", _s("walk_normal_001"), _s("walk_elderly_001"), _s("run_normal_001"),
+              "--dof", "Nope.Xrotation", "-o", tmp_path / "c.png")
+    assert p.returncode == 1 and "no joint 'Nope'" in p.stderr and "Traceback" not in p.stderr
+    p = _mana("preview", tmp_path / "missing.bvh", "-o", tmp_path / "p.png")
+    assert p.returncode == 1 and "no such file" in p.stderr
+
+
+def test_cli_preview_from_a_catalog(tmp_path):
+    from catalog import Catalog
+    from catalog.ingest import ingest
+
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    for label in ("walk_normal_001", "walk_elderly_001"):
+        shutil.copy(_s(label), folder)
+    cat = Catalog.create(tmp_path / "cat")
+    report = ingest(cat, [folder], workers=1)
+    ids = report.added
+    assert len(ids) == 2
+    p = _mana("preview", *ids, "--catalog", tmp_path / "cat", "-o", tmp_path / "p.png", "--moments", "3")
+    assert p.returncode == 0, p.stderr
+    assert Image.open(tmp_path / "p.png").size == (LABEL_PX + 3 * 170, HEADER_PX + 2 * 230)
+    p = _mana("preview", "zzzz", "--catalog", tmp_path / "cat", "-o", tmp_path / "q.png")
+    assert p.returncode == 1 and "zzzz" in p.stderr
