@@ -57,8 +57,14 @@ def _run_info() -> dict:
 
 
 @flow(name="enrich")
-def enrich(catalog: str, recipe: str | dict, batch_size: int = BATCH_SIZE, dry_run: bool = False) -> dict:
-    """Enrich a catalog with one recipe (a TOML path or the recipe as a dict)."""
+def enrich(
+    catalog: str, recipe: str | dict, batch_size: int = BATCH_SIZE, dry_run: bool = False, report: bool = True
+) -> dict:
+    """Enrich a catalog with one recipe (a TOML path or the recipe as a dict).
+
+    With ``report``, a run that computed anything ends by writing its HTML report to
+    ``CAT/reports/`` and links it from a markdown artifact.
+    """
     log = get_run_logger()
     the_recipe = _recipe(recipe)
     the_plan = plan_recipe(catalog, the_recipe)
@@ -66,6 +72,14 @@ def enrich(catalog: str, recipe: str | dict, batch_size: int = BATCH_SIZE, dry_r
     summary: dict = {
         "recipe": the_recipe.name,
         "run_id": _run_info()["flow_run_id"] or uuid.uuid4().hex,
+        "run_name": _run_info()["flow_run_name"],
+        "recipe_params": {
+            "name": the_recipe.name,
+            "description": the_recipe.description,
+            "set_tags": list(the_recipe.set_tags),
+            **the_recipe.params(),
+        },
+        "examples": [list(p) for p in the_plan.pair_ids()],
         "targets": len(the_plan.resolved.targets),
         "computed": 0,
         "cached": 0,
@@ -117,6 +131,11 @@ def enrich(catalog: str, recipe: str | dict, batch_size: int = BATCH_SIZE, dry_r
         update_progress_artifact(artifact_id=progress_id, progress=100.0 * done / max(n, 1))
         _progress(done, n, the_recipe.name)
     update_progress_artifact(artifact_id=progress_id, progress=100.0)
+    summary["report"] = None
+    if report and n:
+        from mana.viz.runs import write_run_report
+
+        summary["report"] = str(write_run_report(cat, summary))
     _publish(cat, summary)
     return summary
 
@@ -134,6 +153,7 @@ def _publish(cat: Catalog, summary: dict) -> None:
         markdown=(
             f"**{summary['recipe']}**: {summary['computed']} computed, {summary['cached']} cached, "
             f"{summary['skipped']} already derived, {summary['failed']} failed.\n\nRun record: `{path}`"
+            + (f"\n\nReport: `{summary['report']}`" if summary.get("report") else "")
         ),
         key=key + "-summary",
     )

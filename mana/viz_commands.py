@@ -68,6 +68,17 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _analogy_args(p)
     p.set_defaults(func=_one_line(_report_files))
 
+    p = sub.add_parser(
+        "report",
+        help="the HTML report of an enrich run",
+        description="Write the HTML report of an enrich run from its record in CAT/runs/ (enrich writes it "
+        "to CAT/reports/ by itself; this makes it again, anywhere).",
+    )
+    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
+    p.add_argument("--run", metavar="RUN_ID", default="latest", help="a run id or unique prefix (default: latest)")
+    p.add_argument("-o", "--output", metavar="REPORT.html", type=Path, required=True)
+    p.set_defaults(func=_run_report)
+
 
 def _analogy_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--align", default="auto", metavar="auto|JOINT.CHANNEL", help="as for `mana analogize`")
@@ -191,4 +202,15 @@ def _report_files(args: argparse.Namespace) -> int:
     write_report(args.output, title, recipe, [(args.a.stem, args.a_prime.stem)], targets)
     failed = sum(1 for t in targets if t["status"] != "ok")
     print(f"report: {args.output}  ({len(targets)} target(s), {failed} failed)")
+    return 0
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from catalog import Catalog
+
+    from .viz.runs import run_record, write_run_report
+
+    cat = Catalog(args.catalog)
+    path = write_run_report(cat, run_record(cat, args.run), args.output)
+    print(path)
     return 0

@@ -74,6 +74,28 @@ def test_enrich_end_to_end_with_provenance(tmp_path):
         assert "style:normal" not in row["tags"] and "kind:captured" not in row["tags"]
     run = json.loads((cat.root / "runs" / f"{s['run_id']}.json").read_text())
     assert run["computed"] == 5 and len(run["rows"]) == 5
+    html = Path(s["report"]).read_text()
+    assert Path(s["report"]).parent == cat.root / "reports"
+    assert all(t in html for t in b_rows) and "http://" not in html.replace("http://www.w3.org", "")
+    again = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mana.cli",
+            "report",
+            "--catalog",
+            str(cat.root),
+            "--run",
+            s["run_id"][:8],
+            "-o",
+            str(tmp_path / "r.html"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert again.returncode == 0, again.stderr
+    assert all(t in (tmp_path / "r.html").read_text() for t in b_rows)
 
 
 def test_reruns_compute_only_what_is_new(tmp_path):
