@@ -2,7 +2,7 @@
 
 For every quadruple with captured truth in data_samples/ (bench/quadruples.py), and every
 (w_a = w_b, mu) on a grid, make B' and score gain = d(B, truth) / d(B', truth) with
-engine.score.pose_distance. Prints a table of the geometric-mean gain per setting, best first,
+engine.metrics.pose_distance. Prints a table of the geometric-mean gain per setting, best first,
 and the per-quadruple gains of the best. Run by hand:
 
     .venv/bin/python bench/tune_weights.py
@@ -23,8 +23,8 @@ from quadruples import QUADRUPLES, sample_path  # noqa: E402
 
 from engine.analogy import AnalogyConfig, analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
+from engine.metrics import pose_distance  # noqa: E402
 from engine.model import Weights  # noqa: E402
-from engine.score import pose_distance  # noqa: E402
 
 
 def main() -> None:

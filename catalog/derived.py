@@ -12,6 +12,7 @@ from engine import ENGINE_VERSION
 from engine.motion import Motion
 from mana import __version__ as MANA_VERSION
 
+from .schema import QUALITY
 from .store import Catalog, StagedClip, _now, clip_id_of, motion_digest, skeleton_id
 
 
@@ -86,9 +87,7 @@ def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
         "flow_run_id": item.run.get("flow_run_id"),
         "flow_run_name": item.run.get("flow_run_name"),
         "deployment_name": item.run.get("deployment_name"),
-        "fit_residual": item.metrics.get("fit_residual"),
-        "length_ratio": item.metrics.get("length_ratio"),
-        "foot_slide": item.metrics.get("foot_slide"),
+        **{k: item.metrics.get(k) for k in QUALITY},
     }
     provenance = {k: v for k, v in row.items() if k not in ("ingested_at", "created_at")}
     provenance["created_at"] = now.isoformat()

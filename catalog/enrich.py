@@ -18,6 +18,7 @@ from engine.motion import Motion
 from .cache import CachedResult, ResultCache
 from .derived import DerivedClip, Parent, add_derived
 from .recipes import Recipe, Resolved, resolve
+from .schema import QUALITY
 from .store import Catalog
 
 
@@ -78,7 +79,7 @@ def plan(catalog: Catalog, recipe: Recipe) -> Plan:
 
 
 def _summary(diag: dict) -> dict:
-    keep = ("fit_residual", "length_ratio", "foot_slide_before", "foot_slide_after", "stage_ms", "widened")
+    keep = (*QUALITY, "stage_ms", "widened", "cleanup_note")
     return {k: diag[k] for k in keep if k in diag}
 
 
@@ -140,8 +141,7 @@ def commit_outcomes(
                 params=recipe.params(),
                 b_tags=list(o.job.tags),
                 set_tags=list(recipe.set_tags),
-                metrics={k: o.diagnostics.get(k) for k in ("fit_residual", "length_ratio")}
-                | {"foot_slide": o.diagnostics.get("foot_slide_after")},
+                metrics={k: o.diagnostics.get(k) for k in QUALITY},
                 run=run or {},
                 derivation_key=o.job.key,
             )

@@ -61,7 +61,7 @@ def query(
 ) -> pd.DataFrame:
     """Matching clips as a DataFrame, one row per clip, all index columns.
 
-    ``where`` is an SQL condition on the index columns (``"foot_slide < 0.5"``), run by DuckDB.
+    ``where`` is an SQL condition on the index columns (``"foot_slide_after < 0.5"``), run by DuckDB.
     """
     table = select(catalog.table(), tags_all, tags_any, kind, recipe)
     if where:

@@ -47,9 +47,26 @@ INDEX_SCHEMA = pa.schema(
         # quality metrics of derived clips
         pa.field("fit_residual", pa.float64()),
         pa.field("length_ratio", pa.float64()),
-        pa.field("foot_slide", pa.float64()),  # cm per contact frame (footskate issue)
+        pa.field("contacts", pa.int32()),  # foot contacts found on B (footskate cleanup, §3.7)
+        pa.field("foot_slide_before", pa.float64()),  # planted-foot sliding before cleanup, cm per contact frame
+        pa.field("foot_slide_after", pa.float64()),  # … after cleanup, cm per contact frame
+        pa.field("foot_slide_total_after", pa.float64()),  # … after cleanup, total cm over the clip
+        pa.field("penetration_after", pa.float64()),  # deepest foot joint below the floor after cleanup, cm
+        pa.field("cleanup_max_joint_change", pa.float64()),  # largest joint rotation change by cleanup, degrees
     ],
     metadata={"mana.index.version": INDEX_VERSION},
 )
 
 COLUMNS = tuple(INDEX_SCHEMA.names)
+
+# The typed quality columns of derived clips, filled from the engine's diagnostics of the same name.
+QUALITY = (
+    "fit_residual",
+    "length_ratio",
+    "contacts",
+    "foot_slide_before",
+    "foot_slide_after",
+    "foot_slide_total_after",
+    "penetration_after",
+    "cleanup_max_joint_change",
+)

@@ -26,6 +26,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from engine.motion import Motion, Skeleton
@@ -241,9 +242,10 @@ class Catalog:
             return self._index_cache[1]
         if parts:
             table = pa.concat_tables([pq.read_table(p, schema=INDEX_SCHEMA) for p in parts])
-            ids = table.column("clip_id").to_numpy(zero_copy_only=False)
-            _, first = np.unique(ids, return_index=True)
-            if first.size != table.num_rows:
+            # all ids distinct (the usual case): checked in C; np.unique sorts Python strings
+            if pc.count_distinct(table.column("clip_id")).as_py() != table.num_rows:
+                ids = table.column("clip_id").to_numpy(zero_copy_only=False)
+                _, first = np.unique(ids, return_index=True)
                 table = table.take(np.sort(first))
         else:
             table = INDEX_SCHEMA.empty_table()
@@ -259,10 +261,10 @@ class Catalog:
 
     def resolve(self, ref: str) -> str:
         """The full clip id for an id or a unique prefix of one."""
-        ids = self.table().column("clip_id").to_pylist()
-        if ref in ids:
+        ids = self.table().column("clip_id")
+        if pc.index(ids, ref).as_py() >= 0:
             return ref
-        hits = [i for i in ids if i.startswith(ref)]
+        hits = ids.filter(pc.starts_with(ids, pattern=ref)).to_pylist()
         if len(hits) == 1:
             return hits[0]
         if not hits:
@@ -272,8 +274,7 @@ class Catalog:
     def row(self, clip_id: str) -> dict:
         clip_id = self.resolve(clip_id)
         t = self.table()
-        mask = np.asarray(t.column("clip_id").to_numpy(zero_copy_only=False) == clip_id)
-        return t.filter(pa.array(mask)).to_pylist()[0]
+        return t.slice(pc.index(t.column("clip_id"), clip_id).as_py(), 1).to_pylist()[0]
 
     # -- clips --------------------------------------------------------------------------------
 

@@ -6,6 +6,8 @@
 3. Fit a(t), b(t) per DOF (§3.3–3.4, ``model.py``) and transform B (§3.5, Eq. 7).
 4. Analogise the timing curves, refine and invert them, and resample B̃' onto B''s own
    timeline (§3.6, ``timing.py``).
+5. Clean up footskate (§3.7, ``footskate.py``): B's foot contacts, carried onto B''s timeline,
+   pin B''s feet by leg IK. Foot sliding before and after is reported either way.
 
 Several (A, A') pairs may be given (several takes of one example): each is aligned to B on
 its own and their data terms add up in one fit.
@@ -20,8 +22,11 @@ from typing import Literal
 import numpy as np
 
 from .align import Alignment, dtw, required_slope
+from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
 from .features import pose_features, standardise
+from .footskate import cleanup as clean_feet
 from .kinematics import body_height
+from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
 from .motion import ROTATION_CHANNELS, Motion
 from .represent import Layout, from_matrix, make_layout, to_matrix
@@ -58,6 +63,12 @@ class AnalogyConfig:
         reported in the diagnostics (NOTES 19).
     band : int or None
         Optional Sakoe-Chiba half-width for DTW, in frames.
+    cleanup : bool
+        Apply §3.7's footskate cleanup to B' (default). Off, B' is the analogy's raw output
+        (``A : A :: B`` then gives B exactly); the foot sliding is measured either way.
+    feet : tuple of (ankle,) or (ankle, toe) joint-name tuples, or None
+        The legs' foot joints, for skeletons whose names ``contacts.find_feet`` does not
+        recognise; found by name by default.
     """
 
     align: str = "auto"
@@ -68,6 +79,8 @@ class AnalogyConfig:
     retime: bool = True
     slope: int = 3
     band: int | None = None
+    cleanup: bool = True
+    feet: tuple[tuple[str, ...], ...] | None = None
 
 
 @dataclass
@@ -78,6 +91,17 @@ class Diagnostics:
     for ``align="auto"``). ``slopes``: the limit each alignment used; ``widened`` lists those
     beyond ``config.slope``. ``fit_residual``: RMS misfit of the examples (normalised units).
     ``length_ratio``: len(B') / len(B). ``stage_ms``: wall time per stage.
+
+    Footskate (§3.7), on B's foot contacts carried onto B''s timeline; lengths in skeleton
+    units ("cm": centimetres for the Bandai files, ~5.64 cm for CMU's):
+    ``contacts``: number of contacts (per foot joint). ``foot_slide_before`` /
+    ``foot_slide_after``: ground distance planted joints slide, units per contact frame, before
+    and after cleanup; ``foot_slide_total_before`` / ``_after``: the same summed over the clip,
+    units. ``penetration_before`` / ``_after``: the deepest a foot joint goes below its rest
+    height on B's floor, units. ``cleanup_max_joint_change``: the largest rotation change
+    cleanup made to any joint on any frame, degrees; ``cleanup_max_root_shift``: its largest
+    vertical root shift, units. Without cleanup the "after" values equal the "before" ones.
+    ``cleanup_note``: why nothing was measured or cleaned (no foot joints found), else "".
     """
 
     frames: dict[str, list[int] | int]
@@ -87,6 +111,16 @@ class Diagnostics:
     fit_residual: float
     length_ratio: float
     stage_ms: dict[str, float]
+    contacts: int = 0
+    foot_slide_before: float = 0.0
+    foot_slide_after: float = 0.0
+    foot_slide_total_before: float = 0.0
+    foot_slide_total_after: float = 0.0
+    penetration_before: float = 0.0
+    penetration_after: float = 0.0
+    cleanup_max_joint_change: float = 0.0
+    cleanup_max_root_shift: float = 0.0
+    cleanup_note: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -195,6 +229,13 @@ def analogize(
                 f"{m.name} vs {b.name}: frame rates differ ({m.fps:.4g} vs {b.fps:.4g} fps); resample first"
             )
 
+    try:
+        feet: Feet | None = find_feet(b.skeleton, config.feet)
+    except FootError as e:
+        if config.feet is not None:
+            raise AnalogyError(str(e)) from None
+        feet = None  # a skeleton without recognisable feet: no cleanup, said in the diagnostics
+
     layout = make_layout(b.skeleton, [*a_list, *ap_list, b], reference_motions=a_list, root_mode=config.root_mode)
     xa = [to_matrix(m, layout) for m in a_list]
     xap = [to_matrix(m, layout) for m in ap_list]
@@ -250,6 +291,40 @@ def analogize(
     motion.name = f"{b.name}'"
     stage["retime"] = time.perf_counter() - t0
 
+    t0 = time.perf_counter()
+    motion = _footskate(b, motion, retiming, feet, config, diag)
+    stage["cleanup"] = time.perf_counter() - t0
+
     diag.length_ratio = motion.n_frames / n_b
     diag.stage_ms = {k: v * 1e3 for k, v in stage.items()}
     return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)
+
+
+def _footskate(
+    b: Motion, b_prime: Motion, retiming: Retiming, feet: Feet | None, config: AnalogyConfig, diag: Diagnostics
+) -> Motion:
+    """§3.7 on B': detect contacts on B (B' slides where B was planted, so on B' itself a
+    sliding foot would not even count as planted), carry them through the retiming, measure,
+    clean. B's floor is B''s floor."""
+    if feet is None:
+        diag.cleanup_note = "no foot joints found by name; nothing measured or cleaned (name them: feet=...)"
+        return b_prime
+    ground = estimate_ground(b, feet)
+    contacts = retime_contacts(detect_contacts(b, feet, ground), retiming.b_of_b_prime)
+    before = foot_sliding(b_prime, contacts)
+    diag.contacts = contacts.n_contacts
+    diag.foot_slide_before = diag.foot_slide_after = before.per_frame
+    diag.foot_slide_total_before = diag.foot_slide_total_after = before.total
+    diag.penetration_before = diag.penetration_after = penetration(b_prime, ground, feet)
+    if not config.cleanup:
+        return b_prime
+    result = clean_feet(b_prime, contacts)
+    after = foot_sliding(result.motion, contacts)
+    diag.foot_slide_after = after.per_frame
+    diag.foot_slide_total_after = after.total
+    diag.penetration_after = penetration(result.motion, ground, feet)
+    diag.cleanup_max_joint_change = result.max_joint_change
+    diag.cleanup_max_root_shift = result.max_root_shift
+    if len(result.legs) < len(feet.sides):
+        diag.cleanup_note = "legs without three rotation channels per joint were left alone"
+    return result.motion

@@ -121,9 +121,7 @@ def enrich(
                     "target": o.job.target,
                     "b_prime": ids.get(o.job.target),
                     "status": o.status,
-                    "fit_residual": o.diagnostics.get("fit_residual"),
-                    "length_ratio": o.diagnostics.get("length_ratio"),
-                    "foot_slide": o.diagnostics.get("foot_slide_after"),
+                    **{k: o.diagnostics.get(k) for k in ("fit_residual", "length_ratio", "foot_slide_after")},
                     "reason": o.error,
                 }
             )

@@ -41,7 +41,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--any-tag", action="append", default=[], metavar="TAG", help="...and at least one --any-tag")
     p.add_argument("--kind", choices=("captured", "derived"))
     p.add_argument("--recipe", metavar="NAME")
-    p.add_argument("--where", metavar="SQL", help="an SQL condition on the columns, e.g. 'foot_slide < 0.5'")
+    p.add_argument("--where", metavar="SQL", help="an SQL condition on the columns, e.g. 'foot_slide_after < 0.5'")
     p.add_argument("--format", choices=("table", "csv", "json"), default="table")
     p.set_defaults(func=_query)
 
@@ -215,7 +215,7 @@ def _query(args: argparse.Namespace) -> int:
         recipe=args.recipe,
         where=args.where,
     )
-    cols = ["clip_id", "kind", "frames", "fps", "recipe", "fit_residual", "foot_slide", "tags"]
+    cols = ["clip_id", "kind", "frames", "fps", "recipe", "fit_residual", "foot_slide_after", "tags"]
     _print_frame(df, args.format, cols)
     return 0
 

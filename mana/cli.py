@@ -88,6 +88,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     an.add_argument("--model", choices=("full", "offset"), default="full", help="a(t)·x+b(t) or a constant offset")
     an.add_argument("--no-retime", action="store_true", help="keep B's timeline (skip §3.6)")
+    an.add_argument(
+        "--no-cleanup", action="store_true", help="skip the footskate cleanup (§3.7); foot sliding is still reported"
+    )
+    an.add_argument(
+        "--feet",
+        action="append",
+        metavar="ANKLE[,TOE]",
+        help="a leg's foot joints, for skeletons whose names are not recognised (repeat per leg)",
+    )
     an.add_argument("--report", metavar="REPORT.json", type=Path, help="write diagnostics as JSON")
     an.add_argument("--format", choices=("text", "json"), default="text", help="what to print")
     an.set_defaults(func=_analogize)
@@ -130,6 +139,8 @@ def _analogize(args: argparse.Namespace) -> int:
         root_mode=args.root_frame,
         model=args.model,
         retime=not args.no_retime,
+        cleanup=not args.no_cleanup,
+        feet=None if not args.feet else tuple(tuple(n.strip() for n in leg.split(",")) for leg in args.feet),
     )
     n_pairs = len(a)
     result = analogize(
@@ -158,6 +169,8 @@ def _analogize(args: argparse.Namespace) -> int:
             "root_frame": config.root_mode,
             "model": config.model,
             "retime": config.retime,
+            "cleanup": config.cleanup,
+            "feet": [list(leg) for leg in config.feet] if config.feet else None,
         },
         "frames": {"b": b.n_frames if args.range_b is None else d.frames["b"], "b_prime": result.motion.n_frames},
         "diagnostics": d.to_dict(),
@@ -180,6 +193,22 @@ def _analogize(args: argparse.Namespace) -> int:
     if d.widened:
         print(f"slope limit widened for: {', '.join(f'{k} (to {d.slopes[k]})' for k in d.widened)}")
     print(f"fit residual (normalised RMS): {d.fit_residual:.4f}")
+    if d.cleanup_note and not d.contacts:
+        print(f"footskate: {d.cleanup_note}")
+    else:
+        # "cm" are the skeleton's units: centimetres in the Bandai files, ~5.64 cm in CMU's.
+        done = "before -> after cleanup" if config.cleanup else "no cleanup (--no-cleanup)"
+        print(
+            f"foot slide, {d.contacts} contacts ({done}; cm = skeleton units): "
+            f"{d.foot_slide_before:.3f} -> {d.foot_slide_after:.3f} cm per contact frame, "
+            f"total {d.foot_slide_total_before:.1f} -> {d.foot_slide_total_after:.1f} cm; "
+            f"deepest below the floor {d.penetration_before:.2f} -> {d.penetration_after:.2f} cm"
+        )
+        if config.cleanup:
+            print(
+                f"cleanup changed joints by up to {d.cleanup_max_joint_change:.1f} deg, "
+                f"the root height by up to {d.cleanup_max_root_shift:.2f} cm"
+            )
     print("time per stage: " + ", ".join(f"{k} {v:.1f} ms" for k, v in d.stage_ms.items()))
     if args.report:
         print(f"report: {args.report}")

@@ -9,27 +9,29 @@ from test_represent import _turn_and_shift
 from engine import kinematics as K
 from engine import represent as R
 from engine.analogy import AnalogyConfig, AnalogyError, analogize
+from engine.metrics import pose_distance
 from engine.model import Weights
-from engine.score import pose_distance
 from engine.warp import resample
 
 
 @pytest.mark.parametrize("w", [Weights(0.5, 0.5, 0.0), Weights(8.0, 8.0, 0.1), Weights(50.0, 2.0, 5.0)])
 def test_identity_pair_returns_b(clip, w):
-    """A : A :: B gives B, for any weights."""
+    """A : A :: B gives B, for any weights (before footskate cleanup, which B's own contacts
+    would move by a fraction of a degree)."""
     a, b = clip("walk_normal_001"), clip("run_normal_001")
-    r = analogize(a, a, b, AnalogyConfig(weights=w))
+    r = analogize(a, a, b, AnalogyConfig(weights=w, cleanup=False))
     assert r.motion.n_frames == b.n_frames
     assert np.abs(R.to_matrix(r.motion, r.layout) - R.to_matrix(b, r.layout)).max() < 1e-9
     assert np.abs(K.positions(r.motion) - K.positions(b)).max() < 1e-9 * K.body_height(b)
 
 
 def test_pair_reproduces_a_prime_as_weights_vanish(clip):
-    """A : A' :: A gives A' up to the smoothing; the error shrinks with the weights."""
+    """A : A' :: A gives A' up to the smoothing; the error shrinks with the weights (the fit's
+    property, so without the footskate cleanup, which changes the legs after it)."""
     a, ap = clip("walk_normal_001"), clip("walk_masculine_001")
     errors = []
     for w in (Weights(32.0, 32.0, 1.0), Weights(2.0, 2.0, 0.1), Weights(0.01, 0.01, 0.0)):
-        errors.append(pose_distance(analogize(a, ap, a, AnalogyConfig(weights=w)).motion, ap))
+        errors.append(pose_distance(analogize(a, ap, a, AnalogyConfig(weights=w, cleanup=False)).motion, ap))
     print("d(B', A') cm as weights shrink:", [round(e, 3) for e in errors])
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < 0.1 * pose_distance(a, ap)
@@ -46,7 +48,9 @@ def _retimed(m, s: float):
 @pytest.mark.parametrize("s", [0.6, 1.5])
 def test_retimed_example_retimes_b(clip, s):
     a, b = clip("walk_normal_001"), clip("walk-turn-left_normal_001")
-    r = analogize(a, _retimed(a, s), b)
+    # Without cleanup: B' travels ~10% short of B's path here, so cleanup rightly re-poses the
+    # legs to stop the feet sliding, and B' would no longer be B's poses retimed.
+    r = analogize(a, _retimed(a, s), b, AnalogyConfig(cleanup=False))
     assert abs(r.motion.n_frames / (s * b.n_frames) - 1.0) < 0.05
     # B's poses, played at the new rate: compare with B retimed the same way
     d = pose_distance(r.motion, _retimed(b, r.motion.n_frames / b.n_frames))
@@ -118,7 +122,7 @@ def test_mismatched_skeletons_are_refused(clip, cmu_clip):
 def test_diagnostics_report_every_stage(clip):
     r = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), clip("run_normal_001"))
     d = r.diagnostics
-    assert set(d.stage_ms) == {"represent", "align_warp", "fit_transform", "retime"}
+    assert set(d.stage_ms) == {"represent", "align_warp", "fit_transform", "retime", "cleanup"}
     assert all(v > 0 for v in d.stage_ms.values())
     assert d.length_ratio == r.motion.n_frames / 68
     assert 0 < d.fit_residual < 1

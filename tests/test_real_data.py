@@ -1,6 +1,6 @@
 """Real quadruples with captured truth: B' must come closer to the truth than B.
 
-Score: engine.score.pose_distance (root-relative, heading-normalised joint positions, DTW,
+Score: engine.metrics.pose_distance (root-relative, heading-normalised joint positions, DTW,
 mean per-joint distance in cm), as NOTES.md defines. The constant-offset baseline (a = 1,
 b constant) is printed beside the full model: it is what the full model must beat.
 """
@@ -11,7 +11,7 @@ import pytest
 from quadruples import QUADRUPLES
 
 from engine.analogy import AnalogyConfig, analogize
-from engine.score import pose_distance
+from engine.metrics import pose_distance
 
 # Quadruples on which the default model must beat B (see bench/RESULTS.md for all of them).
 MUST_GAIN = [q for q in QUADRUPLES if q[2] in {"run_normal_001", "run_active_001", "run_youthful_001"} and (

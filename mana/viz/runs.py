@@ -32,20 +32,23 @@ def write_run_report(catalog: Catalog, run: dict, out: str | Path | None = None)
     rows = [r for r in run["rows"] if r["status"] != "already derived"]
     targets = []
     for r in rows:
-        b = catalog.read_motion(r["target"])
+        try:
+            b = catalog.read_motion(r["target"])
+        except CatalogError:  # the reason it failed (a corrupt shard, say): list it without a player
+            b = None
         bp = catalog.read_motion(r["b_prime"]) if r.get("b_prime") else None
         targets.append(
             {
                 "target": r["target"],
-                "name": b.name,
+                "name": b.name if b is not None else r["target"],
                 "b_prime_id": r.get("b_prime") or "",
                 "status": r["status"] if not r.get("reason") else f"failed: {r['reason']}",
-                "frames": b.n_frames,
+                "frames": b.n_frames if b is not None else None,
                 "frames_b_prime": bp.n_frames if bp is not None else None,
                 "fit_residual": r.get("fit_residual"),
                 "length_ratio": r.get("length_ratio"),
-                "foot_slide": r.get("foot_slide"),
-                "title": f"{b.name}  →  {run['recipe']}",
+                "foot_slide_after": r.get("foot_slide_after"),
+                "title": f"{b.name if b is not None else r['target']}  →  {run['recipe']}",
                 "b": b,
                 "b_prime": bp,
             }

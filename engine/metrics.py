@@ -1,0 +1,168 @@
+"""Quality metrics of a derived clip, for tests, benchmarks and the catalog.
+
+Lengths are in the skeleton's units ("cm" in reports means these: centimetres for the Bandai
+files, ~5.64 cm per unit for the CMU ones), angles in degrees, time in seconds.
+
+``pose_distance`` / ``gain``
+    How close a clip is to another (NOTES, "How a result is scored"), units.
+``foot_sliding``
+    Ground distance planted foot joints travel during their contacts (§3.7), units.
+``penetration``
+    Deepest a foot joint goes below its rest height on the floor, units.
+``joint_limit_excursion``
+    Per joint, how far a clip's rotations leave the range seen in reference clips, degrees.
+``jerk``
+    Mean magnitude of the third time derivative of joint positions, units/s³ (jitter).
+``length_ratio``
+    Duration of B' over that of B.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .align import dtw, required_slope
+from .contacts import UP, Contacts, Feet, Ground
+from .features import pose_features
+from .kinematics import local_rotations, positions
+from .motion import Motion
+from .represent import mean_rotations, quat_to_rotvec, travelling_root
+
+
+def pose_distance(p: Motion, q: Motion) -> float:
+    """Mean per-joint distance between two clips after DTW, skeleton units (cm for Bandai).
+
+    Both clips become root-relative, heading-normalised joint positions (``features.py``), are
+    aligned by DTW on those poses (slope widened as needed), and the per-joint Euclidean
+    distances are averaged along the path. World positions are deliberately not compared:
+    captures start at arbitrary spots.
+    """
+    p.skeleton.check_same_topology(q.skeleton, f"{p.name} vs {q.name}")
+    root = travelling_root(p.skeleton, [p, q])
+    fp, fq = pose_features(p, root), pose_features(q, root)
+    al = dtw(fp.reshape(len(fp), -1), fq.reshape(len(fq), -1), slope=required_slope(len(fp), len(fq)))
+    return float(np.linalg.norm(fp[al.path_x] - fq[al.path_y], axis=-1).mean())
+
+
+def gain(b: Motion, b_prime: Motion, truth: Motion) -> float:
+    """d(B, truth) / d(B', truth): above 1 when B' came closer to the captured truth than B
+    (infinite when B' is the truth)."""
+    d = pose_distance(b_prime, truth)
+    return pose_distance(b, truth) / d if d > 0 else float("inf")
+
+
+@dataclass(frozen=True)
+class Sliding:
+    """Foot sliding of a clip during its contacts.
+
+    Attributes
+    ----------
+    total : float
+        Ground (horizontal) distance travelled by planted foot joints, summed over joints and
+        contacts, skeleton units.
+    per_frame : float
+        ``total`` over the number of frame steps inside contacts: units per contact frame.
+        It depends on the frame rate (a 120 fps step is a quarter of a 30 fps one).
+    frames : int
+        Frame steps inside contacts (summed over foot joints).
+    """
+
+    total: float
+    per_frame: float
+    frames: int
+
+
+def foot_sliding(motion: Motion, contacts: Contacts) -> Sliding:
+    """How far planted foot joints slide along the ground (§3.7, NOTES "Footskate cleanup").
+
+    Parameters
+    ----------
+    motion : Motion
+    contacts : Contacts
+        On this clip's timeline (for B', B's contacts carried through the retiming).
+    """
+    pos = positions(motion)[:, contacts.feet.joints][..., [0, 2]]
+    step = np.linalg.norm(np.diff(pos, axis=0), axis=-1)  # (frames - 1, points)
+    both = contacts.mask[1:] & contacts.mask[:-1]  # steps within one contact
+    total = float(step[both].sum())
+    frames = int(both.sum())
+    return Sliding(total=total, per_frame=total / frames if frames else 0.0, frames=frames)
+
+
+def penetration(motion: Motion, ground: Ground, feet: Feet) -> float:
+    """Deepest any foot joint goes below its rest height (``ground.rest``), skeleton units (>= 0)."""
+    y = positions(motion)[:, feet.joints, UP]
+    return float(np.maximum(ground.rest - y, 0.0).max(initial=0.0))
+
+
+def penetration_depths(motion: Motion, ground: Ground, feet: Feet) -> np.ndarray:
+    """Per frame and foot joint, the depth below its rest height, (frames, points), units (>= 0)."""
+    return np.maximum(ground.rest - positions(motion)[:, feet.joints, UP], 0.0)
+
+
+def _rotvecs(motion: Motion, joints: np.ndarray, reference: Rotation) -> np.ndarray:
+    """Rotation vectors (frames, joints, 3), radians, of the joints' local rotations relative to
+    ``reference`` (joints,): away from |r| = π, so their components have meaningful ranges."""
+    rot = local_rotations(motion)[:, joints]
+    rel = np.einsum("jba,fjbc->fjac", reference.as_matrix(), rot)
+    q = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_quat()
+    return quat_to_rotvec(q).reshape(rot.shape[0], joints.size, 3)
+
+
+def joint_limit_excursion(motion: Motion, references: list[Motion]) -> dict[str, float]:
+    """Per joint, how far the clip's rotations leave the range the reference clips show, degrees.
+
+    Each joint's local rotation is expressed as a rotation vector relative to its mean over the
+    references (NOTES 16); the range is the per-component [min, max] over all reference frames
+    (for an analogy: A, A' and B). The excursion of a frame is the largest amount, over the three
+    components, by which it lies outside; a joint's value is its worst frame (0: always inside).
+
+    Parameters
+    ----------
+    motion : Motion
+        The clip to judge (B').
+    references : list of Motion
+        Clips on the same skeleton whose rotations define the allowed ranges.
+
+    Returns
+    -------
+    dict
+        Joint name -> degrees, for every joint below the travelling root with rotation channels.
+    """
+    sk = motion.skeleton
+    for r in references:
+        sk.check_same_topology(r.skeleton, f"{motion.name} vs {r.name}")
+    root = travelling_root(sk, [motion, *references])
+    joints = np.array([j for j in range(root + 1, sk.n_joints) if sk.rotation_orders[j]], dtype=np.int64)
+    if joints.size == 0:
+        return {}
+    reference = mean_rotations(np.concatenate([local_rotations(r)[:, joints] for r in references]))
+    ref_vecs = np.concatenate([_rotvecs(r, joints, reference) for r in references])
+    lo, hi = ref_vecs.min(axis=0), ref_vecs.max(axis=0)  # (joints, 3)
+    v = _rotvecs(motion, joints, reference)
+    out = np.maximum(np.maximum(lo - v, v - hi), 0.0).max(axis=(0, 2))
+    return {sk.names[j]: float(np.rad2deg(x)) for j, x in zip(joints, out, strict=True)}
+
+
+def jerk(motion: Motion) -> float:
+    """Mean magnitude of the third time derivative of joint world positions, units/s³.
+
+    Third finite differences over all joints and frames; jitter raises it sharply (a 1-unit
+    one-frame spike at 30 fps adds ~27,000·3 units/s³ to its neighbours). Joints above the
+    travelling root are still and left out. It grows with the frame rate on noisy data, so
+    compare clips at the same rate.
+    """
+    if motion.n_frames < 4:
+        return 0.0
+    root = travelling_root(motion.skeleton, [motion])
+    p = positions(motion)[:, root : motion.skeleton.n_joints]
+    d3 = np.diff(p, n=3, axis=0) / motion.frame_time**3
+    return float(np.linalg.norm(d3, axis=-1).mean())
+
+
+def length_ratio(b_prime: Motion, b: Motion) -> float:
+    """Duration of B' over that of B (frames times frame time)."""
+    return (b_prime.n_frames * b_prime.frame_time) / (b.n_frames * b.frame_time)
