@@ -8,28 +8,36 @@ catalog itself: no HDF5 handles cross task boundaries) and returns plain data.
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass, field
 
+import h5py
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from engine.analogy import analogize
-from engine.motion import Motion
+from engine.motion import Motion, Skeleton
 
 from .cache import CachedResult, ResultCache
 from .derived import DerivedClip, Parent, add_derived
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
-from .store import Catalog
+from .store import Catalog, CatalogError, clip_id_of, motion_digest
 
 
 @dataclass(frozen=True)
 class Job:
-    """One target to compute: its clip id, digest, tags and derivation key."""
+    """One target to compute: its clip id, digest, tags and derivation key; where it is stored
+    (its index row's shard and skeleton), so that workers and the commit read it straight from
+    its shard without looking it up in an index that grows by one part per committed batch."""
 
     target: str
     digest: str
     tags: tuple[str, ...]
     key: str
+    shard: str | None = None
+    skeleton_id: str | None = None
 
 
 @dataclass
@@ -74,13 +82,73 @@ def plan(catalog: Catalog, recipe: Recipe) -> Plan:
         if key in existing:
             done[t["clip_id"]] = existing[key]
         else:
-            todo.append(Job(target=t["clip_id"], digest=t["digest"], tags=tuple(t["tags"]), key=key))
+            todo.append(
+                Job(
+                    target=t["clip_id"],
+                    digest=t["digest"],
+                    tags=tuple(t["tags"]),
+                    key=key,
+                    shard=t["shard"],
+                    skeleton_id=t["skeleton_id"],
+                )
+            )
     return Plan(resolved=resolved, todo=todo, done=done)
 
 
 def _summary(diag: dict) -> dict:
     keep = (*QUALITY, "stage_ms", "widened", "cleanup_note")
     return {k: diag[k] for k in keep if k in diag}
+
+
+def _in_shard(catalog: Catalog, clip_id: str, shard: str, skeleton_id: str, channels: bool = True):
+    """A clip read straight from its shard (committed rows and shards are never rewritten):
+    the Motion, or with ``channels=False`` only its (skeleton with OFFSETs, name)."""
+    try:
+        with h5py.File(catalog.shards / shard, "r") as f:
+            g = f["clips"][clip_id]
+            sk = catalog.clip_skeleton(skeleton_id, g)
+            if not channels:
+                return sk, str(g.attrs.get("name", ""))
+            return Catalog._motion_from_group(sk, g)
+    except (OSError, KeyError) as e:
+        raise CatalogError(f"{clip_id}: cannot read from shard {shard} ({e})") from None
+
+
+def _read_target(catalog: Catalog, job: Job) -> Motion:
+    if job.shard and job.skeleton_id:
+        return _in_shard(catalog, job.target, job.shard, job.skeleton_id)
+    return catalog.read_motion(job.target)
+
+
+_EXAMPLES: dict[tuple[str, str], Motion] = {}  # (catalog root, clip id) → Motion, per process
+_EXAMPLES_LOCK = threading.Lock()
+_EXAMPLES_MAX = 16
+
+
+def _examples(catalog: Catalog, pairs: list[tuple[str, str]]) -> tuple[list[Motion], list[Motion]]:
+    """The example motions, read once per worker process and reused by its later batches.
+
+    Safe to share: a clip id is its content's digest, so it always names the same data, and a
+    Motion's memoised kinematics are computed from read-only channels. Reused Motions also
+    keep those kinematics from one batch to the next, as a plain loop over targets would.
+    """
+    root = str(catalog.root.resolve())
+    with _EXAMPLES_LOCK:
+        got = {c: _EXAMPLES[(root, c)] for p in pairs for c in p if (root, c) in _EXAMPLES}
+    missing = [c for c in dict.fromkeys(c for p in pairs for c in p) if c not in got]
+    if missing:
+        t = catalog.table()  # one snapshot of the index for all of them
+        rows = t.filter(pc.is_in(t.column("clip_id"), value_set=pa.array(missing, type=pa.string())))
+        found = {r["clip_id"]: r for r in rows.select(["clip_id", "shard", "skeleton_id"]).to_pylist()}
+        for c in missing:
+            r = found.get(c) or catalog.row(c)  # row(): the catalog's own error for an unknown id
+            got[c] = _in_shard(catalog, r["clip_id"], r["shard"], r["skeleton_id"])
+        with _EXAMPLES_LOCK:
+            for c in missing:
+                if len(_EXAMPLES) >= _EXAMPLES_MAX:
+                    _EXAMPLES.pop(next(iter(_EXAMPLES)))
+                _EXAMPLES[(root, c)] = got[c]
+    return [got[a] for a, _ in pairs], [got[ap] for _, ap in pairs]
 
 
 def compute_batch(
@@ -103,8 +171,8 @@ def compute_batch(
             continue
         try:
             if examples is None:
-                examples = ([catalog.read_motion(a) for a, _ in pairs], [catalog.read_motion(ap) for _, ap in pairs])
-            b = catalog.read_motion(job.target)
+                examples = _examples(catalog, pairs)
+            b = _read_target(catalog, job)
             r = analogize(examples[0], examples[1], b, config)
         except (ValueError, OSError) as e:
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
@@ -129,10 +197,10 @@ def commit_outcomes(
     pair_parents = []
     for k, (a, ap) in enumerate(resolved.pairs):
         pair_parents += [Parent("a", a["clip_id"], a["digest"], k), Parent("a_prime", ap["clip_id"], ap["digest"], k)]
-    ids = []
+    ids = {}
     for o in ok:
-        b = catalog.read_motion(o.job.target)
-        motion = Motion(b.skeleton, o.channels, o.frame_time, b.name)
+        skeleton, name = _skeleton_of(catalog, o.job)
+        motion = Motion(skeleton, o.channels, o.frame_time, name)
         items.append(
             DerivedClip(
                 motion=motion,
@@ -146,12 +214,18 @@ def commit_outcomes(
                 derivation_key=o.job.key,
             )
         )
-        ids.append(o.job.target)
+        # The derived clip id is content (the id the commit gives it, or already gave it).
+        ids[o.job.target] = clip_id_of(motion_digest(motion))
     add_derived(catalog, items)
-    # The derived clip id is content: recompute it from the committed rows by key.
-    keys = {o.job.key: o.job.target for o in ok}
-    table = catalog.table().select(["clip_id", "derivation_key"]).to_pylist()
-    return {keys[r["derivation_key"]]: r["clip_id"] for r in table if r["derivation_key"] in keys}
+    return ids
+
+
+def _skeleton_of(catalog: Catalog, job: Job) -> tuple[Skeleton, str]:
+    """B's skeleton (with its OFFSETs) and name, for its B': no need to read B's frames."""
+    if job.shard and job.skeleton_id:
+        return _in_shard(catalog, job.target, job.shard, job.skeleton_id, channels=False)
+    b = catalog.read_motion(job.target)
+    return b.skeleton, b.name
 
 
 def batches(jobs: list[Job], size: int) -> list[list[Job]]:

@@ -144,13 +144,18 @@ def ingest(
     ----------
     tags : KEY:VALUE strings added to every clip
     label_pattern : see ``label_regex``; the Bandai Namco scheme by default
-    workers : parser processes (default: all cores); 1 parses in this process
+    workers : parser processes (default: one per core but one, and none — parse here — for
+        fewer than 64 files); 1 parses in this process
     batch : clips per commit
     progress : called as ``progress(done, total)`` after each file is parsed
     """
     paths = scan(folders)
     sink = IngestSink(catalog, tags, label_pattern, batch)
-    workers = workers or os.cpu_count() or 1
+    if workers is None:
+        # Measured (bench/bench_catalog.py): a spawned parser per core loses to parsing here on
+        # a 2-core machine — each worker starts a Python first and shares the cores with the
+        # committing process. Leave a core to this process; parse small folders in-process.
+        workers = 1 if len(paths) < 64 else max(1, (os.cpu_count() or 1) - 1)
     results: Iterable[tuple[Path, Motion | None, str | None]]
     pool = None
     if workers > 1 and len(paths) > 1:

@@ -35,6 +35,7 @@ from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
 
 FORMAT = "mana-catalog"
 LOCK_TIMEOUT_S = 60.0
+SNAPSHOT_ROWS = 5000  # below this, reading the Parquet parts is already fast
 
 
 class CatalogError(ValueError):
@@ -144,6 +145,8 @@ class Catalog:
     ``commit`` under the catalog's lock.
     """
 
+    snapshot_rows = SNAPSHOT_ROWS  # indexes at least this big keep a merged Arrow copy in cache/
+
     def __init__(self, root: str | os.PathLike[str]):
         self.root = Path(root)
         meta = self.root / "catalog.json"
@@ -240,17 +243,52 @@ class Catalog:
         key = tuple(p.name for p in parts)
         if self._index_cache is not None and self._index_cache[0] == key:
             return self._index_cache[1]
-        if parts:
+        snapshot = self._snapshot_path(key)
+        table = self._read_snapshot(snapshot) if parts else None
+        if table is None and parts:
             table = pa.concat_tables([pq.read_table(p, schema=INDEX_SCHEMA) for p in parts])
             # all ids distinct (the usual case): checked in C; np.unique sorts Python strings
             if pc.count_distinct(table.column("clip_id")).as_py() != table.num_rows:
                 ids = table.column("clip_id").to_numpy(zero_copy_only=False)
                 _, first = np.unique(ids, return_index=True)
                 table = table.take(np.sort(first))
-        else:
+            if table.num_rows >= self.snapshot_rows:
+                self._write_snapshot(snapshot, table)
+        elif table is None:
             table = INDEX_SCHEMA.empty_table()
         self._index_cache = (key, table)
         return table
+
+    # Decoding every Parquet part costs ~100 ms per 100,000 rows; an uncompressed Arrow copy of
+    # the merged index, memory-mapped, loads in a few ms. It is a cache: named by a hash of the
+    # committed part names (so it can never describe another index), written atomically by the
+    # first reader that misses it, never by a commit, and older copies are removed.
+    def _snapshot_path(self, key: tuple[str, ...]) -> Path:
+        digest = hashlib.sha256("\n".join(key).encode()).hexdigest()[:20]
+        return self.cache_dir / f"index-{digest}.arrow"
+
+    @staticmethod
+    def _read_snapshot(path: Path) -> pa.Table | None:
+        try:
+            with pa.memory_map(str(path)) as source:
+                table = pa.ipc.open_file(source).read_all()
+        except (OSError, pa.ArrowInvalid):
+            return None
+        return table if table.schema.equals(INDEX_SCHEMA) else None
+
+    def _write_snapshot(self, path: Path, table: pa.Table) -> None:
+        def write(tmp: Path) -> None:
+            with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, table.schema) as writer:
+                writer.write_table(table)
+
+        try:
+            self.cache_dir.mkdir(exist_ok=True)
+            _atomic_write(path, write)
+            for old in self.cache_dir.glob("index-*.arrow"):
+                if old != path:
+                    old.unlink(missing_ok=True)
+        except OSError:
+            pass  # a read-only catalog still answers queries, only without the snapshot
 
     def frame(self):
         """The index as a pandas DataFrame (tags and parents as Python lists)."""

@@ -268,3 +268,21 @@ def test_fsck_finds_mismatches_and_repairs_only_orphans(tmp_path):
     bad = fsck(cat, repair=True)
     assert bad.problems == [f"{row['clip_id']}: digest mismatch (data in {row['shard']} changed)"]
     assert (cat.shards / row["shard"]).exists()  # repair never removes what a row uses
+
+
+def test_index_snapshot_matches_the_parts_and_follows_commits(tmp_path):
+    cat = Catalog.create(tmp_path / "cat")
+    ingest(cat, [SAMPLES / "bandai"], workers=1, batch=8)
+    fresh = Catalog(cat.root)
+    fresh.snapshot_rows = 1
+    from_parts = fresh.table()
+    snapshots = list(cat.cache_dir.glob("index-*.arrow"))
+    assert len(snapshots) == 1
+    reread = Catalog(cat.root)  # a new reader: loads the snapshot
+    assert reread.table().equals(from_parts)
+    ingest(cat, [SAMPLES / "cmu"], workers=1)  # a commit: the snapshot's name no longer matches
+    later = Catalog(cat.root)
+    later.snapshot_rows = 1
+    assert later.table().num_rows == 23
+    assert [p.name for p in cat.cache_dir.glob("index-*.arrow")] != [p.name for p in snapshots]
+    assert len(list(cat.cache_dir.glob("index-*.arrow"))) == 1
