@@ -126,6 +126,7 @@ def enrich(
                 }
             )
         done += len(outcomes)
+        _release(fut, outcomes)
         update_progress_artifact(artifact_id=progress_id, progress=100.0 * done / max(n, 1))
         _progress(done, n, the_recipe.name)
     update_progress_artifact(artifact_id=progress_id, progress=100.0)
@@ -136,6 +137,16 @@ def enrich(
         summary["report"] = str(write_run_report(cat, summary))
     _publish(cat, summary)
     return summary
+
+
+def _release(fut, outcomes) -> None:
+    """Free a committed batch's B' data: the futures (and a dask cluster) would otherwise hold
+    every batch's result until the flow ends, so memory would grow with the number of targets."""
+    for o in outcomes:
+        o.channels = None
+    release = getattr(getattr(fut, "wrapped_future", None), "release", None)  # a dask future
+    if callable(release):
+        release()
 
 
 def _publish(cat: Catalog, summary: dict) -> None:

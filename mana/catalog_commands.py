@@ -31,7 +31,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="turn file names into tags: a template like '{subject}_{trial}' or a regex with named "
         "groups (default: the Bandai Namco scheme dataset-N_{content}_{style}_{take})",
     )
-    p.add_argument("--workers", type=int, metavar="N", help="parser processes (default: cores - 1; in-process for < 64 files)")
+    p.add_argument(
+        "--workers", type=int, metavar="N", help="parser processes (default: cores - 1; in-process for < 64 files)"
+    )
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_ingest)
 

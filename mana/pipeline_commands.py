@@ -15,6 +15,7 @@ import socket
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,6 +115,32 @@ def task_runner(runner: str, address: str | None, workers: int):
     return ThreadPoolTaskRunner(max_workers=workers)
 
 
+@contextmanager
+def api_for_workers(runner):
+    """Embedded mode with a dask runner: start the temporary Prefect API here, in the flow's
+    process, and put its URL in the flow's settings. The settings travel with every task, so
+    dask worker processes report to this API instead of each starting a temporary server of
+    its own on the same database (slow, and past Prefect's 20 s startup limit on a busy
+    machine the task fails). Only for a local cluster or one on this host: the temporary API
+    listens on 127.0.0.1; workers on other hosts need a real server (PREFECT_API_URL)."""
+    from urllib.parse import urlsplit
+
+    from prefect.settings import PREFECT_API_URL, get_current_settings, temporary_settings
+
+    address = getattr(runner, "address", None)
+    host = address and urlsplit(address if "://" in address else "tcp://" + address).hostname
+    local = address is None or host in ("127.0.0.1", "localhost", "::1")
+    if get_current_settings().api.url or not type(runner).__module__.startswith("prefect_dask") or not local:
+        yield
+        return
+    from prefect.server.api.server import SubprocessASGIServer
+
+    server = SubprocessASGIServer()  # the instance get_client() would start; stopped at exit
+    server.start()
+    with temporary_settings(updates={PREFECT_API_URL: server.api_url}):
+        yield
+
+
 def _adhoc_recipe(args: argparse.Namespace) -> dict:
     from .cli import UsageError
 
@@ -152,9 +179,10 @@ def run_enrich(catalog: Path, recipe, runner, batch_size: int, dry_run: bool, pr
         add_progress_listener(
             lambda done, total, name: bar.update(task, completed=done, total=total, description=f"enrich {name}")
         )
-        with bar:
+        with bar, api_for_workers(runner):
             return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run)
-    return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run)
+    with api_for_workers(runner):
+        return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run)
 
 
 def _enrich(args: argparse.Namespace) -> int:
@@ -217,7 +245,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
             r["status"],
             num(r.get("fit_residual")),
             num(r.get("length_ratio")),
-            num(r.get("foot_slide")),
+            num(r.get("foot_slide_after")),
         )
     con.print(t)
     con.print(
@@ -238,9 +266,9 @@ def _nightly(args: argparse.Namespace) -> int:
     from flows.enrich import nightly
 
     _silence_shutdown_noise()
-    result = nightly.with_options(task_runner=task_runner(args.runner, args.address, args.workers))(
-        str(args.catalog), str(args.recipes)
-    )
+    runner = task_runner(args.runner, args.address, args.workers)
+    with api_for_workers(runner):
+        result = nightly.with_options(task_runner=runner)(str(args.catalog), str(args.recipes))
     if args.format == "json":
         print(json.dumps({k: v for k, v in result.items() if k != "pid"}, indent=2, default=str))
     else:
