@@ -1,0 +1,486 @@
+"""The enrich pipeline in operation: real Prefect, real processes, real files, no mocks.
+
+- SIGKILL a `mana enrich` mid-run: the catalog stays consistent, the rerun finishes exactly
+  the rest (reusing the results it finds in CAT/cache/results) and ends with the same B'
+  clips, bit for bit, as a clean run in another catalog.
+- A real dask cluster (scheduler + one worker on 127.0.0.1) gives the same clips as the local
+  thread runner.
+- The nightly deployment carries its schedule and parameters; `mana serve` against a real
+  `prefect server` runs it on schedule and the catalog gets the derived clips.
+
+Every subprocess gets its own environment dict (PREFECT_* scrubbed from the parent's, then set
+explicitly), so nothing set here reaches other tests. Every wait is bounded; every process
+started here is ended in a teardown, by pid or by the process group it was started in.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+import uuid
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+
+from catalog.enrich import plan
+from catalog.fsck import fsck
+from catalog.ingest import ingest
+from catalog.recipes import load_recipe
+from catalog.store import Catalog, motion_digest
+from engine.bvh import read_bvh, write_bvh
+from engine.motion import Motion
+
+ROOT = Path(__file__).resolve().parents[1]
+BANDAI = ROOT / "data_samples" / "bandai"
+BIN = Path(sys.executable).parent
+MANA = shutil.which("mana", path=str(BIN)) or "mana"
+DASK = shutil.which("dask", path=str(BIN)) or "dask"
+RECIPE = ROOT / "recipes" / "style-elderly.toml"  # targets style:normal clips that are not walks
+# Perturbed copies of the sample clips the recipe targets: 5 clips x 6 copies + the 5 originals.
+TARGET_CLIPS = ["run_normal", "wave-right-hand_normal", "raise-up-left-hand_normal",
+                "raise-up-right-hand_normal", "walk-turn-left_normal"]  # fmt: skip
+COPIES = 6
+N_TARGETS = len(TARGET_CLIPS) * (COPIES + 1)
+WAIT_S = 120.0  # no single wait in this file is longer (a cold embedded run: ~30 s here)
+
+
+# -- processes ------------------------------------------------------------------------------
+
+
+def _env(**extra: str) -> dict[str, str]:
+    """The parent's environment without any PREFECT_*/DASK_* setting, plus ``extra``."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "DASK_"))}
+    env |= {"PYTHONPATH": str(ROOT), "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PYTHONUNBUFFERED": "1"}
+    return env | extra
+
+
+class Procs:
+    """Subprocesses of one test, each in its own session; teardown ends whatever is left."""
+
+    def __init__(self, logs: Path):
+        self.logs = logs
+        self.started: list[tuple[subprocess.Popen, str]] = []
+        self.family: dict[int, psutil.Process] = {}  # descendants seen while running
+
+    def start(self, name: str, args: list, env: dict, cwd: Path = ROOT) -> subprocess.Popen:
+        out = open(self.logs / f"{name}.out", "w")
+        err = open(self.logs / f"{name}.err", "w")
+        p = subprocess.Popen([str(a) for a in args], cwd=cwd, env=env, stdout=out, stderr=err, start_new_session=True)
+        out.close()
+        err.close()
+        self.started.append((p, name))
+        return p
+
+    def note_family(self) -> None:
+        """Remember every live descendant (dask workers start their own session)."""
+        for p, _ in self.started:
+            if p.poll() is None:
+                try:
+                    for c in psutil.Process(p.pid).children(recursive=True):
+                        self.family.setdefault(c.pid, c)
+                except psutil.NoSuchProcess:
+                    pass
+
+    def output(self, name: str) -> tuple[str, str]:
+        return (self.logs / f"{name}.out").read_text(), (self.logs / f"{name}.err").read_text()
+
+    def stop(self, p: subprocess.Popen, grace: float = 20.0) -> None:
+        """SIGTERM the process group, then SIGKILL it if it has not ended within ``grace``."""
+        if p.poll() is None:
+            self.note_family()
+            _signal_group(p, signal.SIGTERM)
+            try:
+                p.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                _signal_group(p, signal.SIGKILL)
+                p.wait(timeout=WAIT_S)
+        _signal_group(p, signal.SIGKILL)  # stragglers left in the group (grandchildren)
+
+    def close(self) -> None:
+        for p, _ in reversed(self.started):
+            self.stop(p)
+        for c in self.family.values():  # descendants that left the group, by pid
+            try:
+                if c.is_running():
+                    c.kill()
+                    c.wait(timeout=WAIT_S)
+            except psutil.Error:
+                pass
+
+
+def _signal_group(p: subprocess.Popen, sig: int) -> None:
+    try:
+        os.killpg(p.pid, sig)  # start_new_session: the group id is the child's pid
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+@pytest.fixture
+def procs(tmp_path):
+    ps = Procs(tmp_path)
+    try:
+        yield ps
+    finally:
+        ps.close()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _finish(procs: Procs, p: subprocess.Popen, name: str, timeout: float = WAIT_S) -> dict:
+    """Wait for a `mana ... --format json` process; its JSON output."""
+    try:
+        rc = p.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        procs.stop(p)
+        pytest.fail(f"{name} did not finish within {timeout:g} s:\n{procs.output(name)[1][-3000:]}")
+    out, err = procs.output(name)
+    assert rc == 0, f"{name} exited with {rc}:\n{err[-3000:]}"
+    return json.loads(out)
+
+
+def _enrich_args(cat: Path, *extra) -> list:
+    return [MANA, "enrich", "--catalog", cat, "--recipe", RECIPE, "--format", "json", *extra]
+
+
+# -- data -----------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def base_catalog(tmp_path_factory) -> Path:
+    """The 22 sample clips plus perturbed copies (takes 101..) of the five the recipe targets;
+    file names follow the Bandai scheme, so ingest tags the copies style:normal too."""
+    base = tmp_path_factory.mktemp("pipeline")
+    src = base / "src"
+    shutil.copytree(BANDAI, src / "bandai")
+    for k in range(COPIES):
+        sub = src / f"k{k:02d}"
+        sub.mkdir()
+        for label in TARGET_CLIPS:
+            m = read_bvh(BANDAI / f"dataset-2_{label}_001.bvh")
+            ch = m.channels.copy()
+            ch[0, 0] += (k + 1) * 1e-3  # root X of frame 0
+            ch[:, -1] += (k + 1) * 0.05  # the last rotation channel, every frame
+            write_bvh(Motion(m.skeleton, ch, m.frame_time, m.name), sub / f"dataset-2_{label}_{101 + k}.bvh")
+    cat = base / "catalog"
+    report = ingest(Catalog.create(cat), [src], workers=1)
+    assert report.failed == [] and len(report.added) == 22 + COPIES * len(TARGET_CLIPS)
+    the_plan = plan(Catalog(cat), load_recipe(RECIPE))
+    assert len(the_plan.todo) == N_TARGETS and not the_plan.done
+    return cat
+
+
+def _copy(base: Path, dest: Path) -> Path:
+    shutil.copytree(base, dest, ignore=shutil.ignore_patterns(".prefect*", "lock"))
+    return dest
+
+
+def _derived(cat: Path) -> dict[str, dict]:
+    """Derived rows by clip id."""
+    rows = Catalog(cat).table().to_pylist()
+    return {r["clip_id"]: r for r in rows if r["kind"] == "derived"}
+
+
+def _by_target(rows: dict[str, dict]) -> dict[str, tuple[str, str]]:
+    """target clip id -> (B' clip id, B' digest)."""
+    out = {}
+    for cid, r in rows.items():
+        (b,) = [p["clip_id"] for p in r["parents"] if p["role"] == "b"]
+        out[b] = (cid, r["digest"])
+    return out
+
+
+# -- the Prefect server ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def prefect_server(tmp_path_factory):
+    """A real `prefect server start` on 127.0.0.1 with its own PREFECT_HOME; its API URL."""
+    from mana.pipeline_commands import start_server
+
+    home = tmp_path_factory.mktemp("prefect-server")
+    port = _free_port()
+    with pytest.MonkeyPatch.context() as mp:  # start_server copies os.environ: scrub it for the child
+        for k in [k for k in os.environ if k.startswith("PREFECT_")]:
+            mp.delenv(k)
+        mp.setenv("PREFECT_LOGGING_LEVEL", "WARNING")
+        server = start_server(port, home)
+    family = []
+    try:
+        yield f"http://127.0.0.1:{port}/api"
+    finally:
+        try:
+            family = psutil.Process(server.pid).children(recursive=True)
+        except psutil.NoSuchProcess:
+            pass
+        server.terminate()  # the server shares pytest's process group: end it by pid
+        try:
+            server.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait(timeout=WAIT_S)
+        for c in family:
+            try:
+                c.kill()
+            except psutil.Error:
+                pass
+
+
+def _api(url: str, path: str, body: dict | None = None):
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(url + path, data=data, headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=10) as r:
+        return json.loads(r.read())
+
+
+# -- kill a run mid-way ---------------------------------------------------------------------
+
+
+def _parts(cat: Path) -> set[str]:
+    return {n for n in os.listdir(cat / "index") if n.startswith("part-")}
+
+
+def _cache_keys(cat: Path) -> set[str]:
+    return {p.stem for p in (cat / "cache" / "results").rglob("*.npz") if not p.name.startswith(".tmp-")}
+
+
+def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_server, procs, tmp_path):
+    cat = _copy(base_catalog, tmp_path / "killed")
+    keys = {j.key: j.target for j in plan(Catalog(cat), load_recipe(RECIPE)).todo}
+    assert len(keys) == N_TARGETS
+    ingest_parts = _parts(cat)
+    # Embedded Prefect (no PREFECT_API_URL), state in CAT/.prefect: the command as a user runs it.
+    args = _enrich_args(cat, "--batch-size", "2")
+    p = procs.start("killed", args, _env())
+    deadline = time.monotonic() + WAIT_S
+    while not _parts(cat) - ingest_parts:  # the first derived commit (not its temporary file)
+        assert p.poll() is None, f"enrich ended before its first commit:\n{procs.output('killed')[1][-3000:]}"
+        assert time.monotonic() < deadline, "no derived commit within the time limit"
+        time.sleep(0.002)
+    procs.note_family()
+    _signal_group(p, signal.SIGKILL)  # the flow process and its temporary Prefect server
+    assert p.wait(timeout=WAIT_S) == -signal.SIGKILL
+    assert not (cat / "runs").exists() or not list((cat / "runs").glob("*.json"))  # it never finished
+
+    # The catalog opens; whole batches of derived clips are committed; fsck finds no problem.
+    done = _derived(cat)
+    assert 1 <= len(done) < N_TARGETS, len(done)
+    sizes = [sum(1 for r in done.values() if r["batch"] == b) for b in {r["batch"] for r in done.values()}]
+    assert set(sizes) <= {1, 2} and sum(sizes) == len(done)  # one commit per batch of 2 (the 35th alone)
+    assert {r["derivation_key"] for r in done.values()} <= set(keys)
+    report = fsck(Catalog(cat))
+    assert report.problems == [] and report.rows == 22 + COPIES * len(TARGET_CLIPS) + len(done)
+    repaired = fsck(Catalog(cat), repair=True)
+    assert repaired.problems == [] and sorted(repaired.removed) == sorted(report.orphans)
+    assert fsck(Catalog(cat)).clean
+
+    # What the killed run computed but never committed is in the cache: the rerun reuses it.
+    committed_keys = {r["derivation_key"] for r in done.values()}
+    in_cache = (_cache_keys(cat) & set(keys)) - committed_keys
+    rerun = _finish(procs, procs.start("rerun", args, _env()), "rerun")
+    remaining = N_TARGETS - len(done)
+    assert rerun["failed"] == 0 and rerun["failures"] == []
+    assert rerun["already_derived"] == len(done)
+    assert rerun["computed"] + rerun["cached"] == remaining == len(rerun["clips"])
+    assert rerun["cached"] == len(in_cache), (rerun, len(in_cache))
+    record = json.loads((cat / "runs" / f"{rerun['run_id']}.json").read_text())
+    cached_targets = {r["target"] for r in record["rows"] if r["status"] == "cached"}
+    assert cached_targets == {keys[k] for k in in_cache}
+    assert {r["target"] for r in record["rows"] if r["status"] == "already derived"} == {
+        keys[r["derivation_key"]] for r in done.values()
+    }
+    print(f"\nkilled after {len(done)} of {N_TARGETS} committed; rerun: {rerun['computed']} computed, "
+          f"{rerun['cached']} from the cache")  # fmt: skip
+
+    # A clean single run in a second catalog built the same way (other batch size, via a server).
+    ref = _copy(base_catalog, tmp_path / "reference")
+    clean = _finish(procs, procs.start("clean", _enrich_args(ref), _env(PREFECT_API_URL=prefect_server)), "clean")
+    assert clean["computed"] == N_TARGETS and clean["failed"] == 0
+    resumed, reference = _derived(cat), _derived(ref)
+    assert len(reference) == N_TARGETS  # every B' is a distinct clip
+    assert {c: r["digest"] for c, r in resumed.items()} == {c: r["digest"] for c, r in reference.items()}
+    assert _by_target(resumed) == _by_target(reference)
+    assert set(rerun["clips"]) | set(done) == set(reference)
+    assert fsck(Catalog(cat)).clean and fsck(Catalog(ref)).clean
+    some = sorted(resumed)[: min(4, len(resumed))]
+    for cid in some:  # readable, and the data is what the digest says
+        assert motion_digest(Catalog(cat).read_motion(cid)) == resumed[cid]["digest"]
+        np.testing.assert_array_equal(Catalog(cat).read_motion(cid).channels, Catalog(ref).read_motion(cid).channels)
+
+
+# -- dask -----------------------------------------------------------------------------------
+
+
+def _analogize_tasks_on(address: str) -> int:
+    """How many analogize-batch tasks the scheduler has seen finish (its task prefix)."""
+    from distributed import Client
+
+    def count(dask_scheduler) -> int:
+        tp = dask_scheduler.task_prefixes.get("analogize_batch")
+        return 0 if tp is None else int(tp.state_counts.get("memory", 0))  # times a task entered "memory"
+
+    with Client(address, timeout=30) as c:
+        return c.run_on_scheduler(count)
+
+
+def _temporary_servers_under(pid: int) -> list[int]:
+    """Prefect temporary API servers (uvicorn) among the descendants of ``pid``."""
+    try:
+        kids = psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+    out = []
+    for c in kids:
+        try:
+            if "prefect.server.api.server:create_app" in " ".join(c.cmdline()):
+                out.append(c.pid)
+        except psutil.Error:
+            pass
+    return out
+
+
+def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefect_server, procs, tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    # The cluster knows no Prefect API: the tasks use the one their flow's settings name.
+    cluster_env = _env(PREFECT_HOME=str(tmp_path / "worker-prefect-home"))
+    sched = procs.start(
+        "scheduler", [DASK, "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard"], cluster_env
+    )
+    worker = procs.start(
+        "worker",
+        [DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+         "--local-directory", tmp_path / "dask-worker"],
+        cluster_env,
+    )  # fmt: skip
+    from distributed import Client
+
+    deadline = time.monotonic() + 60
+    while True:  # the scheduler may not listen yet
+        assert sched.poll() is None, procs.output("scheduler")[1][-3000:]
+        try:
+            with Client(address, timeout=5) as client:
+                client.wait_for_workers(1, timeout=max(1.0, deadline - time.monotonic()))
+                assert len(client.scheduler_info()["workers"]) == 1
+            break
+        except OSError:
+            assert time.monotonic() < deadline, "the dask scheduler did not answer within 60 s"
+            time.sleep(0.5)
+    procs.note_family()
+    assert worker.poll() is None
+
+    cat_local = _copy(base_catalog, tmp_path / "local")
+    cat_dask = _copy(base_catalog, tmp_path / "dask")
+    local_env = _env(PREFECT_API_URL=prefect_server, PREFECT_HOME=str(tmp_path / "local-prefect-home"))
+    local = _finish(procs, procs.start("local", [*_enrich_args(cat_local), "--runner", "local"], local_env), "local")
+    before = _analogize_tasks_on(address)
+    # Embedded Prefect (no PREFECT_API_URL anywhere): the workers report to the flow's own API.
+    remote = _finish(
+        procs, procs.start("dask", [*_enrich_args(cat_dask), "--runner", "dask", "--address", address], _env()), "dask"
+    )
+    for s in (local, remote):
+        assert s["computed"] == N_TARGETS and s["failed"] == 0 and s["cached"] == 0
+    assert len(set(remote["clips"])) == N_TARGETS
+    assert set(remote["clips"]) == set(local["clips"])
+    assert _by_target(_derived(cat_dask)) == _by_target(_derived(cat_local))
+    # The batches really ran on the cluster (default batch size 8: ceil(N / 8) tasks), and its
+    # worker started no temporary Prefect server of its own.
+    assert _analogize_tasks_on(address) - before == -(-N_TARGETS // 8)
+    procs.note_family()
+    assert _temporary_servers_under(worker.pid) == []
+    assert fsck(Catalog(cat_dask)).clean
+
+
+# -- deployment and schedule ----------------------------------------------------------------
+
+
+def test_nightly_deployment_carries_schedule_and_parameters(tmp_path):
+    from prefect.client.schemas.schedules import CronSchedule, IntervalSchedule
+    from prefect.exceptions import ParameterTypeError
+
+    from flows.enrich import nightly
+
+    params = {"catalog": str(tmp_path / "cat"), "recipes": str(tmp_path / "recipes"), "batch_size": 4}
+    d = nightly.to_deployment(name="ops-nightly", cron="0 2 * * *", parameters=params)
+    assert (d.name, d.flow_name, d.entrypoint) == ("ops-nightly", "nightly", "flows/enrich.py:nightly")
+    assert len(d.schedules) == 1
+    (s,) = d.schedules
+    assert isinstance(s.schedule, CronSchedule) and s.schedule.cron == "0 2 * * *" and s.active
+    assert d.parameters == params
+    assert nightly.validate_parameters(d.parameters) == params  # valid arguments of the flow
+    with pytest.raises(ParameterTypeError, match="recipes"):
+        nightly.validate_parameters({"catalog": params["catalog"]})
+
+    d5 = nightly.to_deployment(name="ops-5s", interval=5, parameters=params)
+    (s5,) = d5.schedules
+    assert isinstance(s5.schedule, IntervalSchedule) and s5.schedule.interval.total_seconds() == 5.0
+
+
+def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tmp_path):
+    cat = tmp_path / "served"
+    assert not ingest(Catalog.create(cat), [BANDAI], workers=1).failed
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    shutil.copy(RECIPE, recipes / RECIPE.name)
+    targets = len(plan(Catalog(cat), load_recipe(RECIPE)).todo)
+    assert targets == len(TARGET_CLIPS)
+    name = f"ops-{uuid.uuid4().hex[:8]}"
+    env = _env(
+        PREFECT_API_URL=prefect_server,
+        PREFECT_HOME=str(tmp_path / "prefect-home"),
+        PREFECT_RUNNER_POLL_FREQUENCY="2",
+        PREFECT_RUNNER_PROCESS_LIMIT="2",
+    )
+    serve = procs.start(
+        "serve", [MANA, "serve", "--catalog", cat, "--recipes", recipes, "--interval", "5", "--name", name], env
+    )
+    deadline = time.monotonic() + WAIT_S
+    deployment = None
+    completed: list[dict] = []
+    while not completed:
+        assert serve.poll() is None, f"mana serve exited:\n{procs.output('serve')[1][-3000:]}"
+        assert time.monotonic() < deadline, (
+            f"no Completed run of nightly/{name} within {WAIT_S:g} s:\n{procs.output('serve')[1][-3000:]}"
+        )
+        time.sleep(1.0)
+        procs.note_family()
+        if deployment is None:
+            try:
+                deployment = _api(prefect_server, f"/deployments/name/nightly/{name}")
+            except OSError:  # 404 until serve has registered it
+                continue
+        runs = _api(prefect_server, "/flow_runs/filter", {"deployments": {"id": {"any_": [deployment["id"]]}}})
+        bad = [r for r in runs if r["state_type"] in ("FAILED", "CRASHED")]
+        assert not bad, f"{bad[0]['name']}: {bad[0]['state_name']}: {bad[0]['state'].get('message')}"
+        completed = [r for r in runs if r["state_type"] == "COMPLETED"]
+    procs.stop(serve)  # no flow run writes to the catalog while it is checked
+    assert serve.poll() is not None
+
+    # The deployment as registered: the interval schedule and the absolute paths.
+    assert deployment["parameters"] == {"catalog": str(cat.resolve()), "recipes": str(recipes.resolve())}
+    (sched,) = deployment["schedules"]
+    assert sched["active"] and sched["schedule"]["interval"] == 5.0
+
+    # The catalog has the recipe's B' clips, attributed to the deployment's flow runs.
+    derived = _derived(cat)
+    assert len(derived) == targets
+    assert {r["recipe"] for r in derived.values()} == {"style-elderly"}
+    assert {r["deployment_name"] for r in derived.values()} == {name}
+    enrich_run = _api(prefect_server, f"/flow_runs/{next(iter(derived.values()))['flow_run_id']}")
+    assert enrich_run["parent_task_run_id"] is not None  # the enrich subflow of a nightly run
+    records = [json.loads(p.read_text()) for p in (cat / "runs").glob("*.json") if not p.name.startswith(".tmp-")]
+    assert records and all(r["recipe"] == "style-elderly" and r["failed"] == 0 for r in records)
+    report = fsck(Catalog(cat))  # a run stopped mid-commit may leave an orphan, nothing worse
+    assert report.problems == [] and report.rows == 22 + targets
