@@ -380,4 +380,15 @@ def _demo(args: argparse.Namespace) -> int:
     derived = query(cat, kind="derived", recipe=recipe.name)
     for path in export(cat, list(derived["clip_id"][:3]), args.export):
         print(f"exported {path}")
+    if summary.get("report"):
+        print(f"report (open in a browser): {summary['report']}")
+    if len(derived):
+        from .viz import preview
+
+        first = derived.iloc[0]
+        roles = {p["role"]: p["clip_id"] for p in first["parents"] if p["role"] != "a" or p["pair"] == 0}
+        clips = [cat.read_motion(c) for c in (roles["a"], roles["a_prime"], roles["b"], first["clip_id"])]
+        png = args.export.parent / "preview.png"
+        preview(clips, ["A", "A'", "B", "B'"], png)
+        print(f"preview (A, A', B, B'): {png}")
     return 1 if summary["failed"] else 0
