@@ -28,7 +28,17 @@ from catalog.recipes import Recipe, load_recipe, parse_recipe
 from catalog.store import _atomic_write
 from tasks.enrich import analogize_batch, plan_recipe
 
-BATCH_SIZE = 8
+# Targets per task when not given: enough batches to keep every worker busy to the end (about
+# four per worker), each large enough that Prefect's per-task cost (~10 ms on threads, 100+ ms
+# on Dask here) and the per-commit cost stay small (bench/bench_enrich.py: 50 beat 8 and 25 on
+# 1,000 targets).
+MAX_BATCH = 50
+BATCHES_PER_WORKER = 4
+
+
+def batch_size_for(n_targets: int, workers: int) -> int:
+    return max(1, min(MAX_BATCH, -(-n_targets // (BATCHES_PER_WORKER * max(workers, 1)))))
+
 
 # In-process listeners for progress (the CLI's progress bar). Not a flow parameter: callables
 # are not serialisable for the API or a deployment.
@@ -58,7 +68,12 @@ def _run_info() -> dict:
 
 @flow(name="enrich")
 def enrich(
-    catalog: str, recipe: str | dict, batch_size: int = BATCH_SIZE, dry_run: bool = False, report: bool = True
+    catalog: str,
+    recipe: str | dict,
+    batch_size: int | None = None,
+    dry_run: bool = False,
+    report: bool = True,
+    workers: int = 2,
 ) -> dict:
     """Enrich a catalog with one recipe (a TOML path or the recipe as a dict).
 
@@ -102,7 +117,7 @@ def enrich(
     progress_id = create_progress_artifact(progress=0.0, description=f"enrich {the_recipe.name}")
     _progress(0, n, the_recipe.name)
     pairs = the_plan.pair_ids()
-    work = batches(the_plan.todo, batch_size)
+    work = batches(the_plan.todo, batch_size or batch_size_for(n, workers))
     futures = analogize_batch.map(unmapped(catalog), unmapped(the_recipe), unmapped(pairs), work) if n else []
     cat = Catalog(catalog)
     done = 0
@@ -169,14 +184,14 @@ def _publish(cat: Catalog, summary: dict) -> None:
 
 
 @flow(name="nightly")
-def nightly(catalog: str, recipes: str, batch_size: int = BATCH_SIZE) -> dict:
+def nightly(catalog: str, recipes: str, batch_size: int | None = None, workers: int = 2) -> dict:
     """Every ``*.toml`` recipe in a folder, one after the other, then a summary."""
     folder = Path(recipes)
     paths = sorted(folder.glob("*.toml"))
     results, broken = [], []
     for p in paths:
         try:
-            results.append(enrich(catalog, str(p), batch_size))
+            results.append(enrich(catalog, str(p), batch_size, workers=workers))
         except ValueError as e:  # a broken recipe stops only itself
             broken.append({"recipe": str(p), "reason": str(e).splitlines()[0]})
     total = {k: sum(r[k] for r in results) for k in ("computed", "cached", "skipped", "failed")}

@@ -50,7 +50,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--exclude-tag", action="append", default=[], metavar="TAG", help="targets must not have these")
     p.add_argument("--set-tag", action="append", default=[], metavar="KEY:VALUE", help="output tags")
     _runner_args(p)
-    p.add_argument("--batch-size", type=int, default=8, metavar="N", help="targets per task (default 8)")
+    p.add_argument(
+        "--batch-size", type=int, metavar="N", help="targets per task (default: ~4 batches per worker, at most 50)"
+    )
     p.add_argument("--dry-run", action="store_true", help="list what would be computed and what is done")
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.add_argument("--verbose", action="store_true", help="show Prefect's logs")
@@ -163,7 +165,9 @@ def _silence_shutdown_noise() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
-def run_enrich(catalog: Path, recipe, runner, batch_size: int, dry_run: bool, progress: bool) -> dict:
+def run_enrich(
+    catalog: Path, recipe, runner, batch_size: int | None, dry_run: bool, progress: bool, workers: int = 2
+) -> dict:
     from catalog import Catalog  # checks the catalog before Prefect starts
 
     Catalog(catalog)
@@ -180,9 +184,9 @@ def run_enrich(catalog: Path, recipe, runner, batch_size: int, dry_run: bool, pr
             lambda done, total, name: bar.update(task, completed=done, total=total, description=f"enrich {name}")
         )
         with bar, api_for_workers(runner):
-            return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run)
+            return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run, workers=workers)
     with api_for_workers(runner):
-        return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run)
+        return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run, workers=workers)
 
 
 def _enrich(args: argparse.Namespace) -> int:
@@ -195,7 +199,13 @@ def _enrich(args: argparse.Namespace) -> int:
     runner = task_runner(args.runner, args.address, args.workers)
     _silence_shutdown_noise()
     summary = run_enrich(
-        args.catalog, recipe, runner, args.batch_size, args.dry_run, args.format == "table" and sys.stderr.isatty()
+        args.catalog,
+        recipe,
+        runner,
+        args.batch_size,
+        args.dry_run,
+        args.format == "table" and sys.stderr.isatty(),
+        args.workers,
     )
     _print_summary(summary, args.format, args.dry_run)
     return 1 if summary["failed"] else 0
@@ -268,7 +278,7 @@ def _nightly(args: argparse.Namespace) -> int:
     _silence_shutdown_noise()
     runner = task_runner(args.runner, args.address, args.workers)
     with api_for_workers(runner):
-        result = nightly.with_options(task_runner=runner)(str(args.catalog), str(args.recipes))
+        result = nightly.with_options(task_runner=runner)(str(args.catalog), str(args.recipes), workers=args.workers)
     if args.format == "json":
         print(json.dumps({k: v for k, v in result.items() if k != "pid"}, indent=2, default=str))
     else:
@@ -372,7 +382,12 @@ def _demo(args: argparse.Namespace) -> int:
     recipe = load_recipe(args.recipe)
     _silence_shutdown_noise()
     summary = run_enrich(
-        args.catalog, str(args.recipe), task_runner("local", None, os.cpu_count() or 2), 8, False, sys.stderr.isatty()
+        args.catalog,
+        str(args.recipe),
+        task_runner("local", None, os.cpu_count() or 2),
+        None,
+        False,
+        sys.stderr.isatty(),
     )
     _print_summary(summary, "table")
     tags = " ".join(f"--tag {t}" for t in recipe.set_tags)

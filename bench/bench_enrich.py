@@ -1,0 +1,528 @@
+"""Benchmark the enrich pipeline: Prefect flow vs a plain engine loop on the same job.
+
+Run by hand (several minutes on 2 cores):
+
+    .venv/bin/python bench/bench_enrich.py                 # 1,000 targets (+ 250 for memory)
+    .venv/bin/python bench/bench_enrich.py --targets 200 --small 50 --quick   # a smoke run
+
+What it builds: a catalog with the Bandai examples of data_samples/ (walk normal / walk
+elderly, take 001) and N targets: perturbed copies (tiny Gaussian noise on every channel) of
+the Bandai clips of the shared developer set (/work/shared/data_samples_src, 168 clips), or of
+data_samples/bandai when that set is absent, written as BVH and ingested with the tag
+``bench:target`` that the benchmark recipe targets.
+
+What it measures, each configuration in a fresh process on a fresh copy of the catalog:
+
+- loop: ``engine.analogy.analogize`` over the same targets with the same example pair and
+  recipe config, in a pool of 2 threads or 2 processes (B read from the catalog, B' returned
+  to the parent: what the pipeline's tasks do, minus Prefect and the commits).
+- flow: ``flows.enrich.enrich`` with ``task_runner("local", None, 2)`` (threads) or
+  ``task_runner("dask", None, 2)`` (a LocalCluster of 2 worker processes), for several batch
+  sizes. Prefect's temporary API is started before the clock starts (its ~10 s startup is a
+  per-process cost, reported separately with the CLI runs); the flow's wall time includes
+  planning, task submission, the cluster's startup (dask), commits, artifacts, the run record.
+- warm rerun: the same flow again on the enriched catalog (nothing new to compute).
+- the CLI: ``mana enrich`` cold and warm, whole process (imports, temporary server, shutdown).
+
+CPU: user+system time of the process tree (sampled every 0.1 s with psutil, so exited
+children count up to their last sample) ÷ wall ÷ 2 cores. Memory: ru_maxrss of the flow
+process; the sampled peak RSS of its worker processes (the Prefect API server excluded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+BANDAI = ROOT / "data_samples" / "bandai"
+SHARED = ROOT.parent / "shared" / "data_samples_src" / "bandai_namco_dataset2"
+CORES = 2
+
+RECIPE = """\
+name = "bench-elderly"
+description = "benchmark: the elderly style on every bench:target clip"
+
+[examples]
+a = ["content:walk", "style:normal"]
+a_prime = ["content:walk", "style:elderly"]
+pair_by = "take"
+
+[targets]
+tags = ["bench:target"]
+
+[output]
+set_tags = ["style:elderly"]
+"""
+
+
+# -- building the catalog -------------------------------------------------------------------
+
+
+def pool_files() -> list[Path]:
+    files = sorted(SHARED.glob("*.bvh")) if SHARED.is_dir() else []
+    return files or sorted(BANDAI.glob("*.bvh"))
+
+
+def build(work: Path, n: int) -> Path:
+    """work/base-<n>: examples + n perturbed target clips (built once, then reused)."""
+    import numpy as np
+
+    from catalog.ingest import ingest
+    from catalog.store import Catalog
+    from engine.bvh import read_bvh, write_bvh
+    from engine.motion import Motion
+
+    base = work / f"base-{n}"
+    if (base / "catalog.json").is_file() and (work / f"base-{n}.ok").exists():
+        return base
+    shutil.rmtree(base, ignore_errors=True)
+    src = work / f"src-{n}"
+    shutil.rmtree(src, ignore_errors=True)
+    src.mkdir(parents=True)
+    files = pool_files()
+    motions = [read_bvh(f) for f in files]
+    for i in range(n):
+        m = motions[i % len(motions)]
+        rng = np.random.default_rng(i)
+        ch = m.channels + rng.normal(0.0, 1e-3, m.channels.shape)  # tiny: degrees / position units
+        write_bvh(Motion(m.skeleton, ch, m.frame_time, m.name), src / f"t{i:04d}_{files[i % len(files)].stem}.bvh")
+    cat = Catalog.create(base)
+    r0 = ingest(cat, [BANDAI], workers=CORES)
+    r1 = ingest(cat, [src], tags=["bench:target"], label_pattern=r"t(?P<copy>\d+)_.*", workers=CORES)
+    assert not r0.failed and not r1.failed, (r0.failed, r1.failed)
+    assert len(r1.added) == n, f"{len(r1.added)} distinct targets of {n}"
+    (work / "bench-elderly.toml").write_text(RECIPE)
+    (work / f"base-{n}.ok").touch()
+    shutil.rmtree(src)
+    return base
+
+
+def fresh_copy(base: Path, dest: Path) -> Path:
+    shutil.rmtree(dest, ignore_errors=True)
+    shutil.copytree(base, dest, ignore=shutil.ignore_patterns(".prefect*", "lock", "runs"))
+    return dest
+
+
+# -- measuring (in the child) ---------------------------------------------------------------
+
+
+class TreeSampler:
+    """CPU seconds and peak RSS of this process and its descendants, sampled in a thread."""
+
+    def __init__(self, interval: float = 0.1):
+        import psutil
+
+        self.psutil = psutil
+        self.me = psutil.Process()
+        self.interval = interval
+        self.base: dict[int, float] = {}
+        self.cpu: dict[int, float] = {}
+        self.rss: dict[int, int] = {}
+        self.role: dict[int, str] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _procs(self):
+        try:
+            return [self.me, *self.me.children(recursive=True)]
+        except self.psutil.Error:
+            return [self.me]
+
+    def _sample(self) -> None:
+        for p in self._procs():
+            try:
+                with p.oneshot():
+                    t = p.cpu_times()
+                    self.cpu[p.pid] = t.user + t.system
+                    self.rss[p.pid] = max(self.rss.get(p.pid, 0), p.memory_info().rss)
+                    if p.pid not in self.role:
+                        cmd = " ".join(p.cmdline())
+                        self.role[p.pid] = (
+                            "self" if p.pid == self.me.pid else "server" if "create_app" in cmd else "worker"
+                        )
+            except self.psutil.Error:
+                pass
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval):
+            self._sample()
+
+    def __enter__(self):
+        self._sample()
+        self.base = dict(self.cpu)
+        self.rss = {}
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._sample()
+
+    def cpu_seconds(self) -> float:
+        return sum(v - self.base.get(pid, 0.0) for pid, v in self.cpu.items())
+
+    def worker_rss(self) -> tuple[int, int]:
+        """(largest, sum) of the worker processes' peak RSS, bytes."""
+        peaks = [v for pid, v in self.rss.items() if self.role.get(pid) == "worker"]
+        return (max(peaks), sum(peaks)) if peaks else (0, 0)
+
+
+def _measure(fn) -> tuple[object, dict]:
+    with TreeSampler() as s:
+        t0 = time.perf_counter()
+        out = fn()
+        wall = time.perf_counter() - t0
+    big, total = s.worker_rss()
+    cpu = s.cpu_seconds()
+    return out, {
+        "wall": wall,
+        "cpu": cpu,
+        "busy": cpu / wall / CORES,
+        "worker_rss_max": big,
+        "worker_rss_sum": total,
+        "load": os.getloadavg()[0],
+    }
+
+
+def child_flow(a: dict) -> dict:
+    from mana.pipeline_commands import prefect_environment
+
+    cat = Path(a["catalog"])
+    prefect_environment(cat)
+    from prefect.client.orchestration import get_client
+
+    from flows.enrich import enrich
+    from mana.pipeline_commands import _silence_shutdown_noise, api_for_workers, task_runner
+
+    _silence_shutdown_noise()
+    prof = _instrument()
+    t0 = time.perf_counter()
+    with get_client(sync_client=True) as c:  # starts the temporary API before the clock starts
+        c.api_healthcheck()
+    api_start = time.perf_counter() - t0
+    results = {"api_start": api_start}
+
+    def run():
+        runner = task_runner("dask" if a["runner"] == "processes" else "local", None, CORES)
+        with api_for_workers(runner):
+            return enrich.with_options(task_runner=runner)(str(cat), a["recipe"], a["batch"], report=a["report"])
+
+    for phase in ["cold", *(["warm"] if a.get("warm") else [])]:
+        prof.clear()
+        summary, m = _measure(run)
+        m |= {k: summary[k] for k in ("computed", "cached", "skipped", "failed")} | dict(prof)
+        results[phase] = m
+    results["maxrss_self"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return results
+
+
+def _instrument() -> dict:
+    """Time, in the flow's process, the commits and the run report, and count full index
+    reads (``Catalog.table`` re-reading every part after a new one appeared)."""
+    import catalog.enrich as ce
+    import flows.enrich as fe
+    from catalog.store import Catalog
+
+    prof: dict = {}
+
+    def timed(fn, name):
+        def wrapper(*args, **kw):
+            t = time.perf_counter()
+            try:
+                return fn(*args, **kw)
+            finally:
+                prof[name + "_s"] = prof.get(name + "_s", 0.0) + time.perf_counter() - t
+                prof[name + "_n"] = prof.get(name + "_n", 0) + 1
+
+        return wrapper
+
+    fe.commit_outcomes = timed(ce.commit_outcomes, "commit_outcomes")
+    Catalog.commit = timed(Catalog.commit, "store_commit")
+    table = Catalog.table
+
+    def counted(self):
+        key = tuple(p.name for p in self._parts())
+        if self._index_cache is None or self._index_cache[0] != key:
+            prof["index_reads"] = prof.get("index_reads", 0) + 1
+            prof["index_parts_read"] = prof.get("index_parts_read", 0) + len(key)
+        return table(self)
+
+    Catalog.table = counted
+    ce.analogize = timed(ce.analogize, "engine")  # engine calls made in this process (threads)
+    try:
+        import mana.viz.runs as vr
+
+        fe_report = vr.write_run_report
+        vr.write_run_report = timed(fe_report, "report")
+    except ImportError:
+        pass
+    return prof
+
+
+_CAT = None  # the loop's per-process catalog and example motions (set by _loop_init)
+_EX: tuple[list, list] = ([], [])
+
+
+def _loop_init(catalog: str, pairs: list[tuple[str, str]]) -> None:
+    from catalog.store import Catalog
+
+    global _CAT, _EX
+    _CAT = Catalog(catalog)
+    _EX = ([_CAT.read_motion(x) for x, _ in pairs], [_CAT.read_motion(y) for _, y in pairs])
+
+
+def _loop_one(target: str, config):
+    from engine.analogy import analogize
+
+    try:
+        r = analogize(_EX[0], _EX[1], _CAT.read_motion(target), config)
+    except (ValueError, OSError) as e:  # as compute_batch: a failed target is reported, not raised
+        return str(e).splitlines()[0] if str(e) else type(e).__name__
+    return r.motion.channels
+
+
+def child_loop(a: dict) -> dict:
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+    from multiprocessing import get_context
+
+    from catalog.enrich import plan
+    from catalog.recipes import load_recipe
+    from catalog.store import Catalog
+
+    recipe = load_recipe(a["recipe"])
+    the_plan = plan(Catalog(a["catalog"]), recipe)
+    targets = [j.target for j in the_plan.todo]
+    pairs = the_plan.pair_ids()
+    config = recipe.config()
+
+    def run():
+        if a["pool"] == "threads":
+            _loop_init(a["catalog"], pairs)  # one catalog for both threads: reads are per call
+            pool = ThreadPoolExecutor(CORES)
+        else:
+            pool = ProcessPoolExecutor(
+                CORES, mp_context=get_context("forkserver"), initializer=_loop_init, initargs=(a["catalog"], pairs)
+            )
+        with pool:
+            out = list(pool.map(_loop_one, targets, [config] * len(targets), chunksize=8))
+        return out
+
+    out, m = _measure(run)
+    assert len(out) == len(targets)
+    m["failed"] = sum(isinstance(o, str) for o in out)
+    m["computed"] = len(out) - m["failed"]
+    return {"cold": m, "maxrss_self": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
+
+
+def child(argv: str) -> None:
+    a = json.loads(argv)
+    out = child_flow(a) if a["mode"] == "flow" else child_loop(a)
+    print("BENCH-RESULT " + json.dumps(out), flush=True)
+
+
+# -- the parent -----------------------------------------------------------------------------
+
+
+def run_child(args: dict, log: Path) -> dict:
+    t0 = time.perf_counter()
+    p = subprocess.run(
+        [sys.executable, __file__, "--child", json.dumps(args)],
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    process = time.perf_counter() - t0
+    log.write_text(p.stdout + "\n--- stderr ---\n" + p.stderr)
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("BENCH-RESULT ")]
+    if p.returncode != 0 or not lines:
+        raise SystemExit(f"child {args} failed ({p.returncode}); see {log}\n{p.stderr[-2000:]}")
+    out = json.loads(lines[-1][len("BENCH-RESULT ") :])
+    out["process"] = process
+    return out
+
+
+def _env() -> dict:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "DASK_"))}
+    return env | {"PYTHONPATH": str(ROOT), "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
+
+
+def run_cli(cat: Path, recipe: Path, log: Path) -> tuple[float, dict]:
+    mana = shutil.which("mana", path=str(Path(sys.executable).parent)) or "mana"
+    t0 = time.perf_counter()
+    p = subprocess.run(
+        [mana, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    wall = time.perf_counter() - t0
+    log.write_text(p.stdout + "\n--- stderr ---\n" + p.stderr)
+    if p.returncode not in (0, 1):  # 1: some targets failed (reported in the summary)
+        raise SystemExit(f"mana enrich failed ({p.returncode}); see {log}")
+    return wall, json.loads(p.stdout)
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def mib(b: float) -> str:
+    return f"{b / 2**20:.0f}"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--targets", type=int, default=1000)
+    ap.add_argument("--small", type=int, default=250, help="second catalog size, for memory")
+    ap.add_argument("--batches", default="8,25,50")
+    ap.add_argument("--work", type=Path, help="work folder (default: a temporary one, removed)")
+    ap.add_argument("--quick", action="store_true", help="one batch size, no CLI runs")
+    ap.add_argument(
+        "--repeat", type=int, default=2, help="passes over the loops and the flow grid (the fastest is kept)"
+    )
+    ap.add_argument("--json", type=Path, help="write all results here")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.child:
+        child(a.child)
+        return 0
+    work = a.work or Path(tempfile.mkdtemp(prefix="bench-enrich-"))
+    work.mkdir(parents=True, exist_ok=True)
+    batches = [int(b) for b in a.batches.split(",")][: 1 if a.quick else None]
+    started = datetime.now(UTC)
+    t0 = time.perf_counter()
+    base = build(work, a.targets)
+    small = build(work, a.small)
+    recipe = work / "bench-elderly.toml"
+    print(f"built catalogs in {time.perf_counter() - t0:.1f} s ({len(pool_files())} source clips)", flush=True)
+    res: dict = {}
+
+    def go(label: str, args: dict, src: Path = base) -> dict:
+        cat = fresh_copy(src, work / "run")
+        out = run_child({**args, "catalog": str(cat), "recipe": str(recipe)}, work / f"{label}.log")
+        out["walls"] = [*res.get(label, {}).get("walls", []), out["cold"]["wall"]]
+        if label not in res or out["cold"]["wall"] < res[label]["cold"]["wall"]:
+            res[label] = out  # on a shared machine the fastest pass is the least disturbed one
+        else:
+            res[label]["walls"] = out["walls"]
+        c = out["cold"]
+        print(
+            f"{label:28s} wall {c['wall']:7.2f} s  busy {100 * c['busy']:5.1f}%  computed {c['computed']:5d}"
+            f"  failed {c['failed']:3d}"
+            f"  load {c['load']:.1f}" + (f"  warm {out['warm']['wall']:.2f} s" if "warm" in out else ""),
+            flush=True,
+        )
+        return out
+
+    first = batches[0]
+    for _ in range(max(1, a.repeat)):  # interleaved passes: a burst of load hits one run, not a series
+        for pool in ("processes", "threads"):
+            go(f"loop-{pool}", {"mode": "loop", "pool": pool})
+        for runner in ("threads", "processes"):
+            for b in batches:
+                args = {"mode": "flow", "runner": runner, "batch": b, "report": False, "warm": b == first}
+                go(f"flow-{runner}-b{b}", args)
+    go(f"flow-threads-b{first}-report", {"mode": "flow", "runner": "threads", "batch": first, "report": True})
+    for runner in ("threads", "processes"):
+        go(f"small-{runner}-b{first}", {"mode": "flow", "runner": runner, "batch": first, "report": False}, small)
+    go(f"small-threads-b{first}-report", {"mode": "flow", "runner": "threads", "batch": first, "report": True}, small)
+    if not a.quick:
+        cat = fresh_copy(base, work / "cli")
+        cold, s1 = run_cli(cat, recipe, work / "cli-cold.log")
+        warm, s2 = run_cli(cat, recipe, work / "cli-warm.log")
+        res["cli"] = {"cold": cold, "warm": warm, "computed": s1["computed"], "warm_computed": s2["computed"]}
+        print(f"cli cold {cold:.1f} s ({s1['computed']} computed), warm {warm:.1f} s ({s2['computed']})")
+    res["meta"] = {
+        "date": started.strftime("%Y-%m-%d %H:%M UTC"),
+        "cpu": cpu_model(),
+        "cores": os.cpu_count(),
+        "targets": a.targets,
+        "small": a.small,
+        "python": platform.python_version(),
+        "repeat": a.repeat,
+    }
+    if a.json:
+        a.json.write_text(json.dumps(res, indent=2))
+    print()
+    print(report(res, batches))
+    if not a.work:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+def report(res: dict, batches: list[int]) -> str:
+    m = res["meta"]
+    loop = min(res[k]["cold"]["wall"] for k in ("loop-processes", "loop-threads"))
+    first = batches[0]
+    lines = [
+        f"{m['date']}, {m['cpu']}, {m['cores']} cores, Python {m['python']}. {m['targets']} targets "
+        f"(perturbed copies of real clips; a few fail in the engine, as in both loop and flow). Loops and "
+        f"flow grid: fastest of {m['repeat']} interleaved passes (all passes' wall times in the last column).",
+        "",
+        "| run | batch | wall s | flow ÷ loop | CPU busy (2 cores) | computed | commits in flow s "
+        "| full index reads (flow) | flow maxrss MiB | workers peak RSS MiB (sum) | load avg | all passes s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+
+    def row(label: str, name: str, batch: str, phase: str = "cold") -> None:
+        r = res[label]
+        c = r[phase]
+        cold = r["cold"]["wall"]
+        rel = f"{c['wall'] / loop:.2f}" if phase == "cold" else f"{100 * c['wall'] / cold:.1f}% of cold"
+        commits = f"{c['commit_outcomes_s']:.1f} ({c['commit_outcomes_n']})" if "commit_outcomes_s" in c else "-"
+        reads = str(c.get("index_reads", "-"))
+        lines.append(
+            f"| {name} | {batch} | {c['wall']:.2f} | {rel} | {100 * c['busy']:.0f}% | {c['computed']} | {commits} "
+            f"| {reads} | {mib(r['maxrss_self'])} | {mib(c['worker_rss_sum'])} | {c['load']:.1f} "
+            f"| {', '.join(f'{w:.1f}' for w in r.get('walls', [])) if phase == 'cold' else ''} |"
+        )
+
+    row("loop-processes", "engine loop, 2 processes", "-")
+    row("loop-threads", "engine loop, 2 threads", "-")
+    for runner, name in (("threads", "flow, threads (local)"), ("processes", "flow, dask LocalCluster 2 procs")):
+        for b in batches:
+            row(f"flow-{runner}-b{b}", name, str(b))
+        row(f"flow-{runner}-b{first}", f"{name}: warm rerun", str(first), "warm")
+    row(f"flow-threads-b{first}-report", "flow, threads, with the HTML run report", str(first))
+    for runner, name in (("threads", "flow, threads"), ("processes", "flow, dask")):
+        row(f"small-{runner}-b{first}", f"{name}, {m['small']} targets", str(first))
+    row(f"small-threads-b{first}-report", f"flow, threads, with report, {m['small']} targets", str(first))
+    rep = res[f"flow-threads-b{first}-report"]["cold"]
+    if "report_s" in rep:
+        lines += ["", f"HTML run report ({m['targets']} targets): {rep['report_s']:.1f} s in the flow."]
+    if "cli" in res:
+        c = res["cli"]
+        lines += [
+            "",
+            f"`mana enrich` whole process (threads, batch 8, embedded Prefect, report on): cold {c['cold']:.1f} s "
+            f"({c['computed']} computed), warm rerun {c['warm']:.1f} s ({c['warm_computed']} computed, "
+            f"{100 * c['warm'] / c['cold']:.0f}% of cold).",
+        ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
