@@ -395,9 +395,12 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
     assert len(set(remote["clips"])) == N_TARGETS
     assert set(remote["clips"]) == set(local["clips"])
     assert _by_target(_derived(cat_dask)) == _by_target(_derived(cat_local))
-    # The batches really ran on the cluster (default batch size 8: ceil(N / 8) tasks), and its
+    # The batches really ran on the cluster (ceil(N / default batch size) tasks), and its
     # worker started no temporary Prefect server of its own.
-    assert _analogize_tasks_on(address) - before == -(-N_TARGETS // 8)
+    from flows.enrich import batch_size_for
+
+    per_task = batch_size_for(N_TARGETS, os.cpu_count() or 2)  # the CLI's default --workers
+    assert _analogize_tasks_on(address) - before == -(-N_TARGETS // per_task)
     procs.note_family()
     assert _temporary_servers_under(worker.pid) == []
     assert fsck(Catalog(cat_dask)).clean
@@ -412,7 +415,7 @@ def test_nightly_deployment_carries_schedule_and_parameters(tmp_path):
 
     from flows.enrich import nightly
 
-    params = {"catalog": str(tmp_path / "cat"), "recipes": str(tmp_path / "recipes"), "batch_size": 4}
+    params = {"catalog": str(tmp_path / "cat"), "recipes": str(tmp_path / "recipes"), "batch_size": 4, "workers": 2}
     d = nightly.to_deployment(name="ops-nightly", cron="0 2 * * *", parameters=params)
     assert (d.name, d.flow_name, d.entrypoint) == ("ops-nightly", "nightly", "flows/enrich.py:nightly")
     assert len(d.schedules) == 1
