@@ -404,10 +404,16 @@ def main() -> int:
         "--repeat", type=int, default=2, help="passes over the loops and the flow grid (the fastest is kept)"
     )
     ap.add_argument("--json", type=Path, help="write all results here")
+    ap.add_argument(
+        "--merge", type=Path, nargs="+", metavar="JSON", help="report the fastest of several --json results"
+    )
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         child(a.child)
+        return 0
+    if a.merge:
+        print(report(merge([json.loads(p.read_text()) for p in a.merge]), [int(b) for b in a.batches.split(",")]))
         return 0
     work = a.work or Path(tempfile.mkdtemp(prefix="bench-enrich-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -471,6 +477,24 @@ def main() -> int:
     if not a.work:
         shutil.rmtree(work, ignore_errors=True)
     return 0
+
+
+def merge(results: list[dict]) -> dict:
+    """Several runs' results as one: per configuration the fastest cold run, all wall times."""
+    out: dict = {"meta": dict(results[-1]["meta"])}
+    out["meta"]["repeat"] = sum(r["meta"].get("repeat", 1) for r in results)
+    out["meta"]["date"] = ", ".join(r["meta"]["date"] for r in results)
+    for r in results:
+        for label, v in r.items():
+            if label in ("meta", "cli"):
+                continue
+            walls = [*out.get(label, {}).get("walls", []), *v.get("walls", [v["cold"]["wall"]])]
+            if label not in out or v["cold"]["wall"] < out[label]["cold"]["wall"]:
+                out[label] = dict(v)
+            out[label]["walls"] = walls
+        if "cli" in r:
+            out["cli"] = r["cli"]
+    return out
 
 
 def report(res: dict, batches: list[int]) -> str:
