@@ -426,6 +426,17 @@ def main() -> int:
     print(f"built catalogs in {time.perf_counter() - t0:.1f} s ({len(pool_files())} source clips)", flush=True)
     res: dict = {}
 
+    def meta() -> dict:
+        return {
+            "date": started.strftime("%Y-%m-%d %H:%M UTC"),
+            "cpu": cpu_model(),
+            "cores": os.cpu_count(),
+            "targets": a.targets,
+            "small": a.small,
+            "python": platform.python_version(),
+            "repeat": a.repeat,
+        }
+
     def go(label: str, args: dict, src: Path = base) -> dict:
         cat = fresh_copy(src, work / "run")
         out = run_child({**args, "catalog": str(cat), "recipe": str(recipe)}, work / f"{label}.log")
@@ -434,6 +445,8 @@ def main() -> int:
             res[label] = out  # on a shared machine the fastest pass is the least disturbed one
         else:
             res[label]["walls"] = out["walls"]
+        if a.json:  # after every run: a long benchmark killed half-way keeps what it measured
+            a.json.write_text(json.dumps({**res, "meta": meta()}, indent=2))
         c = out["cold"]
         print(
             f"{label:28s} wall {c['wall']:7.2f} s  busy {100 * c['busy']:5.1f}%  computed {c['computed']:5d}"
@@ -461,15 +474,7 @@ def main() -> int:
         warm, s2 = run_cli(cat, recipe, work / "cli-warm.log")
         res["cli"] = {"cold": cold, "warm": warm, "computed": s1["computed"], "warm_computed": s2["computed"]}
         print(f"cli cold {cold:.1f} s ({s1['computed']} computed), warm {warm:.1f} s ({s2['computed']})")
-    res["meta"] = {
-        "date": started.strftime("%Y-%m-%d %H:%M UTC"),
-        "cpu": cpu_model(),
-        "cores": os.cpu_count(),
-        "targets": a.targets,
-        "small": a.small,
-        "python": platform.python_version(),
-        "repeat": a.repeat,
-    }
+    res["meta"] = meta()
     if a.json:
         a.json.write_text(json.dumps(res, indent=2))
     print()

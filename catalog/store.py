@@ -195,10 +195,6 @@ class Catalog:
         _atomic_write(root / "catalog.json", lambda p: p.write_text(json.dumps(info, indent=2) + "\n"))
         return cls(root)
 
-    @classmethod
-    def open_or_create(cls, root: str | os.PathLike[str]) -> Catalog:
-        return cls.create(root)
-
     # -- locking ------------------------------------------------------------------------------
 
     @contextmanager
