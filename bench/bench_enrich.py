@@ -172,8 +172,8 @@ class TreeSampler:
         self._thread.join()
         self._sample()
 
-    def cpu_seconds(self) -> float:
-        return sum(v - self.base.get(pid, 0.0) for pid, v in self.cpu.items())
+    def cpu_seconds(self, role: str | None = None) -> float:
+        return sum(v - self.base.get(pid, 0.0) for pid, v in self.cpu.items() if role in (None, self.role.get(pid)))
 
     def worker_rss(self) -> tuple[int, int]:
         """(largest, sum) of the worker processes' peak RSS, bytes."""
@@ -194,6 +194,7 @@ def _measure(fn) -> tuple[object, dict]:
         "busy": cpu / wall / CORES,
         "worker_rss_max": big,
         "worker_rss_sum": total,
+        "cpu_server": s.cpu_seconds("server"),  # the Prefect API server's share of ``cpu``
         "load": os.getloadavg()[0],
     }
 
@@ -217,7 +218,7 @@ def child_flow(a: dict) -> dict:
     results = {"api_start": api_start}
 
     def run():
-        runner = task_runner("dask" if a["runner"] == "processes" else "local", None, CORES)
+        runner = task_runner(a["runner"], None, CORES)
         with api_for_workers(runner):
             return enrich.with_options(task_runner=runner)(str(cat), a["recipe"], a["batch"], report=a["report"])
 
@@ -398,6 +399,7 @@ def main() -> int:
     ap.add_argument("--targets", type=int, default=1000)
     ap.add_argument("--small", type=int, default=250, help="second catalog size, for memory")
     ap.add_argument("--batches", default="8,25,50")
+    ap.add_argument("--runners", default="processes,threads,dask", help="flow task runners to compare")
     ap.add_argument("--work", type=Path, help="work folder (default: a temporary one, removed)")
     ap.add_argument("--quick", action="store_true", help="one batch size, no CLI runs")
     ap.add_argument(
@@ -418,6 +420,7 @@ def main() -> int:
     work = a.work or Path(tempfile.mkdtemp(prefix="bench-enrich-"))
     work.mkdir(parents=True, exist_ok=True)
     batches = [int(b) for b in a.batches.split(",")][: 1 if a.quick else None]
+    runners = a.runners.split(",")
     started = datetime.now(UTC)
     t0 = time.perf_counter()
     base = build(work, a.targets)
@@ -460,7 +463,7 @@ def main() -> int:
     for _ in range(max(1, a.repeat)):  # interleaved passes: a burst of load hits one run, not a series
         for pool in ("processes", "threads"):
             go(f"loop-{pool}", {"mode": "loop", "pool": pool})
-        for runner in ("threads", "processes"):
+        for runner in runners:
             for b in batches:
                 args = {"mode": "flow", "runner": runner, "batch": b, "report": False, "warm": b == first}
                 go(f"flow-{runner}-b{b}", args)
@@ -511,9 +514,9 @@ def report(res: dict, batches: list[int]) -> str:
         f"(perturbed copies of real clips; a few fail in the engine, as in both loop and flow). Loops and "
         f"flow grid: fastest of {m['repeat']} interleaved passes (all passes' wall times in the last column).",
         "",
-        "| run | batch | wall s | flow ÷ loop | CPU busy (2 cores) | computed | commits in flow s "
+        "| run | batch | wall s | flow ÷ loop | CPU busy (2 cores) | Prefect API CPU s | computed | commits in flow s "
         "| full index reads (flow) | flow maxrss MiB | workers peak RSS MiB (sum) | load avg | all passes s |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
 
     def row(label: str, name: str, batch: str, phase: str = "cold") -> None:
@@ -523,10 +526,12 @@ def report(res: dict, batches: list[int]) -> str:
         rel = f"{c['wall'] / loop:.2f}" if phase == "cold" else f"{100 * c['wall'] / cold:.1f}% of cold"
         commits = f"{c['commit_outcomes_s']:.1f} ({c['commit_outcomes_n']})" if "commit_outcomes_s" in c else "-"
         reads = str(c.get("index_reads", "-"))
+        server = f"{c['cpu_server']:.1f}" if "cpu_server" in c and label.startswith(("flow", "small")) else "-"
+        walls = ", ".join(f"{w:.1f}" for w in r.get("walls", [])) if phase == "cold" else ""
         lines.append(
-            f"| {name} | {batch} | {c['wall']:.2f} | {rel} | {100 * c['busy']:.0f}% | {c['computed']} | {commits} "
-            f"| {reads} | {mib(r['maxrss_self'])} | {mib(c['worker_rss_sum'])} | {c['load']:.1f} "
-            f"| {', '.join(f'{w:.1f}' for w in r.get('walls', [])) if phase == 'cold' else ''} |"
+            f"| {name} | {batch} | {c['wall']:.2f} | {rel} | {100 * c['busy']:.0f}% | {server} | {c['computed']} "
+            f"| {commits} | {reads} | {mib(r['maxrss_self'])} | {mib(c['worker_rss_sum'])} | {c['load']:.1f} "
+            f"| {walls} |"
         )
 
     row("loop-processes", "engine loop, 2 processes", "-")
@@ -546,7 +551,8 @@ def report(res: dict, batches: list[int]) -> str:
         c = res["cli"]
         lines += [
             "",
-            f"`mana enrich` whole process (threads, batch 8, embedded Prefect, report on): cold {c['cold']:.1f} s "
+            f"`mana enrich` whole process (defaults: threads, adaptive batch, embedded Prefect, report on): "
+            f"cold {c['cold']:.1f} s "
             f"({c['computed']} computed), warm rerun {c['warm']:.1f} s ({c['warm_computed']} computed, "
             f"{100 * c['warm'] / c['cold']:.0f}% of cold).",
         ]

@@ -29,6 +29,9 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> None:
         "PREFECT_LOGGING_LEVEL": "INFO" if verbose else "WARNING",
         "PREFECT_LOGGING_SERVER_LEVEL": "CRITICAL",
         "PREFECT_LOGGING_TO_API_ENABLED": "false" if not verbose else "true",
+        # The temporary API's first start creates and migrates CAT/.prefect/prefect.db: ~10 s
+        # on 2 idle cores, past Prefect's default limit of 20 s on a busy machine.
+        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
     }
     for k, v in env.items():
         os.environ.setdefault(k, v)
@@ -95,13 +98,27 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _runner_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--runner", choices=("local", "dask"), default="local", help="task runner (default: local)")
+    p.add_argument(
+        "--runner",
+        choices=RUNNERS,
+        default="local",
+        help="task runner: local (this machine's default, = processes), processes, threads, or dask (default: local)",
+    )
     p.add_argument("--address", metavar="tcp://HOST:PORT", help="dask scheduler of an existing cluster")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 2, metavar="N", help="local parallelism")
 
 
+RUNNERS = ("local", "processes", "threads", "dask")
+
+
 def task_runner(runner: str, address: str | None, workers: int):
-    """The task runner for a run: threads on this machine, or a dask.distributed cluster."""
+    """The task runner for a run: a pool of processes or threads on this machine, or a
+    dask.distributed cluster (an existing one at ``address``, else a local one).
+
+    ``local`` is processes: the engine holds the GIL for much of its numpy work, so threads
+    leave a core idle (bench/RESULTS.md, "Enrich pipeline"). The pool's processes are spawned
+    on the first submitted batch, so a run with nothing to compute starts none.
+    """
     if runner == "dask":
         from prefect_dask import DaskTaskRunner
 
@@ -112,27 +129,31 @@ def task_runner(runner: str, address: str | None, workers: int):
         from .cli import UsageError
 
         raise UsageError("--address needs --runner dask")
-    from prefect.task_runners import ThreadPoolTaskRunner
+    from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
-    return ThreadPoolTaskRunner(max_workers=workers)
+    if runner == "threads":
+        return ThreadPoolTaskRunner(max_workers=workers)
+    return ProcessPoolTaskRunner(max_workers=workers)
 
 
 @contextmanager
 def api_for_workers(runner):
-    """Embedded mode with a dask runner: start the temporary Prefect API here, in the flow's
-    process, and put its URL in the flow's settings. The settings travel with every task, so
-    dask worker processes report to this API instead of each starting a temporary server of
+    """Embedded mode with worker processes (a process pool or dask): start the temporary Prefect
+    API here, in the flow's process, and put its URL in the flow's settings. The settings travel
+    with every task, so worker processes report to this API instead of each starting a temporary server of
     its own on the same database (slow, and past Prefect's 20 s startup limit on a busy
     machine the task fails). Only for a local cluster or one on this host: the temporary API
     listens on 127.0.0.1; workers on other hosts need a real server (PREFECT_API_URL)."""
     from urllib.parse import urlsplit
 
     from prefect.settings import PREFECT_API_URL, get_current_settings, temporary_settings
+    from prefect.task_runners import ThreadPoolTaskRunner
 
     address = getattr(runner, "address", None)
     host = address and urlsplit(address if "://" in address else "tcp://" + address).hostname
     local = address is None or host in ("127.0.0.1", "localhost", "::1")
-    if get_current_settings().api.url or not type(runner).__module__.startswith("prefect_dask") or not local:
+    in_process = isinstance(runner, ThreadPoolTaskRunner)
+    if get_current_settings().api.url or in_process or not local:
         yield
         return
     from prefect.server.api.server import SubprocessASGIServer
