@@ -3,6 +3,10 @@
 Keys are derivation keys (recipe, parameters, engine version, input digests): never paths or
 Prefect's hashing of arguments. A result is written the moment it is computed, atomically, so
 a run killed mid-batch keeps everything it finished and a rerun recomputes only the rest.
+
+The engine's failures are kept too (``<key>.failed``, the one-line reason): the engine is
+deterministic, so the same inputs, parameters and engine version fail the same way, and a
+nightly rerun should not spend engine time on them again.
 """
 
 from __future__ import annotations
@@ -43,17 +47,38 @@ class ResultCache:
             return None  # absent, or a file a killed writer never finished renaming
 
     def put(self, key: str, result: CachedResult) -> None:
-        path = self._path(key)
+        def write(f) -> None:
+            np.savez(
+                f,
+                channels=np.asarray(result.channels),
+                frame_time=np.float64(result.frame_time),
+                diagnostics=np.str_(json.dumps(result.diagnostics)),
+            )
+
+        self._write(self._path(key), write)
+        self._failure_path(key).unlink(missing_ok=True)
+
+    def _failure_path(self, key: str) -> Path:
+        return self.root / key[:2] / f"{key}.failed"
+
+    def failure(self, key: str) -> str | None:
+        """The reason the engine gave for this key's failure, if it failed before."""
+        try:
+            return self._failure_path(key).read_text(encoding="utf-8").strip() or None
+        except OSError:
+            return None
+
+    def put_failure(self, key: str, reason: str) -> None:
+        self._write(self._failure_path(key), lambda f: f.write(reason.encode("utf-8")))
+
+    @staticmethod
+    def _write(path: Path, write) -> None:
+        """Write through a temporary file and a rename: a reader never sees half a file."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".tmp-{uuid.uuid4().hex}.npz")
+        tmp = path.with_name(f".tmp-{uuid.uuid4().hex}{path.suffix}")
         try:
             with open(tmp, "wb") as f:
-                np.savez(
-                    f,
-                    channels=np.asarray(result.channels),
-                    frame_time=np.float64(result.frame_time),
-                    diagnostics=np.str_(json.dumps(result.diagnostics)),
-                )
+                write(f)
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, path)

@@ -45,6 +45,7 @@ class Plan:
     resolved: Resolved
     todo: list[Job]
     done: dict[str, str]  # target clip id → existing B' clip id (same derivation key)
+    known_failures: dict[str, str] = field(default_factory=dict)  # target → the engine's reason, cached
 
     @property
     def recipe(self) -> Recipe:
@@ -67,8 +68,9 @@ class Outcome:
     error: str | None = None
 
 
-def plan(catalog: Catalog, recipe: Recipe) -> Plan:
-    """Resolve the recipe and split its targets into those already derived and those to do."""
+def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
+    """Resolve the recipe and split its targets into those already derived, those the engine
+    already failed on with the same derivation key (unless ``retry_failed``), and those to do."""
     resolved = resolve(catalog, recipe)
     table = catalog.table()
     existing = {}
@@ -76,11 +78,14 @@ def plan(catalog: Catalog, recipe: Recipe) -> Plan:
         for row in table.select(["clip_id", "kind", "derivation_key"]).to_pylist():
             if row["kind"] == "derived" and row["derivation_key"]:
                 existing[row["derivation_key"]] = row["clip_id"]
-    todo, done = [], {}
+    cache = ResultCache(catalog.cache_dir / "results")
+    todo, done, failures = [], {}, {}
     for t in resolved.targets:
         key = resolved.derivation_key(t)
         if key in existing:
             done[t["clip_id"]] = existing[key]
+        elif not retry_failed and (reason := cache.failure(key)):
+            failures[t["clip_id"]] = reason
         else:
             todo.append(
                 Job(
@@ -92,7 +97,7 @@ def plan(catalog: Catalog, recipe: Recipe) -> Plan:
                     skeleton_id=t["skeleton_id"],
                 )
             )
-    return Plan(resolved=resolved, todo=todo, done=done)
+    return Plan(resolved=resolved, todo=todo, done=done, known_failures=failures)
 
 
 def _summary(diag: dict) -> dict:
@@ -157,7 +162,8 @@ def compute_batch(
     """Compute B' for each job: from the cache when its key is there, else by ``analogize``.
 
     Every computed result goes into the cache at once. A target that fails (bad shard,
-    mismatched skeleton, alignment impossible) is reported and the batch goes on.
+    mismatched skeleton, alignment impossible) is reported and the batch goes on; the engine's
+    failures are cached as such (a reading error is not: the shard may be repaired).
     """
     catalog = Catalog(catalog_root)
     cache = ResultCache(catalog.cache_dir / "results")
@@ -173,15 +179,23 @@ def compute_batch(
             if examples is None:
                 examples = _examples(catalog, pairs)
             b = _read_target(catalog, job)
-            r = analogize(examples[0], examples[1], b, config)
         except (ValueError, OSError) as e:
-            msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-            out.append(Outcome(job, "failed", error=msg))
+            out.append(Outcome(job, "failed", error=_reason(e)))
+            continue
+        try:
+            r = analogize(examples[0], examples[1], b, config)
+        except ValueError as e:
+            cache.put_failure(job.key, _reason(e))
+            out.append(Outcome(job, "failed", error=_reason(e)))
             continue
         diag = _summary(r.diagnostics.to_dict())
         cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag))
         out.append(Outcome(job, "computed", r.motion.channels, r.motion.frame_time, diag))
     return out
+
+
+def _reason(e: Exception) -> str:
+    return str(e).splitlines()[0] if str(e) else type(e).__name__
 
 
 def commit_outcomes(

@@ -20,6 +20,7 @@ from prefect.artifacts import (
     create_table_artifact,
     update_progress_artifact,
 )
+from prefect.context import FlowRunContext
 from prefect.futures import as_completed
 
 from catalog import Catalog
@@ -74,15 +75,18 @@ def enrich(
     dry_run: bool = False,
     report: bool = True,
     workers: int = 2,
+    retry_failed: bool = False,
 ) -> dict:
     """Enrich a catalog with one recipe (a TOML path or the recipe as a dict).
 
-    With ``report``, a run that computed anything ends by writing its HTML report to
-    ``CAT/reports/`` and links it from a markdown artifact.
+    Targets the engine already failed on with the same derivation key are reported as failed
+    again without engine work, unless ``retry_failed``. With ``report``, a run that computed
+    anything ends by writing its HTML report to ``CAT/reports/`` and links it from a markdown
+    artifact.
     """
     log = get_run_logger()
     the_recipe = _recipe(recipe)
-    the_plan = plan_recipe(catalog, the_recipe)
+    the_plan = plan_recipe(catalog, the_recipe, retry_failed)
     n = len(the_plan.todo)
     summary: dict = {
         "recipe": the_recipe.name,
@@ -99,19 +103,21 @@ def enrich(
         "computed": 0,
         "cached": 0,
         "skipped": len(the_plan.done),
-        "failed": 0,
-        "failures": [],
+        "failed": len(the_plan.known_failures),
+        "failures": [{"target": t, "reason": r, "known": True} for t, r in the_plan.known_failures.items()],
         "clips": [],
-        "rows": [{"target": t, "b_prime": c, "status": "already derived"} for t, c in the_plan.done.items()],
+        "rows": [{"target": t, "b_prime": c, "status": "already derived"} for t, c in the_plan.done.items()]
+        + [{"target": t, "status": "failed before", "reason": r} for t, r in the_plan.known_failures.items()],
     }
     if dry_run:
         summary["would_compute"] = [j.target for j in the_plan.todo]
         return summary
     log.info(
-        "recipe %s: %d targets, %d already derived, %d to do",
+        "recipe %s: %d targets, %d already derived, %d failed before, %d to do",
         the_recipe.name,
         summary["targets"],
         len(the_plan.done),
+        len(the_plan.known_failures),
         n,
     )
     progress_id = create_progress_artifact(progress=0.0, description=f"enrich {the_recipe.name}")
@@ -184,14 +190,22 @@ def _publish(cat: Catalog, summary: dict) -> None:
 
 
 @flow(name="nightly")
-def nightly(catalog: str, recipes: str, batch_size: int | None = None, workers: int = 2) -> dict:
-    """Every ``*.toml`` recipe in a folder, one after the other, then a summary."""
+def nightly(
+    catalog: str, recipes: str, batch_size: int | None = None, workers: int = 2, retry_failed: bool = False
+) -> dict:
+    """Every ``*.toml`` recipe in a folder, one after the other, then a summary.
+
+    Each recipe's enrich subflow runs on a copy of this flow's task runner (a subflow would
+    otherwise use its own decorator's default, whatever runner the nightly run was given).
+    """
     folder = Path(recipes)
     paths = sorted(folder.glob("*.toml"))
     results, broken = [], []
+    runner = FlowRunContext.get().task_runner
     for p in paths:
         try:
-            results.append(enrich(catalog, str(p), batch_size, workers=workers))
+            one = enrich.with_options(task_runner=runner.duplicate())
+            results.append(one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed))
         except ValueError as e:  # a broken recipe stops only itself
             broken.append({"recipe": str(p), "reason": str(e).splitlines()[0]})
     total = {k: sum(r[k] for r in results) for k in ("computed", "cached", "skipped", "failed")}

@@ -15,7 +15,7 @@ import socket
 import subprocess
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -105,6 +105,11 @@ def _runner_args(p: argparse.ArgumentParser) -> None:
         help="task runner: local (this machine's default, = processes), processes, threads, or dask (default: local)",
     )
     p.add_argument("--address", metavar="tcp://HOST:PORT", help="dask scheduler of an existing cluster")
+    p.add_argument(
+        "--retry-failed",
+        action="store_true",
+        help="recompute targets the engine failed on before with the same inputs (default: report them again)",
+    )
     p.add_argument("--workers", type=int, default=os.cpu_count() or 2, metavar="N", help="local parallelism")
 
 
@@ -186,14 +191,15 @@ def _silence_shutdown_noise() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
-def run_enrich(
-    catalog: Path, recipe, runner, batch_size: int | None, dry_run: bool, progress: bool, workers: int = 2
-) -> dict:
+def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
+    """The enrich flow on ``runner``, with a progress bar on stderr if ``progress``; ``params``
+    are the flow's other parameters."""
     from catalog import Catalog  # checks the catalog before Prefect starts
 
     Catalog(catalog)
     from flows.enrich import add_progress_listener, enrich
 
+    bar = nullcontext()
     if progress:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -204,10 +210,8 @@ def run_enrich(
         add_progress_listener(
             lambda done, total, name: bar.update(task, completed=done, total=total, description=f"enrich {name}")
         )
-        with bar, api_for_workers(runner):
-            return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run, workers=workers)
-    with api_for_workers(runner):
-        return enrich.with_options(task_runner=runner)(str(catalog), recipe, batch_size, dry_run, workers=workers)
+    with bar, api_for_workers(runner):
+        return enrich.with_options(task_runner=runner)(str(catalog), recipe, **params)
 
 
 def _enrich(args: argparse.Namespace) -> int:
@@ -223,10 +227,11 @@ def _enrich(args: argparse.Namespace) -> int:
         args.catalog,
         recipe,
         runner,
-        args.batch_size,
-        args.dry_run,
         args.format == "table" and sys.stderr.isatty(),
-        args.workers,
+        batch_size=args.batch_size,
+        dry_run=args.dry_run,
+        workers=args.workers,
+        retry_failed=args.retry_failed,
     )
     _print_summary(summary, args.format, args.dry_run)
     return 1 if summary["failed"] else 0
@@ -257,7 +262,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
     if dry_run:
         con.print(
             f"recipe {summary['recipe']}: {len(summary['would_compute'])} to compute, "
-            f"{summary['skipped']} already derived"
+            f"{summary['skipped']} already derived, {len(summary['failures'])} failed before"
         )
         for t in summary["would_compute"]:
             con.print(f"  would compute {t}")
@@ -284,7 +289,9 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
         f"({summary['skipped']} derived before, {summary['cached']} from cache), failed {summary['failed']}"
     )
     for f in summary["failures"]:
-        con.print(f"  failed {f['target']}: {f['reason']}")
+        con.print(
+            f"  failed {f['target']}: {f['reason']}" + (" (failed before; --retry-failed)" if f.get("known") else "")
+        )
     if summary["clips"]:
         con.print("new clips: " + " ".join(summary["clips"]))
 
@@ -299,7 +306,9 @@ def _nightly(args: argparse.Namespace) -> int:
     _silence_shutdown_noise()
     runner = task_runner(args.runner, args.address, args.workers)
     with api_for_workers(runner):
-        result = nightly.with_options(task_runner=runner)(str(args.catalog), str(args.recipes), workers=args.workers)
+        result = nightly.with_options(task_runner=runner)(
+            str(args.catalog), str(args.recipes), workers=args.workers, retry_failed=args.retry_failed
+        )
     if args.format == "json":
         print(json.dumps({k: v for k, v in result.items() if k != "pid"}, indent=2, default=str))
     else:
@@ -402,13 +411,9 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"ingested {len(report.added)} clips from {args.samples} into {args.catalog}")
     recipe = load_recipe(args.recipe)
     _silence_shutdown_noise()
+    workers = os.cpu_count() or 2
     summary = run_enrich(
-        args.catalog,
-        str(args.recipe),
-        task_runner("local", None, os.cpu_count() or 2),
-        None,
-        False,
-        sys.stderr.isatty(),
+        args.catalog, str(args.recipe), task_runner("local", None, workers), sys.stderr.isatty(), workers=workers
     )
     _print_summary(summary, "table")
     tags = " ".join(f"--tag {t}" for t in recipe.set_tags)

@@ -16,8 +16,8 @@ from catalog.recipes import Recipe
 
 
 @task(name="plan-recipe", cache_policy=NO_CACHE)
-def plan_recipe(catalog_root: str, recipe: Recipe) -> Plan:
-    return plan(Catalog(catalog_root), recipe)
+def plan_recipe(catalog_root: str, recipe: Recipe, retry_failed: bool = False) -> Plan:
+    return plan(Catalog(catalog_root), recipe, retry_failed)
 
 
 @task(name="analogize-batch", cache_policy=NO_CACHE)

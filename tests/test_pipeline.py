@@ -136,16 +136,23 @@ def test_failing_targets_fail_alone(tmp_path):
     row = cat.row(wave)
     with h5py.File(cat.shards / row["shard"], "r+") as f:
         del f["clips"][wave]["channels"]  # a corrupt shard
-    s = enrich(
-        str(cat.root),
-        {**RECIPE, "targets": {"tags": ["style:normal"], "exclude": ["content:walk"], "kind": "captured"}},
-    )
+    recipe = {**RECIPE, "targets": {"tags": ["style:normal"], "exclude": ["content:walk"], "kind": "captured"}}
+    s = enrich(str(cat.root), recipe)
     assert s["computed"] == 1 and s["failed"] == 2
     reasons = {f["target"]: f["reason"] for f in s["failures"]}
     assert wave in reasons and "shard" in reasons[wave]
     cmu = [t for t in reasons if t != wave][0]
     assert "skeletons do not match" in reasons[cmu]
     assert len(query(cat, kind="derived")) == 1
+    # A rerun reports the engine's failure from the cache (no batch runs for it); the reading
+    # error is tried again, as the shard may have been repaired since.
+    again = enrich(str(cat.root), recipe)
+    known = {f["target"]: f.get("known", False) for f in again["failures"]}
+    assert (again["computed"], again["skipped"], again["failed"]) == (0, 1, 2)
+    assert known == {cmu: True, wave: False}
+    assert {f["target"]: f["reason"] for f in again["failures"]}[cmu] == reasons[cmu]
+    retried = enrich(str(cat.root), recipe, retry_failed=True)
+    assert [f.get("known", False) for f in retried["failures"]] == [False, False] and retried["failed"] == 2
 
 
 def test_dry_run_lists_without_computing(tmp_path):
