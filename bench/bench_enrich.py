@@ -265,7 +265,7 @@ def _instrument() -> dict:
     Catalog.table = counted
     ce.analogize = timed(ce.analogize, "engine")  # engine calls made in this process (threads)
     try:
-        import mana.viz.runs as vr
+        import viz.runs as vr
 
         fe_report = vr.write_run_report
         vr.write_run_report = timed(fe_report, "report")

@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
 from engine.motion import Motion  # noqa: E402
-from mana.viz import write_report  # noqa: E402
+from viz.report import write_report  # noqa: E402
 
 SAMPLES = ROOT / "data_samples" / "bandai"
 CHROMIUM = "/usr/bin/chromium"

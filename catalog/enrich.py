@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import h5py
@@ -66,6 +67,7 @@ class Outcome:
     frame_time: float | None = None
     diagnostics: dict = field(default_factory=dict)
     error: str | None = None
+    extra: object = None  # what compute_batch's ``extra`` made of B and B'
 
 
 def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
@@ -157,9 +159,18 @@ def _examples(catalog: Catalog, pairs: list[tuple[str, str]]) -> tuple[list[Moti
 
 
 def compute_batch(
-    catalog_root: str | os.PathLike[str], recipe: Recipe, pairs: list[tuple[str, str]], jobs: list[Job]
+    catalog_root: str | os.PathLike[str],
+    recipe: Recipe,
+    pairs: list[tuple[str, str]],
+    jobs: list[Job],
+    extra: Callable[[Motion | None, Motion | None], object] | None = None,
 ) -> list[Outcome]:
     """Compute B' for each job: from the cache when its key is there, else by ``analogize``.
+
+    ``extra(b, b_prime)``, if given, is called for every job while its B and B' are in memory
+    (either may be None: a failed target, an unreadable B) and its result kept in
+    ``Outcome.extra``: the enrich flow makes the run report's player data there, from
+    Motions that already hold their kinematics.
 
     Every computed result goes into the cache at once. A target that fails (bad shard,
     mismatched skeleton, alignment impossible) is reported and the batch goes on; the engine's
@@ -168,30 +179,41 @@ def compute_batch(
     catalog = Catalog(catalog_root)
     cache = ResultCache(catalog.cache_dir / "results")
     config = recipe.config()
-    examples = None
     out = []
     for job in jobs:
-        hit = cache.get(job.key)
-        if hit is not None:
-            out.append(Outcome(job, "cached", hit.channels, hit.frame_time, hit.diagnostics))
-            continue
-        try:
-            if examples is None:
-                examples = _examples(catalog, pairs)
-            b = _read_target(catalog, job)
-        except (ValueError, OSError) as e:
-            out.append(Outcome(job, "failed", error=_reason(e)))
-            continue
-        try:
-            r = analogize(examples[0], examples[1], b, config)
-        except ValueError as e:
-            cache.put_failure(job.key, _reason(e))
-            out.append(Outcome(job, "failed", error=_reason(e)))
-            continue
-        diag = _summary(r.diagnostics.to_dict())
-        cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag))
-        out.append(Outcome(job, "computed", r.motion.channels, r.motion.frame_time, diag))
+        o, b, b_prime = _compute_one(catalog, cache, config, pairs, job, motions=extra is not None)
+        if extra is not None:
+            o.extra = extra(b, b_prime)
+        out.append(o)
     return out
+
+
+def _compute_one(
+    catalog: Catalog, cache: ResultCache, config, pairs: list[tuple[str, str]], job: Job, motions: bool
+) -> tuple[Outcome, Motion | None, Motion | None]:
+    """One job's Outcome, with its B and B' Motions (None where there are none; for a cache hit
+    only if ``motions``: a hit needs no engine work, so nothing else reads B)."""
+    hit = cache.get(job.key)
+    if hit is not None:
+        o = Outcome(job, "cached", hit.channels, hit.frame_time, hit.diagnostics)
+        try:
+            b = _read_target(catalog, job) if motions else None
+        except (ValueError, OSError):
+            b = None
+        return o, b, Motion(b.skeleton, hit.channels, hit.frame_time, b.name) if b is not None else None
+    try:
+        ex = _examples(catalog, pairs)  # read once per process, then from its memo
+        b = _read_target(catalog, job)
+    except (ValueError, OSError) as e:
+        return Outcome(job, "failed", error=_reason(e)), None, None
+    try:
+        r = analogize(ex[0], ex[1], b, config)
+    except ValueError as e:
+        cache.put_failure(job.key, _reason(e))
+        return Outcome(job, "failed", error=_reason(e)), b, None
+    diag = _summary(r.diagnostics.to_dict())
+    cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag))
+    return Outcome(job, "computed", r.motion.channels, r.motion.frame_time, diag), b, r.motion
 
 
 def _reason(e: Exception) -> str:

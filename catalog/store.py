@@ -17,7 +17,7 @@ import json
 import os
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -335,13 +335,35 @@ class Catalog:
     def read_motion(self, clip_id: str) -> Motion:
         """The clip's Motion, read from its shard (each call opens the file: safe across processes)."""
         row = self.row(clip_id)
-        path = self.shards / row["shard"]
+        return self.read_at(row["clip_id"], row["shard"], row["skeleton_id"])
+
+    def read_at(self, clip_id: str, shard: str, skeleton_id: str) -> Motion:
+        """A clip read straight from the shard its index row names (rows and shards are never
+        rewritten, so a row read once stays true)."""
         try:
-            with h5py.File(path, "r") as f:
-                g = f["clips"][row["clip_id"]]
-                return self._motion_from_group(self.clip_skeleton(row["skeleton_id"], g), g)
+            with h5py.File(self.shards / shard, "r") as f:
+                g = f["clips"][clip_id]
+                return self._motion_from_group(self.clip_skeleton(skeleton_id, g), g)
         except (OSError, KeyError) as e:
-            raise CatalogError(f"{row['clip_id']}: cannot read from shard {row['shard']} ({e})") from None
+            raise CatalogError(f"{clip_id}: cannot read from shard {shard} ({e})") from None
+
+    def read_motions(self, clip_ids: Sequence[str]) -> Iterator[Motion | CatalogError]:
+        """The clips in the given order after one index lookup for all of them: each a Motion,
+        or the CatalogError that reading it gave (an unknown id, a damaged shard). A generator,
+        so that memory holds one clip at a time."""
+        t = self.table()
+        wanted = pa.array(list(dict.fromkeys(clip_ids)), type=pa.string())
+        rows = t.filter(pc.is_in(t.column("clip_id"), value_set=wanted)).select(["clip_id", "shard", "skeleton_id"])
+        where = {r["clip_id"]: r for r in rows.to_pylist()}
+        for cid in clip_ids:
+            r = where.get(cid)
+            if r is None:
+                yield UnknownClip(f"{cid}: no such clip in {self.root}")
+                continue
+            try:
+                yield self.read_at(cid, r["shard"], r["skeleton_id"])
+            except CatalogError as e:
+                yield e
 
     def provenance(self, clip_id: str) -> dict | None:
         """The JSON provenance stored on the HDF5 clip (derived clips), or None."""

@@ -161,6 +161,10 @@ class Motion:
             self._derived[key] = compute(self)
         return self._derived[key]
 
+    def has_derived(self, key: str) -> bool:
+        """Whether ``derived(key, ...)`` is already computed (costs nothing to ask again)."""
+        return key in self._derived
+
     @property
     def n_frames(self) -> int:
         return int(self.channels.shape[0])

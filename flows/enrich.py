@@ -28,6 +28,7 @@ from catalog.enrich import batches, commit_outcomes
 from catalog.recipes import Recipe, load_recipe, parse_recipe
 from catalog.store import _atomic_write
 from tasks.enrich import analogize_batch, plan_recipe
+from viz.runs import add_target, run_writer
 
 # Targets per task when not given: enough batches to keep every worker busy to the end (about
 # four per worker), each large enough that Prefect's per-task cost (~10 ms on threads, 100+ ms
@@ -80,9 +81,9 @@ def enrich(
     """Enrich a catalog with one recipe (a TOML path or the recipe as a dict).
 
     Targets the engine already failed on with the same derivation key are reported as failed
-    again without engine work, unless ``retry_failed``. With ``report``, a run that computed
-    anything ends by writing its HTML report to ``CAT/reports/`` and links it from a markdown
-    artifact.
+    again without engine work, unless ``retry_failed``. With ``report``, a run that computes
+    anything writes its HTML report to ``CAT/reports/``, streamed batch by batch with the
+    player data the workers encoded, and links it from a markdown artifact.
     """
     log = get_run_logger()
     the_recipe = _recipe(recipe)
@@ -124,38 +125,49 @@ def enrich(
     _progress(0, n, the_recipe.name)
     pairs = the_plan.pair_ids()
     work = batches(the_plan.todo, batch_size or batch_size_for(n, workers))
-    futures = analogize_batch.map(unmapped(catalog), unmapped(the_recipe), unmapped(pairs), work) if n else []
     cat = Catalog(catalog)
+    # The report streams: each batch's targets go to it as the batch is committed, with the
+    # player data its worker encoded (so memory stays one batch's, and no clip is read twice).
+    writer = run_writer(cat, summary) if report and n else None
+    summary["report"] = None
+    players = unmapped(writer is not None)
+    futures = analogize_batch.map(unmapped(catalog), unmapped(the_recipe), unmapped(pairs), work, players) if n else []
     done = 0
-    for fut in as_completed(futures):
-        outcomes = fut.result()
-        ids = commit_outcomes(cat, the_plan, outcomes, _run_info())
-        for o in outcomes:
-            if o.status == "failed":
-                summary["failed"] += 1
-                summary["failures"].append({"target": o.job.target, "reason": o.error})
-            else:
-                summary[o.status] += 1
-                summary["clips"].append(ids[o.job.target])
-            summary["rows"].append(
-                {
+    try:
+        for row in summary["rows"]:
+            if writer is not None and row["status"] == "failed before":
+                add_target(writer, the_recipe.name, row, {})
+        for fut in as_completed(futures):
+            outcomes = fut.result()
+            ids = commit_outcomes(cat, the_plan, outcomes, _run_info())
+            for o in outcomes:
+                if o.status == "failed":
+                    summary["failed"] += 1
+                    summary["failures"].append({"target": o.job.target, "reason": o.error})
+                else:
+                    summary[o.status] += 1
+                    summary["clips"].append(ids[o.job.target])
+                row = {
                     "target": o.job.target,
                     "b_prime": ids.get(o.job.target),
                     "status": o.status,
                     **{k: o.diagnostics.get(k) for k in ("fit_residual", "length_ratio", "foot_slide_after")},
                     "reason": o.error,
                 }
-            )
-        done += len(outcomes)
-        _release(fut, outcomes)
-        update_progress_artifact(artifact_id=progress_id, progress=100.0 * done / max(n, 1))
-        _progress(done, n, the_recipe.name)
+                summary["rows"].append(row)
+                if writer is not None:
+                    add_target(writer, the_recipe.name, row, o.extra or {})
+            done += len(outcomes)
+            _release(fut, outcomes)
+            update_progress_artifact(artifact_id=progress_id, progress=100.0 * done / max(n, 1))
+            _progress(done, n, the_recipe.name)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
     update_progress_artifact(artifact_id=progress_id, progress=100.0)
-    summary["report"] = None
-    if report and n:
-        from mana.viz.runs import write_run_report
-
-        summary["report"] = str(write_run_report(cat, summary))
+    if writer is not None:
+        summary["report"] = str(writer.close())
     _publish(cat, summary)
     return summary
 
@@ -164,7 +176,7 @@ def _release(fut, outcomes) -> None:
     """Free a committed batch's B' data: the futures (and a dask cluster) would otherwise hold
     every batch's result until the flow ends, so memory would grow with the number of targets."""
     for o in outcomes:
-        o.channels = None
+        o.channels = o.extra = None
     release = getattr(getattr(fut, "wrapped_future", None), "release", None)  # a dask future
     if callable(release):
         release()

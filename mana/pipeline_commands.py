@@ -424,7 +424,7 @@ def _demo(args: argparse.Namespace) -> int:
     if summary.get("report"):
         print(f"report (open in a browser): {summary['report']}")
     if len(derived):
-        from .viz import preview
+        from viz.preview import preview
 
         first = derived.iloc[0]
         roles = {p["role"]: p["clip_id"] for p in first["parents"] if p["role"] != "a" or p["pair"] == 0}

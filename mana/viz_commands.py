@@ -97,7 +97,7 @@ def _one_line(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.N
 
     @functools.wraps(func)
     def run(args: argparse.Namespace) -> int:
-        from mana.viz import VizError
+        from viz.preview import VizError
 
         try:
             return func(args)
@@ -110,7 +110,7 @@ def _one_line(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.N
 
 def _load(refs: list[str] | list[Path], catalog: Path | None) -> list:
     """Motions from BVH paths, or from clip ids (or unique prefixes) in a catalog."""
-    from mana.viz import VizError
+    from viz.preview import VizError
 
     if catalog is not None:
         from catalog import Catalog
@@ -131,7 +131,7 @@ def _load(refs: list[str] | list[Path], catalog: Path | None) -> list:
 
 
 def _preview(args: argparse.Namespace) -> int:
-    from mana.viz import VizError, preview
+    from viz.preview import VizError, preview
 
     if args.moments < 1:
         raise VizError("--moments must be at least 1")
@@ -153,7 +153,7 @@ def _preview(args: argparse.Namespace) -> int:
 
 def _plot_dof(args: argparse.Namespace) -> int:
     from engine.analogy import analogize
-    from mana.viz import CurveInputs, VizError, plot_dof
+    from viz.curves import CurveInputs, VizError, plot_dof
 
     if len(args.clips) not in (3, 4):
         raise VizError(f"need A A_PRIME B [B_PRIME], got {len(args.clips)} clip(s)")
@@ -170,7 +170,7 @@ def _plot_dof(args: argparse.Namespace) -> int:
 def _report_files(args: argparse.Namespace) -> int:
     from engine.align import AlignmentError
     from engine.analogy import AnalogyError, analogize
-    from mana.viz import write_report
+    from viz.report import write_report
 
     a, ap = _load([args.a, args.a_prime], None)
     bs = _load(args.targets, None)
@@ -207,8 +207,7 @@ def _report_files(args: argparse.Namespace) -> int:
 
 def _run_report(args: argparse.Namespace) -> int:
     from catalog import Catalog
-
-    from .viz.runs import run_record, write_run_report
+    from viz.runs import run_record, write_run_report
 
     cat = Catalog(args.catalog)
     path = write_run_report(cat, run_record(cat, args.run), args.output)

@@ -13,6 +13,8 @@ from prefect.cache_policies import NO_CACHE
 from catalog import Catalog
 from catalog.enrich import Job, Outcome, Plan, compute_batch, plan
 from catalog.recipes import Recipe
+from engine.motion import Motion
+from viz.report import EncodedClip, encode_target
 
 
 @task(name="plan-recipe", cache_policy=NO_CACHE)
@@ -21,5 +23,16 @@ def plan_recipe(catalog_root: str, recipe: Recipe, retry_failed: bool = False) -
 
 
 @task(name="analogize-batch", cache_policy=NO_CACHE)
-def analogize_batch(catalog_root: str, recipe: Recipe, pairs: list[tuple[str, str]], jobs: list[Job]) -> list[Outcome]:
-    return compute_batch(catalog_root, recipe, pairs, jobs)
+def analogize_batch(
+    catalog_root: str, recipe: Recipe, pairs: list[tuple[str, str]], jobs: list[Job], players: bool = False
+) -> list[Outcome]:
+    """``players``: also encode each target's B and B' for the run report, here, where their
+    kinematics are already computed (``Outcome.extra``)."""
+    return compute_batch(catalog_root, recipe, pairs, jobs, extra=_players if players else None)
+
+
+def _players(b: Motion | None, b_prime: Motion | None) -> dict[str, EncodedClip | None]:
+    try:
+        return encode_target(b, b_prime)
+    except ValueError:  # a clip the player cannot show: the report lists the target without it
+        return {}

@@ -4,6 +4,7 @@ incremental reruns by content, per-target failures, broken recipes."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -96,6 +97,11 @@ def test_enrich_end_to_end_with_provenance(tmp_path):
     )
     assert again.returncode == 0, again.stderr
     assert all(t in (tmp_path / "r.html").read_text() for t in b_rows)
+    # The flow's report (streamed, players encoded in the workers) shows the same frames as
+    # one written afterwards from the catalog.
+    blocks = re.compile(r'<script type="application/x-mana-clip" id="(c\d+b?p?)">([^<]*)</script>')
+    streamed, rewritten = dict(blocks.findall(html)), dict(blocks.findall((tmp_path / "r.html").read_text()))
+    assert len(streamed) == 10 and streamed == rewritten
 
 
 def test_reruns_compute_only_what_is_new(tmp_path):

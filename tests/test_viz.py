@@ -19,8 +19,9 @@ from PIL import Image
 from engine.analogy import analogize
 from engine.kinematics import positions
 from engine.represent import to_matrix, travelling_root
-from mana.viz import CurveInputs, PlayerClip, VizError, encode_clip, plot_dof, preview, write_report
-from mana.viz.preview import HEADER_PX, LABEL_PX
+from viz.curves import CurveInputs, plot_dof
+from viz.preview import HEADER_PX, LABEL_PX, VizError, preview
+from viz.report import PlayerClip, encode_clip, write_report
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data_samples"
 CHROMIUM = Path("/usr/bin/chromium")

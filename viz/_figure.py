@@ -18,6 +18,10 @@ from engine.represent import travelling_root
 
 UP = np.array([0.0, 1.0, 0.0])
 
+
+class VizError(ValueError):
+    """Bad input to a view (no motions, an unknown DOF, an unsupported file type …)."""
+
 # One colour per side of the body, all strongly saturated so that a figure's pixels can be
 # told from the grey floor and black text by saturation alone (the tests rely on that).
 SIDE_COLOURS = ("#2a7a3f", "#1f5fbf", "#d0452b")  # centre, left, right

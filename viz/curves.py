@@ -27,7 +27,8 @@ from engine.analogy import AnalogyConfig, AnalogyResult, analogize
 from engine.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion
 from engine.represent import Layout, to_matrix
 
-from .preview import DPI, VizError
+from ._figure import VizError
+from .preview import DPI
 
 CLIP_STYLE = {
     "A": {"color": "#8c8c8c", "ls": "--"},

@@ -23,17 +23,13 @@ from matplotlib.patches import Rectangle
 from engine.kinematics import body_height
 from engine.motion import Motion
 
-from ._figure import SIDE_COLOURS, Camera, Stick, floor_height, forward_direction
+from ._figure import SIDE_COLOURS, Camera, Stick, VizError, floor_height, forward_direction
 
 BACKGROUND = "#ffffff"
 FLOOR_LINE = "#7a7a7a"
 FLOOR_FILL = "#ececec"
 TEXT = "#222222"
 DPI = 100
-
-
-class VizError(ValueError):
-    """Bad input to a view (no motions, an unknown DOF, an unsupported file type …)."""
 
 
 @dataclass

@@ -20,8 +20,10 @@ import base64
 import html
 import json
 import math
+import os
+import shutil
 import zlib
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -31,9 +33,8 @@ import numpy as np
 
 from engine.motion import Motion
 
-from ._figure import SIDE_COLOURS, Camera, Stick, forward_direction
+from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction
 from ._report_assets import CSS, JS
-from .preview import VizError
 
 RESERVED = ("b", "b_prime")
 
@@ -100,8 +101,7 @@ def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: floa
         Base64 text of ``zlib.compress`` of little-endian int16, frame-major (frames, points, 3),
         frame 0 as values and every later frame as the difference from the one before.
     """
-    # BVH frame times are rounded (0.0083333 s): 120.0005 fps over 15 is a step of 8, not 9.
-    step = max(1, math.ceil(clip.fps / max_fps - 1e-3))
+    step = _step(clip.fps, max_fps)
     p = np.asarray(clip.positions, dtype=np.float64)[::step]
     if p.ndim != 3 or p.shape[-1] != 3 or p.shape[0] < 1:
         raise VizError(f"report: positions of {clip.name or 'a clip'} must be (frames, points, 3), not {p.shape}")
@@ -183,12 +183,167 @@ def _kv_rows(d: dict) -> str:
     return "\n".join(out)
 
 
+def _step(fps: float, max_fps: float) -> int:
+    # BVH frame times are rounded (0.0083333 s): 120.0005 fps over 15 is a step of 8, not 9.
+    return max(1, math.ceil(fps / max_fps - 1e-3))
+
+
+@dataclass(frozen=True)
+class EncodedClip:
+    """A clip ready for the page: the player's metadata, the data block's text, and its
+    stick figure's topology (shared between clips in the page)."""
+
+    meta: dict
+    data: str
+    parents: tuple[int, ...]
+    sides: tuple[int, ...]
+
+
+def encode_target(
+    b: Motion | PlayerClip | None, b_prime: Motion | PlayerClip | None, max_fps: float = 15.0
+) -> dict[str, EncodedClip | None]:
+    """A target's B and B' encoded for the player, ``{"b": ..., "bp": ...}`` (None where absent).
+
+    Plain data, so it can be computed where B and B' are in memory (an enrich worker, whose
+    Motions already hold their forward kinematics) and shipped to the report's writer. B'
+    starts from B's camera, so both views turn together.
+    """
+    out: dict[str, EncodedClip | None] = {"b": None, "bp": None}
+    for role, src in (("b", b), ("bp", b_prime)):
+        if src is None:
+            continue
+        yaw = out["b"].meta["yaw"] if role == "bp" and out["b"] is not None else None
+        if role == "bp" and src is b and out["b"] is not None:
+            out["bp"] = out["b"]
+            continue
+        meta, data, clip = _encode_source(src, max_fps, yaw)
+        sides = clip.sides if clip.sides is not None else np.zeros(len(clip.parents), dtype=np.int64)
+        out[role] = EncodedClip(meta, data, tuple(int(x) for x in clip.parents), tuple(int(x) for x in sides))
+    return out
+
+
+def _encode_source(src: Motion | PlayerClip, max_fps: float, yaw: float | None) -> tuple[dict, str, PlayerClip]:
+    """Encode one clip. A Motion whose kinematics are already computed (memoised) is encoded
+    from them; otherwise it is cut to the player's frame rate first, so that forward
+    kinematics is not computed for frames the player drops."""
+    if not isinstance(src, Motion):
+        clip = _as_clip(src)
+        meta, data = encode_clip(clip, "", max_fps, yaw)
+        return meta, data, clip
+    step = _step(src.fps, max_fps)
+    if step == 1 or src.has_derived("world"):
+        clip = PlayerClip.from_motion(src)
+        meta, data = encode_clip(clip, "", max_fps, _yaw_of(forward_direction(src)) if yaw is None else yaw)
+        return meta, data, clip
+    sub = Motion(src.skeleton, src.channels[::step], src.frame_time * step, src.name)
+    clip = PlayerClip.from_motion(sub)
+    meta, data = encode_clip(clip, "", max_fps, _yaw_of(forward_direction(sub)) if yaw is None else yaw)
+    meta |= {"fps": src.fps / step, "step": step, "source_frames": src.n_frames, "source_fps": float(src.fps)}
+    return meta, data, clip
+
+
+class ReportWriter:
+    """Writes the HTML report one target at a time, so that memory stays that of one target's
+    clips whatever the number of targets: each clip's data block goes to a temporary file at
+    once, and only the table rows and the players' small metadata are kept. ``close`` writes
+    the page (header, blocks, metadata, script) and renames it into place.
+
+    Parameters are those of ``write_report``; use as a context manager or call ``close``.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        title: str,
+        recipe: dict,
+        examples: Sequence[tuple[str, str]],
+        *,
+        max_fps: float = 15.0,
+        canvas_px: tuple[int, int] = (1100, 430),
+    ):
+        self.path = Path(path)
+        self.title, self.recipe, self.examples = title, recipe, list(examples)
+        self.max_fps, self.canvas_px = max_fps, canvas_px
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._blocks_path = self.path.with_name(f".{self.path.name}.blocks.tmp")
+        self._blocks = open(self._blocks_path, "w", encoding="utf-8")
+        self._targets: list[dict] = []
+        self._players: list[dict] = []
+        self._skeletons: list[dict] = []
+        self._skeleton_index: dict[tuple, int] = {}
+
+    def add(self, target: dict, encoded: dict[str, EncodedClip | None] | None = None) -> None:
+        """One target: ``"b"`` and ``"b_prime"`` Motions or PlayerClips (or None), every other
+        key a table column (see ``write_report``). ``encoded``: the clips already encoded by
+        ``encode_target`` (where B and B' were computed), instead of ``"b"`` and ``"b_prime"``."""
+        if encoded is None:
+            encoded = encode_target(target.get("b"), target.get("b_prime"), self.max_fps)
+        i = len(self._players)
+        entry: dict[str, Any] = {"title": str(target.get("title") or target.get("target") or f"target {i + 1}")}
+        for role in ("b", "bp"):
+            clip = encoded.get(role)
+            if clip is None:
+                entry[role] = None
+                continue
+            sk_key = (clip.parents, clip.sides)
+            if sk_key not in self._skeleton_index:
+                self._skeleton_index[sk_key] = len(self._skeletons)
+                self._skeletons.append({"parents": list(clip.parents), "sides": list(clip.sides)})
+            cid = f"c{i}{role}"
+            entry[role] = {**clip.meta, "id": cid, "skeleton": self._skeleton_index[sk_key]}
+            self._blocks.write(f'<script type="application/x-mana-clip" id="{cid}">{clip.data}</script>\n')
+        self._players.append(entry)
+        self._targets.append({k: v for k, v in target.items() if k not in RESERVED})
+
+    def close(self) -> Path:
+        self._blocks.close()
+        columns: list[str] = []
+        for t in self._targets:
+            for k in t:
+                if k not in columns:
+                    columns.append(k)
+        page_meta = {
+            "columns": columns,
+            "rows": [[_cell(t.get(k)) for k in columns] for t in self._targets],
+            "targets": self._players,
+            "skeletons": self._skeletons,
+            "colours": list(SIDE_COLOURS),
+        }
+        head, tail = _page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px)
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        try:
+            with open(tmp, "w", encoding="utf-8") as out, open(self._blocks_path, encoding="utf-8") as blocks:
+                out.write(head)
+                shutil.copyfileobj(blocks, out, 1 << 20)
+                # The metadata after the blocks: the script below runs once the page is parsed.
+                out.write(f'<script type="application/json" id="mana-meta">{_script_json(page_meta)}</script>\n')
+                out.write(tail)
+            os.replace(tmp, self.path)
+        finally:
+            tmp.unlink(missing_ok=True)
+            self._blocks_path.unlink(missing_ok=True)
+        return self.path
+
+    def abort(self) -> None:
+        self._blocks.close()
+        self._blocks_path.unlink(missing_ok=True)
+
+    def __enter__(self) -> ReportWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
 def write_report(
     path: str | Path,
     title: str,
     recipe: dict,
     examples: Sequence[tuple[str, str]],
-    targets: Sequence[dict],
+    targets: Iterable[dict],
     *,
     max_fps: float = 15.0,
     canvas_px: tuple[int, int] = (1100, 430),
@@ -203,11 +358,12 @@ def write_report(
         Shown as a key/value table and as JSON.
     examples : sequence of (label_a, label_a_prime)
         The example pair(s).
-    targets : sequence of dict
-        One per target. ``"b"`` and ``"b_prime"`` are Motions or PlayerClips (``"b_prime"``
-        may be None, e.g. for a failed target); every other key is a table column, in the
-        order keys first appear (JSON scalars as they are, other values as JSON text).
-        ``"title"``, if present, is the player's heading for that target.
+    targets : iterable of dict
+        One per target, consumed one at a time (a generator keeps memory to one target's
+        clips). ``"b"`` and ``"b_prime"`` are Motions or PlayerClips (``"b_prime"`` may be
+        None, e.g. for a failed target); every other key is a table column, in the order keys
+        first appear (JSON scalars as they are, other values as JSON text). ``"title"``, if
+        present, is the player's heading for that target.
     max_fps : float
         Frame rate cap of the embedded clips.
     canvas_px : (width, height)
@@ -217,63 +373,23 @@ def write_report(
     -------
     Path
     """
-    path = Path(path)
-    columns: list[str] = []
-    for t in targets:
-        for k in t:
-            if k not in RESERVED and k not in columns:
-                columns.append(k)
-    rows = [[_cell(t.get(k)) for k in columns] for t in targets]
+    with ReportWriter(path, title, recipe, examples, max_fps=max_fps, canvas_px=canvas_px) as w:
+        for t in targets:
+            w.add(t)
+    return w.path
 
-    skeletons: list[dict] = []
-    skeleton_index: dict[tuple, int] = {}
-    players: list[dict] = []
-    blocks: list[str] = []
-    # The same Motion object under several targets is encoded once; each target still gets its
-    # own block, so the page's size is what distinct clips would cost.
-    encoded: dict[int, tuple[dict, str]] = {}
-    for i, t in enumerate(targets):
-        entry: dict[str, Any] = {"title": str(t.get("title") or t.get("target") or f"target {i + 1}")}
-        for key, role in (("b", "b"), ("b_prime", "bp")):
-            src = t.get(key)
-            clip = _as_clip(src)
-            if clip is None:
-                entry[role] = None
-                continue
-            cache_key = id(src)
-            if cache_key not in encoded:
-                if key == "b_prime" and entry.get("b"):
-                    yaw = entry["b"]["yaw"]  # B' starts from B's camera, so both views turn together
-                elif isinstance(src, Motion):
-                    yaw = _yaw_of(forward_direction(src))
-                else:
-                    yaw = None
-                encoded[cache_key] = encode_clip(clip, "", max_fps, yaw)
-            meta, data = encoded[cache_key]
-            sides = clip.sides if clip.sides is not None else np.zeros(len(clip.parents), dtype=np.int64)
-            sk_key = (tuple(int(x) for x in clip.parents), tuple(int(x) for x in sides))
-            if sk_key not in skeleton_index:
-                skeleton_index[sk_key] = len(skeletons)
-                skeletons.append({"parents": list(sk_key[0]), "sides": list(sk_key[1])})
-            cid = f"c{i}{role}"
-            entry[role] = {**meta, "id": cid, "skeleton": skeleton_index[sk_key]}
-            blocks.append(f'<script type="application/x-mana-clip" id="{cid}">{data}</script>')
-        players.append(entry)
 
-    page_meta = {
-        "columns": columns,
-        "rows": rows,
-        "targets": players,
-        "skeletons": skeletons,
-        "colours": list(SIDE_COLOURS),
-    }
+def _page(
+    title: str, recipe: dict, examples: Sequence[tuple[str, str]], n_targets: int, canvas_px: tuple[int, int]
+) -> tuple[str, str]:
+    """The page before the clips' data blocks, and after them."""
     examples_html = "\n".join(
         f"<li><b>A</b> {html.escape(str(a))} &nbsp;:&nbsp; <b>A&prime;</b> {html.escape(str(ap))}</li>"
         for a, ap in examples
     )
     when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     w, h = canvas_px
-    doc = f"""<!doctype html>
+    head = f"""<!doctype html>
 <html lang="en">
 <head>
 <meta charset="utf-8">
@@ -284,7 +400,7 @@ def write_report(
 <body>
 <header>
 <h1>{html.escape(title)}</h1>
-<p class="sub">{len(targets)} target(s) · written {when} · self-contained: opens offline</p>
+<p class="sub">{n_targets} target(s) · written {when} · self-contained: opens offline</p>
 </header>
 <section id="recipe">
 <h2>Recipe</h2>
@@ -310,15 +426,12 @@ def write_report(
 </div>
 </section>
 <section>
-<h2>Targets ({len(targets)})</h2>
+<h2>Targets ({n_targets})</h2>
 <div class="tablewrap"><table id="targets"><thead></thead><tbody></tbody></table></div>
 </section>
-<script type="application/json" id="mana-meta">{_script_json(page_meta)}</script>
-{chr(10).join(blocks)}
-<script>{JS}</script>
+"""
+    tail = f"""<script>{JS}</script>
 </body>
 </html>
 """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(doc, encoding="utf-8")
-    return path
+    return head, tail

@@ -1,0 +1,80 @@
+"""The HTML report of one enrich run, from its record in ``CAT/runs/<run_id>.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from catalog import Catalog, CatalogError
+from engine.motion import Motion
+
+from .report import EncodedClip, ReportWriter, encode_target
+
+
+def run_record(catalog: Catalog, run_id: str) -> dict:
+    """The run's record; ``run_id`` may be a unique prefix (or "latest")."""
+    runs = sorted((catalog.root / "runs").glob("*.json"), key=lambda p: p.stat().st_mtime)
+    if run_id == "latest" and runs:
+        return json.loads(runs[-1].read_text())
+    hits = [p for p in runs if p.stem.startswith(run_id)]
+    if len(hits) != 1:
+        what = "no run" if not hits else f"{len(hits)} runs"
+        raise CatalogError(f"{run_id}: {what} with that id in {catalog.root / 'runs'}")
+    return json.loads(hits[0].read_text())
+
+
+def report_path(catalog: Catalog, run: dict) -> Path:
+    return catalog.root / "reports" / f"{run['recipe']}-{str(run['run_id'])[:8]}.html"
+
+
+def run_writer(catalog: Catalog, run: dict, out: str | Path | None = None) -> ReportWriter:
+    """A streaming writer for a run's report (recipe and examples from the run record);
+    targets are added with ``add_target``."""
+    examples = []
+    for a, ap in run.get("examples", []):
+        got = list(catalog.read_motions([a, ap]))
+        names = [m.name if isinstance(m, Motion) and m.name else c for m, c in zip(got, (a, ap), strict=True)]
+        examples.append((names[0], names[1]))
+    title = f"mana enrich — {run['recipe']} (run {run.get('run_name') or run['run_id']})"
+    recipe = run.get("recipe_params", {"name": run["recipe"]})
+    return ReportWriter(Path(out) if out else report_path(catalog, run), title, recipe, examples)
+
+
+def add_target(writer: ReportWriter, recipe: str, row: dict, encoded: dict[str, EncodedClip | None]) -> None:
+    """One row of a run record (target, b_prime, status, reason, metrics) with its encoded B
+    and B' (``encode_target``; empty where there is nothing to show)."""
+    b, bp = encoded.get("b"), encoded.get("bp")
+    name = (b.meta.get("name") if b else None) or row["target"]
+    writer.add(
+        {
+            "target": row["target"],
+            "name": name,
+            "b_prime_id": row.get("b_prime") or "",
+            "status": row["status"] if not row.get("reason") else f"failed: {row['reason']}",
+            "frames": b.meta["source_frames"] if b else None,
+            "frames_b_prime": bp.meta["source_frames"] if bp else None,
+            "fit_residual": row.get("fit_residual"),
+            "length_ratio": row.get("length_ratio"),
+            "foot_slide_after": row.get("foot_slide_after"),
+            "title": f"{name}  →  {recipe}",
+        },
+        encoded,
+    )
+
+
+def write_run_report(catalog: Catalog, run: dict, out: str | Path | None = None) -> Path:
+    """Write the report of a run: its recipe, example pairs, and the targets it computed, took
+    from the cache or failed on (targets derived by earlier runs are in their own reports).
+
+    Streams: the clips are read (one index lookup for all of them) and written one target at
+    a time, so memory does not grow with the number of targets.
+    """
+    rows = [r for r in run["rows"] if r["status"] != "already derived"]
+    bs = catalog.read_motions([r["target"] for r in rows])
+    bps = catalog.read_motions([r.get("b_prime") or "" for r in rows])
+    with run_writer(catalog, run, out) as w:
+        for r, b, bp in zip(rows, bs, bps, strict=True):
+            b = b if isinstance(b, Motion) else None  # a failed target's B may be what failed (a damaged shard)
+            bp = bp if isinstance(bp, Motion) and r.get("b_prime") else None
+            add_target(w, run["recipe"], r, encode_target(b, bp))
+    return w.path
