@@ -207,7 +207,8 @@ def child_flow(a: dict) -> dict:
     from prefect.client.orchestration import get_client
 
     from flows.enrich import enrich
-    from mana.pipeline_commands import _silence_shutdown_noise, api_for_workers, task_runner
+    from flows.runners import api_for_workers, task_runner
+    from mana.pipeline_commands import _silence_shutdown_noise
 
     _silence_shutdown_noise()
     prof = _instrument()

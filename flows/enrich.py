@@ -27,6 +27,7 @@ from catalog import Catalog
 from catalog.enrich import batches, commit_outcomes
 from catalog.recipes import Recipe, load_recipe, parse_recipe
 from catalog.store import _atomic_write
+from flows.runners import task_runner
 from tasks.enrich import analogize_batch, plan_recipe
 from viz.runs import add_target, run_writer
 
@@ -101,6 +102,7 @@ def enrich(
         },
         "examples": [list(p) for p in the_plan.pair_ids()],
         "targets": len(the_plan.resolved.targets),
+        "task_runner": type(FlowRunContext.get().task_runner).__name__,
         "computed": 0,
         "cached": 0,
         "skipped": len(the_plan.done),
@@ -201,7 +203,9 @@ def _publish(cat: Catalog, summary: dict) -> None:
     )
 
 
-@flow(name="nightly")
+# A deployment (``mana serve``, prefect.yaml) runs the flow as decorated: on processes, which
+# start only if some recipe has work.
+@flow(name="nightly", task_runner=task_runner("processes", None, os.cpu_count() or 2))
 def nightly(
     catalog: str, recipes: str, batch_size: int | None = None, workers: int = 2, retry_failed: bool = False
 ) -> dict:

@@ -15,8 +15,10 @@ import socket
 import subprocess
 import sys
 import time
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from pathlib import Path
+
+from flows.runners import RUNNERS, api_for_workers, task_runner
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -102,7 +104,8 @@ def _runner_args(p: argparse.ArgumentParser) -> None:
         "--runner",
         choices=RUNNERS,
         default="local",
-        help="task runner: local (this machine's default, = processes), processes, threads, or dask (default: local)",
+        help="task runner: local (threads for small jobs, processes for large ones), processes, threads, "
+        "or dask (default: local)",
     )
     p.add_argument("--address", metavar="tcp://HOST:PORT", help="dask scheduler of an existing cluster")
     p.add_argument(
@@ -113,60 +116,15 @@ def _runner_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 2, metavar="N", help="local parallelism")
 
 
-RUNNERS = ("local", "processes", "threads", "dask")
+def _runner(args: argparse.Namespace, todo: int | None = None):
+    from flows.runners import RunnerError
 
-
-def task_runner(runner: str, address: str | None, workers: int):
-    """The task runner for a run: a pool of processes or threads on this machine, or a
-    dask.distributed cluster (an existing one at ``address``, else a local one).
-
-    ``local`` is processes: the engine holds the GIL for much of its numpy work, so threads
-    leave a core idle (bench/RESULTS.md, "Enrich pipeline"). The pool's processes are spawned
-    on the first submitted batch, so a run with nothing to compute starts none.
-    """
-    if runner == "dask":
-        from prefect_dask import DaskTaskRunner
-
-        if address:
-            return DaskTaskRunner(address=address)
-        return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True})
-    if address:
+    try:
+        return task_runner(args.runner, args.address, args.workers, todo)
+    except RunnerError as e:
         from .cli import UsageError
 
-        raise UsageError("--address needs --runner dask")
-    from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
-
-    if runner == "threads":
-        return ThreadPoolTaskRunner(max_workers=workers)
-    return ProcessPoolTaskRunner(max_workers=workers)
-
-
-@contextmanager
-def api_for_workers(runner):
-    """Embedded mode with worker processes (a process pool or dask): start the temporary Prefect
-    API here, in the flow's process, and put its URL in the flow's settings. The settings travel
-    with every task, so worker processes report to this API instead of each starting a temporary server of
-    its own on the same database (slow, and past Prefect's 20 s startup limit on a busy
-    machine the task fails). Only for a local cluster or one on this host: the temporary API
-    listens on 127.0.0.1; workers on other hosts need a real server (PREFECT_API_URL)."""
-    from urllib.parse import urlsplit
-
-    from prefect.settings import PREFECT_API_URL, get_current_settings, temporary_settings
-    from prefect.task_runners import ThreadPoolTaskRunner
-
-    address = getattr(runner, "address", None)
-    host = address and urlsplit(address if "://" in address else "tcp://" + address).hostname
-    local = address is None or host in ("127.0.0.1", "localhost", "::1")
-    in_process = isinstance(runner, ThreadPoolTaskRunner)
-    if get_current_settings().api.url or in_process or not local:
-        yield
-        return
-    from prefect.server.api.server import SubprocessASGIServer
-
-    server = SubprocessASGIServer()  # the instance get_client() would start; stopped at exit
-    server.start()
-    with temporary_settings(updates={PREFECT_API_URL: server.api_url}):
-        yield
+        raise UsageError(str(e)) from None
 
 
 def _adhoc_recipe(args: argparse.Namespace) -> dict:
@@ -221,7 +179,15 @@ def _enrich(args: argparse.Namespace) -> int:
         from catalog.recipes import load_recipe
 
         load_recipe(args.recipe)  # a broken recipe fails here, before Prefect starts
-    runner = task_runner(args.runner, args.address, args.workers)
+    todo = None
+    if args.runner == "local" and not args.dry_run:  # local picks by the job's size
+        from catalog import Catalog
+        from catalog.enrich import plan
+        from catalog.recipes import load_recipe, parse_recipe
+
+        the_recipe = load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe["name"])
+        todo = len(plan(Catalog(args.catalog), the_recipe, args.retry_failed).todo)
+    runner = _runner(args, todo)
     _silence_shutdown_noise()
     summary = run_enrich(
         args.catalog,
@@ -250,6 +216,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
             "clips": summary["clips"],
             "cached": summary["cached"],
             "already_derived": summary["skipped"],
+            "task_runner": summary.get("task_runner"),
         }
         if dry_run:
             out["would_compute"] = summary["would_compute"]
@@ -304,7 +271,7 @@ def _nightly(args: argparse.Namespace) -> int:
     from flows.enrich import nightly
 
     _silence_shutdown_noise()
-    runner = task_runner(args.runner, args.address, args.workers)
+    runner = _runner(args)
     with api_for_workers(runner):
         result = nightly.with_options(task_runner=runner)(
             str(args.catalog), str(args.recipes), workers=args.workers, retry_failed=args.retry_failed
@@ -401,6 +368,7 @@ def _demo(args: argparse.Namespace) -> int:
     if args.catalog.exists():
         shutil.rmtree(args.catalog)
     prefect_environment(args.catalog)
+    from catalog.enrich import plan
     from catalog.export import export
     from catalog.ingest import ingest
     from catalog.query import query
@@ -412,9 +380,9 @@ def _demo(args: argparse.Namespace) -> int:
     recipe = load_recipe(args.recipe)
     _silence_shutdown_noise()
     workers = os.cpu_count() or 2
-    summary = run_enrich(
-        args.catalog, str(args.recipe), task_runner("local", None, workers), sys.stderr.isatty(), workers=workers
-    )
+    todo = len(plan(cat, recipe).todo)
+    runner = task_runner("local", None, workers, todo)
+    summary = run_enrich(args.catalog, str(args.recipe), runner, sys.stderr.isatty(), workers=workers)
     _print_summary(summary, "table")
     tags = " ".join(f"--tag {t}" for t in recipe.set_tags)
     print(f"\nfind the results:  mana query --catalog {args.catalog} --kind derived --recipe {recipe.name} {tags}")

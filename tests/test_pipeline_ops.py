@@ -406,6 +406,36 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
     assert fsck(Catalog(cat_dask)).clean
 
 
+def test_process_pool_gives_the_same_clips_as_threads(base_catalog, procs, tmp_path):
+    # Embedded Prefect: the spawned workers report to the flow's temporary API.
+    cats = {r: _copy(base_catalog, tmp_path / r) for r in ("threads", "processes", "local")}
+    out = {r: _finish(procs, procs.start(r, [*_enrich_args(c), "--runner", r], _env()), r) for r, c in cats.items()}
+    assert out["processes"]["task_runner"] == "ProcessPoolTaskRunner"
+    assert out["threads"]["task_runner"] == "ThreadPoolTaskRunner"
+    assert out["local"]["task_runner"] == "ThreadPoolTaskRunner"  # a small job: threads start faster
+    for s in out.values():
+        assert s["computed"] == N_TARGETS and s["failed"] == 0
+    assert _by_target(_derived(cats["processes"])) == _by_target(_derived(cats["threads"]))
+    assert _by_target(_derived(cats["local"])) == _by_target(_derived(cats["threads"]))
+
+
+def test_local_runner_picks_by_the_job_size():
+    from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
+    from prefect_dask import DaskTaskRunner
+
+    from flows.runners import PROCESSES_FROM, RunnerError, task_runner
+
+    assert isinstance(task_runner("local", None, 2, todo=PROCESSES_FROM - 1), ThreadPoolTaskRunner)
+    big = task_runner("local", None, 2, todo=PROCESSES_FROM)
+    assert isinstance(big, ProcessPoolTaskRunner) and big._max_workers == 2
+    assert isinstance(task_runner("local", None, 3), ProcessPoolTaskRunner)  # size unknown: the batch default
+    assert isinstance(task_runner("dask", "tcp://127.0.0.1:1", 2), DaskTaskRunner)
+    with pytest.raises(RunnerError, match="--address needs --runner dask"):
+        task_runner("processes", "tcp://127.0.0.1:1", 2)
+    with pytest.raises(RunnerError, match="unknown runner 'gpu'"):
+        task_runner("gpu", None, 2)
+
+
 # -- deployment and schedule ----------------------------------------------------------------
 
 
