@@ -365,10 +365,9 @@ def _env() -> dict:
 
 
 def run_cli(cat: Path, recipe: Path, log: Path) -> tuple[float, dict]:
-    mana = shutil.which("mana", path=str(Path(sys.executable).parent)) or "mana"
     t0 = time.perf_counter()
-    p = subprocess.run(
-        [mana, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"],
+    p = subprocess.run(  # `python -m mana.cli` with PYTHONPATH: this checkout's code, whatever is installed
+        [sys.executable, "-m", "mana.cli", "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"],
         env=_env(),
         capture_output=True,
         text=True,
@@ -399,7 +398,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--targets", type=int, default=1000)
     ap.add_argument("--small", type=int, default=250, help="second catalog size, for memory")
-    ap.add_argument("--batches", default="8,25,50")
+    ap.add_argument("--batches", default="50", help="batch sizes (the first also gets warm reruns and the report)")
     ap.add_argument("--runners", default="processes,threads,dask", help="flow task runners to compare")
     ap.add_argument("--work", type=Path, help="work folder (default: a temporary one, removed)")
     ap.add_argument("--quick", action="store_true", help="one batch size, no CLI runs")
@@ -468,10 +467,14 @@ def main() -> int:
             for b in batches:
                 args = {"mode": "flow", "runner": runner, "batch": b, "report": False, "warm": b == first}
                 go(f"flow-{runner}-b{b}", args)
-    go(f"flow-threads-b{first}-report", {"mode": "flow", "runner": "threads", "batch": first, "report": True})
-    for runner in ("threads", "processes"):
-        go(f"small-{runner}-b{first}", {"mode": "flow", "runner": runner, "batch": first, "report": False}, small)
-    go(f"small-threads-b{first}-report", {"mode": "flow", "runner": "threads", "batch": first, "report": True}, small)
+    for runner in ("processes", "threads"):  # the default configuration: the report on
+        go(f"flow-{runner}-b{first}-report", {"mode": "flow", "runner": runner, "batch": first, "report": True})
+    for _ in range(max(1, a.repeat)):  # the smaller job: where threads and processes cross
+        for pool in ("processes", "threads"):
+            go(f"small-loop-{pool}", {"mode": "loop", "pool": pool}, small)
+        for runner in ("threads", "processes"):
+            args = {"mode": "flow", "runner": runner, "batch": None, "report": True}
+            go(f"small-{runner}-report", args, small)
     if not a.quick:
         cat = fresh_copy(base, work / "cli")
         cold, s1 = run_cli(cat, recipe, work / "cli-cold.log")
@@ -520,14 +523,14 @@ def report(res: dict, batches: list[int]) -> str:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
 
-    def row(label: str, name: str, batch: str, phase: str = "cold") -> None:
+    def row(label: str, name: str, batch: str, phase: str = "cold", base: float = loop) -> None:
         r = res[label]
         c = r[phase]
         cold = r["cold"]["wall"]
-        rel = f"{c['wall'] / loop:.2f}" if phase == "cold" else f"{100 * c['wall'] / cold:.1f}% of cold"
+        rel = f"{c['wall'] / base:.2f}" if phase == "cold" else f"{100 * c['wall'] / cold:.1f}% of cold"
         commits = f"{c['commit_outcomes_s']:.1f} ({c['commit_outcomes_n']})" if "commit_outcomes_s" in c else "-"
         reads = str(c.get("index_reads", "-"))
-        server = f"{c['cpu_server']:.1f}" if "cpu_server" in c and label.startswith(("flow", "small")) else "-"
+        server = f"{c['cpu_server']:.1f}" if "cpu_server" in c and "loop" not in label else "-"
         walls = ", ".join(f"{w:.1f}" for w in r.get("walls", [])) if phase == "cold" else ""
         lines.append(
             f"| {name} | {batch} | {c['wall']:.2f} | {rel} | {100 * c['busy']:.0f}% | {server} | {c['computed']} "
@@ -537,22 +540,42 @@ def report(res: dict, batches: list[int]) -> str:
 
     row("loop-processes", "engine loop, 2 processes", "-")
     row("loop-threads", "engine loop, 2 threads", "-")
-    for runner, name in (("threads", "flow, threads (local)"), ("processes", "flow, dask LocalCluster 2 procs")):
+    names = {
+        "processes": "flow, process pool (ProcessPoolTaskRunner, 2)",
+        "threads": "flow, threads (ThreadPoolTaskRunner, 2)",
+        "dask": "flow, dask LocalCluster (2 processes)",
+    }
+    for runner in [r for r in names if f"flow-{r}-b{first}" in res]:
         for b in batches:
-            row(f"flow-{runner}-b{b}", name, str(b))
-        row(f"flow-{runner}-b{first}", f"{name}: warm rerun", str(first), "warm")
-    row(f"flow-threads-b{first}-report", "flow, threads, with the HTML run report", str(first))
-    for runner, name in (("threads", "flow, threads"), ("processes", "flow, dask")):
-        row(f"small-{runner}-b{first}", f"{name}, {m['small']} targets", str(first))
-    row(f"small-threads-b{first}-report", f"flow, threads, with report, {m['small']} targets", str(first))
-    rep = res[f"flow-threads-b{first}-report"]["cold"]
-    if "report_s" in rep:
-        lines += ["", f"HTML run report ({m['targets']} targets): {rep['report_s']:.1f} s in the flow."]
+            row(f"flow-{runner}-b{b}", names[runner], str(b))
+        row(f"flow-{runner}-b{first}", f"{names[runner]}: warm rerun", str(first), "warm")
+    for runner in ("processes", "threads"):
+        row(f"flow-{runner}-b{first}-report", f"{names[runner]}, HTML run report on", str(first))
+    lines += [
+        "",
+        f"A job of {m['small']} targets (adaptive batch size, report on): the loops and both local runners.",
+        "",
+        *lines[2:4],
+    ]
+    small_loop = min(res[k]["cold"]["wall"] for k in ("small-loop-processes", "small-loop-threads"))
+    for pool in ("processes", "threads"):
+        row(f"small-loop-{pool}", f"engine loop, 2 {pool}, {m['small']} targets", "-", base=small_loop)
+    for runner in ("threads", "processes"):
+        row(f"small-{runner}-report", f"{names[runner]}, {m['small']} targets", "auto", base=small_loop)
+    for runner in ("processes", "threads"):
+        rep = res[f"flow-{runner}-b{first}-report"]["cold"]
+        plain = res[f"flow-{runner}-b{first}"]["cold"]
+        lines += [
+            "",
+            f"HTML run report on, {names[runner]}, {m['targets']} targets: {rep['wall'] - plain['wall']:+.1f} s "
+            f"wall vs report off; flow process peak RSS {mib(res[f'flow-{runner}-b{first}-report']['maxrss_self'])} "
+            f"MiB vs {mib(res[f'flow-{runner}-b{first}']['maxrss_self'])} MiB.",
+        ]
     if "cli" in res:
         c = res["cli"]
         lines += [
             "",
-            f"`mana enrich` whole process (defaults: threads, adaptive batch, embedded Prefect, report on): "
+            f"`mana enrich` whole process (defaults: --runner local, adaptive batch, embedded Prefect, report on): "
             f"cold {c['cold']:.1f} s "
             f"({c['computed']} computed), warm rerun {c['warm']:.1f} s ({c['warm_computed']} computed, "
             f"{100 * c['warm'] / c['cold']:.0f}% of cold).",

@@ -446,13 +446,14 @@ def test_nightly_deployment_carries_schedule_and_parameters(tmp_path):
     from flows.enrich import nightly
 
     params = {"catalog": str(tmp_path / "cat"), "recipes": str(tmp_path / "recipes"), "batch_size": 4, "workers": 2}
+    assert type(nightly.task_runner).__name__ == "ProcessPoolTaskRunner"  # what a deployment runs on
     d = nightly.to_deployment(name="ops-nightly", cron="0 2 * * *", parameters=params)
     assert (d.name, d.flow_name, d.entrypoint) == ("ops-nightly", "nightly", "flows/enrich.py:nightly")
     assert len(d.schedules) == 1
     (s,) = d.schedules
     assert isinstance(s.schedule, CronSchedule) and s.schedule.cron == "0 2 * * *" and s.active
     assert d.parameters == params
-    assert nightly.validate_parameters(d.parameters) == params  # valid arguments of the flow
+    assert nightly.validate_parameters(d.parameters) == params | {"retry_failed": False}  # valid, defaults filled
     with pytest.raises(ParameterTypeError, match="recipes"):
         nightly.validate_parameters({"catalog": params["catalog"]})
 
