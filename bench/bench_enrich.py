@@ -16,11 +16,14 @@ What it measures, each configuration in a fresh process on a fresh copy of the c
 - loop: ``engine.analogy.analogize`` over the same targets with the same example pair and
   recipe config, in a pool of 2 threads or 2 processes (B read from the catalog, B' returned
   to the parent: what the pipeline's tasks do, minus Prefect and the commits).
-- flow: ``flows.enrich.enrich`` with ``task_runner("local", None, 2)`` (threads) or
-  ``task_runner("dask", None, 2)`` (a LocalCluster of 2 worker processes), for several batch
-  sizes. Prefect's temporary API is started before the clock starts (its ~10 s startup is a
-  per-process cost, reported separately with the CLI runs); the flow's wall time includes
-  planning, task submission, the cluster's startup (dask), commits, artifacts, the run record.
+- flow: ``flows.enrich.enrich`` on each runner of ``flows.runners`` (``processes``: Prefect's
+  ProcessPoolTaskRunner, ``threads``: its ThreadPoolTaskRunner, ``dask``: a LocalCluster of 2
+  worker processes), 2 workers, report off; then processes and threads with the HTML run report
+  on (the default). Prefect's temporary API is started before the clock starts (its ~10 s
+  startup is a per-process cost, reported separately with the CLI runs); the flow's wall time
+  includes planning, task submission, worker start-up, commits, artifacts, the run record.
+- the same at ``--small`` targets (loops and both local runners, adaptive batch, report on):
+  where threads and processes cross, which sets ``flows.runners.PROCESSES_FROM``.
 - warm rerun: the same flow again on the enriched catalog (nothing new to compute).
 - the CLI: ``mana enrich`` cold and warm, whole process (imports, temporary server, shutdown).
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
@@ -50,8 +51,10 @@ def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[st
     return sorted(set(kept) | set(override.values()))
 
 
+@functools.cache
 def git_commit() -> str | None:
-    """The checkout's commit, when mana runs from a git checkout."""
+    """The checkout's commit, when mana runs from a git checkout (asked once per process: the
+    code a process runs is the code it imported)."""
     here = Path(__file__).resolve().parents[1]
     try:
         out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)

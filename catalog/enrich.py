@@ -39,6 +39,7 @@ class Job:
     key: str
     shard: str | None = None
     skeleton_id: str | None = None
+    frames: int = 0  # B's length: the engine's work grows with it
 
 
 @dataclass
@@ -97,9 +98,40 @@ def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
                     key=key,
                     shard=t["shard"],
                     skeleton_id=t["skeleton_id"],
+                    frames=int(t.get("frames") or 0),
                 )
             )
     return Plan(resolved=resolved, todo=todo, done=done, known_failures=failures)
+
+
+def summary_of(the_plan: Plan, run_id: str, run_name: str | None = None) -> dict:
+    """A run's summary before any work: what the plan found done, failed before and to do.
+    The enrich flow adds each batch's outcomes to it; it is also the whole answer for a run
+    with nothing to compute. Keys: see ``mana enrich --format json``."""
+    recipe = the_plan.recipe
+    failed = the_plan.known_failures
+    return {
+        "recipe": recipe.name,
+        "run_id": run_id,
+        "run_name": run_name,
+        "recipe_params": {
+            "name": recipe.name,
+            "description": recipe.description,
+            "set_tags": list(recipe.set_tags),
+            **recipe.params(),
+        },
+        "examples": [list(p) for p in the_plan.pair_ids()],
+        "targets": len(the_plan.resolved.targets),
+        "task_runner": None,
+        "computed": 0,
+        "cached": 0,
+        "skipped": len(the_plan.done),
+        "failed": len(failed),
+        "failures": [{"target": t, "reason": r, "known": True} for t, r in failed.items()],
+        "clips": [],
+        "rows": [{"target": t, "b_prime": c, "status": "already derived"} for t, c in the_plan.done.items()]
+        + [{"target": t, "status": "failed before", "reason": r} for t, r in failed.items()],
+    }
 
 
 def _summary(diag: dict) -> dict:

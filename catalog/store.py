@@ -161,6 +161,7 @@ class Catalog:
                 f"(this mana reads {INDEX_VERSION})"
             )
         self._index_cache: tuple[tuple[str, ...], pa.Table] | None = None
+        self._part_tables: dict[str, pa.Table] = {}  # part file name → its rows (parts never change)
         self._skeletons: dict[str, str] = {}
 
     # -- layout -------------------------------------------------------------------------------
@@ -234,22 +235,32 @@ class Catalog:
         return sorted(p for p in self.index_dir.glob("part-*.parquet"))
 
     def table(self) -> pa.Table:
-        """All committed index rows as a pyarrow Table (first row wins for a repeated clip id)."""
+        """All committed index rows as a pyarrow Table (first row wins for a repeated clip id).
+
+        Parts are never rewritten, so a Catalog keeps the ones it has read and, when new parts
+        appear (another process committed, or this one), reads only those: a writer that
+        commits batch after batch does not decode the whole index again each time.
+        """
         parts = self._parts()
         key = tuple(p.name for p in parts)
         if self._index_cache is not None and self._index_cache[0] == key:
             return self._index_cache[1]
-        snapshot = self._snapshot_path(key)
-        table = self._read_snapshot(snapshot) if parts else None
+        known = self._part_tables
+        cold = not any(p.name in known for p in parts)
+        # A cold read starts from the merged snapshot of a big index, if one matches these parts.
+        table = self._read_snapshot(self._snapshot_path(key)) if cold and parts else None
         if table is None and parts:
-            table = pa.concat_tables([pq.read_table(p, schema=INDEX_SCHEMA) for p in parts])
+            for p in parts:
+                if p.name not in known:
+                    known[p.name] = pq.read_table(p, schema=INDEX_SCHEMA)
+            table = pa.concat_tables([known[p.name] for p in parts])
             # all ids distinct (the usual case): checked in C; np.unique sorts Python strings
             if pc.count_distinct(table.column("clip_id")).as_py() != table.num_rows:
                 ids = table.column("clip_id").to_numpy(zero_copy_only=False)
                 _, first = np.unique(ids, return_index=True)
                 table = table.take(np.sort(first))
-            if table.num_rows >= self.snapshot_rows:
-                self._write_snapshot(snapshot, table)
+            if cold and table.num_rows >= self.snapshot_rows:
+                self._write_snapshot(self._snapshot_path(key), table)
         elif table is None:
             table = INDEX_SCHEMA.empty_table()
         self._index_cache = (key, table)
@@ -380,7 +391,9 @@ class Catalog:
         Returns the rows actually added.
         """
         with self.writer(lock_timeout):
-            present = self.ids()
+            ids = self.table().column("clip_id")
+            candidates = pa.array([s.row["clip_id"] for s in staged], type=pa.string())
+            present = set(ids.filter(pc.is_in(ids, value_set=candidates)).to_pylist())
             seen: set[str] = set()
             fresh = []
             for s in staged:

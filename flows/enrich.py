@@ -24,23 +24,43 @@ from prefect.context import FlowRunContext
 from prefect.futures import as_completed
 
 from catalog import Catalog
-from catalog.enrich import batches, commit_outcomes
+from catalog.enrich import Job, batches, commit_outcomes, summary_of
 from catalog.recipes import Recipe, load_recipe, parse_recipe
 from catalog.store import _atomic_write
 from flows.runners import task_runner
 from tasks.enrich import analogize_batch, plan_recipe
 from viz.runs import add_target, run_writer
 
-# Targets per task when not given: enough batches to keep every worker busy to the end (about
-# four per worker), each large enough that Prefect's per-task cost (~10 ms on threads, 100+ ms
-# on Dask here) and the per-commit cost stay small (bench/bench_enrich.py: 50 beat 8 and 25 on
-# 1,000 targets).
+# Batches when no size is given ("guided" sizes): each a share of what is left, 1/(2·workers)
+# of it, between MIN_BATCH and MAX_BATCH targets. Big batches while there is much to do keep
+# Prefect's per-task cost (~10 ms on threads, ~100 ms on processes or Dask here) and the
+# per-commit cost small; the shrinking ones at the end, longest clips first, keep every worker
+# busy to the last batch (bench/bench_enrich.py).
 MAX_BATCH = 50
-BATCHES_PER_WORKER = 4
+MIN_BATCH = 2
+SHARE_PER_WORKER = 2
 
 
-def batch_size_for(n_targets: int, workers: int) -> int:
-    return max(1, min(MAX_BATCH, -(-n_targets // (BATCHES_PER_WORKER * max(workers, 1)))))
+def batch_sizes(n_targets: int, workers: int) -> list[int]:
+    sizes, left = [], n_targets
+    while left > 0:
+        size = min(left, MAX_BATCH, max(MIN_BATCH, -(-left // (SHARE_PER_WORKER * max(workers, 1)))))
+        sizes.append(size)
+        left -= size
+    return sizes
+
+
+def plan_batches(jobs: list[Job], batch_size: int | None, workers: int) -> list[list[Job]]:
+    """The jobs in batches: ``batch_size`` each if given, else guided sizes over the jobs
+    sorted longest first (the big batches take the long clips; the small last ones even out)."""
+    if batch_size:
+        return batches(jobs, batch_size)
+    ordered = sorted(jobs, key=lambda j: -j.frames)
+    out, start = [], 0
+    for size in batch_sizes(len(ordered), workers):
+        out.append(ordered[start : start + size])
+        start += size
+    return out
 
 
 # In-process listeners for progress (the CLI's progress bar). Not a flow parameter: callables
@@ -90,28 +110,9 @@ def enrich(
     the_recipe = _recipe(recipe)
     the_plan = plan_recipe(catalog, the_recipe, retry_failed)
     n = len(the_plan.todo)
-    summary: dict = {
-        "recipe": the_recipe.name,
-        "run_id": _run_info()["flow_run_id"] or uuid.uuid4().hex,
-        "run_name": _run_info()["flow_run_name"],
-        "recipe_params": {
-            "name": the_recipe.name,
-            "description": the_recipe.description,
-            "set_tags": list(the_recipe.set_tags),
-            **the_recipe.params(),
-        },
-        "examples": [list(p) for p in the_plan.pair_ids()],
-        "targets": len(the_plan.resolved.targets),
-        "task_runner": type(FlowRunContext.get().task_runner).__name__,
-        "computed": 0,
-        "cached": 0,
-        "skipped": len(the_plan.done),
-        "failed": len(the_plan.known_failures),
-        "failures": [{"target": t, "reason": r, "known": True} for t, r in the_plan.known_failures.items()],
-        "clips": [],
-        "rows": [{"target": t, "b_prime": c, "status": "already derived"} for t, c in the_plan.done.items()]
-        + [{"target": t, "status": "failed before", "reason": r} for t, r in the_plan.known_failures.items()],
-    }
+    info = _run_info()
+    summary = summary_of(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
+    summary["task_runner"] = type(FlowRunContext.get().task_runner).__name__
     if dry_run:
         summary["would_compute"] = [j.target for j in the_plan.todo]
         return summary
@@ -126,7 +127,7 @@ def enrich(
     progress_id = create_progress_artifact(progress=0.0, description=f"enrich {the_recipe.name}")
     _progress(0, n, the_recipe.name)
     pairs = the_plan.pair_ids()
-    work = batches(the_plan.todo, batch_size or batch_size_for(n, workers))
+    work = plan_batches(the_plan.todo, batch_size, workers)
     cat = Catalog(catalog)
     # The report streams: each batch's targets go to it as the batch is committed, with the
     # player data its worker encoded (so memory stays one batch's, and no clip is read twice).

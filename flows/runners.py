@@ -17,7 +17,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 
 RUNNERS = ("local", "processes", "threads", "dask")
-PROCESSES_FROM = 400  # targets to compute; see bench/RESULTS.md for the crossover
+PROCESSES_FROM = 250  # targets to compute: where the two cross on 2 cores (bench/RESULTS.md)
 
 
 class RunnerError(ValueError):

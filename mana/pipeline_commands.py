@@ -56,7 +56,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set-tag", action="append", default=[], metavar="KEY:VALUE", help="output tags")
     _runner_args(p)
     p.add_argument(
-        "--batch-size", type=int, metavar="N", help="targets per task (default: ~4 batches per worker, at most 50)"
+        "--batch-size",
+        type=int,
+        metavar="N",
+        help="targets per task (default: shrinking batches from 50 down to 2, longest clips first)",
     )
     p.add_argument("--dry-run", action="store_true", help="list what would be computed and what is done")
     p.add_argument("--format", choices=("table", "json"), default="table")
@@ -174,20 +177,23 @@ def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
 
 def _enrich(args: argparse.Namespace) -> int:
     prefect_environment(args.catalog, args.verbose)
+    from catalog import Catalog
+    from catalog.enrich import plan, summary_of
+    from catalog.recipes import load_recipe, parse_recipe
+
     recipe = str(args.recipe) if args.recipe else _adhoc_recipe(args)
-    if args.recipe:
-        from catalog.recipes import load_recipe
-
-        load_recipe(args.recipe)  # a broken recipe fails here, before Prefect starts
-    todo = None
-    if args.runner == "local" and not args.dry_run:  # local picks by the job's size
-        from catalog import Catalog
-        from catalog.enrich import plan
-        from catalog.recipes import load_recipe, parse_recipe
-
-        the_recipe = load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe["name"])
-        todo = len(plan(Catalog(args.catalog), the_recipe, args.retry_failed).todo)
-    runner = _runner(args, todo)
+    # Planned here first, before Prefect starts: a broken recipe fails at once, `local` picks
+    # its pool by the job's size, and a dry run or a run with nothing to compute is answered
+    # from the plan without starting Prefect's temporary API (~7 s here, ~16 s on a new
+    # catalog) for a flow that would do nothing.
+    the_recipe = load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe["name"])
+    the_plan = plan(Catalog(args.catalog), the_recipe, args.retry_failed)
+    if args.dry_run or not the_plan.todo:
+        summary = summary_of(the_plan, run_id=None)
+        summary["would_compute"] = [j.target for j in the_plan.todo]
+        _print_summary(summary, args.format, args.dry_run)
+        return 1 if summary["failed"] and not args.dry_run else 0
+    runner = _runner(args, len(the_plan.todo))
     _silence_shutdown_noise()
     summary = run_enrich(
         args.catalog,
@@ -195,11 +201,10 @@ def _enrich(args: argparse.Namespace) -> int:
         runner,
         args.format == "table" and sys.stderr.isatty(),
         batch_size=args.batch_size,
-        dry_run=args.dry_run,
         workers=args.workers,
         retry_failed=args.retry_failed,
     )
-    _print_summary(summary, args.format, args.dry_run)
+    _print_summary(summary, args.format)
     return 1 if summary["failed"] else 0
 
 
@@ -254,6 +259,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
     con.print(
         f"computed {summary['computed']}, already done {already} "
         f"({summary['skipped']} derived before, {summary['cached']} from cache), failed {summary['failed']}"
+        + (f" · ran on {summary['task_runner']}" if summary.get("computed") or summary.get("cached") else "")
     )
     for f in summary["failures"]:
         con.print(

@@ -286,3 +286,19 @@ def test_index_snapshot_matches_the_parts_and_follows_commits(tmp_path):
     assert later.table().num_rows == 23
     assert [p.name for p in cat.cache_dir.glob("index-*.arrow")] != [p.name for p in snapshots]
     assert len(list(cat.cache_dir.glob("index-*.arrow"))) == 1
+
+
+def test_a_long_lived_reader_reads_only_new_parts_and_sees_what_others_commit(tmp_path):
+    cat = Catalog.create(tmp_path / "cat")
+    ingest(cat, [SAMPLES / "bandai"], workers=1, batch=8)  # three parts
+    reader = Catalog(cat.root)
+    first = reader.table()
+    assert first.num_rows == 22 and len(reader._part_tables) == 3
+    kept = dict(reader._part_tables)
+    ingest(Catalog(cat.root), [SAMPLES / "cmu"], workers=1)  # another writer's commit
+    after = reader.table()
+    assert after.num_rows == 23 and after.equals(Catalog(cat.root).table())
+    # the three parts it had were not decoded again: the same table objects
+    assert all(reader._part_tables[name] is t for name, t in kept.items()) and len(reader._part_tables) == 4
+    # a commit through the reader knows the clips already there, including the other writer's
+    assert ingest(reader, [SAMPLES], workers=1).added == [] and reader.table().num_rows == 23

@@ -148,10 +148,19 @@ def forward_direction(motion: Motion) -> np.ndarray:
     (toes) point forward.
     """
     stick = Stick.of(motion)
-    p = stick.points
-    r = p[:, stick.root]
+    return forward_of_points(stick.points, stick.root, body_height(motion), stick.parents)
+
+
+def forward_of_points(
+    points: np.ndarray, root: int, height: float, parents: np.ndarray | None = None
+) -> np.ndarray:
+    """``forward_direction`` for positions (frames, points, 3): the root's travel, else the
+    body's minor horizontal axis, signed by the toes when ``parents`` tells End Sites apart
+    (unsigned without it)."""
+    p = np.asarray(points, dtype=np.float64)
+    r = p[:, root]
     disp = r[-1, [0, 2]] - r[0, [0, 2]]
-    height = max(body_height(motion), 1e-9)
+    height = max(height, 1e-9)
     if np.hypot(*disp) > 0.5 * height:
         f = disp
     else:
@@ -159,13 +168,14 @@ def forward_direction(motion: Motion) -> np.ndarray:
         rel = rel - rel.mean(axis=0)
         _, vecs = np.linalg.eigh(rel.T @ rel)
         f = vecs[:, 0]
-        # End Sites are the points nobody descends from; the low ones are toes.
-        leaves = np.setdiff1d(np.arange(p.shape[1]), stick.parents)
-        low = leaves[np.mean(p[:, leaves, 1], axis=0) < np.median(p[..., 1].min(axis=1)) + 0.15 * height]
-        if low.size:
-            toe = (p[:, low] - p[:, stick.parents[low]])[..., [0, 2]].mean(axis=(0, 1))
-            if toe @ f < 0:
-                f = -f
+        if parents is not None:
+            # End Sites are the points nobody descends from; the low ones are toes.
+            leaves = np.setdiff1d(np.arange(p.shape[1]), parents)
+            low = leaves[np.mean(p[:, leaves, 1], axis=0) < np.median(p[..., 1].min(axis=1)) + 0.15 * height]
+            if low.size:
+                toe = (p[:, low] - p[:, parents[low]])[..., [0, 2]].mean(axis=(0, 1))
+                if toe @ f < 0:
+                    f = -f
     n = np.hypot(*f)
     if n < 1e-12:
         return np.array([0.0, 0.0, 1.0])

@@ -33,7 +33,7 @@ import numpy as np
 
 from engine.motion import Motion
 
-from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction
+from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
 from ._report_assets import CSS, JS
 
 RESERVED = ("b", "b_prime")
@@ -116,7 +116,7 @@ def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: floa
     raw = (d & 0xFFFF).astype("<u2").tobytes()
     data = base64.b64encode(zlib.compress(raw, 6)).decode("ascii")
     if yaw is None:
-        yaw = _yaw_of(_forward_of(clip, height))
+        yaw = _yaw_of(forward_of_points(clip.positions, clip.root, height))
     meta = {
         "id": clip_id,
         "name": clip.name,
@@ -140,23 +140,6 @@ def _yaw_of(forward: np.ndarray) -> float:
     """The player's camera yaw (radians about +Y) for the previews' three-quarter view."""
     v = Camera.three_quarter(forward).toward_viewer
     return float(np.arctan2(v[0], v[2]))
-
-
-def _forward_of(clip: PlayerClip, height: float) -> np.ndarray:
-    """``forward_direction`` for bare positions: the travel direction, else the body's minor
-    horizontal axis (unsigned: without joint names there are no toes to tell front from back)."""
-    p = np.asarray(clip.positions, dtype=np.float64)
-    r = p[:, clip.root]
-    disp = r[-1, [0, 2]] - r[0, [0, 2]]
-    if np.hypot(*disp) > 0.5 * height:
-        f = disp
-    else:
-        rel = (p[..., [0, 2]] - r[:, None, [0, 2]]).reshape(-1, 2)
-        rel = rel - rel.mean(axis=0)
-        _, vecs = np.linalg.eigh(rel.T @ rel)
-        f = vecs[:, 0]
-    n = np.hypot(*f)
-    return np.array([0.0, 0.0, 1.0]) if n < 1e-12 else np.array([f[0] / n, 0.0, f[1] / n])
 
 
 def _cell(v: Any) -> Any:
