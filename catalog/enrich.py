@@ -69,6 +69,8 @@ class Outcome:
     diagnostics: dict = field(default_factory=dict)
     error: str | None = None
     extra: object = None  # what compute_batch's ``extra`` made of B and B'
+    skeleton: Skeleton | None = None  # B's (with its OFFSETs), when the worker read B: B' has it too
+    name: str = ""
 
 
 def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
@@ -232,7 +234,10 @@ def _compute_one(
             b = _read_target(catalog, job) if motions else None
         except (ValueError, OSError):
             b = None
-        return o, b, Motion(b.skeleton, hit.channels, hit.frame_time, b.name) if b is not None else None
+        if b is None:
+            return o, None, None
+        o.skeleton, o.name = b.skeleton, b.name
+        return o, b, Motion(b.skeleton, hit.channels, hit.frame_time, b.name)
     try:
         ex = _examples(catalog, pairs)  # read once per process, then from its memo
         b = _read_target(catalog, job)
@@ -245,7 +250,8 @@ def _compute_one(
         return Outcome(job, "failed", error=_reason(e)), b, None
     diag = _summary(r.diagnostics.to_dict())
     cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag))
-    return Outcome(job, "computed", r.motion.channels, r.motion.frame_time, diag), b, r.motion
+    o = Outcome(job, "computed", r.motion.channels, r.motion.frame_time, diag, skeleton=b.skeleton, name=b.name)
+    return o, b, r.motion
 
 
 def _reason(e: Exception) -> str:
@@ -267,7 +273,7 @@ def commit_outcomes(
         pair_parents += [Parent("a", a["clip_id"], a["digest"], k), Parent("a_prime", ap["clip_id"], ap["digest"], k)]
     ids = {}
     for o in ok:
-        skeleton, name = _skeleton_of(catalog, o.job)
+        skeleton, name = (o.skeleton, o.name) if o.skeleton is not None else _skeleton_of(catalog, o.job)
         motion = Motion(skeleton, o.channels, o.frame_time, name)
         items.append(
             DerivedClip(
