@@ -28,7 +28,7 @@ from .footskate import cleanup as clean_feet
 from .kinematics import body_height
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
-from .motion import ROTATION_CHANNELS, Motion
+from .motion import Motion, channel_curve
 from .represent import Layout, from_matrix, make_layout, to_matrix
 from .timing import Retiming, retime
 from .warp import compose, resample, source_times, warp
@@ -155,15 +155,10 @@ def _trim(m: Motion, rng: tuple[int | None, int | None] | None) -> Motion:
 
 
 def _channel_feature(m: Motion, spec: str) -> np.ndarray:
-    joint, _, channel = spec.rpartition(".")
-    sk = m.skeleton
-    if joint not in sk.names:
-        raise AnalogyError(f"--align {spec}: no joint {joint!r} in {m.name}")
-    j = sk.names.index(joint)
-    if channel not in sk.channels[j]:
-        raise AnalogyError(f"--align {spec}: joint {joint!r} has channels {' '.join(sk.channels[j])}")
-    x = m.channels[:, sk.channel_start[j] + sk.channels[j].index(channel)]
-    return np.unwrap(x, period=360.0) if channel in ROTATION_CHANNELS else x
+    try:
+        return channel_curve(m, spec)
+    except ValueError as e:
+        raise AnalogyError(f"--align {e}") from None
 
 
 def _align(fx: np.ndarray, fy: np.ndarray, config: AnalogyConfig, name: str, diag: Diagnostics) -> Alignment:

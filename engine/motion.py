@@ -180,3 +180,20 @@ class Motion:
         if sub.shape[0] < 2:
             raise ValueError(f"{self.name}: range {start}:{end} leaves {sub.shape[0]} frame(s) of {self.n_frames}")
         return Motion(self.skeleton, sub.copy(), self.frame_time, self.name)
+
+
+def channel_curve(motion: Motion, spec: str) -> np.ndarray:
+    """The values of BVH channel ``JOINT.CHANNEL`` over frames, (frames,): rotations in
+    degrees unwrapped (no 360° jumps), positions in skeleton units. A new array.
+
+    Raises ValueError naming the joint or the channels it has.
+    """
+    joint, _, channel = spec.rpartition(".")
+    sk = motion.skeleton
+    if joint not in sk.names:
+        raise ValueError(f"{spec}: no joint {joint!r} in {motion.name or 'the clip'}")
+    j = sk.names.index(joint)
+    if channel not in sk.channels[j]:
+        raise ValueError(f"{spec}: joint {joint!r} has channels {' '.join(sk.channels[j]) or 'none'}")
+    x = motion.channels[:, sk.channel_start[j] + sk.channels[j].index(channel)]
+    return np.unwrap(x, period=360.0) if channel in ROTATION_CHANNELS else x.copy()

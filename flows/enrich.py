@@ -7,13 +7,14 @@ flow process is the catalog's single writer. Per-target failures are recorded, n
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from prefect import flow, get_run_logger, runtime, unmapped
+from prefect import flow, get_run_logger, runtime
 from prefect.artifacts import (
     create_markdown_artifact,
     create_progress_artifact,
@@ -133,14 +134,14 @@ def enrich(
     # player data its worker encoded (so memory stays one batch's, and no clip is read twice).
     writer = run_writer(cat, summary) if report and n else None
     summary["report"] = None
-    players = unmapped(writer is not None)
-    futures = analogize_batch.map(unmapped(catalog), unmapped(the_recipe), unmapped(pairs), work, players) if n else []
     done = 0
     try:
         for row in summary["rows"]:
             if writer is not None and row["status"] == "failed before":
                 add_target(writer, the_recipe.name, row, {})
-        for fut in as_completed(futures):
+        for fut in _in_flight(
+            work, workers, lambda jobs: analogize_batch.submit(catalog, the_recipe, pairs, jobs, writer is not None)
+        ):
             outcomes = fut.result()
             ids = commit_outcomes(cat, the_plan, outcomes, _run_info())
             for o in outcomes:
@@ -173,6 +174,20 @@ def enrich(
         summary["report"] = str(writer.close())
     _publish(cat, summary)
     return summary
+
+
+def _in_flight(work: list, workers: int, submit: Callable) -> Iterator:
+    """Submit the batches a few at a time (two per worker) and yield each future as it
+    completes. Not all at once: a finished future keeps its result (for a process pool, the
+    pickled batch) for as long as anything holds it, and a flow that mapped every batch up
+    front would hold them all to the end, so its memory would grow with the number of targets."""
+    todo = iter(work)
+    pending = [submit(b) for b in itertools.islice(todo, 2 * max(workers, 1))]
+    while pending:
+        fut = next(as_completed(pending))
+        pending.remove(fut)
+        pending += [submit(b) for b in itertools.islice(todo, 1)]
+        yield fut
 
 
 def _release(fut, outcomes) -> None:

@@ -24,7 +24,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from engine.analogy import AnalogyConfig, AnalogyResult, analogize
-from engine.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion
+from engine.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, channel_curve
 from engine.represent import Layout, to_matrix
 
 from ._figure import VizError
@@ -115,16 +115,10 @@ class DofPlot:
 
 def channel_values(motion: Motion, spec: str) -> np.ndarray:
     """Raw values of BVH channel ``JOINT.CHANNEL`` over frames; rotations unwrapped (degrees)."""
-    joint, _, channel = spec.rpartition(".")
-    sk = motion.skeleton
-    if joint not in sk.names:
-        raise VizError(f"{spec}: no joint {joint!r} in {motion.name or 'the clip'}")
-    j = sk.names.index(joint)
-    if channel not in sk.channels[j]:
-        have = " ".join(sk.channels[j]) or "none"
-        raise VizError(f"{spec}: joint {joint!r} has channels {have}")
-    x = motion.channels[:, sk.channel_start[j] + sk.channels[j].index(channel)]
-    return np.unwrap(x, period=360.0) if channel in ROTATION_CHANNELS else x.copy()
+    try:
+        return channel_curve(motion, spec)
+    except ValueError as e:
+        raise VizError(str(e)) from None
 
 
 def dof_of_channel(layout: Layout, spec: str) -> str:
