@@ -401,7 +401,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--targets", type=int, default=1000)
     ap.add_argument("--small", type=int, default=250, help="second catalog size, for memory")
-    ap.add_argument("--batches", default="50", help="batch sizes (the first also gets warm reruns and the report)")
+    ap.add_argument(
+        "--batches",
+        default="auto",
+        help="batch sizes, 'auto' for the flow's default (the first also gets warm reruns and the report)",
+    )
     ap.add_argument("--runners", default="processes,threads,dask", help="flow task runners to compare")
     ap.add_argument("--work", type=Path, help="work folder (default: a temporary one, removed)")
     ap.add_argument("--quick", action="store_true", help="one batch size, no CLI runs")
@@ -418,11 +422,11 @@ def main() -> int:
         child(a.child)
         return 0
     if a.merge:
-        print(report(merge([json.loads(p.read_text()) for p in a.merge]), [int(b) for b in a.batches.split(",")]))
+        print(report(merge([json.loads(p.read_text()) for p in a.merge]), a.batches.split(",")))
         return 0
     work = a.work or Path(tempfile.mkdtemp(prefix="bench-enrich-"))
     work.mkdir(parents=True, exist_ok=True)
-    batches = [int(b) for b in a.batches.split(",")][: 1 if a.quick else None]
+    batches = a.batches.split(",")[: 1 if a.quick else None]
     runners = a.runners.split(",")
     started = datetime.now(UTC)
     t0 = time.perf_counter()
@@ -468,10 +472,10 @@ def main() -> int:
             go(f"loop-{pool}", {"mode": "loop", "pool": pool})
         for runner in runners:
             for b in batches:
-                args = {"mode": "flow", "runner": runner, "batch": b, "report": False, "warm": b == first}
+                args = {"mode": "flow", "runner": runner, "batch": _size(b), "report": False, "warm": b == first}
                 go(f"flow-{runner}-b{b}", args)
     for runner in ("processes", "threads"):  # the default configuration: the report on
-        go(f"flow-{runner}-b{first}-report", {"mode": "flow", "runner": runner, "batch": first, "report": True})
+        go(f"flow-{runner}-b{first}-report", {"mode": "flow", "runner": runner, "batch": _size(first), "report": True})
     for _ in range(max(1, a.repeat)):  # the smaller job: where threads and processes cross
         for pool in ("processes", "threads"):
             go(f"small-loop-{pool}", {"mode": "loop", "pool": pool}, small)
@@ -494,6 +498,10 @@ def main() -> int:
     return 0
 
 
+def _size(batch: str) -> int | None:
+    return None if batch == "auto" else int(batch)
+
+
 def merge(results: list[dict]) -> dict:
     """Several runs' results as one: per configuration the fastest cold run, all wall times."""
     out: dict = {"meta": dict(results[-1]["meta"])}
@@ -512,7 +520,7 @@ def merge(results: list[dict]) -> dict:
     return out
 
 
-def report(res: dict, batches: list[int]) -> str:
+def report(res: dict, batches: list[str]) -> str:
     m = res["meta"]
     loop = min(res[k]["cold"]["wall"] for k in ("loop-processes", "loop-threads"))
     first = batches[0]
