@@ -236,8 +236,8 @@ def child_flow(a: dict) -> dict:
 
 
 def _instrument() -> dict:
-    """Time, in the flow's process, the commits and the run report, and count full index
-    reads (``Catalog.table`` re-reading every part after a new one appeared)."""
+    """Time, in the flow's process, the commits and the run report, and count index refreshes
+    (``Catalog.table`` after new parts appeared: it reads only those)."""
     import catalog.enrich as ce
     import flows.enrich as fe
     from catalog.store import Catalog
@@ -412,6 +412,14 @@ def main() -> int:
     ap.add_argument(
         "--repeat", type=int, default=2, help="passes over the loops and the flow grid (the fastest is kept)"
     )
+    ap.add_argument(
+        "--pairs",
+        type=int,
+        default=0,
+        help="only K back-to-back pairs (engine loop on processes, then the flow as `mana enrich` runs it: "
+        "processes, default batches, report on), each pair's ratio: on a noisy shared machine the load "
+        "changes less within a pair than across a series",
+    )
     ap.add_argument("--json", type=Path, help="write all results here")
     ap.add_argument(
         "--merge", type=Path, nargs="+", metavar="JSON", help="report the fastest of several --json results"
@@ -466,6 +474,22 @@ def main() -> int:
         )
         return out
 
+    if a.pairs:
+        ratios = []
+        for k in range(a.pairs):
+            loop = run_child({"mode": "loop", "pool": "processes", "catalog": str(fresh_copy(base, work / "run")),
+                              "recipe": str(recipe)}, work / f"pair{k}-loop.log")["cold"]
+            flow = run_child({"mode": "flow", "runner": "processes", "batch": None, "report": True,
+                              "catalog": str(fresh_copy(base, work / "run")), "recipe": str(recipe)},
+                             work / f"pair{k}-flow.log")["cold"]  # fmt: skip
+            ratios.append(flow["wall"] / loop["wall"])
+            print(f"pair {k + 1}: loop {loop['wall']:.2f} s, flow {flow['wall']:.2f} s (busy "
+                  f"{100 * flow['busy']:.0f}%, load {flow['load']:.1f}): flow ÷ loop {ratios[-1]:.3f}",
+                  flush=True)  # fmt: skip
+        ratios.sort()
+        print(f"median flow ÷ loop over {a.pairs} pairs: {ratios[len(ratios) // 2]:.3f} "
+              f"(all: {', '.join(f'{r:.3f}' for r in ratios)})")  # fmt: skip
+        return 0
     first = batches[0]
     for _ in range(max(1, a.repeat)):  # interleaved passes: a burst of load hits one run, not a series
         for pool in ("processes", "threads"):
@@ -530,7 +554,7 @@ def report(res: dict, batches: list[str]) -> str:
         f"flow grid: fastest of {m['repeat']} interleaved passes (all passes' wall times in the last column).",
         "",
         "| run | batch | wall s | flow ÷ loop | CPU busy (2 cores) | Prefect API CPU s | computed | commits in flow s "
-        "| full index reads (flow) | flow maxrss MiB | workers peak RSS MiB (sum) | load avg | all passes s |",
+        "| index refreshes in flow | flow maxrss MiB | workers peak RSS MiB (sum) | load avg | all passes s |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
 

@@ -34,18 +34,21 @@ from viz.runs import add_target, run_writer
 
 # Batches when no size is given ("guided" sizes): each a share of what is left, 1/(2·workers)
 # of it, between MIN_BATCH and MAX_BATCH targets. Big batches while there is much to do keep
-# Prefect's per-task cost (~10 ms on threads, ~100 ms on processes or Dask here) and the
-# per-commit cost small; the shrinking ones at the end, longest clips first, keep every worker
-# busy to the last batch (bench/bench_enrich.py).
+# Prefect's per-task cost small (~15 ms on threads, ~200 ms of a worker's time on a process
+# pool or Dask here: a task costs about two targets' engine work) and so the per-commit cost;
+# the shrinking ones at the end, longest clips first, keep every worker busy to the last
+# batch (bench/bench_enrich.py).
 MAX_BATCH = 50
-MIN_BATCH = 2
+MIN_BATCH = 10
 SHARE_PER_WORKER = 2
 
 
 def batch_sizes(n_targets: int, workers: int) -> list[int]:
+    share = SHARE_PER_WORKER * max(workers, 1)
+    smallest = min(MIN_BATCH, max(1, -(-n_targets // share)))  # a small job still uses every worker
     sizes, left = [], n_targets
     while left > 0:
-        size = min(left, MAX_BATCH, max(MIN_BATCH, -(-left // (SHARE_PER_WORKER * max(workers, 1)))))
+        size = min(left, MAX_BATCH, max(smallest, -(-left // share)))
         sizes.append(size)
         left -= size
     return sizes

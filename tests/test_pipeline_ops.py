@@ -538,7 +538,8 @@ def test_guided_batches_cover_every_job_once_longest_first():
     for n, workers in [(1, 2), (7, 2), (22, 2), (1000, 2), (1000, 8)]:
         sizes = batch_sizes(n, workers)
         assert sum(sizes) == n and sizes == sorted(sizes, reverse=True) and max(sizes) <= MAX_BATCH
-        assert all(s >= MIN_BATCH for s in sizes[:-1])
+        assert all(s >= min(MIN_BATCH, n // (2 * workers)) for s in sizes[:-1])
+        assert len(sizes) >= min(n, workers)  # every worker gets a batch
     assert len(batch_sizes(1000, 2)) < 1000 / 25  # coarse: few tasks, few commits
     jobs = [Job(f"t{i}", f"d{i}", (), f"k{i}", frames=(i * 37) % 101) for i in range(300)]
     got = plan_batches(jobs, None, 2)
@@ -546,3 +547,4 @@ def test_guided_batches_cover_every_job_once_longest_first():
     assert sorted(j.target for j in flat) == sorted(j.target for j in jobs)
     assert [j.frames for j in flat] == sorted((j.frames for j in jobs), reverse=True)
     assert [len(b) for b in plan_batches(jobs, 40, 2)] == [40] * 7 + [20]  # a given size is kept
+    assert batch_sizes(1000, 2)[-3:] == [MIN_BATCH, MIN_BATCH, 1000 - sum(batch_sizes(1000, 2)[:-1])]
