@@ -39,7 +39,6 @@ class Job:
     key: str
     shard: str | None = None
     skeleton_id: str | None = None
-    frames: int = 0  # B's length: the engine's work grows with it
 
 
 @dataclass
@@ -100,7 +99,6 @@ def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
                     key=key,
                     shard=t["shard"],
                     skeleton_id=t["skeleton_id"],
-                    frames=int(t.get("frames") or 0),
                 )
             )
     return Plan(resolved=resolved, todo=todo, done=done, known_failures=failures)

@@ -25,46 +25,24 @@ from prefect.context import FlowRunContext
 from prefect.futures import as_completed
 
 from catalog import Catalog
-from catalog.enrich import Job, batches, commit_outcomes, summary_of
+from catalog.enrich import batches, commit_outcomes, summary_of
 from catalog.recipes import Recipe, load_recipe, parse_recipe
 from catalog.store import _atomic_write
 from flows.runners import task_runner
 from tasks.enrich import analogize_batch, plan_recipe
 from viz.runs import add_target, run_writer
 
-# Batches when no size is given ("guided" sizes): each a share of what is left, 1/(2·workers)
-# of it, between MIN_BATCH and MAX_BATCH targets. Big batches while there is much to do keep
-# Prefect's per-task cost small (~15 ms on threads, ~200 ms of a worker's time on a process
-# pool or Dask here: a task costs about two targets' engine work) and so the per-commit cost;
-# the shrinking ones at the end, longest clips first, keep every worker busy to the last
-# batch (bench/bench_enrich.py).
+# Targets per task when not given: enough batches to keep every worker busy to the end (about
+# four per worker), each large enough that Prefect's per-task cost (~15 ms on threads, ~200 ms
+# of a worker's time on a process pool or Dask here) and the per-commit cost stay small. In
+# the clip order of the plan: shrinking batches or longest clips first measured slower on
+# 1,000 targets (bench/RESULTS.md).
 MAX_BATCH = 50
-MIN_BATCH = 10
-SHARE_PER_WORKER = 2
+BATCHES_PER_WORKER = 4
 
 
-def batch_sizes(n_targets: int, workers: int) -> list[int]:
-    share = SHARE_PER_WORKER * max(workers, 1)
-    smallest = min(MIN_BATCH, max(1, -(-n_targets // share)))  # a small job still uses every worker
-    sizes, left = [], n_targets
-    while left > 0:
-        size = min(left, MAX_BATCH, max(smallest, -(-left // share)))
-        sizes.append(size)
-        left -= size
-    return sizes
-
-
-def plan_batches(jobs: list[Job], batch_size: int | None, workers: int) -> list[list[Job]]:
-    """The jobs in batches: ``batch_size`` each if given, else guided sizes over the jobs
-    sorted longest first (the big batches take the long clips; the small last ones even out)."""
-    if batch_size:
-        return batches(jobs, batch_size)
-    ordered = sorted(jobs, key=lambda j: -j.frames)
-    out, start = [], 0
-    for size in batch_sizes(len(ordered), workers):
-        out.append(ordered[start : start + size])
-        start += size
-    return out
+def batch_size_for(n_targets: int, workers: int) -> int:
+    return max(1, min(MAX_BATCH, -(-n_targets // (BATCHES_PER_WORKER * max(workers, 1)))))
 
 
 # In-process listeners for progress (the CLI's progress bar). Not a flow parameter: callables
@@ -131,7 +109,7 @@ def enrich(
     progress_id = create_progress_artifact(progress=0.0, description=f"enrich {the_recipe.name}")
     _progress(0, n, the_recipe.name)
     pairs = the_plan.pair_ids()
-    work = plan_batches(the_plan.todo, batch_size, workers)
+    work = batches(the_plan.todo, batch_size or batch_size_for(n, workers))
     cat = Catalog(catalog)
     # The report streams: each batch's targets go to it as the batch is committed, with the
     # player data its worker encoded (so memory stays one batch's, and no clip is read twice).
@@ -194,10 +172,11 @@ def _in_flight(work: list, workers: int, submit: Callable) -> Iterator:
 
 
 def _release(fut, outcomes) -> None:
-    """Free a committed batch's B' data: the futures (and a dask cluster) would otherwise hold
-    every batch's result until the flow ends, so memory would grow with the number of targets."""
+    """Free a committed batch's B' data (channels, player data, skeletons): Prefect keeps each
+    task's result for the flow run's lifetime (and a dask cluster its futures'), so memory
+    would otherwise grow with the number of targets."""
     for o in outcomes:
-        o.channels = o.extra = None
+        o.channels = o.extra = o.skeleton = None
     release = getattr(getattr(fut, "wrapped_future", None), "release", None)  # a dask future
     if callable(release):
         release()

@@ -59,7 +59,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--batch-size",
         type=int,
         metavar="N",
-        help="targets per task (default: shrinking batches from 50 down to 2, longest clips first)",
+        help="targets per task (default: about 4 batches per worker, at most 50)",
     )
     p.add_argument("--dry-run", action="store_true", help="list what would be computed and what is done")
     p.add_argument("--format", choices=("table", "json"), default="table")

@@ -397,10 +397,10 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
     assert _by_target(_derived(cat_dask)) == _by_target(_derived(cat_local))
     # The batches really ran on the cluster (ceil(N / default batch size) tasks), and its
     # worker started no temporary Prefect server of its own.
-    from flows.enrich import batch_sizes
+    from flows.enrich import batch_size_for
 
-    tasks = len(batch_sizes(N_TARGETS, os.cpu_count() or 2))  # the CLI's default --workers
-    assert _analogize_tasks_on(address) - before == tasks
+    per_task = batch_size_for(N_TARGETS, os.cpu_count() or 2)  # the CLI's default --workers
+    assert _analogize_tasks_on(address) - before == -(-N_TARGETS // per_task)
     procs.note_family()
     assert _temporary_servers_under(worker.pid) == []
     assert fsck(Catalog(cat_dask)).clean
@@ -529,22 +529,3 @@ def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tm
     assert records and all(r["recipe"] == "style-elderly" and r["failed"] == 0 for r in records)
     report = fsck(Catalog(cat))  # a run stopped mid-commit may leave an orphan, nothing worse
     assert report.problems == [] and report.rows == 22 + targets
-
-
-def test_guided_batches_cover_every_job_once_longest_first():
-    from catalog.enrich import Job
-    from flows.enrich import MAX_BATCH, MIN_BATCH, batch_sizes, plan_batches
-
-    for n, workers in [(1, 2), (7, 2), (22, 2), (1000, 2), (1000, 8)]:
-        sizes = batch_sizes(n, workers)
-        assert sum(sizes) == n and sizes == sorted(sizes, reverse=True) and max(sizes) <= MAX_BATCH
-        assert all(s >= min(MIN_BATCH, n // (2 * workers)) for s in sizes[:-1])
-        assert len(sizes) >= min(n, workers)  # every worker gets a batch
-    assert len(batch_sizes(1000, 2)) < 1000 / 25  # coarse: few tasks, few commits
-    jobs = [Job(f"t{i}", f"d{i}", (), f"k{i}", frames=(i * 37) % 101) for i in range(300)]
-    got = plan_batches(jobs, None, 2)
-    flat = [j for b in got for j in b]
-    assert sorted(j.target for j in flat) == sorted(j.target for j in jobs)
-    assert [j.frames for j in flat] == sorted((j.frames for j in jobs), reverse=True)
-    assert [len(b) for b in plan_batches(jobs, 40, 2)] == [40] * 7 + [20]  # a given size is kept
-    assert batch_sizes(1000, 2)[-3:] == [MIN_BATCH, MIN_BATCH, 1000 - sum(batch_sizes(1000, 2)[:-1])]
