@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import queue
 import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -22,7 +23,6 @@ from prefect.artifacts import (
     update_progress_artifact,
 )
 from prefect.context import FlowRunContext
-from prefect.futures import as_completed
 
 from catalog import Catalog
 from catalog.enrich import batches, commit_outcomes, summary_of
@@ -160,14 +160,27 @@ def enrich(
 def _in_flight(work: list, workers: int, submit: Callable) -> Iterator:
     """Submit the batches a few at a time (two per worker) and yield each future as it
     completes. Not all at once: a finished future keeps its result (for a process pool, the
-    pickled batch) for as long as anything holds it, and a flow that mapped every batch up
-    front would hold them all to the end, so its memory would grow with the number of targets."""
+    pickled batch) for as long as anything holds it, so a flow that mapped every batch up
+    front would hold them all to the end and its memory would grow with the number of
+    targets. Completion comes through a queue, not ``as_completed``: each of its generators
+    leaves callbacks on the futures still pending, and those chain every finished future to
+    the pending ones, so none would be freed either."""
+    done: queue.SimpleQueue = queue.SimpleQueue()
     todo = iter(work)
-    pending = [submit(b) for b in itertools.islice(todo, 2 * max(workers, 1))]
-    while pending:
-        fut = next(as_completed(pending))
-        pending.remove(fut)
-        pending += [submit(b) for b in itertools.islice(todo, 1)]
+    running = 0
+
+    def start(batch) -> None:
+        submit(batch).add_done_callback(done.put)
+
+    for batch in itertools.islice(todo, 2 * max(workers, 1)):
+        start(batch)
+        running += 1
+    while running:
+        fut = done.get()
+        running -= 1
+        for batch in itertools.islice(todo, 1):
+            start(batch)
+            running += 1
         yield fut
 
 
