@@ -26,7 +26,6 @@ import hashlib
 import os
 import platform
 import random
-import re
 import statistics
 import subprocess
 import sys
@@ -44,6 +43,8 @@ import pyarrow.parquet as pq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from machine import RESULTS, cpu_model, write_section  # noqa: E402
+
 from catalog.ingest import BATCH, label_regex, label_tags, scan, stage  # noqa: E402
 from catalog.query import query, select, sql  # noqa: E402
 from catalog.schema import COLUMNS, INDEX_SCHEMA  # noqa: E402
@@ -52,7 +53,6 @@ from engine.bvh import read_bvh  # noqa: E402
 from engine.motion import Motion  # noqa: E402
 
 DEV = ROOT.parent / "shared" / "data_samples_src"
-RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 HEADING = "## Catalog (bench/bench_catalog.py)"
 N_SYNTH = 100_000
 N_PARTS = 10
@@ -67,15 +67,7 @@ SQL = (
 
 
 def machine() -> tuple[str, int]:
-    cpu = "unknown cpu"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return cpu, os.cpu_count() or 1
+    return cpu_model(), os.cpu_count() or 1
 
 
 def timed_ms(fn, repeats: int) -> tuple[float, float, object]:
@@ -379,14 +371,6 @@ def bench_reads(tmp: Path, repeats: int) -> list[str]:
     ]
 
 
-def write_section(text: str) -> None:
-    old = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
-    pattern = re.compile(rf"^{re.escape(HEADING)}\n.*?(?=^## |\Z)", re.S | re.M)
-    section = f"{HEADING}\n\n{text.rstrip()}\n\n"
-    new = pattern.sub(lambda _: section, old) if pattern.search(old) else old.rstrip() + "\n\n" + section
-    RESULTS.write_text(new.rstrip() + "\n")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=11)
@@ -419,7 +403,7 @@ def main() -> None:
     )
     print(text)
     if args.write:
-        write_section(text)
+        write_section(HEADING, text)
         print(f"\nwrote {RESULTS}", file=sys.stderr)
 
 

@@ -50,6 +50,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from machine import cpu_model  # noqa: E402
+
 BANDAI = ROOT / "data_samples" / "bandai"
 SHARED = ROOT.parent / "shared" / "data_samples_src" / "bandai_namco_dataset2"
 CORES = 2
@@ -381,16 +383,6 @@ def run_cli(cat: Path, recipe: Path, log: Path) -> tuple[float, dict]:
     if p.returncode not in (0, 1):  # 1: some targets failed (reported in the summary)
         raise SystemExit(f"mana enrich failed ({p.returncode}); see {log}")
     return wall, json.loads(p.stdout)
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def mib(b: float) -> str:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -30,6 +29,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from machine import cpu_model  # noqa: E402
 
 from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
@@ -48,16 +49,6 @@ ARGS = [
     "--disable-quic",
 ]
 TARGETS = ["run_normal_001", "walk-turn-left_normal_001", "wave-right-hand_normal_001", "walk_normal_002"]
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _fresh(m: Motion) -> Motion:
