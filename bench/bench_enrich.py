@@ -344,18 +344,18 @@ def child(argv: str) -> None:
 # -- the parent -----------------------------------------------------------------------------
 
 
-def run_child(args: dict, log: Path) -> dict:
+def _run(cmd: list, log: Path) -> tuple[float, subprocess.CompletedProcess]:
+    """Run a process with this checkout's code and no inherited Prefect/Dask settings; its
+    wall time, and its output (also kept in ``log``)."""
     t0 = time.perf_counter()
-    p = subprocess.run(
-        [sys.executable, __file__, "--child", json.dumps(args)],
-        cwd=ROOT,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=1800,
-    )
-    process = time.perf_counter() - t0
+    p = subprocess.run(cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=1800)
+    wall = time.perf_counter() - t0
     log.write_text(p.stdout + "\n--- stderr ---\n" + p.stderr)
+    return wall, p
+
+
+def run_child(args: dict, log: Path) -> dict:
+    process, p = _run([sys.executable, __file__, "--child", json.dumps(args)], log)
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("BENCH-RESULT ")]
     if p.returncode != 0 or not lines:
         raise SystemExit(f"child {args} failed ({p.returncode}); see {log}\n{p.stderr[-2000:]}")
@@ -370,16 +370,9 @@ def _env() -> dict:
 
 
 def run_cli(cat: Path, recipe: Path, log: Path) -> tuple[float, dict]:
-    t0 = time.perf_counter()
-    p = subprocess.run(  # `python -m mana.cli` with PYTHONPATH: this checkout's code, whatever is installed
-        [sys.executable, "-m", "mana.cli", "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"],
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=1800,
-    )
-    wall = time.perf_counter() - t0
-    log.write_text(p.stdout + "\n--- stderr ---\n" + p.stderr)
+    # `python -m mana.cli` with PYTHONPATH: this checkout's code, whatever is installed
+    cmd = [sys.executable, "-m", "mana.cli", "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"]
+    wall, p = _run(cmd, log)
     if p.returncode not in (0, 1):  # 1: some targets failed (reported in the summary)
         raise SystemExit(f"mana enrich failed ({p.returncode}); see {log}")
     return wall, json.loads(p.stdout)
