@@ -98,7 +98,13 @@ def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
     return StagedClip(row=row, motion=m, provenance=json.dumps(provenance, sort_keys=True))
 
 
+def stage_all(items: list[DerivedClip]) -> list[StagedClip]:
+    """The clips' index rows and provenance, ready for ``Catalog.commit`` (``row["clip_id"]``
+    is each B''s id, whether the commit adds it or finds it there)."""
+    commit = os.environ.get("MANA_GIT_COMMIT") or git_commit()
+    return [stage_derived(i, commit) for i in items]
+
+
 def add_derived(catalog: Catalog, items: list[DerivedClip]) -> list[dict]:
     """Commit B' clips in one batch; returns the rows added (a B' already present is skipped)."""
-    commit = os.environ.get("MANA_GIT_COMMIT") or git_commit()
-    return catalog.commit([stage_derived(i, commit) for i in items])
+    return catalog.commit(stage_all(items))

@@ -21,10 +21,10 @@ from engine.analogy import analogize
 from engine.motion import Motion, Skeleton
 
 from .cache import CachedResult, ResultCache
-from .derived import DerivedClip, Parent, add_derived
+from .derived import DerivedClip, Parent, stage_all
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
-from .store import Catalog, CatalogError, clip_id_of, motion_digest
+from .store import Catalog, CatalogError
 
 
 @dataclass(frozen=True)
@@ -269,7 +269,6 @@ def commit_outcomes(
     pair_parents = []
     for k, (a, ap) in enumerate(resolved.pairs):
         pair_parents += [Parent("a", a["clip_id"], a["digest"], k), Parent("a_prime", ap["clip_id"], ap["digest"], k)]
-    ids = {}
     for o in ok:
         skeleton, name = (o.skeleton, o.name) if o.skeleton is not None else _skeleton_of(catalog, o.job)
         motion = Motion(skeleton, o.channels, o.frame_time, name)
@@ -286,10 +285,10 @@ def commit_outcomes(
                 derivation_key=o.job.key,
             )
         )
-        # The derived clip id is content (the id the commit gives it, or already gave it).
-        ids[o.job.target] = clip_id_of(motion_digest(motion))
-    add_derived(catalog, items)
-    return ids
+    staged = stage_all(items)
+    catalog.commit(staged)
+    # The derived clip id is content: the id the commit gives it, or already gave it.
+    return {o.job.target: st.row["clip_id"] for o, st in zip(ok, staged, strict=True)}
 
 
 def _skeleton_of(catalog: Catalog, job: Job) -> tuple[Skeleton, str]:

@@ -214,14 +214,12 @@ def _encode_source(src: Motion | PlayerClip, max_fps: float, yaw: float | None) 
         meta, data = encode_clip(clip, "", max_fps, yaw)
         return meta, data, clip
     step = _step(src.fps, max_fps)
-    if step == 1 or src.has_derived("world"):
-        clip = PlayerClip.from_motion(src)
-        meta, data = encode_clip(clip, "", max_fps, _yaw_of(forward_direction(src)) if yaw is None else yaw)
-        return meta, data, clip
-    sub = Motion(src.skeleton, src.channels[::step], src.frame_time * step, src.name)
-    clip = PlayerClip.from_motion(sub)
-    meta, data = encode_clip(clip, "", max_fps, _yaw_of(forward_direction(sub)) if yaw is None else yaw)
-    meta |= {"fps": src.fps / step, "step": step, "source_frames": src.n_frames, "source_fps": float(src.fps)}
+    cut = step > 1 and not src.has_derived("world")
+    m = Motion(src.skeleton, src.channels[::step], src.frame_time * step, src.name) if cut else src
+    clip = PlayerClip.from_motion(m)
+    meta, data = encode_clip(clip, "", max_fps, _yaw_of(forward_direction(m)) if yaw is None else yaw)
+    if cut:  # encode_clip saw the cut clip: describe the captured one
+        meta |= {"fps": src.fps / step, "step": step, "source_frames": src.n_frames, "source_fps": float(src.fps)}
     return meta, data, clip
 
 
