@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import uuid
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,8 +44,8 @@ class ResultCache:
                     frame_time=float(z["frame_time"]),
                     diagnostics=json.loads(str(z["diagnostics"])),
                 )
-        except (OSError, KeyError, ValueError):
-            return None  # absent, or a file a killed writer never finished renaming
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+            return None  # absent, or damaged
 
     def put(self, key: str, result: CachedResult) -> None:
         def write(f) -> None:
@@ -73,14 +74,14 @@ class ResultCache:
 
     @staticmethod
     def _write(path: Path, write) -> None:
-        """Write through a temporary file and a rename: a reader never sees half a file."""
+        """Write through a temporary file and a rename: a reader never sees half a file. Not
+        fsynced: a killed process loses nothing written, and what a power cut could damage
+        ``get`` reads as a miss (the catalog's own files are the ones made durable)."""
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".tmp-{uuid.uuid4().hex}{path.suffix}")
         try:
             with open(tmp, "wb") as f:
                 write(f)
-                f.flush()
-                os.fsync(f.fileno())
             os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)

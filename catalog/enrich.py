@@ -216,6 +216,10 @@ def compute_batch(
         o, b, b_prime = _compute_one(catalog, cache, config, pairs, job, motions=extra is not None)
         if extra is not None:
             o.extra = extra(b, b_prime)
+        # B' travels to the commit through the cache, where it already is, not through the
+        # task's result: a process pool or dask would pickle, ship and unpickle every B' into
+        # the flow's process, whose memory would then grow with the number of targets.
+        o.channels = None
         out.append(o)
     return out
 
@@ -259,9 +263,21 @@ def _reason(e: Exception) -> str:
 def commit_outcomes(
     catalog: Catalog, the_plan: Plan, outcomes: list[Outcome], run: dict | None = None
 ) -> dict[str, str]:
-    """Write the successful outcomes as derived clips in one commit; target id → B' clip id."""
+    """Write the successful outcomes as derived clips in one commit; target id → B' clip id.
+
+    An outcome without channels (as ``compute_batch`` returns them) has its B' read from the
+    result cache; one whose cache entry is gone is turned into a failure, and not committed.
+    """
     resolved = the_plan.resolved
     recipe = resolved.recipe
+    cache = ResultCache(catalog.cache_dir / "results")
+    for o in outcomes:
+        if o.status != "failed" and o.channels is None:
+            hit = cache.get(o.job.key)
+            if hit is None:  # removed or damaged since its worker wrote it
+                o.status, o.error = "failed", "its result left the cache before the commit; a rerun recomputes it"
+            else:
+                o.channels = hit.channels
     ok = [o for o in outcomes if o.status != "failed"]
     if not ok:
         return {}

@@ -124,7 +124,7 @@ def enrich(
             work, workers, lambda jobs: analogize_batch.submit(catalog, the_recipe, pairs, jobs, writer is not None)
         ):
             outcomes = fut.result()
-            ids = commit_outcomes(cat, the_plan, outcomes, _run_info())
+            ids = commit_outcomes(cat, the_plan, outcomes, info)
             for o in outcomes:
                 if o.status == "failed":
                     summary["failed"] += 1

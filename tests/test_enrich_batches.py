@@ -1,0 +1,87 @@
+"""catalog.enrich without Prefect: a batch's B' reaches the commit through the result cache,
+and a lost or damaged cache entry costs one target, never the batch."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from catalog import Catalog
+from catalog.cache import ResultCache
+from catalog.enrich import commit_outcomes, compute_batch, plan
+from catalog.ingest import ingest
+from catalog.query import query
+from catalog.recipes import parse_recipe
+
+BANDAI = Path(__file__).resolve().parents[1] / "data_samples" / "bandai"
+RECIPE = parse_recipe(
+    {
+        "name": "elderly",
+        "examples": {"a": ["content:walk", "style:normal"], "a_prime": ["content:walk", "style:elderly"]},
+        "targets": {"tags": ["content:run"], "exclude": ["style:elderly"]},
+        "output": {"set_tags": ["style:elderly"]},
+    },
+    "test",
+)
+
+
+@pytest.fixture()
+def cat(tmp_path: Path) -> Catalog:
+    src = tmp_path / "src"
+    src.mkdir()
+    for f in BANDAI.glob("dataset-2_*.bvh"):
+        if f.stem.startswith(("dataset-2_walk_", "dataset-2_run_")):
+            shutil.copy(f, src / f.name)
+    c = Catalog.create(tmp_path / "cat")
+    assert ingest(c, [src], workers=1).ok
+    return c
+
+
+def test_batch_results_travel_through_the_cache(cat):
+    the_plan = plan(cat, RECIPE)
+    assert len(the_plan.todo) == 5
+    outcomes = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), the_plan.todo)
+    assert [o.status for o in outcomes] == ["computed"] * 5
+    assert all(o.channels is None for o in outcomes)  # nothing big in the task's result
+    cache = ResultCache(cat.cache_dir / "results")
+    expected = {o.job.target: cache.get(o.job.key).channels for o in outcomes}
+    ids = commit_outcomes(cat, the_plan, outcomes)
+    assert len(ids) == 5
+    fresh = Catalog(cat.root)
+    for target, cid in ids.items():
+        np.testing.assert_array_equal(fresh.read_motion(cid).channels, expected[target])
+
+
+def test_a_result_lost_before_the_commit_fails_alone(cat):
+    the_plan = plan(cat, RECIPE)
+    outcomes = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), the_plan.todo)
+    lost = outcomes[2]
+    cache = ResultCache(cat.cache_dir / "results")
+    next((cat.cache_dir / "results").rglob(f"{lost.job.key}.npz")).unlink()
+    ids = commit_outcomes(cat, the_plan, outcomes)
+    assert lost.job.target not in ids and len(ids) == 4
+    assert lost.status == "failed" and "left the cache" in lost.error
+    assert len(query(Catalog(cat.root), kind="derived")) == 4
+    # The rerun plans the lost one again, and only it.
+    again = plan(Catalog(cat.root), RECIPE)
+    assert [j.target for j in again.todo] == [lost.job.target]
+    assert cache.get(lost.job.key) is None
+
+
+def test_a_damaged_cache_entry_is_a_miss(cat):
+    the_plan = plan(cat, RECIPE)
+    job = the_plan.todo[0]
+    first = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), [job])
+    assert first[0].status == "computed"
+    path = next((cat.cache_dir / "results").rglob(f"{job.key}.npz"))
+    path.write_bytes(path.read_bytes()[:100])  # what a power cut could leave
+    cache = ResultCache(cat.cache_dir / "results")
+    assert cache.get(job.key) is None
+    again = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), [job])
+    assert again[0].status == "computed"  # recomputed, and the entry rewritten whole
+    assert cache.get(job.key) is not None
+    hit = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), [job])
+    assert hit[0].status == "cached"
