@@ -460,20 +460,28 @@ def main() -> int:
         return out
 
     if a.pairs:
-        ratios = []
+        loop_args = {"mode": "loop", "pool": "processes", "recipe": str(recipe)}
+        flow_args = {"mode": "flow", "runner": "processes", "batch": None, "report": True, "recipe": str(recipe)}
+        pairs = []
         for k in range(a.pairs):
-            loop = run_child({"mode": "loop", "pool": "processes", "catalog": str(fresh_copy(base, work / "run")),
-                              "recipe": str(recipe)}, work / f"pair{k}-loop.log")["cold"]
-            flow = run_child({"mode": "flow", "runner": "processes", "batch": None, "report": True,
-                              "catalog": str(fresh_copy(base, work / "run")), "recipe": str(recipe)},
-                             work / f"pair{k}-flow.log")["cold"]  # fmt: skip
-            ratios.append(flow["wall"] / loop["wall"])
-            print(f"pair {k + 1}: loop {loop['wall']:.2f} s, flow {flow['wall']:.2f} s (busy "
-                  f"{100 * flow['busy']:.0f}%, load {flow['load']:.1f}): flow ÷ loop {ratios[-1]:.3f}",
+            runs = {}
+            # Alternate which runs first, so that a load drifting over a series hits both sides.
+            for name, args in (("loop", loop_args), ("flow", flow_args))[:: 1 if k % 2 == 0 else -1]:
+                args = args | {"catalog": str(fresh_copy(base, work / "run"))}
+                runs[name] = run_child(args, work / f"pair{k}-{name}.log")["cold"]
+            loop, flow = runs["loop"], runs["flow"]
+            pairs.append({"loop": loop, "flow": flow, "wall_ratio": flow["wall"] / loop["wall"],
+                          "cpu_ratio": flow["cpu"] / loop["cpu"]})  # fmt: skip
+            print(f"pair {k + 1}: loop {loop['wall']:.2f} s ({loop['cpu']:.1f} CPU s), flow {flow['wall']:.2f} s "
+                  f"({flow['cpu']:.1f} CPU s, busy {100 * flow['busy']:.0f}%, load {flow['load']:.1f}): "
+                  f"flow ÷ loop {pairs[-1]['wall_ratio']:.3f} wall, {pairs[-1]['cpu_ratio']:.3f} CPU",
                   flush=True)  # fmt: skip
-        ratios.sort()
-        print(f"median flow ÷ loop over {a.pairs} pairs: {ratios[len(ratios) // 2]:.3f} "
-              f"(all: {', '.join(f'{r:.3f}' for r in ratios)})")  # fmt: skip
+        for key in ("wall_ratio", "cpu_ratio"):
+            r = sorted(p[key] for p in pairs)
+            print(f"median flow ÷ loop ({key.split('_')[0]}) over {a.pairs} pairs: {r[len(r) // 2]:.3f} "
+                  f"(all: {', '.join(f'{x:.3f}' for x in r)})")  # fmt: skip
+        if a.json:
+            a.json.write_text(json.dumps({"meta": meta(), "pairs": pairs}, indent=1))
         return 0
     first = batches[0]
     for _ in range(max(1, a.repeat)):  # interleaved passes: a burst of load hits one run, not a series

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
 from .store import Catalog, CatalogError
+
+if TYPE_CHECKING:  # pandas loads with the first DataFrame made (Table.to_pandas): enrich workers make none
+    import pandas as pd
 
 
 def _has_tag(tags: pa.ChunkedArray, tag: str, n: int) -> np.ndarray:
