@@ -14,7 +14,7 @@ data_samples/bandai when that set is absent, written as BVH and ingested with th
 What it measures, each configuration in a fresh process on a fresh copy of the catalog:
 
 - loop: ``engine.analogy.analogize`` over the same targets with the same example pair and
-  recipe config, in a pool of 2 threads or 2 processes (B read from the catalog, B' returned
+  recipe config, in a pool of 2 threads or 2 processes (B read from its shard as the plan names it, B' returned
   to the parent: what the pipeline's tasks do, minus Prefect and the commits).
 - flow: ``flows.enrich.enrich`` on each runner of ``flows.runners`` (``processes``: Prefect's
   ProcessPoolTaskRunner, ``threads``: its ThreadPoolTaskRunner, ``dask``: a LocalCluster of 2
@@ -292,11 +292,11 @@ def _loop_init(catalog: str, pairs: list[tuple[str, str]]) -> None:
     _EX = ([_CAT.read_motion(x) for x, _ in pairs], [_CAT.read_motion(y) for _, y in pairs])
 
 
-def _loop_one(target: str, config):
+def _loop_one(target: tuple[str, str, str], config):
     from engine.analogy import analogize
 
-    try:
-        r = analogize(_EX[0], _EX[1], _CAT.read_motion(target), config)
+    try:  # B read as the pipeline's workers read it: straight from the shard its plan names
+        r = analogize(_EX[0], _EX[1], _CAT.read_at(*target), config)
     except (ValueError, OSError) as e:  # as compute_batch: a failed target is reported, not raised
         return str(e).splitlines()[0] if str(e) else type(e).__name__
     return r.motion.channels
@@ -312,7 +312,7 @@ def child_loop(a: dict) -> dict:
 
     recipe = load_recipe(a["recipe"])
     the_plan = plan(Catalog(a["catalog"]), recipe)
-    targets = [j.target for j in the_plan.todo]
+    targets = [(j.target, j.shard, j.skeleton_id) for j in the_plan.todo]
     pairs = the_plan.pair_ids()
     config = recipe.config()
 

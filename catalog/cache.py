@@ -47,6 +47,14 @@ class ResultCache:
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
             return None  # absent, or damaged
 
+    def channels(self, key: str) -> np.ndarray | None:
+        """Only B' of a cached result (what a commit needs), or None as ``get``."""
+        try:
+            with np.load(self._path(key), allow_pickle=False) as z:
+                return z["channels"]
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+            return None
+
     def put(self, key: str, result: CachedResult) -> None:
         def write(f) -> None:
             np.savez(

@@ -273,11 +273,9 @@ def commit_outcomes(
     cache = ResultCache(catalog.cache_dir / "results")
     for o in outcomes:
         if o.status != "failed" and o.channels is None:
-            hit = cache.get(o.job.key)
-            if hit is None:  # removed or damaged since its worker wrote it
+            o.channels = cache.channels(o.job.key)
+            if o.channels is None:  # removed or damaged since its worker wrote it
                 o.status, o.error = "failed", "its result left the cache before the commit; a rerun recomputes it"
-            else:
-                o.channels = hit.channels
     ok = [o for o in outcomes if o.status != "failed"]
     if not ok:
         return {}

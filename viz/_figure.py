@@ -7,6 +7,7 @@ their parents. Y is up, as in BVH practice.
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -64,12 +65,18 @@ def point_sides(skeleton: Skeleton) -> np.ndarray:
     A joint whose name carries no marker takes its parent's side, so the unmarked toes of a
     marked foot, and every End Site, are coloured with their limb.
     """
-    sides = np.zeros(skeleton.n_joints, dtype=np.int64)
-    for j, name in enumerate(skeleton.names):
+    return np.array(_sides(skeleton.names, tuple(skeleton.parents), tuple(skeleton.end_parents)), dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=64)
+def _sides(names: tuple[str, ...], parents: tuple[int, ...], end_parents: tuple[int, ...]) -> tuple[int, ...]:
+    # Memoised by topology: a report draws many clips of few skeletons, and the name
+    # patterns cost more than the rest of a clip's encoding.
+    sides = [0] * len(names)
+    for j, name in enumerate(names):
         own = name_side(name)
-        p = skeleton.parents[j]
-        sides[j] = own if own or p < 0 else sides[p]
-    return np.concatenate([sides, sides[skeleton.end_parents]])
+        sides[j] = own if own or parents[j] < 0 else sides[parents[j]]
+    return tuple(sides) + tuple(sides[p] for p in end_parents)
 
 
 @dataclass(frozen=True, eq=False)

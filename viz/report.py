@@ -114,7 +114,9 @@ def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: floa
     q = np.round(rel / quantum).astype(np.int32)
     d = np.diff(q, axis=0, prepend=np.zeros_like(q[:1]))
     raw = (d & 0xFFFF).astype("<u2").tobytes()
-    data = base64.b64encode(zlib.compress(raw, 6)).decode("ascii")
+    # Level 1: a third of level 6's time on these deltas for a block 4% larger (measured on
+    # the bench clips); an enrich worker encodes two clips per target.
+    data = base64.b64encode(zlib.compress(raw, 1)).decode("ascii")
     if yaw is None:
         yaw = _yaw_of(forward_of_points(clip.positions, clip.root, height))
     meta = {
