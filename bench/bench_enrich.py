@@ -4,6 +4,8 @@ Run by hand (several minutes on 2 cores):
 
     .venv/bin/python bench/bench_enrich.py                 # 1,000 targets (+ 250 for memory)
     .venv/bin/python bench/bench_enrich.py --targets 200 --small 50 --quick   # a smoke run
+    .venv/bin/python bench/bench_enrich.py --pairs 4     # only loop/flow pairs, the overhead
+    .venv/bin/python bench/bench_enrich.py --memory      # only the flow's memory, 250 vs 1,000
 
 What it builds: a catalog with the Bandai examples of data_samples/ (walk normal / walk
 elderly, take 001) and N targets: perturbed copies (tiny Gaussian noise on every channel) of
@@ -228,11 +230,17 @@ def child_flow(a: dict) -> dict:
         with api_for_workers(runner):
             return enrich.with_options(task_runner=runner)(str(cat), a["recipe"], a["batch"], report=a["report"])
 
+    if a.get("memory"):  # the memory mode: Python's heap traced in the flow's process
+        import tracemalloc
+
+        tracemalloc.start()
     for phase in ["cold", *(["warm"] if a.get("warm") else [])]:
         prof.clear()
         summary, m = _measure(run)
         m |= {k: summary[k] for k in ("computed", "cached", "skipped", "failed")} | dict(prof)
         results[phase] = m
+    if a.get("memory"):
+        results["heap_after"], results["heap_peak"] = tracemalloc.get_traced_memory()
     results["maxrss_self"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return results
 
@@ -258,6 +266,15 @@ def _instrument() -> dict:
         return wrapper
 
     fe.commit_outcomes = timed(ce.commit_outcomes, "commit_outcomes")
+    commit = fe.commit_outcomes
+
+    def sampled(*args, **kw):  # the flow process's RSS after each commit, bytes
+        out = commit(*args, **kw)
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+        prof.setdefault("rss_after_commit", []).append(pages * os.sysconf("SC_PAGE_SIZE"))
+        return out
+
+    fe.commit_outcomes = sampled
     Catalog.commit = timed(Catalog.commit, "store_commit")
     table = Catalog.table
 
@@ -405,6 +422,12 @@ def main() -> int:
         "processes, default batches, report on), each pair's ratio: on a noisy shared machine the load "
         "changes less within a pair than across a series",
     )
+    ap.add_argument(
+        "--memory",
+        action="store_true",
+        help="only the flow's memory at --small and --targets targets (processes, default batches, report on): "
+        "RSS after each commit, peak RSS, Python's heap (tracemalloc: slower, so no times)",
+    )
     ap.add_argument("--json", type=Path, help="write all results here")
     ap.add_argument(
         "--merge", type=Path, nargs="+", metavar="JSON", help="report the fastest of several --json results"
@@ -459,6 +482,21 @@ def main() -> int:
         )
         return out
 
+    if a.memory:
+        print("| targets | batches committed | flow RSS after 1st commit MiB | after last commit MiB "
+              "| flow peak RSS MiB | Python heap after the run MiB | Python heap peak MiB |")  # fmt: skip
+        print("|---:|---:|---:|---:|---:|---:|---:|")
+        out = {}
+        for n, src in ((a.small, small), (a.targets, base)):
+            args = {"mode": "flow", "runner": "processes", "batch": None, "report": True, "memory": True,
+                    "recipe": str(recipe), "catalog": str(fresh_copy(src, work / "run"))}  # fmt: skip
+            r = out[n] = run_child(args, work / f"memory-{n}.log")
+            rss = r["cold"]["rss_after_commit"]
+            print(f"| {r['cold']['computed']} | {len(rss)} | {mib(rss[0])} | {mib(rss[-1])} | {mib(r['maxrss_self'])} "
+                  f"| {mib(r['heap_after'])} | {mib(r['heap_peak'])} |", flush=True)  # fmt: skip
+        if a.json:
+            a.json.write_text(json.dumps({"meta": meta(), "memory": out}, indent=1))
+        return 0
     if a.pairs:
         loop_args = {"mode": "loop", "pool": "processes", "recipe": str(recipe)}
         flow_args = {"mode": "flow", "runner": "processes", "batch": None, "report": True, "recipe": str(recipe)}

@@ -59,7 +59,8 @@ class Plan:
 @dataclass
 class Outcome:
     """A target's result: status "computed" (engine ran), "cached" (result found in the cache)
-    or "failed" (with a one-line reason). ``channels`` is B' on B's skeleton."""
+    or "failed" (with a one-line reason). ``channels`` is B' on B's skeleton: None as
+    ``compute_batch`` returns it (B' is in the result cache), filled in by ``commit_outcomes``."""
 
     job: Job
     status: str
