@@ -42,6 +42,7 @@ import os
 import platform
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -423,6 +424,13 @@ def main() -> int:
         "changes less within a pair than across a series",
     )
     ap.add_argument(
+        "--against",
+        default="loop",
+        choices=["loop", "threads", "dask"],
+        help="with --pairs: the baseline of each pair, the engine loop or the same flow on this runner "
+        "(its ratio is then processes ÷ that runner)",
+    )
+    ap.add_argument(
         "--memory",
         action="store_true",
         help="only the flow's memory at --small and --targets targets (processes, default batches, report on): "
@@ -500,6 +508,8 @@ def main() -> int:
     if a.pairs:
         loop_args = {"mode": "loop", "pool": "processes", "recipe": str(recipe)}
         flow_args = {"mode": "flow", "runner": "processes", "batch": None, "report": True, "recipe": str(recipe)}
+        if a.against != "loop":  # the flow on another runner as the baseline, same job
+            loop_args = flow_args | {"runner": a.against}
         pairs = []
         for k in range(a.pairs):
             runs = {}
@@ -510,13 +520,14 @@ def main() -> int:
             loop, flow = runs["loop"], runs["flow"]
             pairs.append({"loop": loop, "flow": flow, "wall_ratio": flow["wall"] / loop["wall"],
                           "cpu_ratio": flow["cpu"] / loop["cpu"]})  # fmt: skip
-            print(f"pair {k + 1}: loop {loop['wall']:.2f} s ({loop['cpu']:.1f} CPU s), flow {flow['wall']:.2f} s "
+            print(f"pair {k + 1}: {a.against} {loop['wall']:.2f} s ({loop['cpu']:.1f} CPU s), "
+                  f"flow {flow['wall']:.2f} s "
                   f"({flow['cpu']:.1f} CPU s, busy {100 * flow['busy']:.0f}%, load {flow['load']:.1f}): "
-                  f"flow ÷ loop {pairs[-1]['wall_ratio']:.3f} wall, {pairs[-1]['cpu_ratio']:.3f} CPU",
+                  f"flow ÷ {a.against} {pairs[-1]['wall_ratio']:.3f} wall, {pairs[-1]['cpu_ratio']:.3f} CPU",
                   flush=True)  # fmt: skip
         for key in ("wall_ratio", "cpu_ratio"):
             r = sorted(p[key] for p in pairs)
-            print(f"median flow ÷ loop ({key.split('_')[0]}) over {a.pairs} pairs: {r[len(r) // 2]:.3f} "
+            print(f"median flow ÷ {a.against} ({key.split('_')[0]}) over {a.pairs} pairs: {statistics.median(r):.3f} "
                   f"(all: {', '.join(f'{x:.3f}' for x in r)})")  # fmt: skip
         if a.json:
             a.json.write_text(json.dumps({"meta": meta(), "pairs": pairs}, indent=1))
