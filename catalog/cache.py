@@ -20,6 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+# What reading an absent or damaged entry raises: either is a miss.
+_UNREADABLE = (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile)
+
 
 @dataclass(frozen=True)
 class CachedResult:
@@ -44,15 +47,15 @@ class ResultCache:
                     frame_time=float(z["frame_time"]),
                     diagnostics=json.loads(str(z["diagnostics"])),
                 )
-        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
-            return None  # absent, or damaged
+        except _UNREADABLE:
+            return None
 
     def channels(self, key: str) -> np.ndarray | None:
         """Only B' of a cached result (what a commit needs), or None as ``get``."""
         try:
             with np.load(self._path(key), allow_pickle=False) as z:
                 return z["channels"]
-        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        except _UNREADABLE:
             return None
 
     def put(self, key: str, result: CachedResult) -> None:

@@ -35,9 +35,8 @@ from viz.runs import add_target, run_writer
 # Targets per task when not given: enough batches to keep every worker busy to the end (about
 # four per worker), each large enough that Prefect's per-task cost (~15 ms on threads; on a
 # process pool ~40 ms to submit and ~75 ms of a worker, more on Dask) and the per-commit cost
-# stay small. In
-# the clip order of the plan: shrinking batches or longest clips first measured slower on
-# 1,000 targets (bench/RESULTS.md).
+# stay small. In the clip order of the plan: shrinking batches or longest clips first measured
+# slower on 1,000 targets (bench/RESULTS.md).
 MAX_BATCH = 50
 BATCHES_PER_WORKER = 4
 

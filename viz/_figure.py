@@ -70,8 +70,8 @@ def point_sides(skeleton: Skeleton) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _sides(names: tuple[str, ...], parents: tuple[int, ...], end_parents: tuple[int, ...]) -> tuple[int, ...]:
-    # Memoised by topology: a report draws many clips of few skeletons, and the name
-    # patterns cost more than the rest of a clip's encoding.
+    # Memoised by topology: a report draws many clips of few skeletons, so the name patterns
+    # are matched once per skeleton, not once per clip.
     sides = [0] * len(names)
     for j, name in enumerate(names):
         own = name_side(name)
