@@ -419,9 +419,9 @@ def main() -> int:
         "--pairs",
         type=int,
         default=0,
-        help="only K back-to-back pairs (engine loop on processes, then the flow as `mana enrich` runs it: "
-        "processes, default batches, report on), each pair's ratio: on a noisy shared machine the load "
-        "changes less within a pair than across a series",
+        help="only K back-to-back pairs (the engine loop on processes and the flow as `mana enrich` runs it: "
+        "processes, default batches, report on; which runs first alternates), each pair's ratio: on a noisy "
+        "shared machine the load changes less within a pair than across a series",
     )
     ap.add_argument(
         "--against",
@@ -506,21 +506,21 @@ def main() -> int:
             a.json.write_text(json.dumps({"meta": meta(), "memory": out}, indent=1))
         return 0
     if a.pairs:
-        loop_args = {"mode": "loop", "pool": "processes", "recipe": str(recipe)}
+        base_args = {"mode": "loop", "pool": "processes", "recipe": str(recipe)}
         flow_args = {"mode": "flow", "runner": "processes", "batch": None, "report": True, "recipe": str(recipe)}
         if a.against != "loop":  # the flow on another runner as the baseline, same job
-            loop_args = flow_args | {"runner": a.against}
+            base_args = flow_args | {"runner": a.against}
         pairs = []
         for k in range(a.pairs):
             runs = {}
             # Alternate which runs first, so that a load drifting over a series hits both sides.
-            for name, args in (("loop", loop_args), ("flow", flow_args))[:: 1 if k % 2 == 0 else -1]:
+            for name, args in (("baseline", base_args), ("flow", flow_args))[:: 1 if k % 2 == 0 else -1]:
                 args = args | {"catalog": str(fresh_copy(base, work / "run"))}
                 runs[name] = run_child(args, work / f"pair{k}-{name}.log")["cold"]
-            loop, flow = runs["loop"], runs["flow"]
-            pairs.append({"loop": loop, "flow": flow, "wall_ratio": flow["wall"] / loop["wall"],
-                          "cpu_ratio": flow["cpu"] / loop["cpu"]})  # fmt: skip
-            print(f"pair {k + 1}: {a.against} {loop['wall']:.2f} s ({loop['cpu']:.1f} CPU s), "
+            ref, flow = runs["baseline"], runs["flow"]
+            pairs.append({"baseline": ref, "flow": flow, "wall_ratio": flow["wall"] / ref["wall"],
+                          "cpu_ratio": flow["cpu"] / ref["cpu"]})  # fmt: skip
+            print(f"pair {k + 1}: {a.against} {ref['wall']:.2f} s ({ref['cpu']:.1f} CPU s), "
                   f"flow {flow['wall']:.2f} s "
                   f"({flow['cpu']:.1f} CPU s, busy {100 * flow['busy']:.0f}%, load {flow['load']:.1f}): "
                   f"flow ÷ {a.against} {pairs[-1]['wall_ratio']:.3f} wall, {pairs[-1]['cpu_ratio']:.3f} CPU",

@@ -217,10 +217,6 @@ def compute_batch(
         o, b, b_prime = _compute_one(catalog, cache, config, pairs, job, motions=extra is not None)
         if extra is not None:
             o.extra = extra(b, b_prime)
-        # B' travels to the commit through the cache, where it already is, not through the
-        # task's result: a process pool or dask would pickle, ship and unpickle every B' into
-        # the flow's process, whose memory would then grow with the number of targets.
-        o.channels = None
         out.append(o)
     return out
 
@@ -229,10 +225,15 @@ def _compute_one(
     catalog: Catalog, cache: ResultCache, config, pairs: list[tuple[str, str]], job: Job, motions: bool
 ) -> tuple[Outcome, Motion | None, Motion | None]:
     """One job's Outcome, with its B and B' Motions (None where there are none; for a cache hit
-    only if ``motions``: a hit needs no engine work, so nothing else reads B)."""
+    only if ``motions``: a hit needs no engine work, so nothing else reads B).
+
+    The Outcome carries no channels: B' goes to the commit through the cache, where it already
+    is, not through the task's result — a process pool or dask would pickle, ship and unpickle
+    every B' into the flow's process, whose memory would then grow with the number of targets.
+    """
     hit = cache.get(job.key)
     if hit is not None:
-        o = Outcome(job, "cached", hit.channels, hit.frame_time, hit.diagnostics)
+        o = Outcome(job, "cached", frame_time=hit.frame_time, diagnostics=hit.diagnostics)
         try:
             b = _read_target(catalog, job) if motions else None
         except (ValueError, OSError):
@@ -253,7 +254,7 @@ def _compute_one(
         return Outcome(job, "failed", error=_reason(e)), b, None
     diag = _summary(r.diagnostics.to_dict())
     cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag))
-    o = Outcome(job, "computed", r.motion.channels, r.motion.frame_time, diag, skeleton=b.skeleton, name=b.name)
+    o = Outcome(job, "computed", frame_time=r.motion.frame_time, diagnostics=diag, skeleton=b.skeleton, name=b.name)
     return o, b, r.motion
 
 

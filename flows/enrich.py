@@ -185,9 +185,10 @@ def _in_flight(work: list, workers: int, submit: Callable) -> Iterator:
 
 
 def _release(fut, outcomes) -> None:
-    """Free a committed batch's B' data (channels, player data, skeletons): Prefect keeps each
-    task's result for the flow run's lifetime (and a dask cluster its futures'), so memory
-    would otherwise grow with the number of targets."""
+    """Free a committed batch's B' data (channels the commit read, player data, skeletons):
+    a future keeps its task's result while anything holds it (and a dask cluster keeps its
+    futures' results until released), so memory could otherwise grow with the number of
+    targets."""
     for o in outcomes:
         o.channels = o.extra = o.skeleton = None
     release = getattr(getattr(fut, "wrapped_future", None), "release", None)  # a dask future
