@@ -64,30 +64,83 @@ def query(
 ) -> pd.DataFrame:
     """Matching clips as a DataFrame, one row per clip, all index columns.
 
-    ``where`` is an SQL condition on the index columns (``"foot_slide_after < 0.5"``), run by DuckDB.
+    ``where`` is one SQL expression on the index columns (``"foot_slide_after < 0.5"``), parsed
+    by DuckDB as a single expression (never pasted into a statement) and run in the sandbox of
+    :func:`sql`.
     """
     table = select(catalog.table(), tags_all, tags_any, kind, recipe)
-    if where:
-        return _duckdb(table, f"SELECT * FROM clips WHERE {where}")
-    return table.to_pandas()
-
-
-def _duckdb(table: pa.Table, statement: str) -> pd.DataFrame:
+    if not where:
+        return table.to_pandas()
     import duckdb
 
-    con = duckdb.connect()
+    try:
+        condition = duckdb.SQLExpression(where)
+    except duckdb.Error as e:
+        raise CatalogError(f"--where is not one SQL expression: {_first_line(e)}") from None
+    return _run(table, lambda con: con.table("clips").filter(condition))
+
+
+# What an analyst's SQL may do: read the registered index table and nothing else. DuckDB's own
+# settings shut every other door (files, network, ATTACH, COPY, EXPORT, extensions, Python
+# objects found by name), and the locked configuration keeps a query from opening them again
+# ("Securing DuckDB" in DuckDB's operations manual; README, "What `mana sql` may do").
+_SANDBOX = {
+    "enable_external_access": False,
+    "autoload_known_extensions": False,
+    "autoinstall_known_extensions": False,
+    "allow_community_extensions": False,
+    "python_enable_replacements": False,
+    "lock_configuration": True,
+}
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def _run(table: pa.Table, make) -> pd.DataFrame:
+    """``make(con)`` (a relation or a result) on a sandboxed in-memory DuckDB holding only
+    ``table`` as ``clips``, as a DataFrame."""
+    import duckdb
+
+    con = duckdb.connect(config=_SANDBOX)
     try:
         con.register("clips", table)
-        return con.execute(statement).df()
+        return make(con).df()
     except duckdb.Error as e:
-        raise CatalogError(f"SQL error: {str(e).splitlines()[0]}") from None
+        raise CatalogError(f"SQL error: {_first_line(e)}") from None
     finally:
         con.close()
 
 
+def _one_query(statement: str):
+    """The one read-only query in ``statement`` (a ``duckdb.Statement``), or a CatalogError.
+
+    Only queries pass: SELECT, WITH … SELECT, FROM …, VALUES, DESCRIBE, SUMMARIZE, SHOW (DuckDB
+    parses all of them as SELECT). Anything else (COPY, ATTACH, INSTALL, LOAD, EXPORT, SET,
+    PRAGMA, CREATE, INSERT, EXPLAIN, …) and more than one statement are refused before anything
+    runs.
+    """
+    import duckdb
+
+    try:
+        parsed = duckdb.extract_statements(statement)
+    except duckdb.Error as e:
+        raise CatalogError(f"SQL error: {_first_line(e)}") from None
+    if len(parsed) != 1:
+        raise CatalogError(f"SQL: give exactly one statement, not {len(parsed)}")
+    kind = parsed[0].type
+    if kind != duckdb.StatementType.SELECT:
+        raise CatalogError(f"SQL: only a query (SELECT, WITH … SELECT, DESCRIBE, SUMMARIZE) may run, not {kind.name}")
+    return parsed[0]
+
+
 def sql(catalog: Catalog, statement: str) -> pd.DataFrame:
-    """Run SQL over the index with DuckDB; the table is called ``clips`` (tags: a list column)."""
-    return _duckdb(catalog.table(), statement)
+    """Run one read-only query over the index with DuckDB; the table is called ``clips`` (tags:
+    a list column). The query sees that table and nothing else: see ``_SANDBOX``."""
+    parsed = _one_query(statement)
+    return _run(catalog.table(), lambda con: con.execute(parsed))
 
 
 def lineage(catalog: Catalog, clip_id: str) -> dict:
