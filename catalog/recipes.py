@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +65,17 @@ _ENGINE = {
     "band": int,
 }
 _CHOICES = {"root": ("transfer", "keep"), "root_mode": ("local", "world"), "model": ("full", "offset")}
+
+
+# Recipe names become file names (CAT/reports/<name>-<run>.html) and tags (recipe:<name>), so
+# they are identifiers: nothing that could name a folder, climb out of one or split a tag.
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+NAME_RULE = "1 to 64 letters, digits, '.', '_' or '-', starting with a letter or digit, no '..'"
+
+
+def is_name(name: object) -> bool:
+    """Whether ``name`` is a valid recipe name (see ``NAME_RULE``)."""
+    return isinstance(name, str) and _NAME.fullmatch(name) is not None and ".." not in name
 
 
 class RecipeError(CatalogError):
@@ -135,8 +147,10 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
     """Validate a recipe's contents (the parsed TOML) and build a Recipe."""
     _unknown(source, "", data, _TOP)
     name = data.get("name")
-    if not isinstance(name, str) or not name or any(c.isspace() or c == ":" for c in name):
-        raise _fail(source, "name", "required: a word without spaces or ':'")
+    if name is None:
+        raise _fail(source, "name", f"required: {NAME_RULE}")
+    if not is_name(name):
+        raise _fail(source, "name", f"{name!r} is not a recipe name: {NAME_RULE}")
     ex = data.get("examples")
     if not isinstance(ex, dict):
         raise _fail(source, "examples", "required table ([examples] with a/a_prime or pairs)")

@@ -182,8 +182,8 @@ def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
     if fmt == "csv":
         out = df.copy()
         for c in out.columns:
-            if out[c].map(lambda v: isinstance(v, (list, tuple)) or hasattr(v, "tolist")).any():
-                out[c] = out[c].map(lambda v: json.dumps(v.tolist() if hasattr(v, "tolist") else list(v), default=str))
+            if out[c].dtype == object and out[c].map(_is_list).any():
+                out[c] = out[c].map(_csv_list)
         out.to_csv(sys.stdout, index=False)
         return
     from rich.table import Table
@@ -194,6 +194,17 @@ def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
         t.add_row(*[_cell(v) for v in row])
     _console().print(t)
     print(f"{len(df)} row(s)")
+
+
+def _is_list(v) -> bool:
+    return isinstance(v, (list, tuple)) or (hasattr(v, "tolist") and getattr(v, "ndim", 0) > 0)
+
+
+def _csv_list(v) -> str | None:
+    """A list cell as JSON text; a missing list (a captured clip's parents, say) as an empty cell."""
+    if v is None or (isinstance(v, float) and v != v):
+        return None
+    return json.dumps(v.tolist() if hasattr(v, "tolist") else list(v), default=str)
 
 
 def _cell(v) -> str:

@@ -368,11 +368,46 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
+# The demo marks the catalog it makes, and replaces only a folder with this mark (or an empty
+# one): never what mana did not create (README, "mana demo").
+DEMO_MARK = ".mana-demo"
+_DEMO_MARK_TEXT = "made by `mana demo`: the next `mana demo --catalog` here replaces this folder\n"
+
+
+def replace_demo_catalog(path: Path) -> None:
+    """Make ``path`` an empty folder for a new demo catalog: create it, or empty it if it is
+    empty already or a catalog an earlier demo made; refuse anything else (a UsageError,
+    nothing deleted). The mark goes last, so a demo killed while deleting is still replaced."""
+    from .cli import UsageError
+
+    mark = path / DEMO_MARK
+    if path.is_symlink() or (path.exists() and not path.is_dir()):
+        raise UsageError(f"{path}: not a folder; give --catalog a new or empty folder")
+    if path.is_dir() and any(path.iterdir()):
+        try:
+            marked = mark.is_file() and not mark.is_symlink() and mark.read_text() == _DEMO_MARK_TEXT
+        except (OSError, UnicodeDecodeError):
+            marked = False
+        if not marked:
+            raise UsageError(
+                f"{path}: exists, is not empty and is not a catalog `mana demo` made; "
+                "nothing deleted (give --catalog a new or empty folder)"
+            )
+        for child in path.iterdir():
+            if child.name == DEMO_MARK:
+                continue
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+        mark.unlink()
+    path.mkdir(parents=True, exist_ok=True)
+
+
 def _demo(args: argparse.Namespace) -> int:
     from catalog import Catalog
 
-    if args.catalog.exists():
-        shutil.rmtree(args.catalog)
+    replace_demo_catalog(args.catalog)
     prefect_environment(args.catalog)
     from catalog.enrich import plan
     from catalog.export import export
@@ -381,6 +416,7 @@ def _demo(args: argparse.Namespace) -> int:
     from catalog.recipes import load_recipe
 
     cat = Catalog.create(args.catalog)
+    (args.catalog / DEMO_MARK).write_text(_DEMO_MARK_TEXT)
     report = ingest(cat, [args.samples])
     print(f"ingested {len(report.added)} clips from {args.samples} into {args.catalog}")
     recipe = load_recipe(args.recipe)

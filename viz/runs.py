@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from catalog import Catalog, CatalogError
+from catalog.recipes import NAME_RULE, is_name
 from engine.motion import Motion
 
 from .report import EncodedClip, ReportWriter, encode_target
@@ -24,7 +25,14 @@ def run_record(catalog: Catalog, run_id: str) -> dict:
 
 
 def report_path(catalog: Catalog, run: dict) -> Path:
-    return catalog.root / "reports" / f"{run['recipe']}-{str(run['run_id'])[:8]}.html"
+    """``CAT/reports/<recipe>-<run id prefix>.html``, built only from a checked recipe name and
+    run id (a run record is a file on disk: it may have been edited)."""
+    recipe, run_id = run.get("recipe"), str(run.get("run_id"))[:8]
+    if not is_name(recipe):
+        raise CatalogError(f"run {run_id}: recipe {recipe!r} is not a recipe name: {NAME_RULE}")
+    if not run_id.isalnum():
+        raise CatalogError(f"run {run_id!r}: a run id is letters and digits")
+    return catalog.root / "reports" / f"{recipe}-{run_id}.html"
 
 
 def run_writer(catalog: Catalog, run: dict, out: str | Path | None = None) -> ReportWriter:
