@@ -201,8 +201,9 @@ def _is_list(v) -> bool:
 
 
 def _csv_list(v) -> str | None:
-    """A list cell as JSON text; a missing list (a captured clip's parents, say) as an empty cell."""
-    if v is None or (isinstance(v, float) and v != v):
+    """A list cell as JSON text; a missing list (None, NaN or NA: a captured clip's parents,
+    say) as an empty cell."""
+    if not _is_list(v):
         return None
     return json.dumps(v.tolist() if hasattr(v, "tolist") else list(v), default=str)
 

@@ -255,4 +255,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as `python -m mana.cli`, this file is `__main__`, a second copy of the module: the
+    # commands raise `mana.cli.UsageError`, so `mana.cli`'s main must be the one that catches it.
+    from mana.cli import main as _main
+
+    sys.exit(_main())
