@@ -43,15 +43,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--any-tag", action="append", default=[], metavar="TAG", help="...and at least one --any-tag")
     p.add_argument("--kind", choices=("captured", "derived"))
     p.add_argument("--recipe", metavar="NAME")
-    p.add_argument("--where", metavar="SQL", help="an SQL condition on the columns, e.g. 'foot_slide_after < 0.5'")
+    p.add_argument(
+        "--where", metavar="SQL", help="one SQL expression on the columns, e.g. 'foot_slide_after < 0.5'"
+    )
     p.add_argument("--format", choices=("table", "csv", "json"), default="table")
     p.set_defaults(func=_query)
 
     p = sub.add_parser(
         "sql",
         help="SQL over the index (DuckDB)",
-        description="Run SQL over the index with DuckDB. The table is `clips`; `tags` is a list column "
-        "(e.g. WHERE list_contains(tags, 'style:elderly')).",
+        description="Run one read-only query (SELECT, WITH … SELECT, DESCRIBE, SUMMARIZE) over the index with "
+        "DuckDB. The table is `clips`; `tags` is a list column (e.g. WHERE list_contains(tags, 'style:elderly')). "
+        "The query sees that table and nothing else: no files, no network, no extensions (see README.md).",
     )
     catalog_arg(p)
     p.add_argument("statement", metavar="SQL")
