@@ -43,9 +43,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--any-tag", action="append", default=[], metavar="TAG", help="...and at least one --any-tag")
     p.add_argument("--kind", choices=("captured", "derived"))
     p.add_argument("--recipe", metavar="NAME")
-    p.add_argument(
-        "--where", metavar="SQL", help="one SQL expression on the columns, e.g. 'foot_slide_after < 0.5'"
-    )
+    p.add_argument("--where", metavar="SQL", help="one SQL expression on the columns, e.g. 'foot_slide_after < 0.5'")
     p.add_argument("--format", choices=("table", "csv", "json"), default="table")
     p.set_defaults(func=_query)
 
