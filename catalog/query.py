@@ -83,7 +83,8 @@ def query(
 # What an analyst's SQL may do: read the registered index table and nothing else. DuckDB's own
 # settings shut every other door (files, network, ATTACH, COPY, EXPORT, extensions, Python
 # objects found by name), and the locked configuration keeps a query from opening them again
-# ("Securing DuckDB" in DuckDB's operations manual; README, "What `mana sql` may do").
+# ("Securing DuckDB" in DuckDB's operations manual; README, "What `mana sql` and `--where` may
+# do").
 _SANDBOX = {
     "enable_external_access": False,
     "autoload_known_extensions": False,

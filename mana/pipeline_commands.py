@@ -369,7 +369,7 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 # The demo marks the catalog it makes, and replaces only a folder with this mark (or an empty
-# one): never what mana did not create (README, "mana demo").
+# one): never what mana did not create (README, after "What `mana sql` and `--where` may do").
 DEMO_MARK = ".mana-demo"
 _DEMO_MARK_TEXT = "made by `mana demo`: the next `mana demo --catalog` here replaces this folder\n"
 

@@ -244,7 +244,11 @@ def test_a_report_path_is_built_from_a_checked_name_only(mixed):
     cat, _, _ = mixed
     good = report_path(cat, {"recipe": "style-elderly", "run_id": "0123abcd-ef"})
     assert good == cat.root / "reports" / "style-elderly-0123abcd.html"
-    for run in ({"recipe": "../../escaped", "run_id": "0123abcd"}, {"recipe": "ok", "run_id": "../../x"}):
+    for run in (
+        {"recipe": "../../escaped", "run_id": "0123abcd"},
+        {"recipe": "ok", "run_id": "../../x"},
+        {"recipe": "ok", "run_id": "ü1"},
+    ):
         with pytest.raises(CatalogError):
             report_path(cat, run)
 

@@ -30,8 +30,8 @@ def report_path(catalog: Catalog, run: dict) -> Path:
     recipe, run_id = run.get("recipe"), str(run.get("run_id"))[:8]
     if not is_name(recipe):
         raise CatalogError(f"run {run_id}: recipe {recipe!r} is not a recipe name: {NAME_RULE}")
-    if not run_id.isalnum():
-        raise CatalogError(f"run {run_id!r}: a run id is letters and digits")
+    if not (run_id.isascii() and run_id.isalnum()):
+        raise CatalogError(f"run {run_id!r}: a run id is ASCII letters and digits")
     return catalog.root / "reports" / f"{recipe}-{run_id}.html"
 
 
