@@ -101,9 +101,12 @@ def invert(b_prime_of_b: np.ndarray) -> np.ndarray:
     """Eq. 10: the B frame (fractional) sampled by each B' frame.
 
     B' starts and ends with B: its frames are spread evenly from the curve's first to its last
-    value, as many as the curve spans (rounded), at least two.
+    value, as many as the curve spans (rounded), at least two — except that a one-frame B (a
+    rest pose) has a one-frame B', so ``A : A :: B`` gives B for it too.
     """
     y = b_prime_of_b - b_prime_of_b[0]
+    if y.size == 1:
+        return np.zeros(1)
     k = max(2, int(round(y[-1])) + 1)
     targets = np.linspace(0.0, y[-1], k)
     return np.interp(targets, y, np.arange(y.size, dtype=float))
