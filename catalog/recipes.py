@@ -29,7 +29,12 @@ root = "transfer"                      # or "keep"
 root_mode = "local"                    # or "world"
 model = "full"                         # or "offset"
 retime = true
+slope = 3                              # DTW slope limit, 3..10
+band = 40                              # DTW band half-width in frames, 0..100000 (default: none)
 ```
+
+Weights are finite numbers in [0, 1e6]; the engine's ranges are checked when the recipe is
+read (``AnalogyConfig``), so a bad value fails the recipe at once, not each target.
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from engine import ENGINE_VERSION
-from engine.analogy import AnalogyConfig
+from engine.analogy import AnalogyConfig, ConfigError
 from engine.model import Weights
 
 from .query import select
@@ -63,7 +68,6 @@ _ENGINE = {
     "slope": int,
     "band": int,
 }
-_CHOICES = {"root": ("transfer", "keep"), "root_mode": ("local", "world"), "model": ("full", "offset")}
 
 
 class RecipeError(CatalogError):
@@ -194,11 +198,7 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
             ok = True
         if not ok:
             raise _fail(source, f"engine.{k}", f"must be {typ.__name__}, not {v!r}")
-        if k in _CHOICES and v not in _CHOICES[k]:
-            raise _fail(source, f"engine.{k}", f"must be one of {', '.join(_CHOICES[k])}")
-        if k in ("w_a", "w_b", "mu") and v < 0:
-            raise _fail(source, f"engine.{k}", "must be non-negative")
-    return Recipe(
+    recipe = Recipe(
         name=name,
         description=str(data.get("description", "")),
         a=a,
@@ -213,6 +213,11 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
         engine=dict(eng),
         source=source,
     )
+    try:  # the engine checks its own ranges (finite, bounded), once, before any target
+        recipe.config()
+    except ConfigError as e:
+        raise _fail(source, f"engine.{e.field}", e.what) from None
+    return recipe
 
 
 def load_recipe(path: str | Path) -> Recipe:

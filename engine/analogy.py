@@ -38,6 +38,51 @@ class AnalogyError(ValueError):
     """The inputs cannot make an analogy (mismatched skeletons, unknown DOF, bad range …)."""
 
 
+class ConfigError(AnalogyError):
+    """An :class:`AnalogyConfig` field out of its range.
+
+    Attributes
+    ----------
+    field : str
+        The field: ``"slope"``, ``"band"``, … or a weight, ``"w_a"``, ``"w_b"``, ``"mu"``
+        (the names recipes use).
+    what : str
+        What is wrong, one line, starting with "must": ``"must be ... , got nan"``.
+    """
+
+    def __init__(self, field: str, what: str) -> None:
+        self.field = field
+        self.what = what
+        super().__init__(f"{field} {what}")
+
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str]]:
+        return type(self), (self.field, self.what)
+
+
+# Ranges of the numeric fields. The weights act on normalised DOFs, where the defaults are ~10
+# (bench/RESULTS.md); past 1e6 the banded solve loses every digit of the data term, and
+# non-finite values poison every frame. The slope limit is a minimum: pairs whose lengths
+# differ more get a wider one on their own (NOTES 19), so below 3 (the paper's value) it means
+# nothing and beyond 10 it only buys memory and compile time (each limit is its own kernel).
+# A band wider than a clip is no band: 100 000 frames is about an hour at 30 fps.
+MAX_WEIGHT = 1e6
+SLOPE_RANGE = (3, 10)
+MAX_BAND = 100_000
+_CHOICES = {"root": ("transfer", "keep"), "root_mode": ("local", "world"), "model": ("full", "offset")}
+
+
+def _check_weight(name: str, value: object) -> None:
+    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+    if not ok or not (np.isfinite(value) and 0 <= value <= MAX_WEIGHT):
+        raise ConfigError(name, f"must be a finite number in [0, {MAX_WEIGHT:g}], got {value!r}")
+
+
+def _check_int(name: str, value: object, lo: int, hi: int, what: str = "") -> None:
+    ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
+    if not ok or not lo <= value <= hi:
+        raise ConfigError(name, f"must be a whole number{what} in [{lo}, {hi}], got {value!r}")
+
+
 @dataclass(frozen=True)
 class AnalogyConfig:
     """What ``analogize`` does.
@@ -48,7 +93,8 @@ class AnalogyConfig:
         ``"auto"``: DTW on z-normalised root-relative joint positions (NOTES 10); or one BVH
         channel ``"JOINT.CHANNEL"`` (``"Hips.Xrotation"``), the paper's single DOF.
     weights : Weights
-        Smoothness weights w_a, w_b and the prior μ toward a = 1 (normalised units).
+        Smoothness weights w_a, w_b and the prior μ toward a = 1 (normalised units), each
+        finite and in [0, 1e6].
     root : "transfer" or "keep"
         Transfer the root's path (heading and ground motion) from the examples, as the paper
         does, or keep B's own path and transfer only the poses (NOTES 18).
@@ -59,10 +105,10 @@ class AnalogyConfig:
     retime : bool
         Apply §3.6 (B' gets its own length and rhythm); off keeps B's timeline.
     slope : int
-        DTW slope limit (the paper's 3). Pairs whose lengths differ by more get a wider limit,
-        reported in the diagnostics (NOTES 19).
+        DTW slope limit (the paper's 3), in [3, 10]. Pairs whose lengths differ by more get a
+        wider limit, reported in the diagnostics (NOTES 19).
     band : int or None
-        Optional Sakoe-Chiba half-width for DTW, in frames.
+        Optional Sakoe-Chiba half-width for DTW, in frames, in [0, 100000].
     cleanup : bool
         Apply §3.7's footskate cleanup to B' (default). Off, B' is the analogy's raw output
         (``A : A :: B`` then gives B exactly); the foot sliding is measured either way.
@@ -81,6 +127,32 @@ class AnalogyConfig:
     band: int | None = None
     cleanup: bool = True
     feet: tuple[tuple[str, ...], ...] | None = None
+
+    def __post_init__(self) -> None:
+        """Check every field once, here, so a bad value fails before any clip is touched
+        (``feet`` is checked against the skeleton, by ``contacts.find_feet``).
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and its allowed range (see ``MAX_WEIGHT``, ``SLOPE_RANGE``,
+            ``MAX_BAND``).
+        """
+        if not isinstance(self.weights, Weights):
+            raise ConfigError("weights", f"must be a Weights, got {type(self.weights).__name__}")
+        for name in ("w_a", "w_b", "mu"):
+            _check_weight(name, getattr(self.weights, name))
+        _check_int("slope", self.slope, *SLOPE_RANGE)
+        if self.band is not None:
+            _check_int("band", self.band, 0, MAX_BAND, " of frames")
+        if not isinstance(self.align, str) or not self.align:
+            raise ConfigError("align", f"must be 'auto' or JOINT.CHANNEL, got {self.align!r}")
+        for name, allowed in _CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(name, f"must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        for name in ("retime", "cleanup"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ConfigError(name, f"must be true or false, got {getattr(self, name)!r}")
 
 
 @dataclass

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from .cli import whole_number
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     def catalog_arg(p: argparse.ArgumentParser) -> None:
@@ -32,7 +34,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "groups (default: the Bandai Namco scheme dataset-N_{content}_{style}_{take})",
     )
     p.add_argument(
-        "--workers", type=int, metavar="N", help="parser processes (default: cores - 1; in-process for < 64 files)"
+        "--workers",
+        type=whole_number(1, 256),
+        metavar="N",
+        help="parser processes (default: cores - 1; in-process for < 64 files)",
     )
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_ingest)

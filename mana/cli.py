@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import NoReturn
 
 from . import __version__
 
@@ -30,17 +32,43 @@ def _range(text: str) -> tuple[int | None, int | None]:
 
 
 def _weights(text: str) -> tuple[float, float]:
+    # Only the form is checked here; the values' range is the engine's (AnalogyConfig).
     try:
         wa, wb = (float(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"weights {text!r} are not WA,WB (two numbers)") from None
-    if wa < 0 or wb < 0:
-        raise argparse.ArgumentTypeError("weights must be non-negative")
     return wa, wb
 
 
+def whole_number(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse type: a whole number in [lo, hi] (counts of workers, batch sizes …)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{value} is outside [{lo}, {hi}]")
+        return value
+
+    parse.__name__ = "whole number"  # argparse names the type in its messages
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the CLI's rule for every user error)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
+# Which option sets each AnalogyConfig field, for naming it in an error.
+_FLAG_OF = {"w_a": "--weights", "w_b": "--weights", "mu": "--prior", "root_mode": "--root-frame"}
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mana", description="Motion analogies: A : A' :: B : B'.")
+    p = _Parser(prog="mana", description="Motion analogies: A : A' :: B : B'.")
     p.add_argument("--version", action="version", version=f"mana {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -117,22 +145,29 @@ def _read(path: Path):
     return read_bvh(path)
 
 
+def engine_config(**fields):
+    """An AnalogyConfig from command-line values; a value out of range is a UsageError naming
+    its option (the engine checks the ranges, once, for the CLI and recipes alike)."""
+    from engine.analogy import AnalogyConfig, ConfigError
+
+    try:
+        return AnalogyConfig(**fields)
+    except ConfigError as e:
+        flag = _FLAG_OF.get(e.field, "--" + e.field.replace("_", "-"))
+        raise UsageError(f"{flag}: {e}") from None
+
+
 def _analogize(args: argparse.Namespace) -> int:
-    from engine.analogy import AnalogyConfig, analogize
+    from engine.analogy import analogize
     from engine.bvh import write_bvh
     from engine.model import Weights
 
-    a = [_read(args.a)] + [_read(p) for p, _ in args.pair]
-    ap = [_read(args.a_prime)] + [_read(q) for _, q in args.pair]
-    b = _read(args.b)
     w = Weights()
     if args.weights:
         w = Weights(w_a=args.weights[0], w_b=args.weights[1], mu=w.mu)
     if args.prior is not None:
-        if args.prior < 0:
-            raise UsageError("--prior must be non-negative")
         w = Weights(w_a=w.w_a, w_b=w.w_b, mu=args.prior)
-    config = AnalogyConfig(
+    config = engine_config(
         align=args.align,
         weights=w,
         root=args.root,
@@ -142,6 +177,9 @@ def _analogize(args: argparse.Namespace) -> int:
         cleanup=not args.no_cleanup,
         feet=None if not args.feet else tuple(tuple(n.strip() for n in leg.split(",")) for leg in args.feet),
     )
+    a = [_read(args.a)] + [_read(p) for p, _ in args.pair]
+    ap = [_read(args.a_prime)] + [_read(q) for _, q in args.pair]
+    b = _read(args.b)
     n_pairs = len(a)
     result = analogize(
         a,
@@ -246,4 +284,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as `python -m mana.cli`, this file is __main__; the command modules import mana.cli,
+    # a second copy whose UsageError this copy's main would not catch. Use that one.
+    from mana.cli import main as _main
+
+    sys.exit(_main())

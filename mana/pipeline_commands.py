@@ -20,7 +20,13 @@ from pathlib import Path
 
 from flows.runners import RUNNERS, api_for_workers, task_runner
 
+from .cli import whole_number
+
 ROOT = Path(__file__).resolve().parents[1]
+# Bounds of the counts users give: more workers than this only thrashes one machine (a cluster
+# is given with --address), and a batch is one task's work, about 2 s per target.
+MAX_WORKERS = 256
+MAX_BATCH = 10_000
 
 
 def prefect_environment(catalog: Path, verbose: bool = False) -> None:
@@ -57,7 +63,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _runner_args(p)
     p.add_argument(
         "--batch-size",
-        type=int,
+        type=whole_number(1, MAX_BATCH),
         metavar="N",
         help="targets per task (default: about 4 batches per worker, at most 50)",
     )
@@ -116,7 +122,13 @@ def _runner_args(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="recompute targets the engine failed on before with the same inputs (default: report them again)",
     )
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 2, metavar="N", help="local parallelism")
+    p.add_argument(
+        "--workers",
+        type=whole_number(1, MAX_WORKERS),
+        default=os.cpu_count() or 2,
+        metavar="N",
+        help=f"local parallelism (1 to {MAX_WORKERS})",
+    )
 
 
 def _runner(args: argparse.Namespace, todo: int | None = None):

@@ -87,9 +87,9 @@ def _analogy_args(p: argparse.ArgumentParser) -> None:
 
 
 def _config(args: argparse.Namespace):
-    from engine.analogy import AnalogyConfig
+    from .cli import engine_config
 
-    return AnalogyConfig(align=args.align, root=args.root, retime=not args.no_retime)
+    return engine_config(align=args.align, root=args.root, retime=not args.no_retime)
 
 
 def _one_line(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
@@ -135,7 +135,7 @@ def _preview(args: argparse.Namespace) -> int:
 
     if args.moments < 1:
         raise VizError("--moments must be at least 1")
-    if args.fps <= 0:
+    if not 0 < args.fps < float("inf"):  # also refuses nan
         raise VizError("--fps must be positive")
     motions = _load(args.clips, args.catalog)
     roles = ROLES if len(motions) == 4 else [f"#{i + 1}" for i in range(len(motions))]
