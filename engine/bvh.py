@@ -24,6 +24,13 @@ Keywords and channel names are matched case-insensitively, tokens may be separat
 whitespace (tabs, CRLF), and a joint name is the rest of its line (so names may contain ``:``,
 ``.``, ``-`` and even single spaces). Anything else is refused with a :class:`BvhError` that
 names the file and the line.
+
+Bounds (module constants): a file is a regular file of at most 256 MiB (``MAX_FILE_BYTES``;
+FIFOs, devices and directories are refused before they are read), with at most 1000 joints
+(``MAX_JOINTS``) nested at most 256 deep (``MAX_DEPTH``; the hierarchy is parsed without
+recursion), every channel value and OFFSET finite and within ±1e6 (``MAX_VALUE``: degrees, or
+file units), and a Frame Time of 1e-4 to 10 seconds (``FRAME_TIME_RANGE``). The frame rows
+must number exactly what ``Frames:`` says.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from __future__ import annotations
 import os
 import re
 import secrets
+import stat
 import warnings
 from pathlib import Path
 
@@ -48,6 +56,16 @@ _FRAMES = re.compile(r"\s*frames\s*:\s*(\S*)\s*", re.IGNORECASE)
 _FRAME_TIME = re.compile(r"\s*frame\s+time\s*:\s*(\S*)\s*", re.IGNORECASE)
 _CHANNEL_NAMES = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNELS}
 _KEYWORDS = {"hierarchy", "root", "joint", "offset", "channels", "end", "site", "motion", "{", "}"}
+
+
+# Bounds on what a file may hold. Every real capture is far inside them; past them a file is
+# damaged or hostile, and its numbers would overflow the analogy's float64 sums (squared
+# distances, cumulative costs) or allocate without end.
+MAX_FILE_BYTES = 256 * 2**20  # a 256 MiB BVH is about 40 minutes of a 60-joint skeleton at 120 fps
+MAX_JOINTS = 1000  # rigs with fingers and faces have a few hundred
+MAX_DEPTH = 256  # joints nested in one chain; hand rigs are ~30 deep
+MAX_VALUE = 1e6  # |channel value| and |OFFSET|: degrees (~2800 turns) or file units (10 km in cm)
+FRAME_TIME_RANGE = (1e-4, 10.0)  # seconds per frame: 10 000 fps .. 0.1 fps
 
 
 class BvhError(ValueError):
@@ -164,6 +182,8 @@ class _Tokens:
             value = float(tok)
             if not np.isfinite(value):
                 raise self.error(line, f"{what} has a non-finite value {_show(tok)}")
+            if abs(value) > MAX_VALUE:
+                raise self.error(line, f"{what} value {_show(tok)} is beyond ±{MAX_VALUE:g}")
             out.append(value)
         return out
 
@@ -213,7 +233,8 @@ class _HierarchyParser:
             end_offsets=np.array(self.end_offsets, dtype=np.float64).reshape(-1, 3),
         )
 
-    def joint(self, parent: int, keyword: str, keyword_line: int) -> None:
+    def open_joint(self, parent: int, keyword: str, keyword_line: int, depth: int) -> tuple[int, str, int]:
+        """Read a joint's name and its '{'; returns (index, name, keyword line) for the stack."""
         tk = self.tk
         rest = tk.rest_of_line()
         name_tokens = rest[:-1] if rest and rest[-1] == "{" else rest
@@ -223,22 +244,42 @@ class _HierarchyParser:
         tk.pos += len(name_tokens)
         if name in self.name_lines:
             raise tk.error(keyword_line, f"duplicate joint name {name!r} (first at line {self.name_lines[name]})")
+        if len(self.names) >= MAX_JOINTS:
+            raise tk.error(keyword_line, f"more than {MAX_JOINTS} joints (the limit for a skeleton)")
+        if depth > MAX_DEPTH:
+            raise tk.error(keyword_line, f"joints nested more than {MAX_DEPTH} deep (the limit for a skeleton)")
         self.name_lines[name] = keyword_line
         j = len(self.names)
         self.names.append(name)
         self.parents.append(parent)
         self.offsets.append(None)
         self.channels.append(None)
-        inside = f"joint {name!r} (line {keyword_line})"
-        tk.expect_open(inside)
-        while True:
+        tk.expect_open(self.inside(name, keyword_line))
+        return j, name, keyword_line
+
+    @staticmethod
+    def inside(name: str, keyword_line: int) -> str:
+        return f"joint {name!r} (line {keyword_line})"
+
+    def joint(self, parent: int, keyword: str, keyword_line: int) -> None:
+        """The joint whose keyword was just read, with everything nested in it.
+
+        Nested joints are kept on an explicit stack, not by recursion, so no nesting depth can
+        exhaust Python's call stack (MAX_DEPTH bounds it instead, with a message).
+        """
+        tk = self.tk
+        stack = [self.open_joint(parent, keyword, keyword_line, 0)]
+        while stack:
+            j, name, joint_line = stack[-1]
             tok, line = tk.next()
             if tok is None:
-                raise tk.ended(inside)
+                raise tk.ended(self.inside(name, joint_line))
             up = tok.upper()
             if tok == "}":
-                break
-            if up == "OFFSET":
+                if self.offsets[j] is None:
+                    raise tk.error(joint_line, f"joint {name!r} has no OFFSET")
+                stack.pop()
+            elif up == "OFFSET":
                 if self.offsets[j] is not None:
                     raise tk.error(line, f"second OFFSET in joint {name!r}")
                 self.offsets[j] = tk.numbers(3, "OFFSET")
@@ -247,7 +288,7 @@ class _HierarchyParser:
                     raise tk.error(line, f"second CHANNELS in joint {name!r}")
                 self.channels[j] = self.channel_list(line)
             elif up == "JOINT":
-                self.joint(j, "JOINT", line)
+                stack.append(self.open_joint(j, "JOINT", line, len(stack)))
             elif up == "END":
                 self.end_site(j, line)
             elif tok == "{":
@@ -256,8 +297,6 @@ class _HierarchyParser:
                 raise tk.error(line, f"ROOT inside joint {name!r}")
             else:
                 raise tk.error(line, f"unknown keyword {_show(tok)} in joint {name!r}")
-        if self.offsets[j] is None:
-            raise tk.error(keyword_line, f"joint {name!r} has no OFFSET")
 
     def channel_list(self, line: int) -> tuple[str, ...]:
         tk = self.tk
@@ -341,6 +380,8 @@ def _locate_bad_row(path: str, rows: list[str], first_line: int, n_channels: int
                 raise BvhError(path, line, f"frame row {row}: {_show(tok)} is not a number")
             if not np.isfinite(float(tok)):
                 raise BvhError(path, line, f"frame row {row}: non-finite value {_show(tok)}")
+            if abs(float(tok)) > MAX_VALUE:
+                raise BvhError(path, line, f"frame row {row}: value {_show(tok)} is beyond ±{MAX_VALUE:g}")
 
 
 def parse_bvh(text: str, path: str = "<string>") -> Motion:
@@ -400,8 +441,13 @@ def parse_bvh(text: str, path: str = "<string>") -> Motion:
     if not _NUMBER.fullmatch(m.group(1)):
         raise BvhError(path, i + 1, f"Frame Time: needs a number, found {_show(m.group(1))}")
     frame_time = float(m.group(1))
+    lo, hi = FRAME_TIME_RANGE
     if not (np.isfinite(frame_time) and frame_time > 0):
-        raise BvhError(path, i + 1, f"Frame Time must be a positive number of seconds, found {m.group(1)}")
+        raise BvhError(path, i + 1, f"Frame Time must be a positive number of seconds, found {_show(m.group(1))}")
+    if not lo <= frame_time <= hi:
+        raise BvhError(
+            path, i + 1, f"Frame Time {_show(m.group(1))} is outside {lo:g}..{hi:g} s ({1 / hi:g} to {1 / lo:g} fps)"
+        )
 
     rows = lines[i + 1 :]
     first_row_line = i + 2
@@ -421,9 +467,9 @@ def parse_bvh(text: str, path: str = "<string>") -> Motion:
         raise BvhError(path, None, f"frame rows have {data.shape[1]} values, expected {n_ch}")
     if data.shape[0] != n_frames:
         raise BvhError(path, frames_line, f"Frames: says {n_frames} but the file has {data.shape[0]} frame rows")
-    if not np.isfinite(data).all():
+    if not (np.abs(data) <= MAX_VALUE).all():  # also false for NaN
         _locate_bad_row(path, rows, first_row_line, n_ch)
-        raise BvhError(path, None, "non-finite value in the frame data")
+        raise BvhError(path, None, f"non-finite value, or one beyond ±{MAX_VALUE:g}, in the frame data")
     return Motion(skeleton, data, frame_time, os.path.basename(path))
 
 
@@ -443,17 +489,52 @@ def read_bvh(path: str | os.PathLike[str]) -> Motion:
     Raises
     ------
     BvhError
-        When the file is not a BVH file we can read (message names file and line).
+        When the file is not a BVH file we can read (message names file and line): also when
+        it is not a regular file (a FIFO, a device, a directory, after following symlinks) or
+        is larger than ``MAX_FILE_BYTES``.
     OSError
         When the file cannot be opened.
     """
-    raw = Path(path).read_bytes()
+    raw = _read_regular_file(path)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         # Latin-1 maps every byte, so a binary file still gets a "not a BVH file" message.
         text = raw.decode("latin-1")
     return parse_bvh(text, str(path))
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file"
+
+
+def _read_regular_file(path: str | os.PathLike[str]) -> bytes:
+    """The bytes of a regular file of at most MAX_FILE_BYTES, else a BvhError.
+
+    A FIFO would block the reader forever and /dev/zero never ends, so the kind is checked
+    before opening (stat follows symlinks), the file is opened non-blocking in case it was
+    swapped meanwhile, checked again on the open descriptor, and read to the limit at most.
+    """
+    where = str(path)
+    st = os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise BvhError(where, None, f"{_kind(st.st_mode)}, not a regular file")
+    limit = MAX_FILE_BYTES
+    too_big = f"larger than the {limit // 2**20} MiB limit for a BVH file"
+    if st.st_size > limit:
+        raise BvhError(where, None, f"{st.st_size / 2**20:.0f} MiB, {too_big}")
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    with os.fdopen(fd, "rb") as f:
+        mode = os.fstat(f.fileno()).st_mode
+        if not stat.S_ISREG(mode):
+            raise BvhError(where, None, f"{_kind(mode)}, not a regular file")
+        raw = f.read(limit + 1)  # a file that grew past the limit since stat
+    if len(raw) > limit:
+        raise BvhError(where, None, too_big)
+    return raw
 
 
 def _num(x: float) -> str:
@@ -478,8 +559,12 @@ def _check_writable(motion: Motion) -> None:
         raise ValueError(f"{what}: non-finite OFFSET")
     if not np.isfinite(motion.channels).all():
         raise ValueError(f"{what}: non-finite channel values cannot be written to BVH")
-    if not (np.isfinite(motion.frame_time) and motion.frame_time > 0):
-        raise ValueError(f"{what}: frame time {motion.frame_time} is not a positive number of seconds")
+    # What is written must read back: the reader's bounds apply.
+    if not (np.abs(motion.channels) <= MAX_VALUE).all() or not (np.abs(sk.offsets) <= MAX_VALUE).all():
+        raise ValueError(f"{what}: values beyond ±{MAX_VALUE:g} cannot be written to BVH")
+    lo, hi = FRAME_TIME_RANGE
+    if not (np.isfinite(motion.frame_time) and lo <= motion.frame_time <= hi):
+        raise ValueError(f"{what}: frame time {motion.frame_time} is outside {lo:g}..{hi:g} s")
 
 
 def format_bvh(motion: Motion) -> str:
@@ -515,25 +600,29 @@ def format_bvh(motion: Motion) -> str:
 
     out = ["HIERARCHY"]
     order: list[int] = []
-
-    def emit(j: int, depth: int) -> None:
-        order.append(j)
+    # Depth-first with an explicit stack (no recursion, whatever the nesting): an entry is a
+    # joint to open, or (with close=True) one whose End Sites and '}' are still to write.
+    stack: list[tuple[int, int, bool]] = [(int(np.flatnonzero(sk.parents < 0)[0]), 0, False)]
+    while stack:
+        j, depth, close = stack.pop()
         ind = "\t" * depth
+        if close:
+            for e in end_sites[j]:
+                out.append(f"{ind}\tEnd Site")
+                out.append(f"{ind}\t{{")
+                out.append(f"{ind}\t\tOFFSET {' '.join(map(_num, sk.end_offsets[e].tolist()))}")
+                out.append(f"{ind}\t}}")
+            out.append(f"{ind}}}")
+            continue
+        order.append(j)
         ch = sk.channels[j]
         out.append(f"{ind}{'JOINT' if depth else 'ROOT'} {sk.names[j]}")
         out.append(f"{ind}{{")
         out.append(f"{ind}\tOFFSET {' '.join(map(_num, sk.offsets[j].tolist()))}")
         out.append(f"{ind}\tCHANNELS {len(ch)}{''.join(' ' + c for c in ch)}")
-        for c in children[j]:
-            emit(c, depth + 1)
-        for e in end_sites[j]:
-            out.append(f"{ind}\tEnd Site")
-            out.append(f"{ind}\t{{")
-            out.append(f"{ind}\t\tOFFSET {' '.join(map(_num, sk.end_offsets[e].tolist()))}")
-            out.append(f"{ind}\t}}")
-        out.append(f"{ind}}}")
+        stack.append((j, depth, True))
+        stack.extend((c, depth + 1, False) for c in reversed(children[j]))
 
-    emit(int(np.flatnonzero(sk.parents < 0)[0]), 0)
     data = motion.channels
     if order != list(range(sk.n_joints)):
         start = sk.channel_start
