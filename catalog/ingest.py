@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Generator, Iterable, Iterator
+from concurrent.futures import BrokenExecutor, Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -59,13 +59,18 @@ def check_tag(tag: str) -> str:
 
 
 def scan(folders: Iterable[str | os.PathLike[str]]) -> list[Path]:
-    """Every ``*.bvh`` (any case) under the folders, recursively, sorted; folders must exist."""
+    """Every ``*.bvh`` (any case) under the folders, recursively, sorted; folders must exist.
+
+    Only names are listed, nothing is opened: a FIFO, a device or a symlink to one named
+    ``*.bvh`` is listed like a file and refused, by name, when it is read. Symlinked folders
+    are not followed (no loops). A path given that is not a folder is taken as a file.
+    """
     found: set[Path] = set()
     for folder in folders:
         folder = Path(folder)
-        if not folder.exists():
+        if not folder.exists() and not folder.is_symlink():
             raise CatalogError(f"{folder}: no such folder")
-        if folder.is_file():
+        if not folder.is_dir():
             found.add(folder.absolute())
             continue
         for dirpath, _, files in os.walk(folder, followlinks=False):
@@ -74,7 +79,11 @@ def scan(folders: Iterable[str | os.PathLike[str]]) -> list[Path]:
 
 
 def _parse(path: Path) -> tuple[Path, Motion | None, str | None]:
-    """Read one file; a failure is returned as a one-line reason, never raised."""
+    """Read one file; a failure is returned as a one-line reason, never raised.
+
+    Whatever a file makes the reader raise — MemoryError, RecursionError, a bug of ours — is
+    that file's failure, not the batch's (only KeyboardInterrupt and SystemExit go through).
+    """
     try:
         return path, read_bvh(path), None
     except BvhError as e:
@@ -82,12 +91,62 @@ def _parse(path: Path) -> tuple[Path, Motion | None, str | None]:
     except OSError as e:
         return path, None, f"unreadable: {e.strerror or e}"
     except (ValueError, UnicodeDecodeError) as e:
-        return path, None, f"not a BVH file: {e}"
+        return path, None, f"not a BVH file: {_one_line(e)}"
+    except Exception as e:
+        return path, None, f"could not be read ({type(e).__name__}: {_one_line(e)})"
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return text[:200] if text else type(e).__name__
 
 
 def parse_files(paths: list[Path]) -> list[tuple[Path, Motion | None, str | None]]:
     """Parse files in this process; each result is (path, motion or None, reason or None)."""
     return [_parse(p) for p in paths]
+
+
+def parse_in_processes(
+    paths: list[Path], make_pool: Callable[[int], Executor], workers: int, chunk: int = 4
+) -> Iterator[tuple[Path, Motion | None, str | None]]:
+    """Parse files in worker processes, results in order, as ``parse_files`` does.
+
+    ``make_pool(n)`` makes a pool of n processes. A worker that dies (killed, out of memory,
+    a crash in native code) breaks its pool: the files of the chunk whose result was lost are
+    then parsed one by one, each in a fresh one-process pool, so the file that kills its
+    parser is reported failed and the others are kept; the files after it go on in a new pool.
+    Each breakage settles at least one chunk, so this ends.
+    """
+    start = 0
+    while start < len(paths):
+        pool = make_pool(workers)
+        try:
+            chunks = [paths[k : k + chunk] for k in range(start, len(paths), chunk)]
+            futures = [pool.submit(parse_files, c) for c in chunks]
+            for c, fut in zip(chunks, futures, strict=True):
+                try:
+                    results = fut.result()
+                except BrokenExecutor:
+                    break
+                start += len(c)
+                yield from results
+            else:
+                return
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        for path in paths[start : start + chunk]:
+            yield _parse_alone(path, make_pool)
+        start += chunk
+
+
+def _parse_alone(path: Path, make_pool: Callable[[int], Executor]) -> tuple[Path, Motion | None, str | None]:
+    pool = make_pool(1)
+    try:
+        return pool.submit(_parse, path).result()
+    except BrokenExecutor:
+        return path, None, "its parser process died (killed, or out of memory)"
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 @dataclass
@@ -156,11 +215,9 @@ def ingest(
         # a 2-core machine — each worker starts a Python first and shares the cores with the
         # committing process. Leave a core to this process; parse small folders in-process.
         workers = 1 if len(paths) < 64 else max(1, (os.cpu_count() or 1) - 1)
-    results: Iterable[tuple[Path, Motion | None, str | None]]
-    pool = None
+    results: Iterator[tuple[Path, Motion | None, str | None]]
     if workers > 1 and len(paths) > 1:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(paths)), mp_context=get_context("spawn"))
-        results = pool.map(_parse, paths, chunksize=4)
+        results = parse_in_processes(paths, _parser_pool, min(workers, len(paths)))
     else:
         results = map(_parse, paths)
     try:
@@ -170,9 +227,13 @@ def ingest(
             sink.add(*parsed)
         sink.flush()
     finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+        if isinstance(results, Generator):
+            results.close()  # shuts its pool down
     return sink.report
+
+
+def _parser_pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
 
 
 class IngestSink:

@@ -140,7 +140,7 @@ def _parser() -> argparse.ArgumentParser:
 def _read(path: Path):
     from engine.bvh import read_bvh
 
-    if not path.is_file():
+    if not path.exists():  # a FIFO or a device exists, and read_bvh says what it is
         raise UsageError(f"{path}: no such file")
     return read_bvh(path)
 

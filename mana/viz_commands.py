@@ -124,7 +124,7 @@ def _load(refs: list[str] | list[Path], catalog: Path | None) -> list:
     out = []
     for r in refs:
         path = Path(r)
-        if not path.is_file():
+        if not path.exists():  # a FIFO or a device exists, and read_bvh says what it is
             raise VizError(f"{path}: no such file")
         out.append(read_bvh(path))
     return out
