@@ -1,0 +1,359 @@
+"""Hostile input: bad numbers, files that are not files, absurd nesting — each refused where it
+enters, in one line naming the flag, field or file, and never stopping a batch.
+
+The CLI cases run the real `mana` in a subprocess, every wait bounded by a timeout (a FIFO
+that hung the reader would otherwise hang the suite).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from catalog import Catalog
+from catalog.ingest import ingest, parse_in_processes
+from catalog.recipes import RecipeError, parse_recipe
+from engine import kinematics as K
+from engine.analogy import AnalogyConfig, ConfigError
+from engine.bvh import MAX_DEPTH, MAX_FILE_BYTES, MAX_JOINTS, BvhError, format_bvh, parse_bvh, read_bvh
+from engine.model import Weights
+
+ROOT = Path(__file__).resolve().parents[1]
+BANDAI = ROOT / "data_samples" / "bandai"
+
+
+def _mana(*args: str | Path, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mana.cli", *map(str, args)], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def _one_line_error(p: subprocess.CompletedProcess, *expected: str) -> None:
+    assert p.returncode != 0, p.stdout
+    assert "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    for text in expected:
+        assert text in lines[0], lines[0]
+
+
+def _s(label: str) -> Path:
+    return BANDAI / f"dataset-2_{label}.bvh"
+
+
+def _chain(n: int, frames: int = 2, frame_time: str = "0.0333333", value: str = "0") -> str:
+    """A BVH whose n joints are nested one inside the other (a chain n deep)."""
+    out = [
+        "HIERARCHY",
+        "ROOT j0",
+        "{",
+        "OFFSET 0 0 0",
+        "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
+    ]
+    for k in range(1, n):
+        out += [f"JOINT j{k}", "{", "OFFSET 0 1 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
+    out += ["End Site", "{", "OFFSET 0 1 0", "}"] + ["}"] * n
+    n_ch = 6 + 3 * (n - 1)
+    out += ["MOTION", f"Frames: {frames}", f"Frame Time: {frame_time}"]
+    out += [" ".join([value] * n_ch)] * frames
+    return "\n".join(out) + "\n"
+
+
+def _with_motion(src: Path, *, frame_time: str | None = None, frames: int | None = None, edit=None) -> str:
+    """A sample file's text with its Frame Time, its frame count or its rows changed."""
+    lines = src.read_text().splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith("Frames:"))
+    rows = lines[i + 2 :] if frames is None else lines[i + 2 : i + 2 + frames]
+    if edit is not None:
+        rows = edit(rows)
+    ft = lines[i + 1] if frame_time is None else f"Frame Time: {frame_time}"
+    return "\n".join([*lines[:i], f"Frames: {len(rows)}", ft, *rows]) + "\n"
+
+
+def _set_value(rows: list[str], row: int, col: int, value: str) -> list[str]:
+    parts = rows[row].split()
+    parts[col] = value
+    return [*rows[:row], " ".join(parts), *rows[row + 1 :]]
+
+
+# --- numbers: engine parameters, checked once (AnalogyConfig) -------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("fields", "field"),
+    [
+        ({"weights": Weights(w_a=float("nan"))}, "w_a"),
+        ({"weights": Weights(w_b=float("inf"))}, "w_b"),
+        ({"weights": Weights(mu=-0.1)}, "mu"),
+        ({"weights": Weights(mu=1e7)}, "mu"),
+        ({"slope": 0}, "slope"),
+        ({"slope": 2}, "slope"),
+        ({"slope": 1_000_000_000_000}, "slope"),
+        ({"slope": 3.0}, "slope"),
+        ({"band": -5}, "band"),
+        ({"band": 10**9}, "band"),
+        ({"root": "sideways"}, "root"),
+        ({"retime": "yes"}, "retime"),
+        ({"align": ""}, "align"),
+    ],
+)
+def test_config_refuses_each_bad_field_by_name(fields, field):
+    with pytest.raises(ConfigError) as e:
+        AnalogyConfig(**fields)
+    assert e.value.field == field
+    assert e.value.what.startswith("must")
+    assert "\n" not in str(e.value)
+
+
+def test_config_accepts_the_ends_of_its_ranges():
+    for cfg in (
+        AnalogyConfig(weights=Weights(0.0, 0.0, 0.0), slope=3, band=0),
+        AnalogyConfig(weights=Weights(1e6, 1e6, 1e6), slope=10, band=100_000),
+    ):
+        assert cfg.weights.w_a in (0.0, 1e6) and cfg.slope in (3, 10)
+
+
+def test_recipe_wraps_the_engine_check_naming_file_and_field():
+    base = {
+        "name": "r",
+        "examples": {"a": ["style:normal"], "a_prime": ["style:elderly"]},
+        "targets": {"tags": ["style:normal"]},
+    }
+    for engine, field in (({"mu": float("nan")}, "mu"), ({"w_a": float("inf")}, "w_a"), ({"band": -5}, "band")):
+        with pytest.raises(RecipeError, match=rf"^recipe my.toml: engine\.{field}: must "):
+            parse_recipe({**base, "engine": engine}, "my.toml")
+    assert parse_recipe({**base, "engine": {"slope": 4, "band": 20, "mu": 0}}, "ok.toml").config().slope == 4
+
+
+def test_bad_numbers_on_the_command_line_are_one_line_errors(tmp_path):
+    out = tmp_path / "o.bvh"
+    files = [_s("walk_normal_001"), _s("walk_elderly_001"), _s("run_normal_001"), "-o", out]
+    for flag, expected in (
+        (["--weights", "nan,1"], "--weights: w_a must be a finite number"),
+        (["--weights", "inf,inf"], "--weights: w_a must be a finite number"),
+        (["--weights=1,-2"], "--weights: w_b must be a finite number"),
+        (["--prior", "nan"], "--prior: mu must be a finite number"),
+        (["--prior", "1e999"], "--prior: mu"),
+    ):
+        _one_line_error(_mana("analogize", *files, *flag), *expected.split(": ", 1), "got")
+    assert not out.exists()
+    cat = tmp_path / "cat"
+    for flag in (["--workers", "0"], ["--batch-size", "-3"], ["--workers", "nan"]):
+        _one_line_error(_mana("enrich", "-c", cat, "--recipe", "r.toml", *flag), flag[0])
+    assert not cat.exists()
+
+
+# --- numbers in recipes: the whole recipe fails at once, before any target -------------------------
+
+
+@pytest.fixture(scope="module")
+def small_catalog(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("hostile")
+    src = root / "src"
+    src.mkdir()
+    for label in ("walk_normal_001", "walk_elderly_001", "run_normal_001", "wave-right-hand_normal_001"):
+        shutil.copy(_s(label), src)
+    cat = Catalog.create(root / "cat")
+    assert len(ingest(cat, [src], workers=1).added) == 4
+    return root / "cat"
+
+
+RECIPE = """name = "elderly"
+[examples]
+a = ["content:walk", "style:normal"]
+a_prime = ["content:walk", "style:elderly"]
+[targets]
+tags = ["style:normal"]
+exclude = ["content:walk"]
+[engine]
+"""
+
+
+@pytest.mark.parametrize(
+    "line", ["mu = nan", "w_a = inf", "w_b = -1.0", "band = -5", "slope = 0", "slope = 1000000000000"]
+)
+def test_recipe_with_a_bad_number_fails_dry_run_at_once(small_catalog, tmp_path, line):
+    recipe = tmp_path / "bad.toml"
+    recipe.write_text(RECIPE + line + "\n")
+    field = line.split()[0]
+    p = _mana("enrich", "-c", small_catalog, "--recipe", recipe, "--dry-run")
+    _one_line_error(p, str(recipe), f"engine.{field}: must be")
+    assert "would compute" not in p.stdout
+
+
+def test_the_same_recipe_with_good_numbers_plans_its_targets(small_catalog, tmp_path):
+    recipe = tmp_path / "good.toml"
+    recipe.write_text(RECIPE + "mu = 0.1\nslope = 3\nband = 50\n")
+    good = _mana("enrich", "-c", small_catalog, "--recipe", recipe, "--dry-run", "--format", "json")
+    assert good.returncode == 0, good.stderr
+    assert len(json.loads(good.stdout)["would_compute"]) == 2  # run_normal, wave-right-hand_normal
+
+
+# --- numbers in BVH files -------------------------------------------------------------------------
+
+
+def test_bvh_values_offsets_and_frame_time_are_bounded():
+    ok = _chain(3, value="1000000")  # ±1e6 is the edge: still read
+    assert np.all(parse_bvh(ok).channels == 1e6)
+    cases = [
+        (_chain(3, value="1e308"), "beyond ±1e+06"),
+        (_chain(3, value="-1000000.5"), "beyond ±1e+06"),
+        (_chain(3).replace("OFFSET 0 1 0", "OFFSET 0 1e308 0", 1), "OFFSET value '1e308' is beyond"),
+        (_chain(3, frame_time="1e300"), "Frame Time '1e300' is outside"),
+        (_chain(3, frame_time="1e-300"), "Frame Time '1e-300' is outside"),
+        (_chain(3, frame_time="0.00001"), "is outside 0.0001..10 s"),
+    ]
+    for text, expected in cases:
+        with pytest.raises(BvhError, match=re.escape(expected)) as e:
+            parse_bvh(text, "x.bvh")
+        assert e.value.line is not None  # the line is named
+        assert str(e.value).startswith("x.bvh:")
+    for ft in ("0.0001", "10"):
+        assert parse_bvh(_chain(2, frame_time=ft)).frame_time == float(ft)
+
+
+def test_bad_numbers_in_files_are_refused_by_name(tmp_path):
+    src = _s("run_normal_001")
+    bad = {
+        "one-huge.bvh": _with_motion(src, edit=lambda r: _set_value(r, 5, 9, "1e308")),
+        "all-huge.bvh": _with_motion(src, edit=lambda r: [" ".join(["1e308"] * len(x.split())) for x in r]),
+        "slow.bvh": _with_motion(src, frame_time="1e300"),
+        "fast.bvh": _with_motion(src, frame_time="1e-300"),
+    }
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for name, text in bad.items():
+        (folder / name).write_text(text)
+    shutil.copy(_s("walk_normal_001"), folder)
+    # As B of an analogy: one line naming the file and its line.
+    p = _mana(
+        "analogize", _s("walk_normal_001"), _s("walk_elderly_001"), folder / "all-huge.bvh", "-o", tmp_path / "o.bvh"
+    )
+    _one_line_error(p, "all-huge.bvh:", "frame row 1", "beyond")
+    # Ingested with a good file: the good one goes in, each bad one is named with its line.
+    p = _mana("ingest", "-c", tmp_path / "cat", folder, "--format", "json")
+    assert p.returncode == 1, p.stderr
+    report = json.loads(p.stdout)
+    assert report["added"] == 1
+    reasons = {Path(f["path"]).name: f["reason"] for f in report["failures"]}
+    assert set(reasons) == set(bad)
+    assert reasons["one-huge.bvh"].startswith("line ") and "frame row 6" in reasons["one-huge.bvh"]
+    assert "Frame Time '1e300' is outside" in reasons["slow.bvh"]
+    assert "Frame Time '1e-300' is outside" in reasons["fast.bvh"]
+
+
+# --- files: nesting, FIFOs, devices, sizes --------------------------------------------------------
+
+
+def test_deep_skeletons_are_parsed_without_recursion_and_bounded():
+    n = MAX_DEPTH + 1  # the deepest chain accepted: root plus MAX_DEPTH nested joints
+    m = parse_bvh(_chain(n), "deep.bvh")
+    assert m.skeleton.n_joints == n and list(m.skeleton.parents[:3]) == [-1, 0, 1]
+    again = parse_bvh(format_bvh(m))  # the writer walks the tree without recursion too
+    assert again.skeleton.names == m.skeleton.names and np.array_equal(again.skeleton.parents, m.skeleton.parents)
+    pos = K.positions(m)
+    assert pos.shape == (2, n + 1, 3)  # joints, then the End Site
+    np.testing.assert_allclose(pos[0, :, 1], np.arange(n + 1))  # each joint 1 unit above its parent
+    with pytest.raises(BvhError, match=f"nested more than {MAX_DEPTH} deep"):
+        parse_bvh(_chain(1100), "deep.bvh")
+
+
+def test_joint_count_is_bounded():
+    joints = ["HIERARCHY", "ROOT r", "{", "OFFSET 0 0 0", "CHANNELS 3 Xposition Yposition Zposition"]
+    for k in range(MAX_JOINTS):  # one more than the limit, all children of the root (shallow)
+        joints += [f"JOINT j{k}", "{", "OFFSET 0 1 0", "}"]
+    text = "\n".join([*joints, "}", "MOTION", "Frames: 1", "Frame Time: 0.01", "0 0 0"]) + "\n"
+    with pytest.raises(BvhError, match=f"more than {MAX_JOINTS} joints"):
+        parse_bvh(text, "many.bvh")
+
+
+def test_oversized_files_are_refused_before_reading(tmp_path):
+    big = tmp_path / "big.bvh"
+    with open(big, "wb") as f:
+        f.truncate(MAX_FILE_BYTES + 1)  # sparse: costs no disk
+    with pytest.raises(BvhError, match="larger than the 256 MiB limit"):
+        read_bvh(big)
+
+
+def test_ingest_reports_hostile_files_and_commits_the_good_ones(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for label in ("walk_normal_001", "run_normal_001"):
+        shutil.copy(_s(label), folder)
+    (folder / "deep.bvh").write_text(_chain(1100))
+    os.mkfifo(folder / "x.bvh")
+    (folder / "zero.bvh").symlink_to("/dev/zero")
+    (folder / "loop.bvh").symlink_to(folder / "loop.bvh")
+    (folder / "dir.bvh").mkdir()  # a folder named like a file is walked into, not read
+    expected = {
+        "deep.bvh": "nested more than",
+        "x.bvh": "a FIFO, not a regular file",
+        "zero.bvh": "a device, not a regular file",
+        "loop.bvh": "unreadable",
+    }
+    for workers in ("1", "2"):  # in this process, and in parser processes
+        cat = tmp_path / f"cat{workers}"
+        p = _mana("ingest", "-c", cat, folder, "--workers", workers, "--format", "json", timeout=90)
+        assert p.returncode == 1, p.stderr
+        assert "Traceback" not in p.stderr
+        report = json.loads(p.stdout)
+        assert report["added"] == 2
+        reasons = {Path(f["path"]).name: f["reason"] for f in report["failures"]}
+        assert set(reasons) == set(expected)
+        for name, text in expected.items():
+            assert text in reasons[name], reasons[name]
+        assert len(Catalog(cat).table()) == 2
+    # Named directly, a FIFO is refused as well, at once.
+    _one_line_error(
+        _mana("analogize", folder / "x.bvh", folder / "x.bvh", folder / "x.bvh", "-o", tmp_path / "o.bvh", timeout=30),
+        "x.bvh: a FIFO",
+    )
+
+
+def _dying_pool(workers: int) -> ProcessPoolExecutor:
+    # Every worker exits as it starts: the pool breaks as a worker killed by the OOM killer does.
+    return ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=functools.partial(os._exit, 3))
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(workers, mp_context=get_context("spawn"))
+
+
+def test_a_dead_parser_process_costs_only_its_files():
+    paths = [_s("walk_normal_001"), _s("run_normal_001"), _s("walk_elderly_001")]
+    # The first pool breaks; the lost chunk is parsed again file by file, the rest in a new pool.
+    pools = iter([_dying_pool, _pool, _pool, _pool])
+    results = list(parse_in_processes(paths, lambda n: next(pools)(n), workers=1, chunk=2))
+    assert [r[0] for r in results] == paths
+    assert all(m is not None and err is None for _, m, err in results)
+    assert results[1][1].n_frames == read_bvh(paths[1]).n_frames
+    # Parsers that always die: every file is reported, and the batch still ends.
+    results = list(parse_in_processes(paths[:2], _dying_pool, workers=1, chunk=2))
+    assert [(r[0], r[1]) for r in results] == [(p, None) for p in paths[:2]]
+    assert all("parser process died" in r[2] for r in results)
+
+
+# --- a one-frame clip (a rest pose) ----------------------------------------------------------------
+
+
+def test_rest_pose_analogy_keeps_one_frame(tmp_path):
+    rest = tmp_path / "rest.bvh"
+    rest.write_text(_with_motion(_s("run_normal_001"), frames=1))
+    out = tmp_path / "out.bvh"
+    p = _mana("analogize", rest, rest, rest, "-o", out, "--format", "json", timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["frames"] == {"b": 1, "b_prime": 1}
+    b, b_prime = read_bvh(rest), read_bvh(out)
+    assert b_prime.n_frames == 1
+    np.testing.assert_allclose(b_prime.channels, b.channels, atol=1e-9)  # A : A :: B gives B
