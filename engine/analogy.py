@@ -286,6 +286,9 @@ def analogize(
     a_list = [_trim(m, r) for m, r in zip(a_list, ra, strict=True)]
     ap_list = [_trim(m, r) for m, r in zip(ap_list, rap, strict=True)]
     b = _trim(b, range_b)
+    for m in [*a_list, *ap_list, b]:
+        if m.n_frames == 0:  # a valid BVH ("Frames: 0"), but there is nothing to analogise
+            raise AnalogyError(f"{m.name or 'clip'}: has no frames")
     for m in [*a_list, *ap_list]:
         try:
             m.skeleton.check_same_topology(b.skeleton, f"{m.name} vs {b.name}")

@@ -357,3 +357,10 @@ def test_rest_pose_analogy_keeps_one_frame(tmp_path):
     b, b_prime = read_bvh(rest), read_bvh(out)
     assert b_prime.n_frames == 1
     np.testing.assert_allclose(b_prime.channels, b.channels, atol=1e-9)  # A : A :: B gives B
+
+
+def test_a_clip_without_frames_is_a_one_line_error(tmp_path):
+    empty = tmp_path / "empty.bvh"
+    empty.write_text(_with_motion(_s("run_normal_001"), frames=0))
+    p = _mana("analogize", _s("walk_normal_001"), _s("walk_elderly_001"), empty, "-o", tmp_path / "o.bvh")
+    _one_line_error(p, "empty.bvh: has no frames")
