@@ -66,6 +66,9 @@ MAX_JOINTS = 1000  # rigs with fingers and faces have a few hundred
 MAX_DEPTH = 256  # joints nested in one chain; hand rigs are ~30 deep
 MAX_VALUE = 1e6  # |channel value| and |OFFSET|: degrees (~2800 turns) or file units (10 km in cm)
 FRAME_TIME_RANGE = (1e-4, 10.0)  # seconds per frame: 10 000 fps .. 0.1 fps
+# The hierarchy of MAX_JOINTS joints, each with an End Site, is ~30 000 words on short lines.
+MAX_HIERARCHY_TOKENS = 200_000
+MAX_HIERARCHY_LINE = 100_000
 
 
 class BvhError(ValueError):
@@ -106,7 +109,10 @@ class _Tokens:
     """The hierarchy part of a file as a token stream with line numbers.
 
     Tokenising stops at the first line that starts with ``MOTION``; that line's index is kept
-    so the motion block can be read line-wise (and fast) afterwards.
+    so the motion block can be read line-wise (and fast) afterwards. It also stops, setting
+    ``cut_line``, past ``MAX_HIERARCHY_TOKENS`` tokens or at a line longer than
+    ``MAX_HIERARCHY_LINE`` characters: a large file that is not BVH (or has no MOTION) must not
+    become hundreds of millions of Python strings before the parser sees its first token.
     """
 
     def __init__(self, lines: list[str], path: str) -> None:
@@ -115,7 +121,11 @@ class _Tokens:
         self.line_of: list[int] = []
         self.line_end: list[int] = []  # index one past the last token on the same line
         self.motion_index: int | None = None
+        self.cut_line: int | None = None
         for i, text in enumerate(lines):
+            if len(text) > MAX_HIERARCHY_LINE or len(self.tokens) > MAX_HIERARCHY_TOKENS:
+                self.cut_line = i + 1
+                break
             parts = text.split()
             if not parts:
                 continue
@@ -141,6 +151,8 @@ class _Tokens:
     def peek(self) -> tuple[str | None, int]:
         if self.pos < len(self.tokens):
             return self.tokens[self.pos], self.line_of[self.pos]
+        if self.cut_line is not None:  # not the end of the hierarchy: the end of what was read
+            raise self.cut()
         return None, self.stop_line
 
     def next(self) -> tuple[str | None, int]:
@@ -156,6 +168,13 @@ class _Tokens:
         if self.line_of[self.pos] != self.line_of[self.pos - 1]:
             return []
         return self.tokens[self.pos : self.line_end[self.pos]]
+
+    def cut(self) -> BvhError:
+        return self.error(
+            self.cut_line,
+            f"hierarchy too long: more than {MAX_HIERARCHY_TOKENS} words, or a line longer than"
+            f" {MAX_HIERARCHY_LINE} characters, before MOTION",
+        )
 
     def ended(self, inside: str) -> BvhError:
         """The error for running out of hierarchy tokens while ``inside`` is still open."""
@@ -418,6 +437,8 @@ def parse_bvh(text: str, path: str = "<string>") -> Motion:
     parser = _HierarchyParser(tokens)
     skeleton = parser.parse()
     if tokens.motion_index is None:
+        if tokens.cut_line is not None:
+            raise tokens.cut()
         raise BvhError(path, tokens.stop_line, "missing MOTION section after the hierarchy")
     motion_line = tokens.motion_index + 1
     if len(lines[tokens.motion_index].split()) != 1:

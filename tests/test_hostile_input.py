@@ -278,6 +278,16 @@ def test_joint_count_is_bounded():
         parse_bvh(text, "many.bvh")
 
 
+def test_a_huge_hierarchy_is_cut_short_not_tokenised_whole():
+    # Hundreds of MiB of words before MOTION would be that many Python strings; the reader
+    # stops at its limit with a message (and still says "not a BVH file" for junk).
+    for text in ("HIERARCHY\n" + "junk " * 300_000, "HIERARCHY " + "x" * 200_000):
+        with pytest.raises(BvhError, match="hierarchy too long"):
+            parse_bvh(text, "long.bvh")
+    with pytest.raises(BvhError, match="not a BVH file"):
+        parse_bvh("junk junk\n" * 300_000, "junk.bvh")
+
+
 def test_oversized_files_are_refused_before_reading(tmp_path):
     big = tmp_path / "big.bvh"
     with open(big, "wb") as f:
