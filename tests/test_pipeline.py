@@ -174,10 +174,15 @@ def test_nightly_runs_every_recipe_and_reports_broken_ones(tmp_path):
     for name in ("style-elderly.toml", "rhythm-exhausted.toml"):
         shutil.copy(ROOT / "recipes" / name, recipes / name)
     (recipes / "broken.toml").write_text('name = "broken"\n[examples]\na = ["content:walk"]\n')
+    # Sorted first: a slope limit that once ran out of memory fails its own recipe as it is read.
+    huge = (ROOT / "recipes" / "style-elderly.toml").read_text().replace("[engine]", "[engine]\nslope = 1000000000000")
+    (recipes / "a-huge-slope.toml").write_text(huge.replace('name = "style-elderly"', 'name = "huge"'))
     r = nightly(str(cat.root), str(recipes))
     assert [x["recipe"] for x in r["recipes"]] == ["rhythm-exhausted", "style-elderly"]
     assert r["computed"] == 5 + 3
-    assert len(r["broken"]) == 1 and "broken.toml" in r["broken"][0]["reason"]
+    reasons = sorted(b["reason"] for b in r["broken"])
+    assert len(reasons) == 2 and "a-huge-slope.toml: engine.slope: must be" in reasons[0]
+    assert "broken.toml" in reasons[1]
 
 
 def test_shipped_recipes_resolve_on_the_samples(tmp_path):
