@@ -85,6 +85,13 @@ def _parse(path: Path) -> tuple[Path, Motion | None, str | None]:
     that file's failure, not the batch's (only KeyboardInterrupt and SystemExit go through).
     """
     try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        # The catalog stores names as UTF-8 (Parquet, HDF5): such a name cannot be kept, nor
+        # printed as it is. The report gets it with the bad bytes escaped.
+        shown = os.fsencode(path).decode("utf-8", "backslashreplace")
+        return Path(shown), None, "file name is not valid UTF-8 (rename the file)"
+    try:
         return path, read_bvh(path), None
     except BvhError as e:
         return path, None, e.what if e.line is None else f"line {e.line}: {e.what}"

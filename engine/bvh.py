@@ -90,14 +90,23 @@ class BvhError(ValueError):
     def __init__(self, path: str, line: int | None, what: str) -> None:
         self.path = str(path)
         self.line = line
-        # Keep the message on one line whatever a token contained.
+        # Keep the message on one line whatever a token or the file's name contained.
         self.what = " ".join(what.split())
-        where = self.path if line is None else f"{self.path}:{line}"
+        shown = _printable(self.path)
+        where = shown if line is None else f"{shown}:{line}"
         super().__init__(f"{where}: {self.what}")
 
     def __reduce__(self) -> tuple[type[BvhError], tuple[str, int | None, str]]:
         # The default pickling would call BvhError(message); batch workers need it to survive.
         return type(self), (self.path, self.line, self.what)
+
+
+def _printable(text: str) -> str:
+    """``text`` with control characters and undecodable bytes escaped (a file name in a message)."""
+    if text.isprintable():
+        return text
+    text = text.encode("utf-8", "backslashreplace").decode("utf-8")
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def _show(token: str) -> str:

@@ -306,7 +306,9 @@ def test_ingest_reports_hostile_files_and_commits_the_good_ones(tmp_path):
     (folder / "zero.bvh").symlink_to("/dev/zero")
     (folder / "loop.bvh").symlink_to(folder / "loop.bvh")
     (folder / "dir.bvh").mkdir()  # a folder named like a file is walked into, not read
+    shutil.copy(_s("walk_elderly_001"), folder / os.fsdecode(b"\xff-latin1.bvh"))  # not UTF-8
     expected = {
+        "\\xff-latin1.bvh": "file name is not valid UTF-8",
         "deep.bvh": "nested more than",
         "x.bvh": "a FIFO, not a regular file",
         "zero.bvh": "a device, not a regular file",
@@ -324,11 +326,11 @@ def test_ingest_reports_hostile_files_and_commits_the_good_ones(tmp_path):
         for name, text in expected.items():
             assert text in reasons[name], reasons[name]
         assert len(Catalog(cat).table()) == 2
-    # Named directly, a FIFO is refused as well, at once.
-    _one_line_error(
-        _mana("analogize", folder / "x.bvh", folder / "x.bvh", folder / "x.bvh", "-o", tmp_path / "o.bvh", timeout=30),
-        "x.bvh: a FIFO",
-    )
+    # Named directly, a FIFO is refused as well, at once, in one line whatever its name.
+    fifo = folder / "two\nlines.bvh"
+    os.mkfifo(fifo)
+    p = _mana("analogize", fifo, fifo, fifo, "-o", tmp_path / "o.bvh", timeout=30)
+    _one_line_error(p, "two\\nlines.bvh: a FIFO")
 
 
 def _dying_pool(workers: int) -> ProcessPoolExecutor:
