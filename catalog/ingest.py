@@ -119,7 +119,8 @@ def parse_in_processes(
     """Parse files in worker processes, results in order, as ``parse_files`` does.
 
     ``make_pool(n)`` makes a pool of n processes. A worker that dies (killed, out of memory,
-    a crash in native code) breaks its pool: the files of the chunk whose result was lost are
+    a crash in native code) breaks its pool: the files of the chunk whose result was lost (to
+    that or any other failure of the pool) are
     then parsed one by one, each in a fresh one-process pool, so the file that kills its
     parser is reported failed and the others are kept; the files after it go on in a new pool.
     Each breakage settles at least one chunk, so this ends.
@@ -133,7 +134,7 @@ def parse_in_processes(
             for c, fut in zip(chunks, futures, strict=True):
                 try:
                     results = fut.result()
-                except BrokenExecutor:
+                except Exception:  # BrokenExecutor, or a result that could not come back
                     break
                 start += len(c)
                 yield from results
@@ -152,6 +153,8 @@ def _parse_alone(path: Path, make_pool: Callable[[int], Executor]) -> tuple[Path
         return pool.submit(_parse, path).result()
     except BrokenExecutor:
         return path, None, "its parser process died (killed, or out of memory)"
+    except Exception as e:
+        return path, None, f"its parser process failed ({type(e).__name__}: {_one_line(e)})"
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
