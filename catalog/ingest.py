@@ -120,10 +120,10 @@ def parse_in_processes(
 
     ``make_pool(n)`` makes a pool of n processes. A worker that dies (killed, out of memory,
     a crash in native code) breaks its pool: the files of the chunk whose result was lost (to
-    that or any other failure of the pool) are
-    then parsed one by one, each in a fresh one-process pool, so the file that kills its
-    parser is reported failed and the others are kept; the files after it go on in a new pool.
-    Each breakage settles at least one chunk, so this ends.
+    that or any other failure of the pool) are then parsed one by one, each in a fresh
+    one-process pool, so the file that kills its parser is reported failed and the others are
+    kept; the files after it go on in a new pool. Each breakage settles at least one chunk, so
+    this ends.
     """
     start = 0
     while start < len(paths):
