@@ -38,6 +38,11 @@ import numpy as np
 __all__ = ["Alignment", "AlignmentError", "band_rows", "dtw", "dtw_kernel", "required_slope"]
 
 
+# Backpointers and run rows of one alignment; past this a long pair would end the process in
+# MemoryError (or the OOM killer) instead of a message. 2 GiB is two unbanded 50 000-frame clips.
+MAX_DTW_BYTES = 2 * 2**30
+
+
 class AlignmentError(ValueError):
     """No warping path exists under the slope limit (and band) for the given lengths."""
 
@@ -356,7 +361,7 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
     ------
     AlignmentError
         If no path exists: the lengths differ by more than the slope limit allows, or the band
-        is too narrow.
+        is too narrow; or if the alignment would need more than ``MAX_DTW_BYTES`` of memory.
     ValueError
         On malformed input (shapes, NaN/inf, bad slope or band) or a float64 overflow.
 
@@ -398,6 +403,12 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
     max_run = slope - 1
     # Codes go up to 2 * max_run; int8 covers every slope up to 64.
     code_type = np.int8 if 2 * max_run <= np.iinfo(np.int8).max else np.int16
+    need = n * int(width.max()) * np.dtype(code_type).itemsize + 8 * (slope + 1) * (int(width.max()) + slope)
+    if need > MAX_DTW_BYTES:
+        raise AlignmentError(
+            f"aligning lengths {n} and {m} under slope limit {slope} needs {need / 2**30:.1f} GiB"
+            f" (the limit is {MAX_DTW_BYTES / 2**30:g} GiB): trim the clips or give a band"
+        )
     back = np.empty((n, int(width.max())), dtype=code_type)
     cost = dtw_kernel(max_run)(xf, np.ascontiguousarray(yf.T), lo, hi, back)
     if not np.isfinite(cost):

@@ -68,6 +68,9 @@ class ConfigError(AnalogyError):
 MAX_WEIGHT = 1e6
 SLOPE_RANGE = (3, 10)
 MAX_BAND = 100_000
+# How far a pair's slope limit is widened for unequal lengths (NOTES 19) before the pair is
+# refused: each limit is its own compiled kernel, whose time and run rows grow with it.
+MAX_WIDENED_SLOPE = 32
 _CHOICES = {"root": ("transfer", "keep"), "root_mode": ("local", "world"), "model": ("full", "offset")}
 
 
@@ -236,6 +239,11 @@ def _channel_feature(m: Motion, spec: str) -> np.ndarray:
 def _align(fx: np.ndarray, fy: np.ndarray, config: AnalogyConfig, name: str, diag: Diagnostics) -> Alignment:
     fx, fy = standardise([fx, fy])
     slope = max(config.slope, required_slope(fx.shape[0], fy.shape[0]))
+    if slope > MAX_WIDENED_SLOPE:  # NOTES 19: widen the limit, or refuse with a clear message
+        raise AnalogyError(
+            f"{name}: lengths {fx.shape[0]} and {fy.shape[0]} frames differ more than {MAX_WIDENED_SLOPE}x;"
+            " trim the longer clip (a range) to the part that matches"
+        )
     if slope > config.slope:
         diag.widened.append(name)
     al = dtw(fx, fy, slope=slope, band=config.band)

@@ -25,7 +25,8 @@ from catalog import Catalog
 from catalog.ingest import ingest, parse_in_processes
 from catalog.recipes import RecipeError, parse_recipe
 from engine import kinematics as K
-from engine.analogy import AnalogyConfig, ConfigError
+from engine.align import AlignmentError, dtw
+from engine.analogy import AnalogyConfig, AnalogyError, ConfigError, analogize
 from engine.bvh import MAX_DEPTH, MAX_FILE_BYTES, MAX_JOINTS, BvhError, format_bvh, parse_bvh, read_bvh
 from engine.model import Weights
 
@@ -152,6 +153,15 @@ def test_bad_numbers_on_the_command_line_are_one_line_errors(tmp_path):
     for flag in (["--workers", "0"], ["--batch-size", "-3"], ["--workers", "nan"]):
         _one_line_error(_mana("enrich", "-c", cat, "--recipe", "r.toml", *flag), flag[0])
     assert not cat.exists()
+
+
+def test_lengths_too_far_apart_or_too_long_are_refused_not_run_out_of_memory(clip):
+    a = clip("walk_normal_001").trim(0, 3)
+    with pytest.raises(AnalogyError, match="differ more than 32x"):  # would need slope 50
+        analogize(a, a, clip("run_normal_001"))
+    # Two unbanded 60 000-frame curves would need ~2.3 GiB of backpointers: refused up front.
+    with pytest.raises(AlignmentError, match="GiB"):
+        dtw(np.zeros(60_000), np.zeros(60_000))
 
 
 # --- numbers in recipes: the whole recipe fails at once, before any target -------------------------
