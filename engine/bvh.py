@@ -30,7 +30,8 @@ FIFOs, devices and directories are refused before they are read), with at most 1
 (``MAX_JOINTS``) nested at most 256 deep (``MAX_DEPTH``; the hierarchy is parsed without
 recursion), every channel value and OFFSET finite and within ±1e6 (``MAX_VALUE``: degrees, or
 file units), and a Frame Time of 1e-4 to 10 seconds (``FRAME_TIME_RANGE``). The frame rows
-must number exactly what ``Frames:`` says.
+must number exactly what ``Frames:`` says, and the hierarchy be at most 200 000 words
+(``MAX_HIERARCHY_TOKENS``).
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ _KEYWORDS = {"hierarchy", "root", "joint", "offset", "channels", "end", "site", 
 # Bounds on what a file may hold. Every real capture is far inside them; past them a file is
 # damaged or hostile, and its numbers would overflow the analogy's float64 sums (squared
 # distances, cumulative costs) or allocate without end.
-MAX_FILE_BYTES = 256 * 2**20  # a 256 MiB BVH is about 40 minutes of a 60-joint skeleton at 120 fps
+MAX_FILE_BYTES = 256 * 2**20  # a 256 MiB BVH is ~20 minutes of a 60-joint skeleton at 120 fps
 MAX_JOINTS = 1000  # rigs with fingers and faces have a few hundred
 MAX_DEPTH = 256  # joints nested in one chain; hand rigs are ~30 deep
 MAX_VALUE = 1e6  # |channel value| and |OFFSET|: degrees (~2800 turns) or file units (10 km in cm)
