@@ -1,72 +1,197 @@
-"""Check a catalog against itself: every index row against its shard, and what nothing uses."""
+"""Check a catalog against itself: every index part against its commit record, every index row
+against its shard, the skeleton files and run records; list what nothing uses."""
 
 from __future__ import annotations
 
+import json
+import os
+import socket
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import h5py
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from engine.motion import Motion
 
-from .store import Catalog, CatalogError, motion_digest
+from .schema import INDEX_SCHEMA
+from .store import SHARD_ERRORS, Catalog, CatalogError, _first_line, motion_digest
 
 
 @dataclass
 class FsckReport:
     rows: int = 0
-    problems: list[str] = field(default_factory=list)  # index rows whose data is wrong or missing
-    orphans: list[str] = field(default_factory=list)  # files no index row uses
+    parts: int = 0
+    problems: list[str] = field(default_factory=list)  # "<file>: what is wrong": damaged or foreign data
+    orphans: list[str] = field(default_factory=list)  # files mana made that nothing uses, and its temporary files
+    notes: list[str] = field(default_factory=list)  # worth knowing, not damage (an unfinished run, a legacy part)
     removed: list[str] = field(default_factory=list)
+    kept: list[str] = field(default_factory=list)  # orphans --repair left (a live run may still write them)
+    cannot_repair: list[str] = field(default_factory=list)
+    problem_files: list[str] = field(default_factory=list)  # the files the problems name, once each
 
     @property
     def clean(self) -> bool:
         return not self.problems and not self.orphans
 
+    def problem(self, path: str, what: str, line: str | None = None) -> None:
+        """A problem in the file ``path`` (relative to the catalog): ``line``, or "path: what"."""
+        self.problems.append(line or f"{path}: {what}")
+        if path not in self.problem_files:
+            self.problem_files.append(path)
+
 
 def fsck(catalog: Catalog, repair: bool = False) -> FsckReport:
-    """Check every row (shard present, clip present, shape, digest recomputed from the data);
-    list orphan shards and temporary files; with ``repair``, delete only those orphans."""
-    table = catalog.table()
-    report = FsckReport(rows=table.num_rows)
+    """Check every index part (readable, in the commit record with the recorded digest, the
+    index schema), every row (shard readable, clip present, shape, finite, digest recomputed
+    from the data), the skeleton files and the run records; list orphans and temporary files.
+
+    With ``repair``, delete only what mana made and nothing uses (orphans, temporary files);
+    damaged committed data is never deleted: each such file is named in ``cannot_repair``.
+    """
+    report = FsckReport()
+    rel = lambda p: str(Path(p).relative_to(catalog.root))  # noqa: E731
+    good = []
+    parts = catalog._parts()
+    report.parts = len(parts)
+    recording = catalog._recording()
+    for part in parts:
+        rows, why = catalog.check_part(part)
+        if rows is None:
+            report.problem(rel(part), why)
+            continue
+        good.append(rows)
+        if not recording:
+            report.notes.append(
+                f"{rel(part)}: no commit record (written before mana kept them); the next commit records it"
+            )
+    table = pa.concat_tables(good) if good else INDEX_SCHEMA.empty_table()
+    if pc.count_distinct(table.column("clip_id")).as_py() != table.num_rows:
+        _, first = np.unique(table.column("clip_id").to_numpy(zero_copy_only=False), return_index=True)
+        table = table.take(np.sort(first))
+    report.rows = table.num_rows
+    bad_skeletons = _check_skeletons(catalog, report, rel)
     by_shard: dict[str, list[dict]] = {}
     for row in table.select(["clip_id", "digest", "shard", "skeleton_id", "frames", "channels"]).to_pylist():
         by_shard.setdefault(row["shard"], []).append(row)
     for shard, rows in sorted(by_shard.items()):
-        path = catalog.shards / shard
-        try:
-            f = h5py.File(path, "r")
-        except OSError as e:
-            report.problems.extend(f"{r['clip_id']}: shard {shard} unreadable ({e})" for r in rows)
-            continue
-        with f:
-            clips = f.get("clips")
-            for r in rows:
-                cid = r["clip_id"]
-                if clips is None or cid not in clips:
-                    report.problems.append(f"{cid}: missing from shard {shard}")
-                    continue
-                g = clips[cid]
-                data = g["channels"][()]
-                if data.shape != (r["frames"], r["channels"]):
-                    report.problems.append(f"{cid}: shape {data.shape} != ({r['frames']}, {r['channels']})")
-                    continue
-                try:
-                    sk = catalog.clip_skeleton(r["skeleton_id"], g)
-                except (CatalogError, KeyError) as e:
-                    report.problems.append(f"{cid}: {e}")
-                    continue
-                m = Motion(sk, np.asarray(data), float(g.attrs["frame_time"]))
-                if motion_digest(m) != r["digest"]:
-                    report.problems.append(f"{cid}: digest mismatch (data in {shard} changed)")
+        _check_shard(catalog, shard, [r for r in rows if r["skeleton_id"] not in bad_skeletons], report)
+    live = _check_runs(catalog, report, rel)
     orphans, temps = catalog.cleanup_candidates()
-    report.orphans = [str(p.relative_to(catalog.root)) for p in [*orphans, *temps]]
-    if repair and report.orphans:
-        with catalog.writer():
-            # Re-list under the lock: a writer may have committed meanwhile.
-            orphans, temps = catalog.cleanup_candidates()
-            for p in [*orphans, *temps]:
-                p.unlink(missing_ok=True)
-                report.removed.append(str(p.relative_to(catalog.root)))
-        report.orphans = [o for o in report.orphans if o not in report.removed]
+    report.orphans = [rel(p) for p in [*orphans, *temps]]
+    if repair:
+        if report.orphans:
+            with catalog.writer():
+                # Re-list under the lock: a writer may have committed meanwhile.
+                orphans, temps = catalog.cleanup_candidates()
+                for p in [*orphans, *temps]:
+                    if live and not _written_under_lock(catalog, p):
+                        report.kept.append(f"{rel(p)} (run {live[0]} is still running)")
+                        continue
+                    p.unlink(missing_ok=True)
+                    report.removed.append(rel(p))
+            report.orphans = [o for o in report.orphans if o not in report.removed]
+        report.cannot_repair = [
+            f"{f}: damaged committed data; restore it from a backup or re-ingest its clips"
+            for f in report.problem_files
+        ]
     return report
+
+
+def _check_skeletons(catalog: Catalog, report: FsckReport, rel) -> set[str]:
+    """Every skeleton file must parse; the ids of those that do not."""
+    bad = set()
+    for path in sorted(catalog.skeleton_dir.glob("*.json")):
+        try:
+            catalog.skeleton(path.stem)
+        except CatalogError as e:
+            bad.add(path.stem)
+            report.problem(rel(path), str(e).split(": ", 1)[-1] + "; its clips cannot be read")
+    return bad
+
+
+def _check_shard(catalog: Catalog, shard: str, rows: list[dict], report: FsckReport) -> None:
+    path = f"shards/{shard}"
+    try:
+        f = h5py.File(catalog.shards / shard, "r")
+    except SHARD_ERRORS as e:
+        report.problem(path, f"unreadable ({_first_line(e)}); {len(rows)} clip(s) lost: {_ids(rows)}")
+        return
+    with f:
+        for r in rows:
+            cid = r["clip_id"]
+            try:
+                what = _check_clip(catalog, f, r)
+            except CatalogError as e:
+                what = str(e)
+            except SHARD_ERRORS as e:
+                what = f"damaged in shard {shard} ({_first_line(e)})"
+            if what:
+                report.problem(path, what, f"{cid}: {what}")
+
+
+def _check_clip(catalog: Catalog, f: h5py.File, r: dict) -> str | None:
+    clips = f.get("clips")
+    shard = r["shard"]
+    if clips is None or r["clip_id"] not in clips:
+        return f"missing from shard {shard}"
+    g = clips[r["clip_id"]]
+    data = np.asarray(g["channels"][()])
+    if data.shape != (r["frames"], r["channels"]):
+        return f"shape {data.shape} != ({r['frames']}, {r['channels']}) in shard {shard}"
+    if not np.isfinite(data).all():
+        return f"non-finite values in its channels in shard {shard}"
+    m = Motion(catalog.clip_skeleton(r["skeleton_id"], g), data, float(g.attrs["frame_time"]))
+    if motion_digest(m) != r["digest"]:
+        return f"digest mismatch (data in {shard} changed)"
+    return None
+
+
+def _ids(rows: list[dict], n: int = 3) -> str:
+    ids = [r["clip_id"] for r in rows]
+    return ", ".join(ids[:n]) + (f" and {len(ids) - n} more" if len(ids) > n else "")
+
+
+def _check_runs(catalog: Catalog, report: FsckReport, rel) -> list[str]:
+    """Run records: unreadable ones are problems; one left "running" is a note (the run was
+    killed, or is still going). Returns the ids of the runs still alive on this machine."""
+    live = []
+    for path in sorted((catalog.root / "runs").glob("*.json")):
+        try:
+            run = json.loads(path.read_text(encoding="utf-8"))
+            status = run.get("status", "completed")
+        except (OSError, ValueError, AttributeError) as e:
+            report.problem(rel(path), f"unreadable run record ({_first_line(e)})")
+            continue
+        if status != "running":
+            continue
+        if _alive(run):
+            live.append(path.stem)
+            report.notes.append(f"{rel(path)}: run of {run.get('recipe')} is still running (pid {run.get('pid')})")
+        else:
+            report.notes.append(
+                f"{rel(path)}: run of {run.get('recipe')} started {run.get('started_at')} never finished "
+                f"(killed?); what it committed is in the index, `mana report --run {path.stem[:8]}` shows it"
+            )
+    return live
+
+
+def _alive(run: dict) -> bool:
+    pid = run.get("pid")
+    if not isinstance(pid, int) or run.get("host") != socket.gethostname():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _written_under_lock(catalog: Catalog, p: Path) -> bool:
+    """Temporary files of commits (shards, index parts and records, skeletons) are written
+    under the lock fsck holds; the cache's, reports' and run records' are not."""
+    return p.parent in (catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.root) and p.name != "lock"

@@ -14,7 +14,9 @@ import errno
 import fcntl
 import hashlib
 import json
+import logging
 import os
+import re
 import time
 import uuid
 from collections.abc import Iterator, Sequence
@@ -36,6 +38,20 @@ from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
 FORMAT = "mana-catalog"
 LOCK_TIMEOUT_S = 60.0
 SNAPSHOT_ROWS = 5000  # below this, reading the Parquet parts is already fast
+PART_DIGEST_ATTR = "index_part_sha256"  # on a shard's root: the SHA-256 of its batch's index part
+RECORDS = "records.sha256"  # index/records.sha256: parts committed before shards held their digest
+# What a committed clip may hold (catalog/README.md, "What a commit accepts"): seconds per frame
+# between 10,000 fps and 0.1 fps, and values no BVH of a body in cm and degrees comes near.
+FRAME_TIME_RANGE = (1e-4, 10.0)
+MAX_ABS_VALUE = 1e9
+
+log = logging.getLogger("mana.catalog")
+
+# The names of every temporary file mana writes (catalog/README.md, "Temporary files"): what
+# fsck lists and ``--repair`` may remove. Anything else in the catalog is never touched.
+_ATOMIC_TMP = re.compile(r"\.tmp-[0-9a-f]+-.+")  # _atomic_write: shards, parts, records, skeletons, runs, snapshots
+_CACHE_TMP = re.compile(r"\.tmp-[0-9a-f]+\.(npz|failed)")  # ResultCache entries
+_REPORT_TMP = re.compile(r"\..+\.html(\.blocks)?\.tmp")  # ReportWriter's page and its streamed blocks
 
 
 class CatalogError(ValueError):
@@ -48,6 +64,15 @@ class CatalogLocked(CatalogError):
 
 class UnknownClip(CatalogError):
     """No clip (or more than one) matches the given id."""
+
+
+# What h5py raises on a damaged shard (a truncated file, an overwritten object header or
+# attribute): any of these is a CatalogError naming the shard and the clip, never a traceback.
+SHARD_ERRORS = (OSError, KeyError, ValueError, RuntimeError, TypeError)
+
+
+def _first_line(e: BaseException) -> str:
+    return str(e).splitlines()[0] if str(e) else type(e).__name__
 
 
 def skeleton_json(sk: Skeleton, offsets: bool = False) -> str:
@@ -121,21 +146,62 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _atomic_write(path: Path, write) -> None:
-    """``write(tmp_path)``, flush to disk, rename over ``path``; no partial file ever visible."""
+def _fsync_file(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _atomic_write(path: Path, write, before_rename=None) -> None:
+    """``write(tmp_path)``, flush to disk, rename over ``path``; no partial file ever visible.
+    ``before_rename(tmp_path)``, if given, runs after the flush and before the rename."""
     tmp = path.with_name(f".tmp-{uuid.uuid4().hex}-{path.name}")
     try:
         write(tmp)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        _fsync_file(tmp)
+        if before_rename is not None:
+            before_rename(tmp)
         os.replace(tmp, path)
         _fsync_dir(path.parent)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def file_sha256(path: Path) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _parse_records(text: str) -> dict[str, str]:
+    """``sha256sum`` lines (``<hex>  <file name>``) as file name → digest."""
+    out = {}
+    for line in text.splitlines():
+        fields = line.split()
+        if len(fields) == 2 and len(fields[0]) == 64:
+            out[fields[1]] = fields[0]
+    return out
+
+
+def check_motion(m: Motion, clip_id: str) -> None:
+    """Refuse a clip no catalog should hold: a CatalogError naming it if its channels do not
+    match its skeleton or its channels, OFFSETs or frame time are not finite and sane."""
+    ch = np.asarray(m.channels)
+    width = sum(len(c) for c in m.skeleton.channels)
+    if ch.ndim != 2 or ch.shape[0] < 1 or ch.shape[1] != width:
+        raise CatalogError(f"{clip_id}: channels of shape {ch.shape}, expected (frames >= 1, {width})")
+    for what, a in (("channels", ch), ("offsets", m.skeleton.offsets), ("end_offsets", m.skeleton.end_offsets)):
+        a = np.asarray(a, dtype=np.float64)
+        if not np.isfinite(a).all():
+            raise CatalogError(f"{clip_id}: {what} hold non-finite values (NaN or infinity)")
+        if a.size and np.abs(a).max() > MAX_ABS_VALUE:
+            raise CatalogError(f"{clip_id}: {what} hold values beyond ±{MAX_ABS_VALUE:g}")
+    ft = float(m.frame_time)
+    lo, hi = FRAME_TIME_RANGE
+    if not (lo <= ft <= hi):  # also false for NaN
+        raise CatalogError(f"{clip_id}: frame time {ft!r} s is outside [{lo:g}, {hi:g}] s")
 
 
 class Catalog:
@@ -152,8 +218,11 @@ class Catalog:
         meta = self.root / "catalog.json"
         if not meta.is_file():
             raise CatalogError(f"{self.root}: not a mana catalog (no catalog.json); create it with `mana init`")
-        info = json.loads(meta.read_text())
-        if info.get("format") != FORMAT:
+        try:
+            info = json.loads(meta.read_text())
+        except (OSError, ValueError) as e:
+            raise CatalogError(f"{meta}: unreadable ({_first_line(e)})") from None
+        if not isinstance(info, dict) or info.get("format") != FORMAT:
             raise CatalogError(f"{self.root}: catalog.json is not a {FORMAT} file")
         if str(info.get("index_version")) != INDEX_VERSION:
             raise CatalogError(
@@ -163,6 +232,8 @@ class Catalog:
         self._index_cache: tuple[tuple[str, ...], pa.Table] | None = None
         self._part_tables: dict[str, pa.Table] = {}  # part file name → its rows (parts never change)
         self._skeletons: dict[str, str] = {}
+        self.skipped: dict[str, str] = {}  # index part name → why table() left it out
+        self._records_seen = False
 
     # -- layout -------------------------------------------------------------------------------
 
@@ -234,33 +305,86 @@ class Catalog:
     def _parts(self) -> list[Path]:
         return sorted(p for p in self.index_dir.glob("part-*.parquet"))
 
+    def _recording(self) -> bool:
+        """Whether this catalog keeps commit records: ``index/records.sha256`` exists once this
+        mana has committed to it (a catalog from before has none until its next commit)."""
+        if not self._records_seen:
+            self._records_seen = (self.index_dir / RECORDS).is_file()
+        return self._records_seen
+
+    def recorded_digest(self, part: Path) -> str | None:
+        """The SHA-256 the commit recorded for an index part: the ``index_part_sha256``
+        attribute of its batch's shard (written and made durable before the part's rename),
+        or, for a part from before that, its line in ``index/records.sha256``. None if none."""
+        batch = part.name[len("part-") : -len(".parquet")]
+        try:
+            with h5py.File(self.shards / f"shard-{batch}.h5", "r") as f:
+                digest = f.attrs.get(PART_DIGEST_ATTR)
+            if digest is not None:
+                return str(digest)
+        except SHARD_ERRORS:
+            pass
+        try:
+            return _parse_records((self.index_dir / RECORDS).read_text(encoding="ascii")).get(part.name)
+        except (OSError, UnicodeDecodeError):
+            return None
+
+    def check_part(self, part: Path) -> tuple[pa.Table | None, str | None]:
+        """(the part's rows, None), or (None, why it cannot be trusted): unreadable, not in the
+        commit record, its bytes not the recorded ones, or a schema other than the index's.
+        Reads the file once: its digest and its rows come from the same bytes."""
+        try:
+            data = part.read_bytes()
+        except OSError as e:
+            return None, f"unreadable ({e.strerror})"
+        recorded = self.recorded_digest(part)
+        if recorded is None and self._recording():
+            return None, "not in the commit record (the catalog did not write it)"
+        if recorded is not None and hashlib.sha256(data).hexdigest() != recorded:
+            return None, "does not match its commit record (changed since it was committed)"
+        try:
+            pf = pq.ParquetFile(pa.BufferReader(data))
+            if not pf.schema_arrow.equals(INDEX_SCHEMA, check_metadata=False):
+                return None, "its schema is not the index schema (catalog/schema.py)"
+            return pf.read().cast(INDEX_SCHEMA), None
+        except (pa.ArrowException, OSError, ValueError) as e:
+            return None, f"unreadable Parquet ({str(e).splitlines()[0] if str(e) else type(e).__name__})"
+
     def table(self) -> pa.Table:
         """All committed index rows as a pyarrow Table (first row wins for a repeated clip id).
 
         Parts are never rewritten, so a Catalog keeps the ones it has read and, when new parts
         appear (another process committed, or this one), reads only those: a writer that
-        commits batch after batch does not decode the whole index again each time.
+        commits batch after batch does not decode the whole index again each time. A part is
+        checked against its commit record when first read; one that fails is left out with a
+        one-line warning naming it (``skipped`` says why; ``mana fsck`` reports it).
         """
         parts = self._parts()
         key = tuple(p.name for p in parts)
         if self._index_cache is not None and self._index_cache[0] == key:
             return self._index_cache[1]
         known = self._part_tables
-        cold = not any(p.name in known for p in parts)
+        cold = not any(p.name in known or p.name in self.skipped for p in parts)
         # A cold read starts from the merged snapshot of a big index, if one matches these parts.
-        table = self._read_snapshot(self._snapshot_path(key)) if cold and parts else None
+        table = self._read_snapshot(key) if cold and parts else None
         if table is None and parts:
             for p in parts:
-                if p.name not in known:
-                    known[p.name] = pq.read_table(p, schema=INDEX_SCHEMA)
-            table = pa.concat_tables([known[p.name] for p in parts])
+                if p.name not in known and p.name not in self.skipped:
+                    rows, why = self.check_part(p)
+                    if rows is None:
+                        self.skipped[p.name] = why
+                        log.warning("%s: skipped, %s; see `mana fsck`", p, why)
+                    else:
+                        known[p.name] = rows
+            good = [known[p.name] for p in parts if p.name in known]
+            table = pa.concat_tables(good) if good else INDEX_SCHEMA.empty_table()
             # all ids distinct (the usual case): checked in C; np.unique sorts Python strings
             if pc.count_distinct(table.column("clip_id")).as_py() != table.num_rows:
                 ids = table.column("clip_id").to_numpy(zero_copy_only=False)
                 _, first = np.unique(ids, return_index=True)
                 table = table.take(np.sort(first))
-            if cold and table.num_rows >= self.snapshot_rows:
-                self._write_snapshot(self._snapshot_path(key), table)
+            if cold and not self.skipped and table.num_rows >= self.snapshot_rows:
+                self._write_snapshot(key, table)
         elif table is None:
             table = INDEX_SCHEMA.empty_table()
         self._index_cache = (key, table)
@@ -268,34 +392,49 @@ class Catalog:
 
     # Decoding every Parquet part costs ~100 ms per 100,000 rows; an uncompressed Arrow copy of
     # the merged index, memory-mapped, loads in a few ms. It is a cache: named by a hash of the
-    # committed part names (so it can never describe another index), written atomically by the
-    # first reader that misses it, never by a commit, and older copies are removed.
-    def _snapshot_path(self, key: tuple[str, ...]) -> Path:
-        digest = hashlib.sha256("\n".join(key).encode()).hexdigest()[:20]
-        return self.cache_dir / f"index-{digest}.arrow"
+    # committed part names (so it can never describe another index) and by the SHA-256 of its
+    # own bytes (checked on every load: a damaged copy is a miss, and the parts are read),
+    # written atomically by the first reader that misses it, never by a commit, and older
+    # copies are removed. Only an index whose every part passed its check is snapshotted.
+    def _snapshot_prefix(self, key: tuple[str, ...]) -> str:
+        return "index-" + hashlib.sha256("\n".join(key).encode()).hexdigest()[:20] + "-"
 
-    @staticmethod
-    def _read_snapshot(path: Path) -> pa.Table | None:
-        try:
-            with pa.memory_map(str(path)) as source:
-                table = pa.ipc.open_file(source).read_all()
-        except (OSError, pa.ArrowInvalid):
-            return None
-        return table if table.schema.equals(INDEX_SCHEMA) else None
+    def _read_snapshot(self, key: tuple[str, ...]) -> pa.Table | None:
+        prefix = self._snapshot_prefix(key)
+        for path in self.cache_dir.glob(f"{prefix}*.arrow"):
+            want = path.name[len(prefix) : -len(".arrow")]
+            try:
+                with pa.memory_map(str(path)) as source:
+                    buf = source.read_buffer()
+                    if hashlib.sha256(buf).hexdigest()[: len(want)] != want or len(want) != 32:
+                        log.warning("%s: damaged index snapshot ignored (its bytes do not match its name)", path)
+                        continue
+                    table = pa.ipc.open_file(buf).read_all()
+            except (OSError, pa.ArrowException):
+                continue
+            if table.schema.equals(INDEX_SCHEMA):
+                return table
+        return None
 
-    def _write_snapshot(self, path: Path, table: pa.Table) -> None:
+    def _write_snapshot(self, key: tuple[str, ...], table: pa.Table) -> None:
         def write(tmp: Path) -> None:
             with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, table.schema) as writer:
                 writer.write_table(table)
 
+        prefix = self._snapshot_prefix(key)
+        tmp = self.cache_dir / f".tmp-{uuid.uuid4().hex}-{prefix}.arrow"
         try:
             self.cache_dir.mkdir(exist_ok=True)
-            _atomic_write(path, write)
+            write(tmp)
+            path = self.cache_dir / f"{prefix}{file_sha256(tmp)[:32]}.arrow"
+            os.replace(tmp, path)
             for old in self.cache_dir.glob("index-*.arrow"):
                 if old != path:
                     old.unlink(missing_ok=True)
         except OSError:
             pass  # a read-only catalog still answers queries, only without the snapshot
+        finally:
+            tmp.unlink(missing_ok=True)
 
     def frame(self):
         """The index as a pandas DataFrame (tags and parents as Python lists)."""
@@ -334,7 +473,12 @@ class Catalog:
 
     def skeleton(self, sid: str, offsets: np.ndarray | None = None, end_offsets: np.ndarray | None = None) -> Skeleton:
         """The stored topology with the given (per-clip) OFFSETs, zeros if none."""
-        return skeleton_from_json(self.skeleton_text(sid), offsets, end_offsets)
+        text = self.skeleton_text(sid)
+        try:
+            return skeleton_from_json(text, offsets, end_offsets)
+        except (ValueError, KeyError, TypeError, AttributeError) as e:
+            what = "not a skeleton" if not isinstance(e, ValueError) else str(e).splitlines()[0]
+            raise CatalogError(f"{self.skeleton_dir / (sid + '.json')}: damaged skeleton file ({what})") from None
 
     @staticmethod
     def _motion_from_group(skeleton: Skeleton, g: h5py.Group) -> Motion:
@@ -355,8 +499,10 @@ class Catalog:
             with h5py.File(self.shards / shard, "r") as f:
                 g = f["clips"][clip_id]
                 return self._motion_from_group(self.clip_skeleton(skeleton_id, g), g)
-        except (OSError, KeyError) as e:
-            raise CatalogError(f"{clip_id}: cannot read from shard {shard} ({e})") from None
+        except CatalogError:
+            raise
+        except SHARD_ERRORS as e:
+            raise CatalogError(f"{clip_id}: cannot read from shard {shard} ({_first_line(e)})") from None
 
     def read_motions(self, clip_ids: Sequence[str]) -> Iterator[Motion | CatalogError]:
         """The clips in the given order after one index lookup for all of them: each a Motion,
@@ -379,18 +525,29 @@ class Catalog:
     def provenance(self, clip_id: str) -> dict | None:
         """The JSON provenance stored on the HDF5 clip (derived clips), or None."""
         row = self.row(clip_id)
-        with h5py.File(self.shards / row["shard"], "r") as f:
-            text = f["clips"][row["clip_id"]].attrs.get("provenance")
-        return None if text is None else json.loads(text)
+        try:
+            with h5py.File(self.shards / row["shard"], "r") as f:
+                text = f["clips"][row["clip_id"]].attrs.get("provenance")
+            return None if text is None else json.loads(text)
+        except SHARD_ERRORS as e:
+            raise CatalogError(
+                f"{row['clip_id']}: cannot read provenance from shard {row['shard']} ({_first_line(e)})"
+            ) from None
 
     # -- writing ------------------------------------------------------------------------------
 
     def commit(self, staged: list[StagedClip], lock_timeout: float = LOCK_TIMEOUT_S) -> list[dict]:
         """Add clips in one batch (one shard, one index part). Clips already present are skipped.
 
+        Every clip is checked first (``check_motion``): one with non-finite or insane values
+        refuses the whole batch with a CatalogError naming it, and nothing is written (callers
+        that want the rest committed check their clips first, as the enrich pipeline does).
         Returns the rows actually added.
         """
+        for s in staged:
+            check_motion(s.motion, s.row["clip_id"])
         with self.writer(lock_timeout):
+            self._adopt_unrecorded_parts()
             ids = self.table().column("clip_id")
             candidates = pa.array([s.row["clip_id"] for s in staged], type=pa.string())
             present = set(ids.filter(pc.is_in(ids, value_set=candidates)).to_pylist())
@@ -406,8 +563,15 @@ class Catalog:
             batch = f"{_now().strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:8]}"
             shard = f"shard-{batch}.h5"
 
+            rows = [{**{c: None for c in COLUMNS}, **s.row, "shard": shard, "batch": batch} for s in fresh]
+            sink = pa.BufferOutputStream()
+            pq.write_table(pa.Table.from_pylist(rows, schema=INDEX_SCHEMA), sink)
+            part_bytes = sink.getvalue().to_pybytes()
+
             def write_shard(tmp: Path) -> None:
                 with h5py.File(tmp, "w") as f:
+                    # The commit record: the shard is durable before its part is renamed in.
+                    f.attrs[PART_DIGEST_ATTR] = hashlib.sha256(part_bytes).hexdigest()
                     clips = f.create_group("clips")
                     for s in fresh:
                         g = clips.create_group(s.row["clip_id"])
@@ -428,17 +592,53 @@ class Catalog:
                 if not path.exists():
                     text = skeleton_json(s.motion.skeleton)
                     _atomic_write(path, lambda p, text=text: p.write_text(text))
-            rows = [{**{c: None for c in COLUMNS}, **s.row, "shard": shard, "batch": batch} for s in fresh]
-            table = pa.Table.from_pylist(rows, schema=INDEX_SCHEMA)
-            _atomic_write(self.index_dir / f"part-{batch}.parquet", lambda p: pq.write_table(table, p))
+            _atomic_write(self.index_dir / f"part-{batch}.parquet", lambda p: p.write_bytes(part_bytes))
             return rows
 
+    def _adopt_unrecorded_parts(self) -> None:
+        """Under the lock: the first commit by a mana that keeps commit records writes
+        ``index/records.sha256`` with the digest of every part already there (none in a new
+        catalog), as they are (catalog/README.md, "Commit record"). A catalog that already
+        records adopts nothing again: from then on a part without a record is foreign."""
+        if self._recording():
+            return
+        lines = []
+        for part in self._parts():
+            try:
+                if pq.read_schema(part).equals(INDEX_SCHEMA, check_metadata=False):
+                    lines.append(f"{file_sha256(part)}  {part.name}\n")
+            except (OSError, pa.ArrowException):
+                continue  # a damaged part stays unrecorded: fsck names it
+        _atomic_write(self.index_dir / RECORDS, lambda p: p.write_text("".join(lines), encoding="ascii"))
+        self._records_seen = True
+
     def cleanup_candidates(self) -> tuple[list[Path], list[Path]]:
-        """(shards no index row uses, leftover temporary files): what fsck may remove."""
-        used = set(self.table().column("shard").to_pylist())
-        orphans = sorted(p for p in self.shards.glob("shard-*.h5") if p.name not in used)
-        temps = sorted(p for d in (self.shards, self.index_dir, self.skeleton_dir) for p in d.glob(".tmp-*"))
-        return orphans, temps
+        """(files mana made that nothing uses, mana's leftover temporary files): what fsck may
+        remove. Orphans: shards no index row uses (none is listed while a part is skipped: it
+        may name them). Temporary files: only
+        names mana's own writers make (see the patterns above), in the folders they write."""
+        table = self.table()
+        orphans: list[Path] = []
+        if not self.skipped:
+            used = set(table.column("shard").to_pylist())
+            orphans += [p for p in self.shards.glob("shard-*.h5") if p.name not in used]
+        return sorted(orphans), sorted(self.temp_files())
+
+    def temp_files(self) -> list[Path]:
+        """Every temporary file mana's writers can leave in this catalog, by their own names."""
+        atomic = (self.root, self.shards, self.index_dir, self.skeleton_dir, self.cache_dir, self.root / "runs")
+        found = [p for d in atomic for p in _listdir(d) if _ATOMIC_TMP.fullmatch(p.name)]
+        results = self.cache_dir / "results"
+        found += [p for d in [results, *_listdir(results)] for p in _listdir(d) if _CACHE_TMP.fullmatch(p.name)]
+        found += [p for p in _listdir(self.root / "reports") if _REPORT_TMP.fullmatch(p.name)]
+        return [p for p in found if p.is_file() and not p.is_symlink()]
+
+
+def _listdir(d: Path) -> list[Path]:
+    try:
+        return list(d.iterdir()) if d.is_dir() and not d.is_symlink() else []
+    except OSError:
+        return []
 
 
 def _now() -> datetime:

@@ -286,15 +286,23 @@ def _fsck(args: argparse.Namespace) -> int:
 
     r = fsck(_open(args.catalog), repair=args.repair)
     if args.format == "json":
-        print(
-            json.dumps({"rows": r.rows, "problems": r.problems, "orphans": r.orphans, "removed": r.removed}, indent=2)
-        )
+        keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "kept", "cannot_repair")
+        print(json.dumps({k: getattr(r, k) for k in keys}, indent=2))
     else:
-        print(f"{r.rows} index rows checked: {len(r.problems)} problem(s), {len(r.orphans)} orphan file(s)")
-        for line in r.problems:
-            print(f"problem: {line}")
-        for line in r.orphans:
-            print(f"orphan: {line}")
-        for line in r.removed:
-            print(f"removed: {line}")
+        print(
+            f"{r.parts} index part(s), {r.rows} index rows checked: {len(r.problems)} problem(s), "
+            f"{len(r.orphans)} orphan file(s)"
+        )
+        for kind, lines in (
+            ("problem", r.problems),
+            ("orphan", r.orphans),
+            ("note", r.notes),
+            ("removed", r.removed),
+            ("kept", r.kept),
+            ("cannot repair", r.cannot_repair),
+        ):
+            for line in lines:
+                print(f"{kind}: {line}")
+        if r.problems and not args.repair:
+            print("fsck --repair removes only orphan and temporary files; it never deletes damaged committed data")
     return 0 if not r.problems and not r.orphans else 1
