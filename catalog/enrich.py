@@ -24,7 +24,7 @@ from .cache import CachedResult, ResultCache
 from .derived import DerivedClip, Parent, stage_all
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
-from .store import Catalog, CatalogError
+from .store import SHARD_ERRORS, Catalog, CatalogError, check_motion
 
 
 @dataclass(frozen=True)
@@ -150,8 +150,10 @@ def _in_shard(catalog: Catalog, clip_id: str, shard: str, skeleton_id: str, chan
             if not channels:
                 return sk, str(g.attrs.get("name", ""))
             return Catalog._motion_from_group(sk, g)
-    except (OSError, KeyError) as e:
-        raise CatalogError(f"{clip_id}: cannot read from shard {shard} ({e})") from None
+    except CatalogError:
+        raise
+    except SHARD_ERRORS as e:
+        raise CatalogError(f"{clip_id}: cannot read from shard {shard} ({_reason(e)})") from None
 
 
 def _read_target(catalog: Catalog, job: Job) -> Motion:
@@ -231,7 +233,11 @@ def _compute_one(
     is, not through the task's result — a process pool or dask would pickle, ship and unpickle
     every B' into the flow's process, whose memory would then grow with the number of targets.
     """
-    hit = cache.get(job.key)
+    try:
+        width = _width(catalog, job)
+    except CatalogError as e:
+        return Outcome(job, "failed", error=_reason(e)), None, None
+    hit = cache.get(job.key, width)
     if hit is not None:
         o = Outcome(job, "cached", frame_time=hit.frame_time, diagnostics=hit.diagnostics)
         try:
@@ -252,10 +258,20 @@ def _compute_one(
     except ValueError as e:
         cache.put_failure(job.key, _reason(e))
         return Outcome(job, "failed", error=_reason(e)), b, None
+    try:
+        check_motion(r.motion, f"B' of {job.target}")  # what the commit would refuse is a failure now
+    except CatalogError as e:
+        cache.put_failure(job.key, _reason(e))
+        return Outcome(job, "failed", error=_reason(e)), b, None
     diag = _summary(r.diagnostics.to_dict())
     cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag))
     o = Outcome(job, "computed", frame_time=r.motion.frame_time, diagnostics=diag, skeleton=b.skeleton, name=b.name)
     return o, b, r.motion
+
+
+def _width(catalog: Catalog, job: Job) -> int | None:
+    """The channel count of the target's skeleton (what its B' must have), when the job names it."""
+    return catalog.skeleton(job.skeleton_id).n_channels if job.skeleton_id else None
 
 
 def _reason(e: Exception) -> str:
@@ -268,26 +284,38 @@ def commit_outcomes(
     """Write the successful outcomes as derived clips in one commit; target id → B' clip id.
 
     An outcome without channels (as ``compute_batch`` returns them) has its B' read from the
-    result cache; one whose cache entry is gone is turned into a failure, and not committed.
+    result cache, checked as every cache read is; one whose entry is gone, damaged or
+    implausible is turned into a failure, and not committed. So is a B' the commit would
+    refuse (``check_motion``: non-finite values, a wrong shape): that target fails with the
+    reason and the rest of the batch is committed.
     """
     resolved = the_plan.resolved
     recipe = resolved.recipe
     cache = ResultCache(catalog.cache_dir / "results")
-    for o in outcomes:
-        if o.status != "failed" and o.channels is None:
-            o.channels = cache.channels(o.job.key)
-            if o.channels is None:  # removed or damaged since its worker wrote it
-                o.status, o.error = "failed", "its result left the cache before the commit; a rerun recomputes it"
-    ok = [o for o in outcomes if o.status != "failed"]
+    motions: dict[int, Motion] = {}
+    for i, o in enumerate(outcomes):
+        if o.status == "failed":
+            continue
+        try:
+            skeleton, name = (o.skeleton, o.name) if o.skeleton is not None else _skeleton_of(catalog, o.job)
+            if o.channels is None:
+                o.channels = cache.channels(o.job.key, skeleton.n_channels)
+                if o.channels is None:  # removed or damaged since its worker wrote it
+                    raise CatalogError("its result left the cache (or was damaged) before the commit; rerun to redo it")
+            motion = Motion(skeleton, o.channels, o.frame_time, name)
+            check_motion(motion, f"B' of {o.job.target}")
+        except ValueError as e:  # CatalogError, or a B' that does not fit B's skeleton
+            o.status, o.error = "failed", _reason(e)
+            continue
+        motions[i] = motion
+    ok = [(o, motions[i]) for i, o in enumerate(outcomes) if i in motions]
     if not ok:
         return {}
     items = []
     pair_parents = []
     for k, (a, ap) in enumerate(resolved.pairs):
         pair_parents += [Parent("a", a["clip_id"], a["digest"], k), Parent("a_prime", ap["clip_id"], ap["digest"], k)]
-    for o in ok:
-        skeleton, name = (o.skeleton, o.name) if o.skeleton is not None else _skeleton_of(catalog, o.job)
-        motion = Motion(skeleton, o.channels, o.frame_time, name)
+    for o, motion in ok:
         items.append(
             DerivedClip(
                 motion=motion,
@@ -304,7 +332,7 @@ def commit_outcomes(
     staged = stage_all(items)
     catalog.commit(staged)
     # The derived clip id is content: the id the commit gives it, or already gave it.
-    return {o.job.target: st.row["clip_id"] for o, st in zip(ok, staged, strict=True)}
+    return {o.job.target: st.row["clip_id"] for (o, _), st in zip(ok, staged, strict=True)}
 
 
 def _skeleton_of(catalog: Catalog, job: Job) -> tuple[Skeleton, str]:
