@@ -59,9 +59,14 @@ def fsck(catalog: Catalog, repair: bool = False) -> FsckReport:
     recording = catalog._recording()
     for part in parts:
         rows, why = catalog.check_part(part)
+        # What fsck found is what the catalog's own reads use (no second check, no warnings).
         if rows is None:
+            catalog.skipped[part.name] = why
             report.problem(rel(part), why)
+            if why.startswith("its commit record is in shards/"):
+                report.problem_files.append(why.split()[5].rstrip(","))  # the damaged shard too
             continue
+        catalog._part_tables[part.name] = rows
         good.append(rows)
         if not recording:
             report.notes.append(
@@ -103,7 +108,7 @@ def fsck(catalog: Catalog, repair: bool = False) -> FsckReport:
 def _check_skeletons(catalog: Catalog, report: FsckReport, rel) -> set[str]:
     """Every skeleton file must parse; the ids of those that do not."""
     bad = set()
-    for path in sorted(catalog.skeleton_dir.glob("*.json")):
+    for path in sorted(p for p in catalog.skeleton_dir.glob("*.json") if not p.name.startswith(".")):
         try:
             catalog.skeleton(path.stem)
         except CatalogError as e:
@@ -158,7 +163,7 @@ def _check_runs(catalog: Catalog, report: FsckReport, rel) -> list[str]:
     """Run records: unreadable ones are problems; one left "running" is a note (the run was
     killed, or is still going). Returns the ids of the runs still alive on this machine."""
     live = []
-    for path in sorted((catalog.root / "runs").glob("*.json")):
+    for path in sorted(p for p in (catalog.root / "runs").glob("*.json") if not p.name.startswith(".")):
         try:
             run = json.loads(path.read_text(encoding="utf-8"))
             status = run.get("status", "completed")

@@ -312,22 +312,28 @@ class Catalog:
             self._records_seen = (self.index_dir / RECORDS).is_file()
         return self._records_seen
 
-    def recorded_digest(self, part: Path) -> str | None:
-        """The SHA-256 the commit recorded for an index part: the ``index_part_sha256``
-        attribute of its batch's shard (written and made durable before the part's rename),
-        or, for a part from before that, its line in ``index/records.sha256``. None if none."""
+    def recorded_digest(self, part: Path) -> tuple[str | None, str | None]:
+        """(the SHA-256 the commit recorded for an index part, None), or (None, why there is
+        none to be found). The record is the ``index_part_sha256`` attribute of its batch's
+        shard (written and made durable before the part's rename) or, for a part from before
+        that, its line in ``index/records.sha256``."""
         batch = part.name[len("part-") : -len(".parquet")]
+        shard = self.shards / f"shard-{batch}.h5"
+        unreadable = None
         try:
-            with h5py.File(self.shards / f"shard-{batch}.h5", "r") as f:
+            with h5py.File(shard, "r") as f:
                 digest = f.attrs.get(PART_DIGEST_ATTR)
             if digest is not None:
-                return str(digest)
-        except SHARD_ERRORS:
+                return str(digest), None
+        except FileNotFoundError:
             pass
+        except SHARD_ERRORS as e:
+            unreadable = f"its commit record is in shards/{shard.name}, which is unreadable ({_first_line(e)})"
         try:
-            return _parse_records((self.index_dir / RECORDS).read_text(encoding="ascii")).get(part.name)
+            digest = _parse_records((self.index_dir / RECORDS).read_text(encoding="ascii")).get(part.name)
         except (OSError, UnicodeDecodeError):
-            return None
+            digest = None
+        return digest, None if digest else unreadable
 
     def check_part(self, part: Path) -> tuple[pa.Table | None, str | None]:
         """(the part's rows, None), or (None, why it cannot be trusted): unreadable, not in the
@@ -337,18 +343,19 @@ class Catalog:
             data = part.read_bytes()
         except OSError as e:
             return None, f"unreadable ({e.strerror})"
-        recorded = self.recorded_digest(part)
-        if recorded is None and self._recording():
-            return None, "not in the commit record (the catalog did not write it)"
-        if recorded is not None and hashlib.sha256(data).hexdigest() != recorded:
-            return None, "does not match its commit record (changed since it was committed)"
         try:
             pf = pq.ParquetFile(pa.BufferReader(data))
             if not pf.schema_arrow.equals(INDEX_SCHEMA, check_metadata=False):
                 return None, "its schema is not the index schema (catalog/schema.py)"
-            return pf.read().cast(INDEX_SCHEMA), None
+            rows = pf.read().cast(INDEX_SCHEMA)
         except (pa.ArrowException, OSError, ValueError) as e:
-            return None, f"unreadable Parquet ({str(e).splitlines()[0] if str(e) else type(e).__name__})"
+            return None, f"unreadable Parquet ({_first_line(e)})"
+        recorded, unreadable = self.recorded_digest(part)
+        if recorded is None and self._recording():
+            return None, unreadable or "not in the commit record (the catalog did not write it)"
+        if recorded is not None and hashlib.sha256(data).hexdigest() != recorded:
+            return None, "does not match its commit record (changed since it was committed)"
+        return rows, None
 
     def table(self) -> pa.Table:
         """All committed index rows as a pyarrow Table (first row wins for a repeated clip id).

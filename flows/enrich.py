@@ -11,8 +11,10 @@ import itertools
 import json
 import os
 import queue
+import socket
 import uuid
 from collections.abc import Callable, Iterator
+from datetime import UTC, datetime
 from pathlib import Path
 
 from prefect import flow, get_run_logger, runtime
@@ -106,11 +108,14 @@ def enrich(
         len(the_plan.known_failures),
         n,
     )
+    cat = Catalog(catalog)
+    summary |= {"status": "running", "started_at": _now(), "finished_at": None, "pid": os.getpid()}
+    summary["host"] = socket.gethostname()
+    _write_record(cat, summary)
     progress_id = create_progress_artifact(progress=0.0, description=f"enrich {the_recipe.name}")
     _progress(0, n, the_recipe.name)
     pairs = the_plan.pair_ids()
     work = batches(the_plan.todo, batch_size or batch_size_for(n, workers))
-    cat = Catalog(catalog)
     # The report streams: each batch's targets go to it as the batch is committed, with the
     # player data its worker encoded (so memory stays one batch's, and no clip is read twice).
     writer = run_writer(cat, summary) if report and n else None
@@ -143,18 +148,42 @@ def enrich(
                 if writer is not None:
                     add_target(writer, the_recipe.name, row, o.extra or {})
             done += len(outcomes)
+            _write_record(cat, summary)  # what is committed is on record, whatever happens next
             _release(fut, outcomes)
             update_progress_artifact(artifact_id=progress_id, progress=100.0 * done / max(n, 1))
             _progress(done, n, the_recipe.name)
-    except BaseException:
+    except BaseException as e:
         if writer is not None:
             writer.abort()
+        summary |= {"status": "failed", "finished_at": _now(), "error": _first_line(e)}
+        try:
+            _write_record(cat, summary)
+        except OSError:
+            pass  # the record stays "running": fsck lists it
         raise
     update_progress_artifact(artifact_id=progress_id, progress=100.0)
     if writer is not None:
         summary["report"] = str(writer.close())
+    summary |= {"status": "completed", "finished_at": _now()}
     _publish(cat, summary)
     return summary
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat()
+
+
+def _first_line(e: BaseException) -> str:
+    return str(e).splitlines()[0] if str(e) else type(e).__name__
+
+
+def _write_record(cat: Catalog, summary: dict) -> Path:
+    """The run's record in CAT/runs/ (the report is made from it), written atomically."""
+    runs = cat.root / "runs"
+    runs.mkdir(exist_ok=True)
+    path = runs / f"{summary['run_id']}.json"
+    _atomic_write(path, lambda p: p.write_text(json.dumps(summary, indent=2, default=str) + "\n"))
+    return path
 
 
 def _in_flight(work: list, workers: int, submit: Callable) -> Iterator:
@@ -201,10 +230,7 @@ def _publish(cat: Catalog, summary: dict) -> None:
     table = [{k: ("" if v is None else v) for k, v in r.items()} for r in summary["rows"]]
     key = "enrich-" + "".join(c if c.isalnum() else "-" for c in summary["recipe"].lower())
     create_table_artifact(table=table, key=key, description=f"enrich {summary['recipe']}")
-    runs = cat.root / "runs"
-    runs.mkdir(exist_ok=True)
-    path = runs / f"{summary['run_id']}.json"
-    _atomic_write(path, lambda p: p.write_text(json.dumps(summary, indent=2, default=str) + "\n"))
+    path = _write_record(cat, summary)
     create_markdown_artifact(
         markdown=(
             f"**{summary['recipe']}**: {summary['computed']} computed, {summary['cached']} cached, "

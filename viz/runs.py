@@ -12,15 +12,27 @@ from .report import EncodedClip, ReportWriter, encode_target
 
 
 def run_record(catalog: Catalog, run_id: str) -> dict:
-    """The run's record; ``run_id`` may be a unique prefix (or "latest")."""
-    runs = sorted((catalog.root / "runs").glob("*.json"), key=lambda p: p.stat().st_mtime)
+    """The run's record; ``run_id`` may be a unique prefix (or "latest"). A record left
+    "running" by a killed run holds every batch it committed, and makes their report."""
+    runs = [p for p in (catalog.root / "runs").glob("*.json") if not p.name.startswith(".")]  # not temp files
+    runs.sort(key=lambda p: p.stat().st_mtime)
     if run_id == "latest" and runs:
-        return json.loads(runs[-1].read_text())
+        return _load(runs[-1])
     hits = [p for p in runs if p.stem.startswith(run_id)]
     if len(hits) != 1:
         what = "no run" if not hits else f"{len(hits)} runs"
         raise CatalogError(f"{run_id}: {what} with that id in {catalog.root / 'runs'}")
-    return json.loads(hits[0].read_text())
+    return _load(hits[0])
+
+
+def _load(path: Path) -> dict:
+    try:
+        run = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise CatalogError(f"{path}: unreadable run record ({str(e).splitlines()[0]})") from None
+    if not isinstance(run, dict) or "recipe" not in run or "run_id" not in run:
+        raise CatalogError(f"{path}: not a run record")
+    return run
 
 
 def report_path(catalog: Catalog, run: dict) -> Path:
