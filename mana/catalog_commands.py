@@ -81,8 +81,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "fsck",
         help="check the catalog's files",
-        description="Check every index row against its shard (digest, shape) and list files no row uses. "
-        "--repair removes only those unused files.",
+        description="Check every index part against the commit record, every row against its shard (digest, "
+        "shape, finite values), the skeleton files and run records; list files no row uses and mana's temporary "
+        "files. --repair removes only those; damaged committed data is named, never deleted.",
     )
     catalog_arg(p)
     p.add_argument("--repair", action="store_true")

@@ -380,9 +380,10 @@ KILLED_RUN = textwrap.dedent(
 def test_a_run_killed_after_its_last_commit_keeps_its_record(cat, tmp_path):
     script = tmp_path / "killed.py"
     script.write_text(KILLED_RUN)
+    recipe = {**RECIPE_DICT, "targets": {"tags": ["content:run", "style:active"]}}  # one target: cheap
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen(
-        [sys.executable, str(script), str(cat.root), json.dumps(RECIPE_DICT)], cwd=ROOT, env=env, start_new_session=True
+        [sys.executable, str(script), str(cat.root), json.dumps(recipe)], cwd=ROOT, env=env, start_new_session=True
     )
     try:
         assert p.wait(timeout=300) == -signal.SIGKILL
@@ -393,8 +394,8 @@ def test_a_run_killed_after_its_last_commit_keeps_its_record(cat, tmp_path):
             pass
     (record,) = (cat.root / "runs").glob("*.json")
     run = json.loads(record.read_text())
-    assert run["status"] == "running" and run["computed"] == 2 and len(run["clips"]) == 2
-    assert Catalog(cat.root).table().num_rows == 6  # both B' committed
+    assert run["status"] == "running" and run["computed"] == 1 and len(run["clips"]) == 1
+    assert Catalog(cat.root).table().num_rows == 5  # its B' committed
     f = _mana("fsck", "--catalog", cat.root)
     notes = _lines(f.stdout, "note: ")
     assert len(notes) == 1 and notes[0].startswith(f"note: runs/{record.name}: run of elderly started ")
