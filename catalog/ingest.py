@@ -17,7 +17,7 @@ from pathlib import Path
 from engine.bvh import BvhError, read_bvh
 from engine.motion import Motion
 
-from .store import Catalog, CatalogError, StagedClip, _now, clip_id_of, motion_digest, skeleton_id
+from .store import Catalog, CatalogError, StagedClip, _now, check_motion, clip_id_of, motion_digest, skeleton_id
 
 # dataset-2_walk-turn-left_elderly_001 → content:walk-turn-left, style:elderly, take:001
 BANDAI_PATTERN = r"dataset-\d+_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)"
@@ -197,6 +197,11 @@ class IngestSink:
     def add(self, path: Path, motion: Motion | None, error: str | None) -> None:
         if motion is None:
             self.report.failed.append((str(path), error or "unknown error"))
+            return
+        try:  # what the commit would refuse fails this file alone, not its batch
+            check_motion(motion, path.name)
+        except CatalogError as e:
+            self.report.failed.append((str(path), str(e).split(": ", 1)[-1]))
             return
         staged = stage(path, motion, [*label_tags(path.stem, self.rx), *self.user_tags], self.previous)
         if staged.row["clip_id"] in self.present:

@@ -146,23 +146,16 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _fsync_file(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write, before_rename=None) -> None:
-    """``write(tmp_path)``, flush to disk, rename over ``path``; no partial file ever visible.
-    ``before_rename(tmp_path)``, if given, runs after the flush and before the rename."""
+def _atomic_write(path: Path, write) -> None:
+    """``write(tmp_path)``, flush to disk, rename over ``path``; no partial file ever visible."""
     tmp = path.with_name(f".tmp-{uuid.uuid4().hex}-{path.name}")
     try:
         write(tmp)
-        _fsync_file(tmp)
-        if before_rename is not None:
-            before_rename(tmp)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
         _fsync_dir(path.parent)
     finally:
@@ -398,7 +391,8 @@ class Catalog:
         return table
 
     # Decoding every Parquet part costs ~100 ms per 100,000 rows; an uncompressed Arrow copy of
-    # the merged index, memory-mapped, loads in a few ms. It is a cache: named by a hash of the
+    # the merged index, memory-mapped, loads in a few ms, plus the time to hash its bytes (about
+    # half the parts' decoding, bench/RESULTS.md "Index checks"). It is a cache: named by a hash of the
     # committed part names (so it can never describe another index) and by the SHA-256 of its
     # own bytes (checked on every load: a damaged copy is a miss, and the parts are read),
     # written atomically by the first reader that misses it, never by a commit, and older

@@ -453,3 +453,17 @@ def test_fsck_lists_and_repair_removes_every_temp_file_and_nothing_else(cat):
     assert not any((cat.root / t).exists() for t in temps)
     assert all((cat.root / f).read_bytes() == b"x" for f in foreign)
     assert _mana("fsck", "--catalog", cat.root).returncode == 0
+
+
+def test_ingest_fails_a_file_the_commit_would_refuse_and_commits_the_rest(tmp_path, clip):
+    from engine.bvh import write_bvh
+
+    src = tmp_path / "src"
+    src.mkdir()
+    m = clip("run_normal_001")
+    write_bvh(Motion(m.skeleton, m.channels, 50.0, m.name), src / "slow.bvh")  # 0.02 fps
+    shutil.copy(BANDAI / "dataset-2_run_active_001.bvh", src)
+    cat = Catalog.create(tmp_path / "cat")
+    report = ingest(cat, [src], workers=1)
+    assert report.failed == [(str(src / "slow.bvh"), "frame time 50.0 s is outside [0.0001, 10] s")]
+    assert len(report.added) == 1 and Catalog(cat.root).table().num_rows == 1
