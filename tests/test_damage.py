@@ -278,9 +278,11 @@ def test_a_bad_cache_entry_is_a_logged_miss_and_never_committed(cat, damage, cap
     m = fresh.read_motion(ids[first[0].job.target])
     np.testing.assert_array_equal(m.channels, good.channels)
     assert fsck(fresh).clean
-    # A bad entry found by a worker: a miss there too.
+    # A bad entry found by a worker: a miss there too, and the target is computed again.
     _forge(cache, first[1].job.key, bad if damage == "nan" else bad[:0], good.frame_time)
     assert cache.get(first[1].job.key) is None
+    assert compute_batch(cat.root, RECIPE, the_plan.pair_ids(), [first[1].job])[0].status == "computed"
+    assert np.isfinite(cache.get(first[1].job.key).channels).all()
 
 
 def test_a_cache_entry_whose_payload_changed_is_a_miss(cat):
@@ -396,6 +398,7 @@ def test_a_run_killed_after_its_last_commit_keeps_its_record(cat, tmp_path):
     run = json.loads(record.read_text())
     assert run["status"] == "running" and run["computed"] == 1 and len(run["clips"]) == 1
     assert Catalog(cat.root).table().num_rows == 5  # its B' committed
+    assert plan(Catalog(cat.root), parse_recipe(recipe, "t")).todo == []  # the next run finds it done
     f = _mana("fsck", "--catalog", cat.root)
     notes = _lines(f.stdout, "note: ")
     assert len(notes) == 1 and notes[0].startswith(f"note: runs/{record.name}: run of elderly started ")
