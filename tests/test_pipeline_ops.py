@@ -272,7 +272,11 @@ def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_ser
     procs.note_family()
     _signal_group(p, signal.SIGKILL)  # the flow process and its temporary Prefect server
     assert p.wait(timeout=WAIT_S) == -signal.SIGKILL
-    assert not (cat / "runs").exists() or not list((cat / "runs").glob("*.json"))  # it never finished
+    # Its record was written first and is left "running" (it never finished), naming at most
+    # what it committed.
+    (record,) = [r for r in (cat / "runs").glob("*.json") if not r.name.startswith(".")]
+    killed = json.loads(record.read_text())
+    assert killed["status"] == "running" and set(killed["clips"]) <= set(_derived(cat))
 
     # The catalog opens; whole batches of derived clips are committed; fsck finds no problem.
     done = _derived(cat)
