@@ -470,3 +470,20 @@ def test_ingest_fails_a_file_the_commit_would_refuse_and_commits_the_rest(tmp_pa
     report = ingest(cat, [src], workers=1)
     assert report.failed == [(str(src / "slow.bvh"), "frame time 50.0 s is outside [0.0001, 10] s")]
     assert len(report.added) == 1 and Catalog(cat.root).table().num_rows == 1
+
+
+def test_repair_keeps_the_temp_files_of_a_run_still_going(cat):
+    import socket
+
+    (cat.root / "runs").mkdir()
+    (cat.root / "reports").mkdir()
+    live = {"recipe": "elderly", "run_id": "r" * 32, "status": "running", "pid": os.getpid()}
+    (cat.root / "runs" / f"{'r' * 32}.json").write_text(json.dumps({**live, "host": socket.gethostname()}))
+    streaming = cat.root / "reports" / ".elderly-rrrrrrrr.html.blocks.tmp"
+    stale = cat.shards / f".tmp-{'0' * 32}-shard-x.h5"  # commits' temp files are under the lock repair holds
+    streaming.write_text("x")
+    stale.write_text("x")
+    r = fsck(Catalog(cat.root), repair=True)
+    assert r.removed == [str(stale.relative_to(cat.root))] and streaming.exists()
+    assert r.kept == [f"reports/{streaming.name} (run {'r' * 32} is still running)"]
+    assert r.notes == [f"runs/{'r' * 32}.json: run of elderly is still running (pid {os.getpid()})"]
