@@ -17,6 +17,7 @@ from pathlib import Path
 from engine.bvh import BvhError, read_bvh
 from engine.motion import Motion
 
+from .lifeline import exit_with_parent
 from .store import Catalog, CatalogError, StagedClip, _now, clip_id_of, motion_digest, skeleton_id
 
 # dataset-2_walk-turn-left_elderly_001 → content:walk-turn-left, style:elderly, take:001
@@ -159,7 +160,14 @@ def ingest(
     results: Iterable[tuple[Path, Motion | None, str | None]]
     pool = None
     if workers > 1 and len(paths) > 1:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(paths)), mp_context=get_context("spawn"))
+        # The parsers are spawned by this thread (in map) and it waits for them (shutdown), so
+        # the kernel may end them with their parent: a killed ingest leaves none behind.
+        pool = ProcessPoolExecutor(
+            max_workers=min(workers, len(paths)),
+            mp_context=get_context("spawn"),
+            initializer=exit_with_parent,
+            initargs=(os.getpid(),),
+        )
         results = pool.map(_parse, paths, chunksize=4)
     else:
         results = map(_parse, paths)

@@ -9,11 +9,13 @@
   (``address``), or on a local process cluster it starts.
 
 A process pool spawns its workers on the first submitted batch, so a run with nothing to
-compute starts none.
+compute starts none. Its workers end when the process that made the runner does
+(``catalog.lifeline.watch_parent``); the CLI's supervisor ends whatever else a run starts.
 """
 
 from __future__ import annotations
 
+import os
 from contextlib import contextmanager
 
 RUNNERS = ("local", "processes", "threads", "dask")
@@ -49,11 +51,15 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
         raise RunnerError("--address needs --runner dask")
     from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
+    from catalog.lifeline import watch_parent
+
     if runner == "local":
         runner = "threads" if todo is not None and todo < PROCESSES_FROM else "processes"
     if runner == "threads":
         return ThreadPoolTaskRunner(max_workers=workers)
-    return ProcessPoolTaskRunner(max_workers=workers)
+    # Prefect submits from threads of its own, so a worker watches its parent process rather
+    # than relying on PR_SET_PDEATHSIG (catalog/lifeline.py).
+    return ProcessPoolTaskRunner(max_workers=workers, initializer=watch_parent, initargs=(os.getpid(),))
 
 
 @contextmanager

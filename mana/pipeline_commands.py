@@ -156,8 +156,10 @@ def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
     """The enrich flow on ``runner``, with a progress bar on stderr if ``progress``; ``params``
     are the flow's other parameters."""
     from catalog import Catalog  # checks the catalog before Prefect starts
+    from catalog.lifeline import supervise
 
     Catalog(catalog)
+    supervise()  # Prefect's temporary API and the runner's workers end with this process
     from flows.enrich import add_progress_listener, enrich
 
     bar = nullcontext()
@@ -272,8 +274,10 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
 def _nightly(args: argparse.Namespace) -> int:
     prefect_environment(args.catalog, args.verbose)
     from catalog import Catalog
+    from catalog.lifeline import supervise
 
     Catalog(args.catalog)
+    supervise()
     from flows.enrich import nightly
 
     _silence_shutdown_noise()
@@ -302,9 +306,13 @@ def _free_port(port: int) -> bool:
 
 
 def start_server(port: int, home: Path) -> subprocess.Popen:
-    """`prefect server start` on 127.0.0.1:port, waiting until its API answers."""
+    """`prefect server start` on 127.0.0.1:port, waiting until its API answers. The server
+    (and what it starts) ends with this process, however this process ends."""
     import urllib.request
 
+    from catalog.lifeline import supervise
+
+    supervise()
     env = {**os.environ, "PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
     prefect = shutil.which("prefect", path=str(Path(sys.executable).parent)) or "prefect"
     proc = subprocess.Popen(
@@ -330,9 +338,11 @@ def start_server(port: int, home: Path) -> subprocess.Popen:
 
 def _serve(args: argparse.Namespace) -> int:
     from catalog import Catalog
+    from catalog.lifeline import supervise
     from catalog.recipes import load_recipe
 
     Catalog(args.catalog)
+    supervise()  # the server, the deployment's flow runs and their workers end with this process
     recipes = sorted(args.recipes.glob("*.toml"))
     if not recipes:
         from .cli import UsageError
