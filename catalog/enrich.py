@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -24,7 +25,7 @@ from .cache import CachedResult, ResultCache
 from .derived import DerivedClip, Parent, stage_all
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
-from .store import Catalog, CatalogError
+from .store import Catalog, CatalogError, CatalogLocked, lock_timeout
 
 
 @dataclass(frozen=True)
@@ -305,6 +306,46 @@ def commit_outcomes(
     catalog.commit(staged)
     # The derived clip id is content: the id the commit gives it, or already gave it.
     return {o.job.target: st.row["clip_id"] for o, st in zip(ok, staged, strict=True)}
+
+
+# A run waits this many lock timeouts (10 min by default) for another writer before it gives
+# up on a commit: its work is done and cached, so waiting is cheaper than a rerun.
+COMMIT_PATIENCE = 10
+
+
+class CommitAbandoned(CatalogError):
+    """A batch could not be committed in time; its results are in the cache."""
+
+
+def commit_patiently(
+    catalog: Catalog,
+    the_plan: Plan,
+    outcomes: list[Outcome],
+    run: dict | None = None,
+    patience: float | None = None,
+    on_wait: Callable[[str], None] | None = None,
+) -> dict[str, str]:
+    """``commit_outcomes``, tried again while another writer holds the catalog's lock, for up to
+    ``patience`` seconds (default ``COMMIT_PATIENCE`` lock timeouts; each try itself waits one
+    lock timeout). ``on_wait(message)`` is told each time the lock was not free.
+
+    Raises ``CommitAbandoned`` when time is up: the batch's B' are in the result cache, so a
+    rerun commits them without computing them again.
+    """
+    patience = COMMIT_PATIENCE * lock_timeout() if patience is None else patience
+    deadline = time.monotonic() + patience
+    while True:
+        try:
+            return commit_outcomes(catalog, the_plan, outcomes, run)
+        except CatalogLocked as e:
+            if time.monotonic() >= deadline:
+                raise CommitAbandoned(
+                    f"{e}, and still after {patience:g} s of retries; "
+                    f"the computed results are kept in {catalog.cache_dir / 'results'}: "
+                    "rerun to commit them without recomputing"
+                ) from None
+            if on_wait is not None:
+                on_wait(str(e))
 
 
 def _skeleton_of(catalog: Catalog, job: Job) -> tuple[Skeleton, str]:

@@ -15,6 +15,7 @@ import fcntl
 import hashlib
 import json
 import os
+import tempfile
 import time
 import uuid
 from collections.abc import Iterator, Sequence
@@ -34,7 +35,8 @@ from engine.motion import Motion, Skeleton
 from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
 
 FORMAT = "mana-catalog"
-LOCK_TIMEOUT_S = 60.0
+LOCK_TIMEOUT_S = 60.0  # default wait for the write lock; MANA_LOCK_TIMEOUT_S overrides it
+LAYOUT = ("shards", "index", "skeletons", "cache")  # what ``create`` makes before the marker
 SNAPSHOT_ROWS = 5000  # below this, reading the Parquet parts is already fast
 
 
@@ -44,6 +46,24 @@ class CatalogError(ValueError):
 
 class CatalogLocked(CatalogError):
     """Another writer holds the catalog's lock."""
+
+
+class CatalogReadOnly(CatalogError):
+    """The catalog cannot be written (a read-only mount, or no write permission)."""
+
+
+def lock_timeout() -> float:
+    """Seconds a writer waits for the lock: ``MANA_LOCK_TIMEOUT_S`` if set, else 60."""
+    text = os.environ.get("MANA_LOCK_TIMEOUT_S", "").strip()
+    if not text:
+        return LOCK_TIMEOUT_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (0 <= value < 1e9):  # also rejects nan and inf
+        raise CatalogError(f"MANA_LOCK_TIMEOUT_S={text!r} is not a number of seconds (0 or more)")
+    return value
 
 
 class UnknownClip(CatalogError):
@@ -184,29 +204,83 @@ class Catalog:
 
     @classmethod
     def create(cls, root: str | os.PathLike[str]) -> Catalog:
-        """Create an empty catalog (or open the one already there)."""
+        """Create an empty catalog (or open the one already there) for writing.
+
+        Safe against another process creating the same catalog at the same moment: the
+        marker ``catalog.json`` is written whole under a temporary name and hard-linked into
+        place last, and the link fails if the other process's marker is already there, which
+        then stands. A folder holding only what such a creation makes is not "not empty".
+        """
         root = Path(root)
-        if (root / "catalog.json").is_file():
-            return cls(root)
-        if root.exists() and any(root.iterdir()):
-            raise CatalogError(f"{root}: exists, is not empty and is not a mana catalog")
-        for sub in ("shards", "index", "skeletons", "cache"):
-            (root / sub).mkdir(parents=True, exist_ok=True)
-        info = {"format": FORMAT, "index_version": INDEX_VERSION, "created_at": _now().isoformat()}
-        _atomic_write(root / "catalog.json", lambda p: p.write_text(json.dumps(info, indent=2) + "\n"))
-        return cls(root)
+        marker = root / "catalog.json"
+        if not marker.is_file():
+            if root.exists() and not _being_created(root):
+                raise CatalogError(f"{root}: exists, is not empty and is not a mana catalog")
+            try:
+                for sub in LAYOUT:
+                    (root / sub).mkdir(parents=True, exist_ok=True)
+                info = {"format": FORMAT, "index_version": INDEX_VERSION, "created_at": _now().isoformat()}
+                tmp = root / "index" / f".tmp-{uuid.uuid4().hex}-catalog.json"
+                try:
+                    tmp.write_text(json.dumps(info, indent=2) + "\n")
+                    fd = os.open(tmp, os.O_RDONLY)
+                    try:
+                        os.fsync(fd)
+                    finally:
+                        os.close(fd)
+                    try:
+                        os.link(tmp, marker)
+                    except FileExistsError:
+                        pass  # another process created it first
+                    _fsync_dir(root)
+                finally:
+                    tmp.unlink(missing_ok=True)
+            except OSError as e:
+                if e.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
+                    raise CatalogReadOnly(f"{root}: catalog is read-only ({e.strerror})") from None
+                raise
+        cat = cls(root)
+        cat.check_writable()
+        return cat
+
+    def check_writable(self) -> None:
+        """Raise ``CatalogReadOnly`` at once if this catalog cannot be written.
+
+        ``os.access`` answers for permissions; a read-only mount (which stops root too) shows
+        only when a file is created, so one is: an unnamed temporary file where the platform
+        has them, which nothing can leave behind.
+        """
+        dirs = [self.root, *(self.root / sub for sub in LAYOUT if (self.root / sub).is_dir())]
+        for d in dirs:
+            if not os.access(d, os.W_OK | os.X_OK):
+                raise CatalogReadOnly(f"{self.root}: catalog is read-only (cannot write in {d})")
+        try:
+            with tempfile.TemporaryFile(dir=self.root, prefix=".tmp-"):
+                pass
+        except OSError as e:
+            raise CatalogReadOnly(f"{self.root}: catalog is read-only ({e.strerror or e})") from None
 
     # -- locking ------------------------------------------------------------------------------
 
     @contextmanager
-    def writer(self, timeout: float = LOCK_TIMEOUT_S) -> Iterator[None]:
-        """Hold the catalog's exclusive write lock; wait up to ``timeout`` seconds for it.
+    def writer(self, timeout: float | None = None) -> Iterator[None]:
+        """Hold the catalog's exclusive write lock; wait up to ``timeout`` seconds for it
+        (default ``lock_timeout()``), then raise ``CatalogLocked`` naming the current holder.
 
         The lock is an ``flock`` on ``CAT/lock``: the kernel releases it when the holder dies,
-        so a killed writer never leaves the catalog locked.
+        so a killed writer never leaves the catalog locked. The holder writes its pid into the
+        file once it has the lock, in one write of a fixed width (so a reader never sees a
+        mix of two pids), and a waiter that gives up reads the file then: it names whoever
+        holds the lock at that moment.
         """
+        timeout = lock_timeout() if timeout is None else timeout
         lock_path = self.root / "lock"
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            if e.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
+                raise CatalogReadOnly(f"{self.root}: catalog is read-only ({e.strerror})") from None
+            raise
         deadline = time.monotonic() + timeout
         try:
             while True:
@@ -217,14 +291,14 @@ class Catalog:
                     if e.errno not in (errno.EAGAIN, errno.EACCES):
                         raise
                     if time.monotonic() >= deadline:
-                        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
                         raise CatalogLocked(
-                            f"{self.root}: another writer (pid {holder}) holds the catalog lock; "
+                            f"{self.root}: another writer ({_holder(fd)}) holds the catalog lock; "
                             f"gave up after {timeout:g} s"
                         ) from None
                     time.sleep(0.05)
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, str(os.getpid()).encode(), 0)
+            record = f"{os.getpid():<20}\n".encode()
+            os.pwrite(fd, record, 0)
+            os.ftruncate(fd, len(record))  # a longer record from an older mana
             yield
         finally:
             os.close(fd)  # closing releases the flock
@@ -385,7 +459,7 @@ class Catalog:
 
     # -- writing ------------------------------------------------------------------------------
 
-    def commit(self, staged: list[StagedClip], lock_timeout: float = LOCK_TIMEOUT_S) -> list[dict]:
+    def commit(self, staged: list[StagedClip], lock_timeout: float | None = None) -> list[dict]:
         """Add clips in one batch (one shard, one index part). Clips already present are skipped.
 
         Returns the rows actually added.
@@ -439,6 +513,40 @@ class Catalog:
         orphans = sorted(p for p in self.shards.glob("shard-*.h5") if p.name not in used)
         temps = sorted(p for d in (self.shards, self.index_dir, self.skeleton_dir) for p in d.glob(".tmp-*"))
         return orphans, temps
+
+
+def _holder(fd: int) -> str:
+    """Who holds the lock, as its record in the lock file says: "pid N" (and "no longer
+    running" when that pid is gone: then a process it started holds the lock)."""
+    text = os.pread(fd, 64, 0).decode(errors="replace").strip()
+    if not text.isdigit():
+        return "pid unknown"
+    pid = int(text)
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return f"pid {pid}, no longer running"
+    except PermissionError:
+        pass
+    return f"pid {pid}"
+
+
+def _being_created(root: Path) -> bool:
+    """Whether ``root`` holds only what ``Catalog.create`` makes before its marker: another
+    process is creating a catalog here (or has just done so)."""
+    try:
+        names = set(os.listdir(root))
+        if "catalog.json" in names:
+            return True
+        if not names <= set(LAYOUT):
+            return False
+        for sub in names:
+            inside = os.listdir(root / sub)
+            if any(not (sub == "index" and n.startswith(".tmp-") and n.endswith("-catalog.json")) for n in inside):
+                return (root / "catalog.json").is_file()  # created meanwhile, then written to
+    except (NotADirectoryError, FileNotFoundError):
+        return False
+    return True
 
 
 def _now() -> datetime:

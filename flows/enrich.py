@@ -25,7 +25,7 @@ from prefect.artifacts import (
 from prefect.context import FlowRunContext
 
 from catalog import Catalog
-from catalog.enrich import batches, commit_outcomes, summary_of
+from catalog.enrich import batches, commit_patiently, summary_of
 from catalog.recipes import Recipe, load_recipe, parse_recipe
 from catalog.store import _atomic_write
 from flows.runners import task_runner
@@ -124,7 +124,9 @@ def enrich(
             work, workers, lambda jobs: analogize_batch.submit(catalog, the_recipe, pairs, jobs, writer is not None)
         ):
             outcomes = fut.result()
-            ids = commit_outcomes(cat, the_plan, outcomes, info)
+            ids = commit_patiently(
+                cat, the_plan, outcomes, info, on_wait=lambda why: log.warning("%s; trying again", why)
+            )
             for o in outcomes:
                 if o.status == "failed":
                     summary["failed"] += 1

@@ -158,7 +158,8 @@ def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
     from catalog import Catalog  # checks the catalog before Prefect starts
     from catalog.lifeline import supervise
 
-    Catalog(catalog)
+    # Prefect's state lives in the catalog too: on a read-only one its API would not start.
+    Catalog(catalog).check_writable()
     supervise()  # Prefect's temporary API and the runner's workers end with this process
     from flows.enrich import add_progress_listener, enrich
 
@@ -276,7 +277,7 @@ def _nightly(args: argparse.Namespace) -> int:
     from catalog import Catalog
     from catalog.lifeline import supervise
 
-    Catalog(args.catalog)
+    Catalog(args.catalog).check_writable()
     supervise()
     from flows.enrich import nightly
 
@@ -341,7 +342,7 @@ def _serve(args: argparse.Namespace) -> int:
     from catalog.lifeline import supervise
     from catalog.recipes import load_recipe
 
-    Catalog(args.catalog)
+    Catalog(args.catalog).check_writable()
     supervise()  # the server, the deployment's flow runs and their workers end with this process
     recipes = sorted(args.recipes.glob("*.toml"))
     if not recipes:
