@@ -246,19 +246,20 @@ class Catalog:
     def check_writable(self) -> None:
         """Raise ``CatalogReadOnly`` at once if this catalog cannot be written.
 
-        ``os.access`` answers for permissions; a read-only mount (which stops root too) shows
-        only when a file is created, so one is: an unnamed temporary file where the platform
-        has them, which nothing can leave behind.
+        A read-only mount (which stops root too) shows only when a file is created, so one is
+        in the catalog's folder: an unnamed temporary file where the platform has them, which
+        nothing can leave behind. ``os.access`` then answers for the permissions of the
+        folders inside.
         """
-        dirs = [self.root, *(self.root / sub for sub in LAYOUT if (self.root / sub).is_dir())]
-        for d in dirs:
-            if not os.access(d, os.W_OK | os.X_OK):
-                raise CatalogReadOnly(f"{self.root}: catalog is read-only (cannot write in {d})")
         try:
             with tempfile.TemporaryFile(dir=self.root, prefix=".tmp-"):
                 pass
         except OSError as e:
             raise CatalogReadOnly(f"{self.root}: catalog is read-only ({e.strerror or e})") from None
+        for sub in LAYOUT:
+            d = self.root / sub
+            if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):
+                raise CatalogReadOnly(f"{self.root}: catalog is read-only (cannot write in {d})")
 
     # -- locking ------------------------------------------------------------------------------
 

@@ -190,12 +190,14 @@ def _enrich(args: argparse.Namespace) -> int:
     # from the plan without starting Prefect's temporary API (~7 s here, ~16 s on a new
     # catalog) for a flow that would do nothing.
     the_recipe = load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe["name"])
-    the_plan = plan(Catalog(args.catalog), the_recipe, args.retry_failed)
+    cat = Catalog(args.catalog)
+    the_plan = plan(cat, the_recipe, args.retry_failed)
     if args.dry_run or not the_plan.todo:
         summary = summary_of(the_plan, run_id=None)
         summary["would_compute"] = [j.target for j in the_plan.todo]
         _print_summary(summary, args.format, args.dry_run)
         return 1 if summary["failed"] and not args.dry_run else 0
+    cat.check_writable()  # before anything imports Prefect, which makes its home in the catalog
     runner = _runner(args, len(the_plan.todo))
     _silence_shutdown_noise()
     summary = run_enrich(
