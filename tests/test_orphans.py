@@ -153,10 +153,10 @@ def _cmd(p: psutil.Process) -> str:
         return ""
 
 
-def _wait_for_family(procs: Procs, p: subprocess.Popen, name: str, ready) -> list[psutil.Process]:
+def _wait_for_family(procs: Procs, p: subprocess.Popen, name: str, ready, timeout=WAIT_S) -> list[psutil.Process]:
     """Poll ``p``'s descendants until ``ready(descendants)``; them, as psutil Processes (each
     remembers its start time)."""
-    deadline = time.monotonic() + WAIT_S
+    deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if p.poll() is not None:
             err = procs.output(name)[1][-3000:]
@@ -165,7 +165,7 @@ def _wait_for_family(procs: Procs, p: subprocess.Popen, name: str, ready) -> lis
         if ready(kids):
             return kids
         time.sleep(0.1)
-    pytest.fail(f"{name}: children not seen within {WAIT_S:g} s: {[_cmd(c) for c in procs.descendants(p)]}")
+    pytest.fail(f"{name}: children not seen within {timeout:g} s: {[_cmd(c) for c in procs.descendants(p)]}")
 
 
 def _alive(p: psutil.Process) -> bool:
@@ -270,11 +270,12 @@ def test_killed_enrich_leaves_no_server_and_no_worker(base_catalog, procs, tmp_p
     args = [MANA, "enrich", "--catalog", cat, "--recipe", RECIPE, "--format", "json"]
     p = procs.start("enrich", [*args, "--runner", "processes", "--workers", "2", "--batch-size", "1"], _env())
 
-    # The temporary API server and both pool workers exist, and the workers are computing.
+    # The temporary API server and both pool workers exist, and the workers are computing
+    # (the first results come ~50 s after the start on 2 loaded cores).
     def ready(kids):
         return _uvicorn(kids) and len(_spawned(kids)) >= 2 and _results(cat)
 
-    family = _wait_for_family(procs, p, "enrich", ready)
+    family = _wait_for_family(procs, p, "enrich", ready, timeout=2 * WAIT_S)
     family = procs.descendants(p) or family  # everything alive at the kill
     took = _kill_and_check_orphans(p, family)
     print(f"\n{len(family)} descendants of the killed enrich gone {took:.2f} s after the kill")
