@@ -25,7 +25,7 @@ from prefect.artifacts import (
 from prefect.context import FlowRunContext
 
 from catalog import Catalog
-from catalog.enrich import batches, commit_patiently, summary_of
+from catalog.enrich import CommitAbandoned, batches, commit_patiently, summary_of
 from catalog.recipes import Recipe, load_recipe, parse_recipe
 from catalog.store import _atomic_write
 from flows.runners import task_runner
@@ -236,6 +236,8 @@ def nightly(
         try:
             one = enrich.with_options(task_runner=runner.duplicate())
             results.append(one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed))
+        except CommitAbandoned:
+            raise  # the catalog stayed locked: the next recipe could not commit either
         except ValueError as e:  # a broken recipe stops only itself
             broken.append({"recipe": str(p), "reason": str(e).splitlines()[0]})
     total = {k: sum(r[k] for r in results) for k in ("computed", "cached", "skipped", "failed")}
