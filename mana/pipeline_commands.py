@@ -150,12 +150,13 @@ def _silence_shutdown_noise() -> None:
 
     for name in ("sqlalchemy", "sqlalchemy.pool", "prefect.server", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
-    logging.getLogger("prefect.flow_runs").addFilter(_drop_catalog_error_traceback)
+    logging.getLogger("prefect.flow_runs").addFilter(_skip_catalog_errors)
 
 
-def _drop_catalog_error_traceback(record) -> bool:
-    """Prefect logs a failed flow's exception with its traceback; a catalog error (the catalog
-    stayed locked, say) is the user's to read, and `mana` prints it as one line."""
+def _skip_catalog_errors(record) -> bool:
+    """Log filter: leave out Prefect's report (with traceback) of a flow that failed on a catalog
+    error (the catalog stayed locked, say): that is the user's to read, and `mana` prints it as
+    one line."""
     from catalog import CatalogError
 
     return not (record.exc_info and isinstance(record.exc_info[1], CatalogError))
