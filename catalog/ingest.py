@@ -17,6 +17,7 @@ from pathlib import Path
 from engine.bvh import BvhError, read_bvh
 from engine.motion import Motion
 
+from .lifeline import exit_with_parent
 from .store import Catalog, CatalogError, StagedClip, _now, check_motion, clip_id_of, motion_digest, skeleton_id
 
 # dataset-2_walk-turn-left_elderly_001 → content:walk-turn-left, style:elderly, take:001
@@ -243,7 +244,14 @@ def ingest(
 
 
 def _parser_pool(workers: int) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    # The parsers are spawned by the thread that consumes their results and shuts the pool
+    # down, so the kernel may end them with it: a killed ingest leaves none behind.
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=get_context("spawn"),
+        initializer=exit_with_parent,
+        initargs=(os.getpid(),),
+    )
 
 
 class IngestSink:

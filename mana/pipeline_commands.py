@@ -162,14 +162,27 @@ def _silence_shutdown_noise() -> None:
 
     for name in ("sqlalchemy", "sqlalchemy.pool", "prefect.server", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
+    logging.getLogger("prefect.flow_runs").addFilter(_skip_catalog_errors)
+
+
+def _skip_catalog_errors(record) -> bool:
+    """Log filter: leave out Prefect's report (with traceback) of a flow that failed on a catalog
+    error (the catalog stayed locked, say): that is the user's to read, and `mana` prints it as
+    one line."""
+    from catalog import CatalogError
+
+    return not (record.exc_info and isinstance(record.exc_info[1], CatalogError))
 
 
 def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
     """The enrich flow on ``runner``, with a progress bar on stderr if ``progress``; ``params``
     are the flow's other parameters."""
     from catalog import Catalog  # checks the catalog before Prefect starts
+    from catalog.lifeline import supervise
 
-    Catalog(catalog)
+    # Prefect's state lives in the catalog too: on a read-only one its API would not start.
+    Catalog(catalog).check_writable()
+    supervise()  # Prefect's temporary API and the runner's workers end with this process
     from flows.enrich import add_progress_listener, enrich
 
     bar = nullcontext()
@@ -199,12 +212,14 @@ def _enrich(args: argparse.Namespace) -> int:
     # from the plan without starting Prefect's temporary API (~7 s here, ~16 s on a new
     # catalog) for a flow that would do nothing.
     the_recipe = load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe["name"])
-    the_plan = plan(Catalog(args.catalog), the_recipe, args.retry_failed)
+    cat = Catalog(args.catalog)
+    the_plan = plan(cat, the_recipe, args.retry_failed)
     if args.dry_run or not the_plan.todo:
         summary = summary_of(the_plan, run_id=None)
         summary["would_compute"] = [j.target for j in the_plan.todo]
         _print_summary(summary, args.format, args.dry_run)
         return 1 if summary["failed"] and not args.dry_run else 0
+    cat.check_writable()  # before anything imports Prefect, which makes its home in the catalog
     runner = _runner(args, len(the_plan.todo))
     _silence_shutdown_noise()
     summary = run_enrich(
@@ -284,8 +299,10 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
 def _nightly(args: argparse.Namespace) -> int:
     prefect_environment(args.catalog, args.verbose)
     from catalog import Catalog
+    from catalog.lifeline import supervise
 
-    Catalog(args.catalog)
+    Catalog(args.catalog).check_writable()
+    supervise()
     from flows.enrich import nightly
 
     _silence_shutdown_noise()
@@ -314,9 +331,13 @@ def _free_port(port: int) -> bool:
 
 
 def start_server(port: int, home: Path) -> subprocess.Popen:
-    """`prefect server start` on 127.0.0.1:port, waiting until its API answers."""
+    """`prefect server start` on 127.0.0.1:port, waiting until its API answers. The server
+    (and what it starts) ends with this process, however this process ends."""
     import urllib.request
 
+    from catalog.lifeline import supervise
+
+    supervise()
     env = {**os.environ, "PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
     prefect = shutil.which("prefect", path=str(Path(sys.executable).parent)) or "prefect"
     proc = subprocess.Popen(
@@ -342,9 +363,11 @@ def start_server(port: int, home: Path) -> subprocess.Popen:
 
 def _serve(args: argparse.Namespace) -> int:
     from catalog import Catalog
+    from catalog.lifeline import supervise
     from catalog.recipes import load_recipe
 
-    Catalog(args.catalog)
+    Catalog(args.catalog).check_writable()
+    supervise()  # the server, the deployment's flow runs and their workers end with this process
     recipes = sorted(args.recipes.glob("*.toml"))
     if not recipes:
         from .cli import UsageError
