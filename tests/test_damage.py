@@ -464,11 +464,16 @@ def test_ingest_fails_a_file_the_commit_would_refuse_and_commits_the_rest(tmp_pa
     src = tmp_path / "src"
     src.mkdir()
     m = clip("run_normal_001")
-    write_bvh(Motion(m.skeleton, m.channels, 50.0, m.name), src / "slow.bvh")  # 0.02 fps
+    # The writer refuses such a clip too: write a good one, then make its Frame Time 0.02 fps.
+    write_bvh(m, src / "slow.bvh")
+    text = (src / "slow.bvh").read_text()
+    head, sep, rest = text.partition("Frame Time:")
+    (src / "slow.bvh").write_text(head + sep + " 50.0\n" + rest.split("\n", 1)[1])
     shutil.copy(BANDAI / "dataset-2_run_active_001.bvh", src)
     cat = Catalog.create(tmp_path / "cat")
     report = ingest(cat, [src], workers=1)
-    assert report.failed == [(str(src / "slow.bvh"), "frame time 50.0 s is outside [0.0001, 10] s")]
+    [(path, reason)] = report.failed
+    assert path == str(src / "slow.bvh") and "Frame Time" in reason and "50" in reason
     assert len(report.added) == 1 and Catalog(cat.root).table().num_rows == 1
 
 
