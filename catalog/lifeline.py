@@ -75,9 +75,15 @@ def exit_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def watch_parent(parent_pid: int) -> None:
-    """Pool initializer: a daemon thread SIGKILLs this process once its parent process is gone."""
-    if os.getppid() != parent_pid:
+def watch_parent(parent_pid: int | None = None) -> None:
+    """Pool initializer: a daemon thread SIGKILLs this process once its parent process is gone.
+
+    ``parent_pid`` defaults to the parent this process has now: right for a pool object that
+    may be pickled into another process (a deployment's flow run) and start its workers there.
+    """
+    if parent_pid is None:
+        parent_pid = os.getppid()
+    elif os.getppid() != parent_pid:
         os._exit(1)
 
     def watch() -> None:

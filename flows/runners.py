@@ -15,7 +15,6 @@ compute starts none. Its workers end when the process that made the runner does
 
 from __future__ import annotations
 
-import os
 from contextlib import contextmanager
 
 RUNNERS = ("local", "processes", "threads", "dask")
@@ -58,8 +57,9 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
     if runner == "threads":
         return ThreadPoolTaskRunner(max_workers=workers)
     # Prefect submits from threads of its own, so a worker watches its parent process rather
-    # than relying on PR_SET_PDEATHSIG (catalog/lifeline.py).
-    return ProcessPoolTaskRunner(max_workers=workers, initializer=watch_parent, initargs=(os.getpid(),))
+    # than relying on PR_SET_PDEATHSIG (catalog/lifeline.py). No pid is fixed here: a served
+    # deployment pickles this runner into the process that runs the flow, whose workers these are.
+    return ProcessPoolTaskRunner(max_workers=workers, initializer=watch_parent)
 
 
 @contextmanager
