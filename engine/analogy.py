@@ -16,7 +16,7 @@ its own and their data terms add up in one fit.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -29,6 +29,7 @@ from .kinematics import body_height
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
 from .motion import Motion, channel_curve
+from .pairs import SCORE_WEIGHTS, PairLimits, PairScore, judge, length_ratio, verdict
 from .represent import Layout, from_matrix, make_layout, to_matrix
 from .timing import Retiming, retime
 from .warp import compose, resample, source_times, warp
@@ -69,6 +70,9 @@ class AnalogyConfig:
     feet : tuple of (ankle,) or (ankle, toe) joint-name tuples, or None
         The legs' foot joints, for skeletons whose names ``contacts.find_feet`` does not
         recognise; found by name by default.
+    pair_limits : PairLimits or None
+        Example pairs scoring beyond these are left out of the fit (``pairs.py``, NOTES 21);
+        if every pair does, the analogy is refused. None fits every pair whatever its scores.
     """
 
     align: str = "auto"
@@ -81,6 +85,7 @@ class AnalogyConfig:
     band: int | None = None
     cleanup: bool = True
     feet: tuple[tuple[str, ...], ...] | None = None
+    pair_limits: PairLimits | None = field(default_factory=PairLimits)
 
 
 @dataclass
@@ -102,6 +107,11 @@ class Diagnostics:
     cleanup made to any joint on any frame, degrees; ``cleanup_max_root_shift``: its largest
     vertical root shift, units. Without cleanup the "after" values equal the "before" ones.
     ``cleanup_note``: why nothing was measured or cleaned (no foot joints found), else "".
+
+    Example pairs (``pairs.py``): ``pair_scores``, one dict per pair given (``PairScore``:
+    length ratio, A'->A alignment cost per frame, fit residual alone, excluded, reasons);
+    ``excluded_pairs``: the pairs left out of the fit; ``verdict``: one line when an input
+    looks unfit, else "".
     """
 
     frames: dict[str, list[int] | int]
@@ -121,6 +131,9 @@ class Diagnostics:
     cleanup_max_joint_change: float = 0.0
     cleanup_max_root_shift: float = 0.0
     cleanup_note: str = ""
+    pair_scores: list[dict] = field(default_factory=list)
+    excluded_pairs: list[int] = field(default_factory=list)
+    verdict: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -252,7 +265,9 @@ def analogize(
         stage_ms={},
     )
     n_b = b.n_frames
-    wa, wap, sa, sap = [], [], [], []
+    height = body_height(b)
+    floor = np.where(layout.angular, 1e-2, 1e-3 * height)
+    wa, wap, sa, sap, scores, slopes = [], [], [], [], [], []
     for p, (ma, map_) in enumerate(zip(a_list, ap_list, strict=True)):
         al_ab = _align(feats[id(ma)], feats[id(b)], config, f"A{p}->B", diag)
         al_apa = _align(feats[id(map_)], feats[id(ma)], config, f"A'{p}->A{p}", diag)
@@ -261,12 +276,26 @@ def analogize(
         wap.append(warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta))
         sa.append(source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0])
         sap.append(source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0])
+        slopes.append((al_ab.slope, al_apa.slope))
+        scores.append(
+            PairScore(
+                pair=p,
+                frames_a=ma.n_frames,
+                frames_a_prime=map_.n_frames,
+                length_ratio=length_ratio(ma.n_frames, map_.n_frames),
+                align_cost=diag.alignment_costs[f"A'{p}->A{p}"],
+            )
+        )
     stage["align_warp"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    height = body_height(b)
-    floor = np.where(layout.angular, 1e-2, 1e-3 * height)
-    model = fit(wa, wap, config.weights, floor=floor, kind=config.model)
+    keep = _judge_pairs(scores, wa, wap, floor, config, diag, b.name)
+    if diag.excluded_pairs:
+        # Start again from the fit pairs alone: the excluded ones must leave no trace, not even
+        # in the reference rotations of the layout or the normalisation of the fit.
+        stage["fit_transform"] = time.perf_counter() - t0
+        return _without_excluded(a_list, ap_list, b, keep, config, diag, stage)
+    model = fit([wa[p] for p in keep], [wap[p] for p in keep], config.weights, floor=floor, kind=config.model)
     bt = model.apply(xb)
     if config.root == "keep":
         bt[:, layout.path] = xb[:, layout.path]
@@ -275,8 +304,8 @@ def analogize(
 
     t0 = time.perf_counter()
     if config.retime:
-        slope = max(diag.slopes.values())
-        retiming = retime(sa, sap, config.weights, slope_limit=slope)
+        slope = max(max(slopes[p]) for p in keep)
+        retiming = retime([sa[p] for p in keep], [sap[p] for p in keep], config.weights, slope_limit=slope)
         xbp = resample(bt, retiming.b_of_b_prime, layout.delta)
     else:
         frames = np.arange(n_b, dtype=float)
@@ -293,6 +322,54 @@ def analogize(
     diag.length_ratio = motion.n_frames / n_b
     diag.stage_ms = {k: v * 1e3 for k, v in stage.items()}
     return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)
+
+
+def _without_excluded(
+    a_list: list[Motion],
+    ap_list: list[Motion],
+    b: Motion,
+    keep: list[int],
+    config: AnalogyConfig,
+    diag: Diagnostics,
+    stage: dict[str, float],
+) -> AnalogyResult:
+    """The analogy made with the kept pairs only, carrying the scores of all the pairs given
+    (their alignments, slopes, verdict) and the time spent scoring them."""
+    result = analogize([a_list[p] for p in keep], [ap_list[p] for p in keep], b, replace(config, pair_limits=None))
+    d = result.diagnostics
+    for name in ("frames", "alignment_costs", "slopes", "widened", "pair_scores", "excluded_pairs", "verdict"):
+        setattr(d, name, getattr(diag, name))
+    for k, v in stage.items():
+        d.stage_ms[k] = d.stage_ms.get(k, 0.0) + v * 1e3
+    return result
+
+
+def _judge_pairs(
+    scores: list[PairScore],
+    wa: list[np.ndarray],
+    wap: list[np.ndarray],
+    floor: np.ndarray,
+    config: AnalogyConfig,
+    diag: Diagnostics,
+    b_name: str,
+) -> list[int]:
+    """Score each pair's own fit, judge every pair (``pairs.py``) and return the pairs to fit.
+
+    Raises AnalogyError, one line naming B, when every pair is unfit: a B' made from them
+    falls apart (NOTES 21), and an error says why where a broken clip would not.
+    """
+    for s in scores:
+        p = s.pair
+        s.fit_residual = fit([wa[p]], [wap[p]], SCORE_WEIGHTS, floor=floor).residual
+    if config.pair_limits is not None:
+        judge(scores, config.pair_limits)
+    diag.pair_scores = [s.to_dict() for s in scores]
+    diag.excluded_pairs = [s.pair for s in scores if s.excluded]
+    diag.verdict = verdict(scores)
+    keep = [s.pair for s in scores if not s.excluded]
+    if not keep:
+        raise AnalogyError(f"{b_name}: every example pair looks unfit: {diag.verdict}")
+    return keep
 
 
 def _footskate(

@@ -173,6 +173,7 @@ def _analogize(args: argparse.Namespace) -> int:
             "feet": [list(leg) for leg in config.feet] if config.feet else None,
         },
         "frames": {"b": b.n_frames if args.range_b is None else d.frames["b"], "b_prime": result.motion.n_frames},
+        "verdict": d.verdict,
         "diagnostics": d.to_dict(),
     }
     if args.report:
@@ -193,6 +194,15 @@ def _analogize(args: argparse.Namespace) -> int:
     if d.widened:
         print(f"slope limit widened for: {', '.join(f'{k} (to {d.slopes[k]})' for k in d.widened)}")
     print(f"fit residual (normalised RMS): {d.fit_residual:.4f}")
+    for ps in d.pair_scores:
+        state = "EXCLUDED" if ps["excluded"] else "fitted"
+        print(
+            f"pair {ps['pair']}: {state}; A/A' {ps['frames_a']}/{ps['frames_a_prime']} frames "
+            f"(length ratio {ps['length_ratio']:.2f}), A'->A cost per frame {ps['align_cost']:.3g}, "
+            f"fit residual alone {ps['fit_residual']:.3f}"
+        )
+    if d.verdict:
+        print(f"verdict: {d.verdict}")
     if d.cleanup_note and not d.contacts:
         print(f"footskate: {d.cleanup_note}")
     else:

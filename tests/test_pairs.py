@@ -1,0 +1,98 @@
+"""Example pairs are scored, and an unfit one (a fragment of a take, NOTES 21) is left out."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from engine.analogy import AnalogyConfig, AnalogyError, analogize
+from engine.pairs import PairLimits, PairScore, judge, length_ratio, verdict
+
+SAMPLES = Path(__file__).resolve().parents[1] / "data_samples" / "bandai"
+
+
+@pytest.fixture(scope="module")
+def fragment_case(clip):
+    """Two pairs, the second a 31-frame cut of a walk against a full styled take."""
+    a1, a2 = clip("walk_normal_001"), clip("walk_normal_002")
+    ap = clip("walk_masculine_001")
+    b = clip("run_normal_001")
+    return a1, a2.trim(100, 131), ap, b
+
+
+def test_length_ratio_is_longer_over_shorter():
+    assert length_ratio(31, 242) == length_ratio(242, 31) == pytest.approx(242 / 31)
+    assert length_ratio(100, 100) == 1.0
+
+
+def test_judge_excludes_beyond_limits_and_warns_near_them():
+    lim = PairLimits(length_ratio=5, align_cost=450, fit_residual=1.0)
+    scores = judge(
+        [
+            PairScore(0, 273, 198, 1.38, 104.0, 0.29),
+            PairScore(1, 31, 242, 7.8, 139.0, 0.9),  # a fragment; residual high but kept by that alone
+            PairScore(2, 200, 210, 1.05, 320.0, 0.3),  # costly alignment, within the limit
+        ],
+        lim,
+    )
+    assert [s.excluded for s in scores] == [False, True, False]
+    assert scores[0].reasons == []
+    assert "7.8 > 5" in scores[1].reasons[0] and "31/242" in scores[1].reasons[0]
+    assert "is high" in scores[1].reasons[1]  # 0.9 > 0.85 warning level
+    assert "320" in scores[2].reasons[0] and "is high" in scores[2].reasons[0]
+    line = verdict(scores)
+    assert line.startswith("pair 1 excluded: A/A' lengths 31/242") and "pair 2 kept" in line
+    assert "\n" not in line
+
+
+def test_fragment_pair_is_excluded_and_b_prime_is_the_good_pairs(fragment_case):
+    a1, frag, ap, b = fragment_case
+    both = analogize([a1, frag], [ap, ap], b)
+    d = both.diagnostics
+    assert d.excluded_pairs == [1]
+    assert [s["excluded"] for s in d.pair_scores] == [False, True]
+    assert d.pair_scores[1]["length_ratio"] == pytest.approx(198 / 31)
+    assert d.pair_scores[0]["length_ratio"] == pytest.approx(273 / 198)
+    assert d.verdict.startswith("pair 1 excluded: A/A' lengths 31/198 frames")
+    assert set(d.alignment_costs) == {"A0->B", "A'0->A0", "A1->B", "A'1->A1"}  # every pair given is reported
+    alone = analogize(a1, ap, b)
+    assert alone.diagnostics.verdict == "" and alone.diagnostics.excluded_pairs == []
+    assert both.motion.n_frames == alone.motion.n_frames
+    np.testing.assert_allclose(both.motion.channels, alone.motion.channels, atol=1e-9)
+    # Fitted anyway, the fragment changes B' a lot: the exclusion is what keeps it away.
+    forced = analogize([a1, frag], [ap, ap], b, AnalogyConfig(pair_limits=None))
+    assert forced.diagnostics.excluded_pairs == [] and forced.diagnostics.verdict == ""
+    n = min(forced.motion.n_frames, alone.motion.n_frames)
+    assert np.abs(forced.motion.channels[:n] - alone.motion.channels[:n]).max() > 5.0  # degrees / cm
+
+
+def test_every_pair_unfit_is_an_error(fragment_case):
+    _, frag, ap, b = fragment_case
+    with pytest.raises(AnalogyError, match=r"run_normal_001.*every example pair looks unfit: pair 0 excluded"):
+        analogize(frag, ap, b)
+
+
+def test_cli_reports_pair_scores_and_refuses_all_bad(tmp_path):
+    names = ("walk_normal_001", "walk_masculine_001", "run_normal_001")
+    walk, styled, run = (SAMPLES / f"dataset-2_{x}.bvh" for x in names)
+    out = tmp_path / "x.bvh"
+    p = subprocess.run(
+        [sys.executable, "-m", "mana.cli", "analogize", walk, styled, run, "-o", out, "--range-a", "100:131"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert p.returncode == 1
+    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+    assert "every example pair looks unfit" in p.stderr and "31/198" in p.stderr
+    assert not out.exists()
+    p = subprocess.run(
+        [sys.executable, "-m", "mana.cli", "analogize", walk, styled, run, "-o", out,
+         "--pair", walk, styled, "--range-a", "100:131", "--no-cleanup"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "pair 0: EXCLUDED" in p.stdout and "pair 1: fitted" in p.stdout
+    assert "verdict: pair 0 excluded: A/A' lengths 31/198" in p.stdout
