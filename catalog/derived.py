@@ -92,6 +92,8 @@ def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
         "deployment_name": item.run.get("deployment_name"),
         **{k: item.metrics.get(k) for k in QUALITY},
     }
+    if row["pair_scores"] is not None and not isinstance(row["pair_scores"], str):
+        row["pair_scores"] = json.dumps(row["pair_scores"], sort_keys=True)
     provenance = {k: v for k, v in row.items() if k not in ("ingested_at", "created_at")}
     provenance["created_at"] = now.isoformat()
     provenance["params"] = item.params

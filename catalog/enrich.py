@@ -130,13 +130,29 @@ def summary_of(the_plan: Plan, run_id: str, run_name: str | None = None) -> dict
         "failed": len(failed),
         "failures": [{"target": t, "reason": r, "known": True} for t, r in failed.items()],
         "clips": [],
+        "excluded_pairs": [],
         "rows": [{"target": t, "b_prime": c, "status": "already derived"} for t, c in the_plan.done.items()]
         + [{"target": t, "status": "failed before", "reason": r} for t, r in failed.items()],
     }
 
 
+def note_excluded_pairs(summary: dict, the_plan: Plan, outcome: Outcome) -> None:
+    """Count, in a run's summary, the targets for which each example pair was left out of the
+    fit (``engine/pairs.py``): a pair that ``pair_by`` matched but is unfit (a fragment of a
+    take) must show in the summary, not only in each B''s row. ``summary["excluded_pairs"]``
+    holds one entry per such pair: its index, clip ids, how many targets and the first verdict."""
+    pairs = the_plan.pair_ids()
+    for p in outcome.diagnostics.get("excluded_pairs") or []:
+        entry = next((e for e in summary["excluded_pairs"] if e["pair"] == p), None)
+        if entry is None:
+            a, ap = pairs[p] if 0 <= p < len(pairs) else (None, None)
+            entry = {"pair": p, "a": a, "a_prime": ap, "targets": 0, "verdict": outcome.diagnostics.get("verdict")}
+            summary["excluded_pairs"].append(entry)
+        entry["targets"] += 1
+
+
 def _summary(diag: dict) -> dict:
-    keep = (*QUALITY, "stage_ms", "widened", "cleanup_note")
+    keep = (*QUALITY, "stage_ms", "widened", "cleanup_note")  # QUALITY has the pair scores and verdict
     return {k: diag[k] for k in keep if k in diag}
 
 

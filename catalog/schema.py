@@ -53,13 +53,20 @@ INDEX_SCHEMA = pa.schema(
         pa.field("foot_slide_total_after", pa.float64()),  # … after cleanup, total cm over the clip
         pa.field("penetration_after", pa.float64()),  # deepest foot joint below the floor after cleanup, cm
         pa.field("cleanup_max_joint_change", pa.float64()),  # largest joint rotation change by cleanup, degrees
+        # Added later in version 1 (nullable, so parts written before them read with nulls):
+        pa.field("foot_slide_own_before", pa.float64()),  # sliding on contacts detected on B' itself, cm/frame
+        pa.field("foot_slide_own_after", pa.float64()),  # … after cleanup
+        pa.field("pair_scores", pa.string()),  # JSON list, one object per example pair (engine/pairs.py)
+        pa.field("excluded_pairs", pa.list_(pa.int32())),  # example pairs left out of the fit
+        pa.field("verdict", pa.string()),  # one line when an input looks unfit, else ""
     ],
     metadata={"mana.index.version": INDEX_VERSION},
 )
 
 COLUMNS = tuple(INDEX_SCHEMA.names)
 
-# The typed quality columns of derived clips, filled from the engine's diagnostics of the same name.
+# The quality columns of derived clips, filled from the engine's diagnostics of the same name
+# (``pair_scores``, a list of dicts there, is stored as JSON).
 QUALITY = (
     "fit_residual",
     "length_ratio",
@@ -69,4 +76,9 @@ QUALITY = (
     "foot_slide_total_after",
     "penetration_after",
     "cleanup_max_joint_change",
+    "foot_slide_own_before",
+    "foot_slide_own_after",
+    "pair_scores",
+    "excluded_pairs",
+    "verdict",
 )

@@ -25,7 +25,7 @@ from prefect.artifacts import (
 from prefect.context import FlowRunContext
 
 from catalog import Catalog
-from catalog.enrich import batches, commit_outcomes, summary_of
+from catalog.enrich import batches, commit_outcomes, note_excluded_pairs, summary_of
 from catalog.recipes import Recipe, load_recipe, parse_recipe
 from catalog.store import _atomic_write
 from flows.runners import task_runner
@@ -136,10 +136,14 @@ def enrich(
                     "target": o.job.target,
                     "b_prime": ids.get(o.job.target),
                     "status": o.status,
-                    **{k: o.diagnostics.get(k) for k in ("fit_residual", "length_ratio", "foot_slide_after")},
+                    **{
+                        k: o.diagnostics.get(k)
+                        for k in ("fit_residual", "length_ratio", "foot_slide_after", "excluded_pairs", "verdict")
+                    },
                     "reason": o.error,
                 }
                 summary["rows"].append(row)
+                note_excluded_pairs(summary, the_plan, o)
                 if writer is not None:
                     add_target(writer, the_recipe.name, row, o.extra or {})
             done += len(outcomes)

@@ -222,6 +222,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
             "cached": summary["cached"],
             "already_derived": summary["skipped"],
             "task_runner": summary.get("task_runner"),
+            "excluded_pairs": summary.get("excluded_pairs", []),
         }
         if dry_run:
             out["would_compute"] = summary["would_compute"]
@@ -264,6 +265,11 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
     for f in summary["failures"]:
         con.print(
             f"  failed {f['target']}: {f['reason']}" + (" (failed before; --retry-failed)" if f.get("known") else "")
+        )
+    for e in summary.get("excluded_pairs", []):
+        con.print(
+            f"  example pair {e['pair']} ({e['a']}, {e['a_prime']}) left out for {e['targets']} "
+            f"target(s): {e['verdict']}"
         )
     if summary["clips"]:
         con.print("new clips: " + " ".join(summary["clips"]))

@@ -96,3 +96,27 @@ def test_cli_reports_pair_scores_and_refuses_all_bad(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "pair 0: EXCLUDED" in p.stdout and "pair 1: fitted" in p.stdout
     assert "verdict: pair 0 excluded: A/A' lengths 31/198" in p.stdout
+
+
+def test_index_parts_written_before_the_pair_columns_still_read(tmp_path):
+    import pyarrow.parquet as pq
+
+    from catalog import Catalog
+    from catalog.ingest import ingest
+    from catalog.schema import INDEX_SCHEMA
+
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "dataset-2_run_normal_001.bvh").write_bytes((SAMPLES / "dataset-2_run_normal_001.bvh").read_bytes())
+    cat = Catalog.create(tmp_path / "cat")
+    assert ingest(cat, [src], workers=1).ok
+    new = ("foot_slide_own_before", "foot_slide_own_after", "pair_scores", "excluded_pairs", "verdict")
+    for part in cat.index_dir.glob("part-*.parquet"):  # as an older mana wrote it
+        t = pq.read_table(part)
+        pq.write_table(t.drop_columns(list(new)), part)
+        assert not set(new) & set(pq.read_schema(part).names)
+    for cache in cat.cache_dir.glob("index-*.arrow"):
+        cache.unlink()
+    table = Catalog(cat.root).table()
+    assert table.schema.equals(INDEX_SCHEMA) and table.num_rows == 1
+    assert all(table.column(c).to_pylist() == [None] for c in new)

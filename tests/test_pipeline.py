@@ -260,3 +260,37 @@ def test_ingest_flow_parses_in_tasks_and_commits_once_per_batch(tmp_path):
     assert len(query(cat, tags_all=["source:bandai", "content:run"])) == 6
     again = ingest_flow(str(tmp_path / "cat"), [str(src)])
     assert (again["added"], again["already_present"]) == (0, 22)
+
+
+def test_a_fragment_take_is_left_out_and_said_so(tmp_path):
+    """pair_by = "take" pairs take 003 of the walks, whose normal take is a 31-frame fragment
+    (NOTES 21): every B' leaves it out, its rows and the run summary say so."""
+    cat = _catalog(tmp_path, ["walk_normal_001", "walk_elderly_001", "run_normal_001", "wave-right-hand_normal_001"])
+    extra = tmp_path / "takes"
+    extra.mkdir()
+    walk = read_bvh(BANDAI / "dataset-2_walk_normal_002.bvh")
+    write_bvh(walk.trim(100, 131), extra / "dataset-2_walk_normal_003.bvh")
+    _perturbed(BANDAI / "dataset-2_walk_elderly_001.bvh", extra / "dataset-2_walk_elderly_003.bvh", 0.01)
+    assert len(ingest(cat, [extra], workers=1).added) == 2
+    recipe = {**RECIPE, "targets": {"tags": ["style:normal"], "exclude": ["content:walk"]}}
+    s = enrich(str(cat.root), recipe)
+    assert s["computed"] == 2 and s["failed"] == 0
+    frag = _id(cat, "walk_normal_003")
+    verdict = s["rows"][0]["verdict"]
+    assert s["excluded_pairs"] == [
+        {"pair": 1, "a": frag, "a_prime": _id(cat, "walk_elderly_003"), "targets": 2, "verdict": verdict}
+    ]
+    # The fit residual part of a verdict depends on B; the length ratio does not.
+    assert all(
+        r["excluded_pairs"] == [1] and r["verdict"].startswith("pair 1 excluded: A/A' lengths 31/414 frames 13.4 > 5")
+        for r in s["rows"]
+    )
+    page = Path(s["report"]).read_text()
+    assert page.count("target(s): pair 1 excluded: A/A&#x27; lengths 31/414") == 2
+    out = query(cat, kind="derived")
+    assert len(out) == 2
+    for _, row in out.iterrows():
+        assert list(row["excluded_pairs"]) == [1] and row["verdict"].startswith("pair 1 excluded")
+        scores = json.loads(row["pair_scores"])
+        assert [p["excluded"] for p in scores] == [False, True] and scores[1]["frames_a"] == 31
+        assert {p["role"]: p["pair"] for p in row["parents"] if p["clip_id"] == frag} == {"a": 1}

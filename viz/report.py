@@ -292,7 +292,13 @@ class ReportWriter:
             "skeletons": self._skeletons,
             "colours": list(SIDE_COLOURS),
         }
-        head, tail = _page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px)
+        # The inputs' verdicts (an example pair left out as unfit) go above the table too: a
+        # curator reading the page should not have to find them in a column.
+        verdicts: dict[str, int] = {}
+        for t in self._targets:
+            if t.get("verdict"):
+                verdicts[str(t["verdict"])] = verdicts.get(str(t["verdict"]), 0) + 1
+        head, tail = _page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px, verdicts)
         tmp = self.path.with_name(f".{self.path.name}.tmp")
         try:
             with open(tmp, "w", encoding="utf-8") as out, open(self._blocks_path, encoding="utf-8") as blocks:
@@ -363,9 +369,22 @@ def write_report(
 
 
 def _page(
-    title: str, recipe: dict, examples: Sequence[tuple[str, str]], n_targets: int, canvas_px: tuple[int, int]
+    title: str,
+    recipe: dict,
+    examples: Sequence[tuple[str, str]],
+    n_targets: int,
+    canvas_px: tuple[int, int],
+    verdicts: dict[str, int] | None = None,
 ) -> tuple[str, str]:
-    """The page before the clips' data blocks, and after them."""
+    """The page before the clips' data blocks, and after them. ``verdicts``: each distinct
+    verdict of the targets (an unfit input) and how many targets it concerns."""
+    shown = list((verdicts or {}).items())
+    warnings_html = "\n".join(
+        f'<p class="warn" style="color:#a40">&#9888; {n} target(s): {html.escape(v)}</p>' for v, n in shown[:5]
+    )
+    if len(shown) > 5:
+        more = f"and {len(shown) - 5} more verdicts: see the table"
+        warnings_html += f'\n<p class="warn" style="color:#a40">&#9888; {more}</p>'
     examples_html = "\n".join(
         f"<li><b>A</b> {html.escape(str(a))} &nbsp;:&nbsp; <b>A&prime;</b> {html.escape(str(ap))}</li>"
         for a, ap in examples
@@ -395,6 +414,7 @@ def _page(
 <ul class="examples">
 {examples_html}
 </ul>
+{warnings_html}
 </section>
 <section id="player">
 <div class="controls"><span id="ptitle"></span>

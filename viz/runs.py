@@ -56,6 +56,8 @@ def add_target(writer: ReportWriter, recipe: str, row: dict, encoded: dict[str, 
             "fit_residual": row.get("fit_residual"),
             "length_ratio": row.get("length_ratio"),
             "foot_slide_after": row.get("foot_slide_after"),
+            # Which example pair was left out, and why (engine/pairs.py): "" when all were fit.
+            "verdict": row.get("verdict") or "",
             "title": f"{name}  →  {recipe}",
         },
         encoded,
