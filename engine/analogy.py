@@ -7,7 +7,8 @@
 4. Analogise the timing curves, refine and invert them, and resample B̃' onto B''s own
    timeline (§3.6, ``timing.py``).
 5. Clean up footskate (§3.7, ``footskate.py``): B's foot contacts, carried onto B''s timeline,
-   pin B''s feet by leg IK. Foot sliding before and after is reported either way.
+   pin B''s feet by leg IK, then again with the contacts a detector finds on the cleaned B'.
+   Foot sliding before and after is reported either way, on both sets of contacts.
 
 Several (A, A') pairs may be given (several takes of one example): each is aligned to B on
 its own and their data terms add up in one fit.
@@ -24,7 +25,7 @@ import numpy as np
 from .align import Alignment, dtw, required_slope
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
 from .features import pose_features, standardise
-from .footskate import cleanup as clean_feet
+from .footskate import cleanup_own, own_foot_sliding
 from .kinematics import body_height
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
@@ -107,6 +108,11 @@ class Diagnostics:
     cleanup made to any joint on any frame, degrees; ``cleanup_max_root_shift``: its largest
     vertical root shift, units. Without cleanup the "after" values equal the "before" ones.
     ``cleanup_note``: why nothing was measured or cleaned (no foot joints found), else "".
+    ``contacts_own`` (on the final B'), ``foot_slide_own_before`` / ``_after``: the sliding
+    measured the other way, on contacts detected on B' itself (height and speed, its own
+    floor: the detector and measure a captured clip is judged by,
+    ``footskate.own_foot_sliding``), before and after cleanup (after: detected again on the
+    cleaned clip). A B' that slides fast before cleanup may show no contacts of its own.
 
     Example pairs (``pairs.py``): ``pair_scores``, one dict per pair given (``PairScore``:
     length ratio, A'->A alignment cost per frame, fit residual alone, excluded, reasons);
@@ -131,6 +137,9 @@ class Diagnostics:
     cleanup_max_joint_change: float = 0.0
     cleanup_max_root_shift: float = 0.0
     cleanup_note: str = ""
+    contacts_own: int = 0
+    foot_slide_own_before: float = 0.0
+    foot_slide_own_after: float = 0.0
     pair_scores: list[dict] = field(default_factory=list)
     excluded_pairs: list[int] = field(default_factory=list)
     verdict: str = ""
@@ -388,9 +397,17 @@ def _footskate(
     diag.foot_slide_before = diag.foot_slide_after = before.per_frame
     diag.foot_slide_total_before = diag.foot_slide_total_after = before.total
     diag.penetration_before = diag.penetration_after = penetration(b_prime, ground, feet)
+    own = own_foot_sliding(b_prime, feet)
+    diag.contacts_own = own.contacts
+    diag.foot_slide_own_before = diag.foot_slide_own_after = own.per_frame
     if not config.cleanup:
         return b_prime
-    result = clean_feet(b_prime, contacts)
+    # Cleaned on B's contacts and then also on those a detector finds on the cleaned B'
+    # (footskate.cleanup_own): the second is how a captured clip's sliding is judged.
+    result = cleanup_own(b_prime, contacts)
+    own = own_foot_sliding(result.motion, feet)
+    diag.contacts_own = own.contacts
+    diag.foot_slide_own_after = own.per_frame
     after = foot_sliding(result.motion, contacts)
     diag.foot_slide_after = after.per_frame
     diag.foot_slide_total_after = after.total

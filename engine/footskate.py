@@ -32,9 +32,10 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 from scipy.spatial.transform import Rotation
 
-from .contacts import UP, Contacts, runs
+from .contacts import UP, Contacts, Feet, detect_contacts, find_feet, runs
 from .ik import exp_map, solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
+from .metrics import foot_sliding
 from .motion import Motion
 from .represent import travelling_root
 
@@ -53,8 +54,15 @@ class CleanupParams:
         which near a straight knee would take a large knee bend.
     radius : float
         How far a planted joint may stray from its contact's mean along the ground, in body
-        heights (0.3 cm on the Bandai skeleton): a captured foot rolling from heel to toe moves
-        its ankle and toe joints about that much without its sole sliding.
+        heights. 0: held still. 0.002 (0.3 cm on the Bandai skeleton, what a captured foot
+        rolling from heel to toe moves its ankle and toe joints) left B' sliding 0.14–0.29 cm
+        per contact frame on the sample quadruples as a detector on B' itself sees it, more
+        than their captured truths; 0 with ``cleanup_own``'s second pass gives 0.006–0.086 on
+        the runs, the turning walk and the raise (captured runs: median 0.150, walks 0.103),
+        halves the sliding on B's carried contacts too (median 0.213 -> 0.079) and changes the
+        gains by under 0.015. The price: a captured walk cleaned on its own contacts moves its
+        legs by 0.32° on average instead of 0.12° (bench/RESULTS.md, "Foot sliding on a clip's
+        own contacts").
     iterations : int
         Levenberg-Marquardt iterations per frame, at most (so the cost is bounded); warm starts
         from the previous frame make 5 as good as 16 on the sample quadruples.
@@ -86,7 +94,7 @@ class CleanupParams:
 
     ease: float = 0.2
     hover: float = 0.01
-    radius: float = 0.002
+    radius: float = 0.0
     iterations: int = 5
     w_hip: float = 1e-5
     w_knee: float = 1e-5
@@ -489,3 +497,57 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
         root_shift=shift,
         legs=[feet.sides[i] for i, *_ in legs],
     )
+
+
+def cleanup_own(motion: Motion, contacts: Contacts, params: CleanupParams | None = None) -> Cleanup:
+    """``cleanup``, then once more with the contacts a detector finds on its result added.
+
+    B's contacts carried onto B' (``contacts.retime_contacts``) are where B was planted; after
+    the first cleanup B''s own feet are also slow and low a little before and after them (the
+    style changes when a foot lands), and there a detector on B' itself sees them slide (NOTES
+    "Footskate cleanup": report sliding before and after). The second pass starts again from
+    ``motion`` with the union of both, so those frames are pinned too; everything else is as
+    in ``cleanup``. The detector runs on the clip's own floor (``detect_contacts`` defaults),
+    as for a captured clip; the union keeps ``contacts.ground`` for the targets' rest heights.
+    """
+    params = params or CleanupParams()
+    first = cleanup(motion, contacts, params)
+    own = detect_contacts(first.motion, contacts.feet)
+    extra = own.mask & ~contacts.mask
+    if not extra.any():
+        return first
+    both = Contacts(feet=contacts.feet, ground=contacts.ground, mask=contacts.mask | own.mask)
+    return cleanup(motion, both, params)
+
+
+@dataclass(frozen=True)
+class OwnSliding:
+    """Foot sliding on a clip's own contacts (``own_foot_sliding``).
+
+    Attributes
+    ----------
+    per_frame : float
+        Skeleton units per contact frame (see ``metrics.Sliding``).
+    total : float
+        Skeleton units over the clip.
+    contacts : int
+        Contacts detected on the clip.
+    """
+
+    per_frame: float
+    total: float
+    contacts: int
+
+
+def own_foot_sliding(motion: Motion, feet: Feet | None = None) -> OwnSliding:
+    """Foot sliding during the contacts ``contacts.detect_contacts`` finds on the clip itself.
+
+    Height and speed on the floor estimated from the clip: how a captured clip's sliding is
+    measured, so that a B' can be held to the same level (bench/RESULTS.md, "Foot sliding on a
+    clip's own contacts"). Unlike ``metrics.foot_sliding`` on B's contacts carried onto B', a
+    foot that slides fast is not planted for this detector; what it measures is the slow slip
+    that a viewer still sees on a foot that looks planted.
+    """
+    contacts = detect_contacts(motion, feet or find_feet(motion.skeleton))
+    s = foot_sliding(motion, contacts)
+    return OwnSliding(per_frame=s.per_frame, total=s.total, contacts=contacts.n_contacts)

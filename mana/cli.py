@@ -214,6 +214,10 @@ def _analogize(args: argparse.Namespace) -> int:
             f"total {d.foot_slide_total_before:.1f} -> {d.foot_slide_total_after:.1f} cm; "
             f"deepest below the floor {d.penetration_before:.2f} -> {d.penetration_after:.2f} cm"
         )
+        print(
+            f"foot slide on B''s own contacts ({d.contacts_own} found on the final B' by height and speed): "
+            f"{d.foot_slide_own_before:.3f} -> {d.foot_slide_own_after:.3f} cm per contact frame"
+        )
         if config.cleanup:
             print(
                 f"cleanup changed joints by up to {d.cleanup_max_joint_change:.1f} deg, "
