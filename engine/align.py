@@ -408,3 +408,92 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
         )
     px, py = _traceback(back, lo, m, max_run)
     return Alignment(path_x=px, path_y=py, cost=float(cost), slope=slope)
+
+
+@numba.njit(cache=True, nogil=True)
+def _plain_kernel(x: np.ndarray, yt: np.ndarray, back: np.ndarray) -> float:
+    """Unconstrained DTW: D(i, j) = d(i, j) + min(D(i-1, j-1), D(i, j-1), D(i-1, j)).
+
+    back[i, j] = 0 for a diagonal step into (i, j), 1 for a horizontal one (from (i, j-1)),
+    2 for a vertical one (from (i-1, j)); ties go in that order. Costs live in two rolling rows.
+    """
+    n = x.shape[0]
+    m = yt.shape[1]
+    prev = np.empty(m)
+    cur = np.empty(m)
+    dd = np.empty(m)
+    _row_distances(x, 0, yt, 0, m, dd)
+    prev[0] = dd[0]
+    back[0, 0] = 0
+    for j in range(1, m):
+        prev[j] = prev[j - 1] + dd[j]
+        back[0, j] = 1
+    for i in range(1, n):
+        _row_distances(x, i, yt, 0, m, dd)
+        cur[0] = prev[0] + dd[0]
+        back[i, 0] = 2
+        for j in range(1, m):
+            best = prev[j - 1]
+            code = 0
+            if cur[j - 1] < best:
+                best = cur[j - 1]
+                code = 1
+            if prev[j] < best:
+                best = prev[j]
+                code = 2
+            cur[j] = best + dd[j]
+            back[i, j] = code
+        prev, cur = cur, prev
+    return prev[m - 1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _plain_traceback(back: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n, m = back.shape
+    px = np.empty(n + m - 1, dtype=np.int64)
+    py = np.empty(n + m - 1, dtype=np.int64)
+    i, j, p = n - 1, m - 1, 0
+    while True:
+        px[p] = i
+        py[p] = j
+        p += 1
+        if i == 0 and j == 0:
+            break
+        code = back[i, j]
+        if code != 1:
+            i -= 1
+        if code != 2:
+            j -= 1
+    return px[:p][::-1].copy(), py[:p][::-1].copy()
+
+
+def plain_dtw(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """DTW with unit steps (1, 0), (0, 1), (1, 1), no slope limit and no band, each cell weighted 1.
+
+    The alignment of the score (NOTES "How a result is scored"); analogies use :func:`dtw`.
+
+    Parameters
+    ----------
+    x : ndarray, (n, k) or (n,)
+    y : ndarray, (m, k) or (m,)
+        Features, one row per frame; the local cost is the squared Euclidean distance.
+
+    Returns
+    -------
+    path_x, path_y : ndarray of int64, (L,)
+        Frame indices of every path cell from (0, 0) to (n-1, m-1).
+    cost : float
+        Sum of the local costs along the path.
+
+    Memory is (n, m) int8 backpointers plus O(m k).
+    """
+    xf = _as_features(x, "x")
+    yf = _as_features(y, "y")
+    if xf.shape[1] != yf.shape[1]:
+        raise ValueError(f"x has {xf.shape[1]} features and y has {yf.shape[1]}")
+    back = np.empty((xf.shape[0], yf.shape[0]), dtype=np.int8)
+    cost = _plain_kernel(xf, np.ascontiguousarray(yf.T), back)
+    if not np.isfinite(cost):
+        raise ValueError(f"accumulated cost overflows float64 aligning lengths {len(xf)} and {len(yf)}")
+    px, py = _plain_traceback(back)
+    return px, py, float(cost)

@@ -1,4 +1,4 @@
-"""Pose features for alignment and scoring (NOTES 10 and "How a result is scored").
+"""Pose features for alignment (NOTES 10); the score has its own points (metrics.score_points).
 
 World joint positions by FK; per frame, the travelling root's horizontal position is
 subtracted and the pose is turned about the vertical so the root's heading is zero; joints

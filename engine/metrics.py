@@ -24,27 +24,63 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .align import dtw, required_slope
-from .contacts import UP, Contacts, Feet, Ground
-from .features import pose_features
-from .kinematics import local_rotations, positions
-from .motion import Motion
-from .represent import mean_rotations, quat_to_rotvec, travelling_root
+from .align import plain_dtw
+from .contacts import UP, Contacts, Feet, FootError, Ground, find_feet
+from .kinematics import local_rotations, positions, world_transforms
+from .motion import Motion, Skeleton
+from .represent import heading_split, mean_rotations, quat_to_rotvec, rotate_xz, travelling_root
+
+
+def _upper_legs(skeleton: Skeleton) -> tuple[int, int] | None:
+    """(left, right) upper-leg joints: each leg's ankle's grandparent (``contacts.Feet``), or None."""
+    try:
+        feet = find_feet(skeleton)
+    except FootError:
+        return None
+    legs = dict(zip(feet.sides, feet.ankles, strict=True))
+    if "L" not in legs or "R" not in legs:
+        return None
+    up = skeleton.parents
+    return int(up[up[legs["L"]]]), int(up[up[legs["R"]]])
+
+
+def score_points(motion: Motion, root: int) -> np.ndarray:
+    """The points the score compares (NOTES "How a result is scored"), (frames, joints - root, 3), units.
+
+    World positions of the joints from the travelling root ``root`` down, End Sites excluded;
+    per frame the root's horizontal position is subtracted and the pose is turned about the
+    vertical so that the line from the right to the left upper-leg joint, projected on the
+    floor, points along +X. A skeleton without named left and right legs falls back to the
+    root joint's own yaw.
+    """
+    sk = motion.skeleton
+    pos = positions(motion)[:, root : sk.n_joints]
+    rel = pos - pos[:, :1] * np.array([1.0, 0.0, 1.0])
+    legs = _upper_legs(sk)
+    if legs is not None and min(legs) >= root:
+        across = pos[:, legs[0] - root] - pos[:, legs[1] - root]
+        psi = np.arctan2(across[:, 2], across[:, 0])
+    else:
+        psi, _ = heading_split(Rotation.from_matrix(world_transforms(motion)[0][:, root]))
+        psi = -psi
+    xz = rotate_xz(rel[..., [0, 2]], psi[:, None])
+    return np.stack([xz[..., 0], rel[..., 1], xz[..., 1]], axis=-1)
 
 
 def pose_distance(p: Motion, q: Motion) -> float:
     """Mean per-joint distance between two clips after DTW, skeleton units (cm for Bandai).
 
-    Both clips become root-relative, heading-normalised joint positions (``features.py``), are
-    aligned by DTW on those poses (slope widened as needed), and the per-joint Euclidean
-    distances are averaged along the path. World positions are deliberately not compared:
-    captures start at arbitrary spots.
+    Exactly NOTES "How a result is scored": :func:`score_points` of both clips, aligned by
+    plain DTW (:func:`engine.align.plain_dtw`: unit steps, no slope limit, no band, squared
+    Euclidean local cost on the flattened poses), then the per-joint Euclidean distances
+    averaged over joints and over path cells, each cell weighted equally. World positions are
+    deliberately not compared: captures start at arbitrary spots.
     """
     p.skeleton.check_same_topology(q.skeleton, f"{p.name} vs {q.name}")
     root = travelling_root(p.skeleton, [p, q])
-    fp, fq = pose_features(p, root), pose_features(q, root)
-    al = dtw(fp.reshape(len(fp), -1), fq.reshape(len(fq), -1), slope=required_slope(len(fp), len(fq)))
-    return float(np.linalg.norm(fp[al.path_x] - fq[al.path_y], axis=-1).mean())
+    fp, fq = score_points(p, root), score_points(q, root)
+    px, py, _ = plain_dtw(fp.reshape(len(fp), -1), fq.reshape(len(fq), -1))
+    return float(np.linalg.norm(fp[px] - fq[py], axis=-1).mean())
 
 
 def gain(b: Motion, b_prime: Motion, truth: Motion) -> float:

@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_represent import _turn_and_shift
 
 from engine import kinematics as K
 from engine import score
+from engine.align import plain_dtw
 from engine.contacts import Contacts, detect_contacts, estimate_ground, find_feet
 from engine.metrics import (
     foot_sliding,
@@ -18,8 +20,10 @@ from engine.metrics import (
     penetration,
     penetration_depths,
     pose_distance,
+    score_points,
 )
 from engine.motion import Motion
+from engine.represent import travelling_root
 
 
 def _still(m: Motion, frame: int = 0, n: int = 40) -> Motion:
@@ -46,6 +50,63 @@ def test_pose_distance_is_zero_on_itself_and_counts_offsets(clip):
     assert pose_distance(up, b) == pytest.approx(3.0, abs=1e-9)
     assert gain(b, up, b) == 0.0
     assert gain(up, b, b) == np.inf
+
+
+def _direct_dtw(x: np.ndarray, y: np.ndarray) -> float:
+    """Textbook DTW with unit steps and no constraint, by a Python double loop."""
+    n, m = len(x), len(y)
+    d = ((x[:, None, :] - y[None, :, :]) ** 2).sum(-1)
+    acc = np.full((n + 1, m + 1), np.inf)
+    acc[0, 0] = 0.0
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            acc[i, j] = d[i - 1, j - 1] + min(acc[i - 1, j - 1], acc[i - 1, j], acc[i, j - 1])
+    return float(acc[n, m])
+
+
+@pytest.mark.parametrize("n,m", [(1, 1), (1, 7), (9, 2), (23, 61), (40, 40)])
+def test_plain_dtw_matches_the_textbook_recursion(n, m):
+    rng = np.random.default_rng(n * 100 + m)
+    x, y = rng.normal(size=(n, 3)), rng.normal(size=(m, 3))
+    px, py, cost = plain_dtw(x, y)
+    assert cost == pytest.approx(_direct_dtw(x, y), rel=1e-12)
+    # The path is a chain of unit steps from (0, 0) to the end, and its cells sum to the cost.
+    assert (px[0], py[0], px[-1], py[-1]) == (0, 0, n - 1, m - 1)
+    steps = {tuple(s) for s in np.diff(np.stack([px, py], 1), axis=0)}
+    assert steps <= {(1, 0), (0, 1), (1, 1)}
+    assert ((x[px] - y[py]) ** 2).sum() == pytest.approx(cost, rel=1e-12)
+
+
+def test_plain_dtw_has_no_slope_limit():
+    """A 3-frame clip against a 40-frame one (slope > 13): plain DTW aligns it."""
+    x = np.array([[0.0], [5.0], [10.0]])
+    y = np.concatenate([np.zeros(18), np.full(4, 5.0), np.full(18, 10.0)])[:, None]
+    px, py, cost = plain_dtw(x, y)
+    assert cost == 0.0 and len(px) == 40
+
+
+def test_score_points_follow_the_definition(clip):
+    """Joints from Hips down (no joint_Root, no End Sites), Hips over the origin, and the line
+    from the right to the left upper leg along +X on every frame."""
+    m = clip("walk-turn-left_normal_001")
+    sk = m.skeleton
+    root = travelling_root(sk, [m])
+    assert sk.names[root] == "Hips"
+    p = score_points(m, root)
+    assert p.shape == (m.n_frames, sk.n_joints - root, 3)
+    assert np.abs(p[:, 0, [0, 2]]).max() < 1e-9
+    across = p[:, sk.index("UpperLeg_L") - root] - p[:, sk.index("UpperLeg_R") - root]
+    assert np.abs(across[:, 2]).max() < 1e-9 and across[:, 0].min() > 0
+    # Heights are kept: the Hips' own height is its world height.
+    assert np.allclose(p[:, 0, 1], K.positions(m)[:, root, 1])
+
+
+def test_pose_distance_ignores_place_and_heading_per_frame(clip):
+    """A copy turned 70 degrees, spun 2 degrees more each frame and moved 3 m scores 0."""
+    m = clip("walk_normal_001")
+    moved = _turn_and_shift(m, 70.0, shift=(300.0, -120.0), spin=2.0)
+    assert pose_distance(moved, m) == pytest.approx(0.0, abs=1e-9)
+    assert pose_distance(m, clip("walk_elderly_001")) > 3.0
 
 
 def test_foot_sliding_of_a_pose_dragged_at_constant_speed(clip):

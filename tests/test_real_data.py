@@ -1,8 +1,8 @@
 """Real quadruples with captured truth: B' must come closer to the truth than B.
 
-Score: engine.metrics.pose_distance (root-relative, heading-normalised joint positions, DTW,
-mean per-joint distance in cm), as NOTES.md defines. The constant-offset baseline (a = 1,
-b constant) is printed beside the full model: it is what the full model must beat.
+Score: engine.metrics.pose_distance, exactly NOTES.md "How a result is scored" (joints from the
+travelling root down, heading from the upper legs, plain DTW, mean per-joint distance in cm).
+The constant-offset baseline (a = 1, b constant) is printed beside the full model: it is what the full model must beat.
 """
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ import pytest
 from quadruples import QUADRUPLES
 
 from engine.analogy import AnalogyConfig, analogize
-from engine.metrics import pose_distance
+from engine.metrics import gain, pose_distance
+from engine.model import Weights
 
 # Quadruples on which the default model must beat B (see bench/RESULTS.md for all of them).
 MUST_GAIN = [q for q in QUADRUPLES if q[2] in {"run_normal_001", "run_active_001", "run_youthful_001"} and (
@@ -40,3 +41,22 @@ def test_neutral_takes_change_little(clip):
     styled = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b).motion
     print(f"\nneutral takes: d(B',B)={pose_distance(out, b):.2f} cm; elderly: {pose_distance(styled, b):.2f} cm")
     assert pose_distance(out, b) < 0.6 * pose_distance(styled, b)
+
+
+# Two gains known from an independent implementation of the definition, with the settings mana
+# had then (w_a = w_b = 8, mu = 0.1, retiming on, no cleanup); pinned here so that they do not
+# move with later defaults.
+KNOWN = [
+    (("raise-up-right-hand_normal_001", "raise-up-left-hand_normal_001",
+      "raise-up-right-hand_elderly_001", "raise-up-left-hand_elderly_001"), 0.81),
+    (("walk_active_001", "walk_elderly_001", "run_active_001", "run_elderly_001"), 1.76),
+]
+
+
+@pytest.mark.parametrize("quad,expected", KNOWN, ids=["raise-right-elderly->left", "run-active->elderly"])
+def test_gain_reproduces_the_definition(clip, quad, expected):
+    a, ap, b, truth = (clip(x) for x in quad)
+    config = AnalogyConfig(weights=Weights(w_a=8.0, w_b=8.0, mu=0.1), retime=True, cleanup=False, model="full")
+    g = gain(b, analogize(a, ap, b, config).motion, truth)
+    print(f"\n{quad[2]} -> {quad[3]}: gain {g:.3f} (definition: {expected})")
+    assert g == pytest.approx(expected, abs=0.015)
