@@ -56,6 +56,8 @@ class AnalogyConfig:
         Root DOFs in the character's own frame (NOTES 7) or the paper's world-frame deltas.
     model : "full" or "offset"
         The paper's time-varying a(t), b(t), or the baseline a = 1, b constant.
+    shrink : float in [0, 1]
+        How far the full model is pulled toward the offset: (1 − shrink)·full + shrink·offset.
     retime : bool
         Apply §3.6 (B' gets its own length and rhythm); off keeps B's timeline.
     slope : int
@@ -76,6 +78,7 @@ class AnalogyConfig:
     root: Literal["transfer", "keep"] = "transfer"
     root_mode: Literal["local", "world"] = "local"
     model: Literal["full", "offset"] = "full"
+    shrink: float = 0.0
     retime: bool = True
     slope: int = 3
     band: int | None = None
@@ -266,7 +269,7 @@ def analogize(
     t0 = time.perf_counter()
     height = body_height(b)
     floor = np.where(layout.angular, 1e-2, 1e-3 * height)
-    model = fit(wa, wap, config.weights, floor=floor, kind=config.model)
+    model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)
     bt = model.apply(xb)
     if config.root == "keep":
         bt[:, layout.path] = xb[:, layout.path]

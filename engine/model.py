@@ -138,6 +138,7 @@ def fit(
     weights: Weights = Weights(),
     floor: np.ndarray | float = 1e-6,
     kind: Literal["full", "offset"] = "full",
+    shrink: float = 0.0,
 ) -> LinearModel:
     """Fit the analogy model from example pairs warped onto one timeline.
 
@@ -150,6 +151,10 @@ def fit(
         Smallest scale used to normalise a DOF, in its raw units.
     kind : "full" or "offset"
         "offset" is the baseline a = 1, b constant (the mean of A' − A).
+    shrink : float in [0, 1]
+        For "full": pull a(t), b(t) this far toward the offset model, (1 − shrink)·full +
+        shrink·offset (0: the paper's model, 1: the offset). B̃' is linear in a and b, so this
+        is the same blend of the two models' outputs.
 
     Returns
     -------
@@ -165,7 +170,12 @@ def fit(
         a = np.ones((n, d))
         bn = np.broadcast_to((apn - an).mean(axis=(0, 1)), (n, d)).copy()
     else:
+        if not 0.0 <= shrink <= 1.0:
+            raise ValueError(f"shrink must be in [0, 1], got {shrink!r}")
         a, bn = _fit_normalised(an, apn, weights)
+        if shrink > 0.0:
+            a = (1.0 - shrink) * a + shrink
+            bn = (1.0 - shrink) * bn + shrink * (apn - an).mean(axis=(0, 1))
     residual = float(np.sqrt(np.mean((a * an + bn - apn) ** 2)))
     # Undo the normalisation: a·(x − c)/s + b̂ = (x' − c)/s  ⇒  x' = a·x + (s·b̂ + c·(1 − a)).
     b = scale * bn + centre * (1.0 - a)

@@ -1,0 +1,406 @@
+"""How good B' is, on every quadruple of the Bandai developer set that has a captured truth.
+
+Run by hand (results into bench/RESULTS.md, a plot into bench/quality.png):
+
+    .venv/bin/python bench/quality.py                 # every variant, both halves, write RESULTS
+    .venv/bin/python bench/quality.py --half tune     # the tuning half only (choose defaults)
+    .venv/bin/python bench/quality.py --variants defaults,offset --no-write
+
+Cases (``../shared/data_samples_src/bandai_namco_dataset2``, 168 files, SOURCES.md):
+
+* neutral → style: A = walk_normal_t, A' = walk_S_t, B = C_normal_u, truth = C_S_u for every
+  content C other than walk, every style S and every take pairing t, u within a half;
+* style → style: A = walk_S1_t, A' = walk_S2_t, B = C_S1_u, truth = C_S2_u, for each ordered
+  pair of styles, with t the first walk take of the half.
+
+Groups: "direction" (walk → walk-turn-*), "locomotion" (walk → run), "in-place" (waves, raises).
+
+Split by take, fixed before any tuning: a clip is in the held-out half when its take number
+is even (002, 004, 006); of the contents with a single take, wave-left-hand and
+raise-up-left-hand are held out and wave-both-hands is tuned on. A case belongs to a half
+when all four of its clips do. Defaults are chosen on "tune" only; "held" is reported.
+
+Scores, per case and variant (NOTES "How a result is scored"): d(B', truth) and gain =
+d(B, truth) / d(B', truth) (engine.metrics); the cadence of B' (steps per second from its
+own foot contacts, engine.contacts) against the truth's, for locomotion; a style classifier
+(nearest style centroid of per-joint rotation means and spreads plus cadence, each clip
+centred by the neutral take of its content, trained on the captured clips of the tuning half)
+asked which style B' shows; and the wall time of the analogy.
+
+Per-case results are cached under out/quality/<code>/ (code = a hash of engine/*.py and the
+variant's settings), so a rerun after a change recomputes only what the change touches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import re
+import sys
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from functools import cache
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from engine.analogy import AnalogyConfig, analogize  # noqa: E402
+from engine.bvh import read_bvh  # noqa: E402
+from engine.contacts import detect_contacts  # noqa: E402
+from engine.kinematics import local_rotations  # noqa: E402
+from engine.metrics import pose_distance  # noqa: E402
+from engine.model import Weights  # noqa: E402
+from engine.motion import Motion  # noqa: E402
+from engine.represent import mean_rotations, quat_to_rotvec, travelling_root  # noqa: E402
+
+DATA = Path(
+    os.environ.get("MANA_QUALITY_DATA", ROOT.parent / "shared" / "data_samples_src" / "bandai_namco_dataset2")
+)
+CACHE = ROOT / "out" / "quality"
+STYLES = ("active", "elderly", "exhausted", "feminine", "masculine", "youthful")
+ALL_STYLES = ("normal", *STYLES)
+HELD_SINGLE = {"wave-left-hand", "raise-up-left-hand"}
+LOCOMOTION_GROUPS = ("direction", "locomotion")
+
+# name -> AnalogyConfig keywords (weights as (w_a, w_b, mu)); None: B itself; "truth": the capture.
+VARIANTS: dict[str, dict | None | str] = {
+    "B": None,
+    "truth": "truth",
+    "offset": {"model": "offset", "retime": False, "cleanup": False},
+    "offset+cleanup": {"model": "offset", "retime": False},
+    "paper": {"weights": (2.0, 2.0, 0.0), "root_mode": "world"},
+    "defaults": {},
+    "defaults-nocleanup": {"cleanup": False},
+    "no-retime": {"retime": False},
+    "no-retime-nocleanup": {"retime": False, "cleanup": False},
+    "old-defaults": {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "retime": True},
+}
+for _w in (2.0, 8.0, 32.0, 128.0):
+    for _mu in (0.1, 1.0):
+        VARIANTS[f"w{_w:g}-mu{_mu:g}-noretime"] = {"weights": (_w, _w, _mu), "retime": False}
+for _s in (0.25, 0.5, 0.75):
+    VARIANTS[f"shrink{_s:g}-noretime"] = {"shrink": _s, "retime": False}
+
+
+@dataclass(frozen=True)
+class Case:
+    kind: str  # "neutral" or "style"
+    group: str
+    half: str  # "tune" or "held"
+    a: str
+    a_prime: str
+    b: str
+    truth: str
+    target: str  # the style B' should show
+
+    @property
+    def id(self) -> str:
+        return f"{self.a}+{self.a_prime}+{self.b}+{self.truth}"
+
+
+def _labels() -> dict[tuple[str, str], list[int]]:
+    takes: dict[tuple[str, str], list[int]] = defaultdict(list)
+    for p in sorted(DATA.glob("dataset-2_*.bvh")):
+        m = re.fullmatch(r"dataset-2_(.+)_([a-z]+)_(\d{3})\.bvh", p.name)
+        if m:
+            takes[(m[1], m[2])].append(int(m[3]))
+    return takes
+
+
+def half_of(content: str, take: int, n_takes: int) -> str:
+    if n_takes == 1:
+        return "held" if content in HELD_SINGLE else "tune"
+    return "held" if take % 2 == 0 else "tune"
+
+
+def group_of(content: str) -> str:
+    if content.startswith("walk-turn"):
+        return "direction"
+    if content == "run":
+        return "locomotion"
+    return "in-place"
+
+
+def label(content: str, style: str, take: int) -> str:
+    return f"{content}_{style}_{take:03d}"
+
+
+def cases() -> list[Case]:
+    takes = _labels()
+    contents = sorted({c for c, _ in takes} - {"walk"})
+    walk = takes[("walk", "normal")]
+    out = []
+    for half in ("tune", "held"):
+        walks = [t for t in walk if half_of("walk", t, len(walk)) == half]
+        targets = [
+            (c, u) for c in contents for u in takes[(c, "normal")] if half_of(c, u, len(takes[(c, "normal")])) == half
+        ]
+        for s in STYLES:
+            for t in walks:
+                for c, u in targets:
+                    out.append(Case("neutral", group_of(c), half, label("walk", "normal", t), label("walk", s, t),
+                                    label(c, "normal", u), label(c, s, u), s))
+        for s1 in STYLES:
+            for s2 in STYLES:
+                if s1 == s2:
+                    continue
+                for c, u in targets:
+                    a, ap = label("walk", s1, walks[0]), label("walk", s2, walks[0])
+                    out.append(Case("style", group_of(c), half, a, ap, label(c, s1, u), label(c, s2, u), s2))
+    return out
+
+
+@cache
+def clip(name: str) -> Motion:
+    return read_bvh(DATA / f"dataset-2_{name}.bvh")
+
+
+def config_of(kw: dict) -> AnalogyConfig:
+    kw = dict(kw)
+    if "weights" in kw:
+        kw["weights"] = Weights(*kw["weights"])
+    return AnalogyConfig(**kw)
+
+
+@cache
+def code_version() -> str:
+    h = hashlib.sha1()
+    for p in sorted((ROOT / "engine").glob("*.py")):
+        h.update(p.read_bytes())
+    return h.hexdigest()[:10]
+
+
+def cache_path(case: Case, variant: str) -> Path:
+    spec = json.dumps(VARIANTS[variant], sort_keys=True)
+    key = hashlib.sha1(f"{code_version()}|{spec}|{case.id}".encode()).hexdigest()[:16]
+    return CACHE / code_version() / f"{key}.json"
+
+
+def cadence(m: Motion) -> float:
+    """Steps per second: new ankle contacts (detected on the clip itself) over its duration."""
+    c = detect_contacts(m)
+    ankles = [k for k, p in enumerate(c.feet.part) if p == "ankle"]
+    mask = c.mask[:, ankles]
+    return float((mask[1:] & ~mask[:-1]).sum() / (m.n_frames * m.frame_time))
+
+
+@cache
+def _reference():
+    m = clip("walk_normal_001")
+    root = travelling_root(m.skeleton, [m])
+    joints = np.arange(root + 1, m.skeleton.n_joints)
+    return joints, mean_rotations(local_rotations(m)[:, joints])
+
+
+def style_features(m: Motion) -> np.ndarray:
+    """Per-joint rotation-vector means and spreads (joints below the root, relative to a fixed
+    reference so that no component sits near |r| = π), radians, then cadence (steps/s)."""
+    from scipy.spatial.transform import Rotation
+
+    joints, ref = _reference()
+    rot = local_rotations(m)[:, joints]
+    rel = np.einsum("jba,fjbc->fjac", ref.as_matrix(), rot)
+    v = quat_to_rotvec(Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_quat()).reshape(rot.shape[0], -1)
+    return np.concatenate([v.mean(axis=0), v.std(axis=0), [cadence(m)]])
+
+
+def run_one(job: tuple[Case, str]) -> dict:
+    case, variant = job
+    path = cache_path(case, variant)
+    if path.exists():
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            pass  # a damaged cache entry is recomputed
+    b, truth = clip(case.b), clip(case.truth)
+    spec = VARIANTS[variant]
+    t0 = time.perf_counter()
+    error = ""
+    if spec is None:
+        out = b
+    elif spec == "truth":
+        out = truth
+    else:
+        try:
+            out = analogize(clip(case.a), clip(case.a_prime), b, config_of(spec)).motion
+        except Exception as e:  # noqa: BLE001 - a failed case is a result to report, not a crash
+            out, error = b, f"{type(e).__name__}: {e}"
+    seconds = time.perf_counter() - t0
+    d_b = pose_distance(b, truth)
+    d = pose_distance(out, truth)
+    rec = {
+        "case": case.id, "variant": variant, "d_b": d_b, "d": d, "gain": d_b / d if d > 0 else float("inf"),
+        "seconds": seconds if spec not in (None, "truth") else 0.0, "cadence": cadence(out),
+        "cadence_truth": cadence(truth), "features": style_features(out).tolist(), "error": error,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(rec))
+    tmp.replace(path)
+    return rec
+
+
+class StyleClassifier:
+    """Nearest style centroid of z-scored, content-centred clip features.
+
+    Every clip's features are taken relative to the neutral take of the same content and take
+    (C_normal_u): what the style changed, not what the motion is. Trained on the captured clips
+    of the tuning half.
+    """
+
+    def __init__(self, train: list[str]):
+        rows, ys = [], []
+        for name in train:
+            c, s, u = name.rsplit("_", 2)
+            rows.append(self.centred(style_features(clip(name)), c, int(u)))
+            ys.append(s)
+        x = np.array(rows)
+        self.scale = np.maximum(x.std(axis=0), 1e-9)
+        self.styles = sorted(set(ys))
+        self.centroids = np.array([x[np.array(ys) == s].mean(axis=0) / self.scale for s in self.styles])
+
+    @staticmethod
+    def centred(f: np.ndarray, content: str, take: int) -> np.ndarray:
+        return f - style_features(clip(label(content, "normal", take)))
+
+    def predict(self, f: np.ndarray, content: str, take: int) -> str:
+        z = self.centred(np.asarray(f), content, take) / self.scale
+        return self.styles[int(np.argmin(np.linalg.norm(self.centroids - z, axis=1)))]
+
+
+def tuning_clips(all_cases: list[Case]) -> list[str]:
+    takes = _labels()
+    out = []
+    for (c, s), us in takes.items():
+        for u in us:
+            if half_of(c, u, len(takes[(c, "normal")])) == "tune":
+                out.append(label(c, s, u))
+    return sorted(out)
+
+
+def summarise(recs: dict[tuple[str, str], dict], subset: list[Case], variants: list[str], clf: StyleClassifier):
+    """Rows of (variant, group, n, median d, median gain, improved, beats offset, worst, ms, cadence err, style)."""
+    rows = []
+    for group in ("all", "direction", "locomotion", "in-place"):
+        cs = [c for c in subset if group == "all" or c.group == group]
+        if not cs:
+            continue
+        for v in variants:
+            r = [recs[(c.id, v)] for c in cs]
+            g = np.array([x["gain"] for x in r])
+            off = np.array([recs[(c.id, "offset")]["gain"] for c in cs])
+            loco = [x for c, x in zip(cs, r, strict=True) if c.group in LOCOMOTION_GROUPS]
+            cad = np.median([abs(x["cadence"] - x["cadence_truth"]) for x in loco]) if loco else float("nan")
+            hits = [
+                clf.predict(x["features"], c.b.rsplit("_", 2)[0], int(c.b.rsplit("_", 2)[2])) == c.target
+                for c, x in zip(cs, r, strict=True)
+            ]
+            rows.append({
+                "variant": v, "group": group, "n": len(cs), "median_d": float(np.median([x["d"] for x in r])),
+                "median_gain": float(np.median(g)), "improved": float(np.mean(g > 1.0)),
+                "beats_offset": float(np.mean(g >= off)), "worst": float(g.min()),
+                "ms": float(np.median([x["seconds"] for x in r]) * 1e3), "cadence_err": float(cad),
+                "style": float(np.mean(hits)), "errors": sum(bool(x["error"]) for x in r),
+            })
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    head = ("| variant | group | n | median d (cm) | median gain | improved | ≥ offset | worst | ms/analogy "
+            "| \\|cadence err\\| (steps/s) | style recognised |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        lines.append(
+            f"| {r['variant']} | {r['group']} | {r['n']} | {r['median_d']:.2f} | {r['median_gain']:.3f} | "
+            f"{r['improved']:.0%} | {r['beats_offset']:.0%} | {r['worst']:.3f} | {r['ms']:.0f} | "
+            f"{r['cadence_err']:.3f} | {r['style']:.0%} |" + (f" {r['errors']} failed" if r["errors"] else "")
+        )
+    return "\n".join(lines)
+
+
+def plot(recs, subset: list[Case], variants: list[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [v for v in variants if v not in ("B",)]
+    fig, ax = plt.subplots(figsize=(max(8, 0.6 * len(shown)), 5))
+    data = [np.log2([recs[(c.id, v)]["gain"] for c in subset]) for v in shown]
+    ax.boxplot(data, whis=(0, 100))
+    ax.set_xticks(range(1, len(shown) + 1), shown, rotation=60, ha="right", fontsize=8)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.axhline(np.log2(1.25), color="g", lw=0.8, ls="--", label="target median 1.25")
+    ax.axhline(np.log2(0.9), color="r", lw=0.8, ls="--", label="floor 0.9")
+    ax.set_ylabel("log2 gain = log2 d(B, truth) / d(B', truth)")
+    ax.set_title(f"held-out half: {len(subset)} quadruples (whiskers: min-max)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--half", choices=["tune", "held", "both"], default="both")
+    p.add_argument("--variants", default=",".join(VARIANTS))
+    p.add_argument("--kind", choices=["neutral", "style", "both"], default="both")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md and the plot alone")
+    p.add_argument("--json", type=Path, help="also write the summary rows here")
+    args = p.parse_args(argv)
+    if not DATA.is_dir():
+        print(f"no data at {DATA} (set MANA_QUALITY_DATA)", file=sys.stderr)
+        return 2
+    variants = args.variants.split(",")
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        print(f"unknown variants: {', '.join(unknown)}", file=sys.stderr)
+        return 2
+    for need in ("B", "truth", "offset"):
+        if need not in variants:
+            variants.insert(0, need)
+    every = cases()
+    halves = ["tune", "held"] if args.half == "both" else [args.half]
+    chosen = [c for c in every if c.half in halves and args.kind in ("both", c.kind)]
+    jobs = [(c, v) for c in chosen for v in variants]
+    t0 = time.perf_counter()
+    recs: dict[tuple[str, str], dict] = {}
+    with get_context("fork").Pool(args.jobs) as pool:
+        for k, rec in enumerate(pool.imap_unordered(run_one, jobs, chunksize=4), 1):
+            recs[(rec["case"], rec["variant"])] = rec
+            if k % 200 == 0 or k == len(jobs):
+                print(f"  {k}/{len(jobs)} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    clf = StyleClassifier(tuning_clips(every))
+    out = []
+    summary = {}
+    for half in halves:
+        for kind in (["neutral", "style"] if args.kind == "both" else [args.kind]) + (
+            ["all"] if args.kind == "both" else []
+        ):
+            subset = [c for c in chosen if c.half == half and kind in ("all", c.kind)]
+            rows = summarise(recs, subset, variants, clf)
+            summary[f"{half}/{kind}"] = rows
+            out.append(f"### {half} half, {kind} cases ({len(subset)})\n\n{table(rows)}\n")
+    text = "\n".join(out)
+    print(text)
+    if args.json:
+        args.json.write_text(json.dumps(summary, indent=1))
+    if not args.no_write and "held" in halves:
+        held = [c for c in chosen if c.half == "held"]
+        plot(recs, held, variants, ROOT / "bench" / "quality.png")
+    print(f"{len(jobs)} results in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
