@@ -58,6 +58,8 @@ class AnalogyConfig:
         Root DOFs in the character's own frame (NOTES 7) or the paper's world-frame deltas.
     model : "full" or "offset"
         The paper's time-varying a(t), b(t), or the baseline a = 1, b constant.
+    shrink : float in [0, 1]
+        How far the full model is pulled toward the offset: (1 − shrink)·full + shrink·offset.
     retime : bool
         Apply §3.6 (B' gets its own length and rhythm); off keeps B's timeline.
     slope : int
@@ -81,6 +83,7 @@ class AnalogyConfig:
     root: Literal["transfer", "keep"] = "transfer"
     root_mode: Literal["local", "world"] = "local"
     model: Literal["full", "offset"] = "full"
+    shrink: float = 0.0
     retime: bool = True
     slope: int = 3
     band: int | None = None
@@ -304,7 +307,7 @@ def analogize(
         # in the reference rotations of the layout or the normalisation of the fit.
         stage["fit_transform"] = time.perf_counter() - t0
         return _without_excluded(a_list, ap_list, b, keep, config, diag, stage)
-    model = fit([wa[p] for p in keep], [wap[p] for p in keep], config.weights, floor=floor, kind=config.model)
+    model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)  # all pairs kept
     bt = model.apply(xb)
     if config.root == "keep":
         bt[:, layout.path] = xb[:, layout.path]
@@ -313,8 +316,8 @@ def analogize(
 
     t0 = time.perf_counter()
     if config.retime:
-        slope = max(max(slopes[p]) for p in keep)
-        retiming = retime([sa[p] for p in keep], [sap[p] for p in keep], config.weights, slope_limit=slope)
+        slope = max(max(s) for s in slopes)
+        retiming = retime(sa, sap, config.weights, slope_limit=slope)
         xbp = resample(bt, retiming.b_of_b_prime, layout.delta)
     else:
         frames = np.arange(n_b, dtype=float)
