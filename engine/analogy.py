@@ -24,6 +24,7 @@ import numpy as np
 
 from .align import Alignment, dtw, required_slope
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
+from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
 from .features import pose_features, standardise
 from .footskate import cleanup_own, own_foot_sliding
 from .kinematics import body_height
@@ -73,6 +74,10 @@ class AnalogyConfig:
     feet : tuple of (ankle,) or (ankle, toe) joint-name tuples, or None
         The legs' foot joints, for skeletons whose names ``contacts.find_feet`` does not
         recognise; found by name by default.
+    cycles : "off" or "auto"
+        ``"auto"``: align locomotion step to step against every A cycle away from A's ends
+        (``cycles.py``, NOTES 20) when B and every A show enough alternating foot strikes,
+        else the DTW; ``"off"``: always the DTW of §3.2.
     pair_limits : PairLimits or None
         Example pairs scoring beyond these are left out of the fit (``pairs.py``, NOTES 21);
         if every pair does, the analogy is refused. None fits every pair whatever its scores.
@@ -90,6 +95,7 @@ class AnalogyConfig:
     cleanup: bool = True
     feet: tuple[tuple[str, ...], ...] | None = None
     pair_limits: PairLimits | None = field(default_factory=PairLimits)
+    cycles: Literal["off", "auto"] = "off"
 
 
 @dataclass
@@ -117,6 +123,10 @@ class Diagnostics:
     ``footskate.own_foot_sliding``), before and after cleanup (after: detected again on the
     cleaned clip). A B' that slides fast before cleanup may show no contacts of its own.
 
+    ``alignment``: "dtw" (§3.2) or "cycles" (``cycles.py``); ``steps``: alternating steps found
+    on each A and on B (and ``a_cycles``, the A cycles each pair contributed), when looked for.
+    With cycles, ``alignment_costs`` holds only the A'->A alignments.
+
     Example pairs (``pairs.py``): ``pair_scores``, one dict per pair given (``PairScore``:
     length ratio, A'->A alignment cost per frame, fit residual alone, excluded, reasons);
     ``excluded_pairs``: the pairs left out of the fit; ``verdict``: one line when an input
@@ -143,6 +153,8 @@ class Diagnostics:
     contacts_own: int = 0
     foot_slide_own_before: float = 0.0
     foot_slide_own_after: float = 0.0
+    alignment: str = "dtw"
+    steps: dict = field(default_factory=dict)
     pair_scores: list[dict] = field(default_factory=list)
     excluded_pairs: list[int] = field(default_factory=list)
     verdict: str = ""
@@ -279,16 +291,38 @@ def analogize(
     n_b = b.n_frames
     height = body_height(b)
     floor = np.where(layout.angular, 1e-2, 1e-3 * height)
-    wa, wap, sa, sap, scores, slopes = [], [], [], [], [], []
+    wa, wap, sa, sap, scores, slopes = [], [], [], [], [], []  # per pair: lists (one entry per A cycle used)
+    strikes = _strikes(a_list, b, feet, config, diag)
     for p, (ma, map_) in enumerate(zip(a_list, ap_list, strict=True)):
-        al_ab = _align(feats[id(ma)], feats[id(b)], config, f"A{p}->B", diag)
         al_apa = _align(feats[id(map_)], feats[id(ma)], config, f"A'{p}->A{p}", diag)
-        ap_b = compose((al_apa.path_x, al_apa.path_y), (al_ab.path_x, al_ab.path_y))
-        wa.append(warp(xa[p], al_ab.path_x, al_ab.path_y, n_b, layout.delta))
-        wap.append(warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta))
-        sa.append(source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0])
-        sap.append(source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0])
-        slopes.append((al_ab.slope, al_apa.slope))
+        if strikes is not None:
+            st_a, st_b = strikes[p], strikes[-1]
+            ap_of_a = source_times(al_apa.path_x, al_apa.path_y, map_.n_frames, ma.n_frames)[0]
+            got = [], [], [], []
+            need = config.slope
+            for c in a_cycles(st_a):
+                ta, ra = cycle_map(st_b, n_b, st_a, c, ma.n_frames)
+                tap, rap = follow(ta, ra, ap_of_a)
+                for lst, v in zip(
+                    got,
+                    (sample(xa[p], ta, ra, layout.delta), sample(xap[p], tap, rap, layout.delta),
+                     unwrap(ta, ra), unwrap(tap, rap)),
+                    strict=True,
+                ):
+                    lst.append(v)
+                ratio = rap / ra
+                need = max(need, int(np.ceil(max(ratio.max(), 1.0 / max(ratio.min(), 1e-9)))))
+            for lst, out in zip(got, (wa, wap, sa, sap), strict=True):
+                out.append(lst)
+            slopes.append((need, al_apa.slope))
+        else:
+            al_ab = _align(feats[id(ma)], feats[id(b)], config, f"A{p}->B", diag)
+            ap_b = compose((al_apa.path_x, al_apa.path_y), (al_ab.path_x, al_ab.path_y))
+            wa.append([warp(xa[p], al_ab.path_x, al_ab.path_y, n_b, layout.delta)])
+            wap.append([warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta)])
+            sa.append([source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0]])
+            sap.append([source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0]])
+            slopes.append((al_ab.slope, al_apa.slope))
         scores.append(
             PairScore(
                 pair=p,
@@ -307,7 +341,8 @@ def analogize(
         # in the reference rotations of the layout or the normalisation of the fit.
         stage["fit_transform"] = time.perf_counter() - t0
         return _without_excluded(a_list, ap_list, b, keep, config, diag, stage)
-    model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)  # all pairs kept
+    wa, wap, sa, sap = ([x for per_pair in lst for x in per_pair] for lst in (wa, wap, sa, sap))  # all pairs kept
+    model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)
     bt = model.apply(xb)
     if config.root == "keep":
         bt[:, layout.path] = xb[:, layout.path]
@@ -336,6 +371,27 @@ def analogize(
     return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)
 
 
+def _strikes(
+    a_list: list[Motion], b: Motion, feet: Feet | None, config: AnalogyConfig, diag: Diagnostics
+) -> list[Strikes] | None:
+    """Foot strikes of every A and of B (last) when the analogy aligns cycle to cycle, else None.
+
+    ``config.cycles == "auto"``: when B and every A show at least ``cycles.MIN_STEPS``
+    alternating steps (locomotion); otherwise, and for skeletons without recognised feet, the
+    DTW of §3.2. The choice and the step counts are in the diagnostics.
+    """
+    diag.alignment = "dtw"
+    if config.cycles == "off" or feet is None:
+        return None
+    found = [foot_strikes(m, feet) for m in [*a_list, b]]
+    diag.steps = {"a": [s.n_steps for s in found[:-1]], "b": found[-1].n_steps}
+    if not all(is_cyclic(s) for s in found):
+        return None
+    diag.alignment = "cycles"
+    diag.steps["a_cycles"] = [len(a_cycles(s)) for s in found[:-1]]
+    return found
+
+
 def _without_excluded(
     a_list: list[Motion],
     ap_list: list[Motion],
@@ -349,6 +405,7 @@ def _without_excluded(
     (their alignments, slopes, verdict) and the time spent scoring them."""
     result = analogize([a_list[p] for p in keep], [ap_list[p] for p in keep], b, replace(config, pair_limits=None))
     d = result.diagnostics
+    # (alignment and steps are the rerun's own: it decides again, on the kept pairs)
     for name in ("frames", "alignment_costs", "slopes", "widened", "pair_scores", "excluded_pairs", "verdict"):
         setattr(d, name, getattr(diag, name))
     for k, v in stage.items():
@@ -358,8 +415,8 @@ def _without_excluded(
 
 def _judge_pairs(
     scores: list[PairScore],
-    wa: list[np.ndarray],
-    wap: list[np.ndarray],
+    wa: list[list[np.ndarray]],
+    wap: list[list[np.ndarray]],
     floor: np.ndarray,
     config: AnalogyConfig,
     diag: Diagnostics,
@@ -372,7 +429,7 @@ def _judge_pairs(
     """
     for s in scores:
         p = s.pair
-        s.fit_residual = fit([wa[p]], [wap[p]], SCORE_WEIGHTS, floor=floor).residual
+        s.fit_residual = fit(wa[p], wap[p], SCORE_WEIGHTS, floor=floor).residual
     if config.pair_limits is not None:
         judge(scores, config.pair_limits)
     diag.pair_scores = [s.to_dict() for s in scores]
