@@ -86,6 +86,9 @@ VARIANTS: dict[str, dict | None | str] = {
 for _w in (2.0, 8.0, 32.0, 128.0):
     for _mu in (0.1, 1.0):
         VARIANTS[f"w{_w:g}-mu{_mu:g}-noretime"] = {"weights": (_w, _w, _mu), "retime": False}
+# Cycle-aware alignment (engine/cycles.py) against the DTW, with and without §3.6.
+VARIANTS["cycles"] = {"cycles": "auto"}
+VARIANTS["cycles-noretime"] = {"cycles": "auto", "retime": False}
 for _s in (0.25, 0.5, 0.75):
     VARIANTS[f"shrink{_s:g}-noretime"] = {"shrink": _s, "retime": False}
 
@@ -354,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variants", default=",".join(VARIANTS))
     p.add_argument("--kind", choices=["neutral", "style", "both"], default="both")
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--groups", default="direction,locomotion,in-place", help="comma-separated case groups to run")
     p.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md and the plot alone")
     p.add_argument("--json", type=Path, help="also write the summary rows here")
     args = p.parse_args(argv)
@@ -370,7 +374,8 @@ def main(argv: list[str] | None = None) -> int:
             variants.insert(0, need)
     every = cases()
     halves = ["tune", "held"] if args.half == "both" else [args.half]
-    chosen = [c for c in every if c.half in halves and args.kind in ("both", c.kind)]
+    groups = set(args.groups.split(","))
+    chosen = [c for c in every if c.half in halves and args.kind in ("both", c.kind) and c.group in groups]
     jobs = [(c, v) for c in chosen for v in variants]
     t0 = time.perf_counter()
     recs: dict[tuple[str, str], dict] = {}
