@@ -29,6 +29,7 @@ root = "transfer"                      # or "keep"
 root_mode = "local"                    # or "world"
 model = "full"                         # or "offset"
 retime = true
+cycles = "off"                         # or "auto": align locomotion step to step (engine/cycles.py)
 ```
 """
 
@@ -62,8 +63,14 @@ _ENGINE = {
     "retime": bool,
     "slope": int,
     "band": int,
+    "cycles": str,
 }
-_CHOICES = {"root": ("transfer", "keep"), "root_mode": ("local", "world"), "model": ("full", "offset")}
+_CHOICES = {
+    "root": ("transfer", "keep"),
+    "root_mode": ("local", "world"),
+    "model": ("full", "offset"),
+    "cycles": ("off", "auto"),
+}
 
 
 class RecipeError(CatalogError):
@@ -106,6 +113,7 @@ class Recipe:
             "retime": c.retime,
             "slope": c.slope,
             "band": c.band,
+            "cycles": c.cycles,
         }
 
 

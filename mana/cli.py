@@ -89,6 +89,12 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--model", choices=("full", "offset"), default="full", help="a(t)·x+b(t) or a constant offset")
     an.add_argument("--no-retime", action="store_true", help="keep B's timeline (skip §3.6)")
     an.add_argument(
+        "--cycles",
+        choices=("off", "auto"),
+        default="off",
+        help="auto: align locomotion foot strike to foot strike against every cycle of A (else DTW)",
+    )
+    an.add_argument(
         "--no-cleanup", action="store_true", help="skip the footskate cleanup (§3.7); foot sliding is still reported"
     )
     an.add_argument(
@@ -139,6 +145,7 @@ def _analogize(args: argparse.Namespace) -> int:
         root_mode=args.root_frame,
         model=args.model,
         retime=not args.no_retime,
+        cycles=args.cycles,
         cleanup=not args.no_cleanup,
         feet=None if not args.feet else tuple(tuple(n.strip() for n in leg.split(",")) for leg in args.feet),
     )
@@ -169,6 +176,7 @@ def _analogize(args: argparse.Namespace) -> int:
             "root_frame": config.root_mode,
             "model": config.model,
             "retime": config.retime,
+            "cycles": config.cycles,
             "cleanup": config.cleanup,
             "feet": [list(leg) for leg in config.feet] if config.feet else None,
         },
@@ -190,6 +198,8 @@ def _analogize(args: argparse.Namespace) -> int:
         f"length ratio {d.length_ratio:.3f})"
     )
     costs = ", ".join(f"{k} {v:.3g}" for k, v in d.alignment_costs.items())
+    if d.alignment == "cycles":
+        print(f"alignment: foot strike to foot strike (steps: A {d.steps['a']}, B {d.steps['b']})")
     print(f"alignment cost per frame: {costs}")
     if d.widened:
         print(f"slope limit widened for: {', '.join(f'{k} (to {d.slopes[k]})' for k in d.widened)}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -90,12 +91,15 @@ def test_cli_reports_pair_scores_and_refuses_all_bad(tmp_path):
     assert not out.exists()
     p = subprocess.run(
         [sys.executable, "-m", "mana.cli", "analogize", walk, styled, run, "-o", out,
-         "--pair", walk, styled, "--range-a", "100:131", "--no-cleanup"],
+         "--pair", walk, styled, "--range-a", "100:131", "--no-cleanup", "--report", tmp_path / "r.json"],
         capture_output=True, text=True, timeout=120,
     )
     assert p.returncode == 0, p.stderr
     assert "pair 0: EXCLUDED" in p.stdout and "pair 1: fitted" in p.stdout
     assert "verdict: pair 0 excluded: A/A' lengths 31/198" in p.stdout
+    report = json.loads((tmp_path / "r.json").read_text())  # what --format json prints
+    assert report["verdict"].startswith("pair 0 excluded") and report["diagnostics"]["excluded_pairs"] == [0]
+    assert [s["excluded"] for s in report["diagnostics"]["pair_scores"]] == [True, False]
 
 
 def test_index_parts_written_before_the_pair_columns_still_read(tmp_path):
