@@ -148,8 +148,11 @@ def main() -> None:
         )
     lines += [
         "",
-        f"Limits chosen (engine/pairs.py `PairLimits`): length ratio > {lim.length_ratio:g}, "
-        f"A'->A cost > {lim.align_cost:g}, fit residual > {lim.fit_residual:g} exclude a pair.",
+        f"Limits chosen (engine/pairs.py `PairLimits`): length ratio > {lim.length_ratio:g} or "
+        f"A'->A cost > {lim.align_cost:g} excludes a pair; the fit residual is reported only: a limit of 1.0",
+        "refused 10 of the 210 tuning cases of bench/quality.py (direction and locomotion groups) with the",
+        "DTW, 34 aligned by cycles: good style->style pairs (walk_S1 : walk_S2 :: C_S1) reach 1.29 (DTW) and",
+        "3.6 (cycles), beyond any 31-frame fragment (0.94-1.14).",
     ]
     text = "\n".join(lines)
     print(text)

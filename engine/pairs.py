@@ -4,7 +4,8 @@ Several (A, A') pairs may be given (several takes of one example, a recipe's ``p
 Their data terms add up in one fit (``model.py``), so one bad pair spoils every B': NOTES 21
 saw a 31-frame fragment of a walk paired with a full 242-frame styled take (the A'→A
 alignment needed slope 9) ruin every B' made with it. Each pair is therefore scored on three
-numbers and left out of the fit when one of them is far beyond what good pairs show:
+numbers, and left out of the fit when its length ratio or its alignment cost is far beyond
+what good pairs show (the fit residual is reported only: good pairs span its whole range):
 
 ``length_ratio``
     The longer of A and A' over the shorter, in frames (>= 1). One definition everywhere: the
@@ -48,20 +49,25 @@ class PairLimits:
         A'→A DTW cost per path step, z-normalised features (dimensionless: about the sum of
         squared z-score differences over the ~60 features). Good pairs: median 133, largest
         301 (the same run pair); 1.5× that.
-    fit_residual : float
-        RMS misfit of the pair fitted alone (normalised units, ``SCORE_WEIGHTS``). Good walk
-        pairs against B of every other content: median 0.33, largest 0.83; a 31-frame walk
-        fragment 0.94–1.14.
+    fit_residual : float or None
+        RMS misfit of the pair fitted alone (normalised units, ``SCORE_WEIGHTS``). None (the
+        default): reported, never a reason to exclude. It does not tell a fragment from a good
+        pair: neutral→style walk pairs against B of every other content gave median 0.33,
+        largest 0.83, a 31-frame walk fragment 0.94–1.14, but good style→style walk pairs
+        (walk_S1 : walk_S2 applied to C_S1) reach 1.29, and 3.6 aligned by cycles: a limit of
+        1.0 refused 10 of the 210 tuning cases of bench/quality.py (direction and locomotion
+        groups) with the DTW, 34 with cycles (bench/RESULTS.md, "Example pair scores").
     """
 
     length_ratio: float = 5.0
     align_cost: float = 450.0
-    fit_residual: float = 1.0
+    fit_residual: float | None = None
 
 
 # Above these (but within the limits) a pair is kept and the verdict says it is unusual: about
-# the largest that good pairs showed (bench/RESULTS.md, "Example pair scores").
-WARN = {"length_ratio": 3.5, "align_cost": 300.0, "fit_residual": 0.85}
+# the largest that good pairs showed (bench/RESULTS.md, "Example pair scores"). No level for
+# the fit residual: good pairs span all of its range (see PairLimits).
+WARN = {"length_ratio": 3.5, "align_cost": 300.0}
 
 
 @dataclass
@@ -123,10 +129,10 @@ def judge(scores: list[PairScore], limits: PairLimits) -> list[PairScore]:
         )
         for key, value, what in checks:
             limit = getattr(limits, key)
-            if value > limit:
+            if limit is not None and value > limit:
                 s.excluded = True
                 s.reasons.append(f"{what} {value:.3g} > {limit:g}")
-            elif value > WARN[key]:
+            elif key in WARN and value > WARN[key]:
                 s.reasons.append(f"{what} {value:.3g} is high (usual <= {WARN[key]:g})")
     return scores
 

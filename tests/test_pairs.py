@@ -31,20 +31,22 @@ def test_length_ratio_is_longer_over_shorter():
 
 
 def test_judge_excludes_beyond_limits_and_warns_near_them():
-    lim = PairLimits(length_ratio=5, align_cost=450, fit_residual=1.0)
     scores = judge(
         [
             PairScore(0, 273, 198, 1.38, 104.0, 0.29),
-            PairScore(1, 31, 242, 7.8, 139.0, 0.9),  # a fragment; residual high but kept by that alone
+            PairScore(1, 31, 242, 7.8, 139.0, 1.9),  # a fragment (its residual alone is no reason)
             PairScore(2, 200, 210, 1.05, 320.0, 0.3),  # costly alignment, within the limit
+            PairScore(3, 200, 210, 1.05, 500.0, 0.3),  # beyond it
         ],
-        lim,
+        PairLimits(),
     )
-    assert [s.excluded for s in scores] == [False, True, False]
+    assert [s.excluded for s in scores] == [False, True, False, True]
     assert scores[0].reasons == []
-    assert "7.8 > 5" in scores[1].reasons[0] and "31/242" in scores[1].reasons[0]
-    assert "is high" in scores[1].reasons[1]  # 0.9 > 0.85 warning level
+    assert scores[1].reasons == ["A/A' lengths 31/242 frames 7.8 > 5"]
     assert "320" in scores[2].reasons[0] and "is high" in scores[2].reasons[0]
+    assert scores[3].reasons == ["A'->A alignment cost per frame 500 > 450"]
+    # A limit on the residual, when asked for, excludes too.
+    assert judge([PairScore(0, 273, 198, 1.38, 104.0, 1.9)], PairLimits(fit_residual=1.5))[0].excluded
     line = verdict(scores)
     assert line.startswith("pair 1 excluded: A/A' lengths 31/242") and "pair 2 kept" in line
     assert "\n" not in line

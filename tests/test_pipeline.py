@@ -280,13 +280,9 @@ def test_a_fragment_take_is_left_out_and_said_so(tmp_path):
     assert s["excluded_pairs"] == [
         {"pair": 1, "a": frag, "a_prime": _id(cat, "walk_elderly_003"), "targets": 2, "verdict": verdict}
     ]
-    # The fit residual part of a verdict depends on B; the length ratio does not.
-    assert all(
-        r["excluded_pairs"] == [1] and r["verdict"].startswith("pair 1 excluded: A/A' lengths 31/414 frames 13.4 > 5")
-        for r in s["rows"]
-    )
-    page = Path(s["report"]).read_text()
-    assert page.count("target(s): pair 1 excluded: A/A&#x27; lengths 31/414") == 2
+    assert verdict == "pair 1 excluded: A/A' lengths 31/414 frames 13.4 > 5"
+    assert all(r["excluded_pairs"] == [1] and r["verdict"] == verdict for r in s["rows"])
+    assert "&#9888; 2 target(s): pair 1 excluded: A/A&#x27; lengths 31/414" in Path(s["report"]).read_text()
     out = query(cat, kind="derived")
     assert len(out) == 2
     for _, row in out.iterrows():
