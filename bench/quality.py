@@ -89,6 +89,8 @@ for _w in (2.0, 8.0, 32.0, 128.0):
 # Cycle-aware alignment (engine/cycles.py) against the DTW, with and without §3.6.
 VARIANTS["cycles"] = {"cycles": "auto"}
 VARIANTS["cycles-noretime"] = {"cycles": "auto", "retime": False}
+VARIANTS["cycles1"] = {"cycles": "auto", "cycles_per_pair": 1}
+VARIANTS["cycles2"] = {"cycles": "auto", "cycles_per_pair": 2}
 for _s in (0.25, 0.5, 0.75):
     VARIANTS[f"shrink{_s:g}-noretime"] = {"shrink": _s, "retime": False}
 

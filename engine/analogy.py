@@ -78,6 +78,9 @@ class AnalogyConfig:
         ``"auto"``: align locomotion step to step against every A cycle away from A's ends
         (``cycles.py``, NOTES 20) when B and every A show enough alternating foot strikes,
         else the DTW; ``"off"``: always the DTW of §3.2.
+    cycles_per_pair : int or None
+        With cycles, use at most this many A cycles per pair (those nearest A's middle); None:
+        every cycle away from A's ends.
     pair_limits : PairLimits or None
         Example pairs scoring beyond these are left out of the fit (``pairs.py``, NOTES 21);
         if every pair does, the analogy is refused. None fits every pair whatever its scores.
@@ -96,6 +99,7 @@ class AnalogyConfig:
     feet: tuple[tuple[str, ...], ...] | None = None
     pair_limits: PairLimits | None = field(default_factory=PairLimits)
     cycles: Literal["off", "auto"] = "off"
+    cycles_per_pair: int | None = None
 
 
 @dataclass
@@ -300,7 +304,7 @@ def analogize(
             ap_of_a = source_times(al_apa.path_x, al_apa.path_y, map_.n_frames, ma.n_frames)[0]
             got = [], [], [], []
             need = config.slope
-            for c in a_cycles(st_a):
+            for c in a_cycles(st_a, config.cycles_per_pair):
                 ta, ra = cycle_map(st_b, n_b, st_a, c, ma.n_frames)
                 tap, rap = follow(ta, ra, ap_of_a)
                 for lst, v in zip(
@@ -388,7 +392,7 @@ def _strikes(
     if not all(is_cyclic(s) for s in found):
         return None
     diag.alignment = "cycles"
-    diag.steps["a_cycles"] = [len(a_cycles(s)) for s in found[:-1]]
+    diag.steps["a_cycles"] = [len(a_cycles(s, config.cycles_per_pair)) for s in found[:-1]]
     return found
 
 

@@ -85,15 +85,19 @@ def is_cyclic(strikes: Strikes) -> bool:
     return strikes.n_steps >= MIN_STEPS
 
 
-def a_cycles(strikes: Strikes) -> list[int]:
+def a_cycles(strikes: Strikes, most: int | None = None) -> list[int]:
     """Index of the first strike of each A cycle to align B against.
 
     A cycle is two steps, strikes j, j+1, j+2. Non-overlapping cycles from the first strike on;
     with three or more, the first and last are left out (NOTES 20: the start and end of a
-    capture are not typical).
+    capture are not typical). ``most``: keep at most that many, the ones nearest A's middle.
     """
     starts = list(range(0, strikes.frames.size - 2, 2))
-    return starts[1:-1] if len(starts) >= 3 else starts
+    starts = starts[1:-1] if len(starts) >= 3 else starts
+    if most is not None and len(starts) > most:
+        drop = (len(starts) - most) // 2
+        starts = starts[drop : drop + most]
+    return starts
 
 
 def cycle_map(b: Strikes, n_b: int, a: Strikes, cycle: int, n_a: int) -> tuple[np.ndarray, np.ndarray]:

@@ -46,6 +46,7 @@ def test_cycle_map_matches_strike_to_strike_and_is_monotone(clip):
     cycles = a_cycles(sa)
     n_cycles = (sa.frames.size - 1) // 2
     assert len(cycles) == n_cycles - 2 and cycles[0] == 2  # first and last cycle of A left out
+    assert a_cycles(sa, 1) == [cycles[len(cycles) // 2]] and a_cycles(sa, 99) == cycles
     for c in cycles:
         times, rate = cycle_map(sb, b.n_frames, sa, c, a.n_frames)
         assert np.all(rate > 0)
