@@ -300,22 +300,8 @@ def analogize(
     for p, (ma, map_) in enumerate(zip(a_list, ap_list, strict=True)):
         al_apa = _align(feats[id(map_)], feats[id(ma)], config, f"A'{p}->A{p}", diag)
         if strikes is not None:
-            st_a, st_b = strikes[p], strikes[-1]
             ap_of_a = source_times(al_apa.path_x, al_apa.path_y, map_.n_frames, ma.n_frames)[0]
-            got = [], [], [], []
-            need = config.slope
-            for c in a_cycles(st_a, config.cycles_per_pair):
-                ta, ra = cycle_map(st_b, n_b, st_a, c, ma.n_frames)
-                tap, rap = follow(ta, ra, ap_of_a)
-                for lst, v in zip(
-                    got,
-                    (sample(xa[p], ta, ra, layout.delta), sample(xap[p], tap, rap, layout.delta),
-                     unwrap(ta, ra), unwrap(tap, rap)),
-                    strict=True,
-                ):
-                    lst.append(v)
-                ratio = rap / ra
-                need = max(need, int(np.ceil(max(ratio.max(), 1.0 / max(ratio.min(), 1e-9)))))
+            got, need = _by_cycles(xa[p], xap[p], ap_of_a, strikes[p], strikes[-1], n_b, layout.delta, config)
             for lst, out in zip(got, (wa, wap, sa, sap), strict=True):
                 out.append(lst)
             slopes.append((need, al_apa.slope))
@@ -373,6 +359,32 @@ def analogize(
     diag.length_ratio = motion.n_frames / n_b
     diag.stage_ms = {k: v * 1e3 for k, v in stage.items()}
     return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)
+
+
+def _by_cycles(
+    xa: np.ndarray,
+    xap: np.ndarray,
+    ap_of_a: np.ndarray,
+    st_a: Strikes,
+    st_b: Strikes,
+    n_b: int,
+    delta: np.ndarray,
+    config: AnalogyConfig,
+) -> tuple[tuple[list[np.ndarray], ...], int]:
+    """One pair on B's timeline by cycles (``cycles.py``): per A cycle used, A and A' sampled
+    once per B frame and their timing curves S_A, S_A' (§3.6); and the slope limit the timing
+    fit needs (the largest local A'/A rate ratio, at least ``config.slope``)."""
+    got: tuple[list[np.ndarray], ...] = ([], [], [], [])
+    need = config.slope
+    for c in a_cycles(st_a, config.cycles_per_pair):
+        ta, ra = cycle_map(st_b, n_b, st_a, c, xa.shape[0])
+        tap, rap = follow(ta, ra, ap_of_a)
+        values = (sample(xa, ta, ra, delta), sample(xap, tap, rap, delta), unwrap(ta, ra), unwrap(tap, rap))
+        for lst, v in zip(got, values, strict=True):
+            lst.append(v)
+        ratio = rap / ra
+        need = max(need, int(np.ceil(max(ratio.max(), 1.0 / max(ratio.min(), 1e-9)))))
+    return got, need
 
 
 def _strikes(
