@@ -35,6 +35,10 @@ from .contacts import Feet, detect_contacts
 from .motion import Motion
 from .warp import interpolate
 
+# A step shorter than this is not a step: on the 120 fps CMU walk one contact was found twice,
+# 3 frames apart. Bandai steps last 0.35-0.55 s walking, 0.37-0.45 s running.
+MIN_STEP_SECONDS = 0.2
+
 # 3 steps = 1.5 gait cycles. The shortest captured run in data_samples/ (run_active_001, 68
 # frames, 2.3 s) has 4 strikes, i.e. 3 steps; the waves and raises have none. With fewer than
 # 3 steps a clip has no complete cycle away from its ends to take its phase from.
@@ -65,16 +69,18 @@ def foot_strikes(motion: Motion, feet: Feet | None = None) -> Strikes:
     """Foot strikes from the clip's own contacts (``contacts.detect_contacts``).
 
     Where one leg strikes twice with no strike of the other between (a shuffle, a missed
-    contact), the later strike is kept, so steps always alternate.
+    contact), the later strike is kept, so steps always alternate; a strike less than
+    ``MIN_STEP_SECONDS`` after the previous one is dropped.
     """
     contacts = detect_contacts(motion, feet)
     found = sorted((s, leg) for leg, s, _ in contacts.leg_intervals() if s > 0)
+    gap = MIN_STEP_SECONDS / motion.frame_time
     frames: list[int] = []
     legs: list[int] = []
     for s, leg in found:
         if legs and legs[-1] == leg:
             frames[-1] = s
-        elif not frames or s > frames[-1]:
+        elif not frames or s - frames[-1] >= gap:
             frames.append(s)
             legs.append(leg)
     return Strikes(frames=np.array(frames, dtype=np.int64), legs=np.array(legs, dtype=np.int64))

@@ -89,3 +89,12 @@ def test_cycles_keep_the_exact_checks(clip):
     for s in (0.6, 1.5):
         r = analogize(a, _retimed(a, s), b, config)
         assert abs(r.motion.n_frames / (s * b.n_frames) - 1.0) < 0.05, (s, r.motion.n_frames)
+
+
+def test_a_120_fps_walk(cmu_clip):
+    """CMU's start-walk-stop at 120 fps: one contact found twice 3 frames apart is one strike."""
+    s = foot_strikes(cmu_clip)
+    assert 6 <= s.n_steps <= 10 and np.all(np.diff(s.frames) >= 0.2 * 120)
+    r = analogize(cmu_clip, cmu_clip, cmu_clip, AnalogyConfig(cycles="auto", cleanup=False))
+    assert r.diagnostics.alignment == "cycles"
+    assert np.abs(K.positions(r.motion) - K.positions(cmu_clip)).max() < 1e-9
