@@ -27,8 +27,9 @@ own foot contacts, engine.contacts) against the truth's, for locomotion; a style
 centred by the neutral take of its content, trained on the captured clips of the tuning half)
 asked which style B' shows; and the wall time of the analogy.
 
-Per-case results are cached under out/quality/<code>/ (code = a hash of engine/*.py and the
-variant's settings), so a rerun after a change recomputes only what the change touches.
+Per-case results are cached under out/quality/<code>/ (code = a hash of engine/*.py, keys also
+hash the variant's settings), so a rerun recomputes only after a change; MANA_QUALITY_CODE=<code>
+reads an earlier engine's results instead (sound only when nothing since can change them).
 """
 
 from __future__ import annotations
@@ -54,8 +55,8 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from engine.analogy import AnalogyConfig, analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
-from engine.contacts import detect_contacts  # noqa: E402
-from engine.kinematics import local_rotations  # noqa: E402
+from engine.contacts import ContactParams, detect_contacts  # noqa: E402
+from engine.kinematics import local_rotations, positions  # noqa: E402
 from engine.metrics import pose_distance  # noqa: E402
 from engine.model import Weights  # noqa: E402
 from engine.motion import Motion  # noqa: E402
@@ -81,13 +82,34 @@ VARIANTS: dict[str, dict | None | str] = {
     "defaults-nocleanup": {"cleanup": False},
     "no-retime": {"retime": False},
     "no-retime-nocleanup": {"retime": False, "cleanup": False},
-    "old-defaults": {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "retime": True},
 }
+for _root in ("keep",):
+    for _rt in (True, False):
+        for _cl in (True, False):
+            VARIANTS[f"{_root}{'' if _rt else '-noretime'}{'' if _cl else '-nocleanup'}"] = {
+                "root": _root, "retime": _rt, "cleanup": _cl}
+VARIANTS["offset-keep"] = {"model": "offset", "retime": False, "cleanup": False, "root": "keep"}
 for _w in (2.0, 8.0, 32.0, 128.0):
     for _mu in (0.1, 1.0):
         VARIANTS[f"w{_w:g}-mu{_mu:g}-noretime"] = {"weights": (_w, _w, _mu), "retime": False}
 for _s in (0.25, 0.5, 0.75):
     VARIANTS[f"shrink{_s:g}-noretime"] = {"shrink": _s, "retime": False}
+# The fit grid: without retiming and cleanup, so that only the pose model differs.
+for _w in (8.0, 32.0, 128.0):
+    for _mu in (0.1, 1.0):
+        for _s in (0.0, 0.5, 0.8):
+            VARIANTS[f"fit-w{_w:g}-mu{_mu:g}-s{_s:g}"] = {
+                "weights": (_w, _w, _mu), "shrink": _s, "retime": False, "cleanup": False}
+# Candidates for the defaults, spelled out (not "whatever the defaults are"), from the fit
+# chosen on the tuning half (fit-w8-mu0.1-s0.5: see RESULTS.md).
+_NEW = {"weights": (8.0, 8.0, 0.1), "shrink": 0.5, "root": "auto", "retime": True, "cleanup": True}
+VARIANTS["new"] = _NEW
+VARIANTS["new-noretime"] = {**_NEW, "retime": False}
+VARIANTS["new-nocleanup"] = {**_NEW, "cleanup": False}
+VARIANTS["new-noretime-nocleanup"] = {**_NEW, "retime": False, "cleanup": False}
+VARIANTS["new-transfer"] = {**_NEW, "root": "transfer"}
+VARIANTS["old-defaults"] = {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "root": "transfer", "retime": True,
+                            "cleanup": True}
 
 
 @dataclass(frozen=True)
@@ -170,9 +192,17 @@ def config_of(kw: dict) -> AnalogyConfig:
     return AnalogyConfig(**kw)
 
 
+# Bump when what run_one measures changes: cached results carry it in their key.
+MEASURES = "2"
+
+
 @cache
 def code_version() -> str:
-    h = hashlib.sha1()
+    if os.environ.get("MANA_QUALITY_CODE"):
+        # Reuse the results of an earlier engine: only sound when the change since then cannot
+        # alter the variants run (a change of defaults, every variant spelling out its settings).
+        return os.environ["MANA_QUALITY_CODE"]
+    h = hashlib.sha1(MEASURES.encode())
     for p in sorted((ROOT / "engine").glob("*.py")):
         h.update(p.read_bytes())
     return h.hexdigest()[:10]
@@ -184,9 +214,14 @@ def cache_path(case: Case, variant: str) -> Path:
     return CACHE / code_version() / f"{key}.json"
 
 
+# Contacts for cadence by height alone: B' may slide (that is cleanup's business), and a
+# sliding foot fails the speed test, so a sliding B' would seem to take no steps at all.
+HEIGHT_ONLY = ContactParams(speed_enter=np.inf, speed_stay=np.inf)
+
+
 def cadence(m: Motion) -> float:
-    """Steps per second: new ankle contacts (detected on the clip itself) over its duration."""
-    c = detect_contacts(m)
+    """Steps per second: new ankle contacts (by height, on the clip's own floor) over its duration."""
+    c = detect_contacts(m, params=HEIGHT_ONLY)
     ankles = [k for k, p in enumerate(c.feet.part) if p == "ankle"]
     mask = c.mask[:, ankles]
     return float((mask[1:] & ~mask[:-1]).sum() / (m.n_frames * m.frame_time))
@@ -212,40 +247,70 @@ def style_features(m: Motion) -> np.ndarray:
     return np.concatenate([v.mean(axis=0), v.std(axis=0), [cadence(m)]])
 
 
-def run_one(job: tuple[Case, str]) -> dict:
-    case, variant = job
-    path = cache_path(case, variant)
-    if path.exists():
+@cache
+def clip_features(name: str) -> np.ndarray:
+    return style_features(clip(name))
+
+
+def ground_speed(m: Motion) -> float:
+    """Mean horizontal speed of the travelling root, units per second (net travel over duration)."""
+    root = travelling_root(m.skeleton, [m])
+    p = positions(m)[:, root, [0, 2]]
+    return float(np.linalg.norm(p[-1] - p[0]) / (m.n_frames * m.frame_time))
+
+
+def run_case(job: tuple[Case, list[str]]) -> list[dict]:
+    """Every variant of one case (cached one by one); what B and the truth need is computed once."""
+    case, variants = job
+    out, todo = [], []
+    for v in variants:
         try:
-            return json.loads(path.read_text())
-        except (OSError, ValueError):
-            pass  # a damaged cache entry is recomputed
+            out.append(json.loads(cache_path(case, v).read_text()))
+        except (OSError, ValueError):  # missing or damaged: (re)computed
+            todo.append(v)
+    if not todo:
+        return out
     b, truth = clip(case.b), clip(case.truth)
-    spec = VARIANTS[variant]
-    t0 = time.perf_counter()
-    error = ""
-    if spec is None:
-        out = b
-    elif spec == "truth":
-        out = truth
-    else:
-        try:
-            out = analogize(clip(case.a), clip(case.a_prime), b, config_of(spec)).motion
-        except Exception as e:  # noqa: BLE001 - a failed case is a result to report, not a crash
-            out, error = b, f"{type(e).__name__}: {e}"
-    seconds = time.perf_counter() - t0
     d_b = pose_distance(b, truth)
-    d = pose_distance(out, truth)
-    rec = {
-        "case": case.id, "variant": variant, "d_b": d_b, "d": d, "gain": d_b / d if d > 0 else float("inf"),
-        "seconds": seconds if spec not in (None, "truth") else 0.0, "cadence": cadence(out),
-        "cadence_truth": cadence(truth), "features": style_features(out).tolist(), "error": error,
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(rec))
-    tmp.replace(path)
-    return rec
+    shared = {"cadence_truth": cadence(truth), "speed_truth": ground_speed(truth)}
+    for variant in todo:
+        spec = VARIANTS[variant]
+        t0 = time.perf_counter()
+        error = ""
+        if spec is None:
+            motion = b
+        elif spec == "truth":
+            motion = truth
+        else:
+            try:
+                motion = analogize(clip(case.a), clip(case.a_prime), b, config_of(spec)).motion
+            except Exception as e:  # noqa: BLE001 - a failed case is a result to report, not a crash
+                motion, error = b, f"{type(e).__name__}: {e}"
+        seconds = time.perf_counter() - t0 if isinstance(spec, dict) else 0.0
+        d = pose_distance(motion, truth) if spec != "truth" else 0.0
+        rec = {
+            "case": case.id, "variant": variant, "d_b": d_b, "d": d, "gain": d_b / d if d > 0 else float("inf"),
+            "seconds": seconds, "cadence": cadence(motion), "speed": ground_speed(motion), **shared,
+            "features": style_features(motion).tolist(), "error": error,
+        }
+        path = cache_path(case, variant)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(rec))
+        tmp.replace(path)
+        out.append(rec)
+    return out
+
+
+def _die_with_parent() -> None:
+    """Pool workers end when the benchmark does (Linux: PR_SET_PDEATHSIG), even if it is killed."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except OSError:
+        pass
 
 
 class StyleClassifier:
@@ -260,7 +325,7 @@ class StyleClassifier:
         rows, ys = [], []
         for name in train:
             c, s, u = name.rsplit("_", 2)
-            rows.append(self.centred(style_features(clip(name)), c, int(u)))
+            rows.append(self.centred(clip_features(name), c, int(u)))
             ys.append(s)
         x = np.array(rows)
         self.scale = np.maximum(x.std(axis=0), 1e-9)
@@ -269,7 +334,7 @@ class StyleClassifier:
 
     @staticmethod
     def centred(f: np.ndarray, content: str, take: int) -> np.ndarray:
-        return f - style_features(clip(label(content, "normal", take)))
+        return f - clip_features(label(content, "normal", take))
 
     def predict(self, f: np.ndarray, content: str, take: int) -> str:
         z = self.centred(np.asarray(f), content, take) / self.scale
@@ -371,14 +436,15 @@ def main(argv: list[str] | None = None) -> int:
     every = cases()
     halves = ["tune", "held"] if args.half == "both" else [args.half]
     chosen = [c for c in every if c.half in halves and args.kind in ("both", c.kind)]
-    jobs = [(c, v) for c in chosen for v in variants]
+    jobs = [(c, variants) for c in chosen]
     t0 = time.perf_counter()
     recs: dict[tuple[str, str], dict] = {}
-    with get_context("fork").Pool(args.jobs) as pool:
-        for k, rec in enumerate(pool.imap_unordered(run_one, jobs, chunksize=4), 1):
-            recs[(rec["case"], rec["variant"])] = rec
-            if k % 200 == 0 or k == len(jobs):
-                print(f"  {k}/{len(jobs)} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    with get_context("fork").Pool(args.jobs, initializer=_die_with_parent) as pool:
+        for k, batch in enumerate(pool.imap_unordered(run_case, jobs), 1):
+            for rec in batch:
+                recs[(rec["case"], rec["variant"])] = rec
+            if k % 20 == 0 or k == len(jobs):
+                print(f"  {k}/{len(jobs)} cases in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     clf = StyleClassifier(tuning_clips(every))
     out = []
     summary = {}
@@ -395,9 +461,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps(summary, indent=1))
     if not args.no_write and "held" in halves:
+        from machine import cpu_model, write_section
+
         held = [c for c in chosen if c.half == "held"]
         plot(recs, held, variants, ROOT / "bench" / "quality.png")
-    print(f"{len(jobs)} results in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        head = (
+            f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {cpu_model()}, {os.cpu_count()} cores (shared),"
+            f" engine code {code_version()}."
+            f" Command: `.venv/bin/python bench/quality.py {' '.join(argv or sys.argv[1:])}`."
+            " Gains are d(B, truth) / d(B', truth); \"≥ offset\" is the share of cases where the variant's gain is at"
+            " least the constant offset's; cadence error is |steps/s of B' − steps/s of the truth| over the locomotion"
+            " cases (median); style recognised is the share of cases the classifier names the target style."
+        )
+        write_section("## Quality benchmark tables (bench/quality.py, generated)", head + "\n\n" + text)
+    print(f"{len(recs)} results in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
 
 

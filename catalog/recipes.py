@@ -25,9 +25,10 @@ align = "auto"
 w_a = 8.0
 w_b = 8.0
 mu = 0.1
-root = "transfer"                      # or "keep"
+root = "auto"                          # or "transfer", "keep"
 root_mode = "local"                    # or "world"
 model = "full"                         # or "offset"
+shrink = 0.5                           # pull toward the offset, 0..1
 retime = true
 ```
 """
@@ -59,11 +60,12 @@ _ENGINE = {
     "root": str,
     "root_mode": str,
     "model": str,
+    "shrink": float,
     "retime": bool,
     "slope": int,
     "band": int,
 }
-_CHOICES = {"root": ("transfer", "keep"), "root_mode": ("local", "world"), "model": ("full", "offset")}
+_CHOICES = {"root": ("transfer", "keep", "auto"), "root_mode": ("local", "world"), "model": ("full", "offset")}
 
 
 class RecipeError(CatalogError):
@@ -103,6 +105,7 @@ class Recipe:
             "root": c.root,
             "root_mode": c.root_mode,
             "model": c.model,
+            "shrink": c.shrink,
             "retime": c.retime,
             "slope": c.slope,
             "band": c.band,
@@ -198,6 +201,8 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
             raise _fail(source, f"engine.{k}", f"must be one of {', '.join(_CHOICES[k])}")
         if k in ("w_a", "w_b", "mu") and v < 0:
             raise _fail(source, f"engine.{k}", "must be non-negative")
+        if k == "shrink" and not 0.0 <= v <= 1.0:
+            raise _fail(source, f"engine.{k}", "must be between 0 and 1")
     return Recipe(
         name=name,
         description=str(data.get("description", "")),

@@ -25,11 +25,11 @@ from .align import Alignment, dtw, required_slope
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
 from .features import pose_features, standardise
 from .footskate import cleanup as clean_feet
-from .kinematics import body_height
+from .kinematics import body_height, positions
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
 from .motion import Motion, channel_curve
-from .represent import Layout, from_matrix, make_layout, to_matrix
+from .represent import Layout, from_matrix, make_layout, to_matrix, travelling_root
 from .timing import Retiming, retime
 from .warp import compose, resample, source_times, warp
 
@@ -49,9 +49,11 @@ class AnalogyConfig:
         channel ``"JOINT.CHANNEL"`` (``"Hips.Xrotation"``), the paper's single DOF.
     weights : Weights
         Smoothness weights w_a, w_b and the prior μ toward a = 1 (normalised units).
-    root : "transfer" or "keep"
+    root : "transfer", "keep" or "auto"
         Transfer the root's path (heading and ground motion) from the examples, as the paper
-        does, or keep B's own path and transfer only the poses (NOTES 18).
+        does, or keep B's own path and transfer only the poses (NOTES 18). "auto" transfers it
+        only when B travels (its root covers at least ``TRAVELS`` body heights per second): a
+        walk's change of pace carried onto a wave made the waving character walk off.
     root_mode : "local" or "world"
         Root DOFs in the character's own frame (NOTES 7) or the paper's world-frame deltas.
     model : "full" or "offset"
@@ -75,7 +77,7 @@ class AnalogyConfig:
 
     align: str = "auto"
     weights: Weights = field(default_factory=Weights)
-    root: Literal["transfer", "keep"] = "transfer"
+    root: Literal["transfer", "keep", "auto"] = "transfer"
     root_mode: Literal["local", "world"] = "local"
     model: Literal["full", "offset"] = "full"
     shrink: float = 0.0
@@ -105,6 +107,7 @@ class Diagnostics:
     cleanup made to any joint on any frame, degrees; ``cleanup_max_root_shift``: its largest
     vertical root shift, units. Without cleanup the "after" values equal the "before" ones.
     ``cleanup_note``: why nothing was measured or cleaned (no foot joints found), else "".
+    ``root``: how B''s path was made, "transfer" or "keep" (what ``root = "auto"`` chose).
     """
 
     frames: dict[str, list[int] | int]
@@ -124,6 +127,7 @@ class Diagnostics:
     cleanup_max_joint_change: float = 0.0
     cleanup_max_root_shift: float = 0.0
     cleanup_note: str = ""
+    root: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -139,6 +143,19 @@ class AnalogyResult:
     model: LinearModel
     retiming: Retiming
     diagnostics: Diagnostics
+
+
+# Below this many body heights per second of net ground travel, B counts as in place for
+# root = "auto". On the Bandai developer set: walks, turns and runs cover 0.27-2.7 body heights
+# per second, waves and raises at most 0.017 (bench/RESULTS.md, "Quality benchmark").
+TRAVELS = 0.15
+
+
+def travel_speed(m: Motion) -> float:
+    """Net horizontal travel of the travelling root over the clip's duration, units per second."""
+    root = travelling_root(m.skeleton, [m])
+    p = positions(m)[:, root]
+    return float(np.hypot(*(p[-1, [0, 2]] - p[0, [0, 2]])) / (m.n_frames * m.frame_time))
 
 
 def _as_list(x: Motion | list[Motion] | tuple[Motion, ...]) -> list[Motion]:
@@ -271,7 +288,10 @@ def analogize(
     floor = np.where(layout.angular, 1e-2, 1e-3 * height)
     model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)
     bt = model.apply(xb)
-    if config.root == "keep":
+    diag.root = config.root
+    if diag.root == "auto":
+        diag.root = "transfer" if travel_speed(b) >= TRAVELS * height else "keep"
+    if diag.root == "keep":
         bt[:, layout.path] = xb[:, layout.path]
     diag.fit_residual = model.residual
     stage["fit_transform"] = time.perf_counter() - t0

@@ -76,9 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--prior", type=float, metavar="MU", help="pull of a(t) toward 1 (NOTES 4)")
     an.add_argument(
         "--root",
-        choices=("transfer", "keep"),
-        default="transfer",
-        help="transfer the root path from the examples, or keep B's path (default: transfer)",
+        choices=("transfer", "keep", "auto"),
+        help="transfer the root path from the examples, keep B's path, or transfer it only when B travels"
+        " (auto; default: AnalogyConfig's)",
     )
     an.add_argument(
         "--root-frame",
@@ -87,9 +87,16 @@ def _parser() -> argparse.ArgumentParser:
         help="root DOFs in the character's own frame (default) or the paper's world deltas",
     )
     an.add_argument("--model", choices=("full", "offset"), default="full", help="a(t)·x+b(t) or a constant offset")
-    an.add_argument("--no-retime", action="store_true", help="keep B's timeline (skip §3.6)")
     an.add_argument(
-        "--no-cleanup", action="store_true", help="skip the footskate cleanup (§3.7); foot sliding is still reported"
+        "--shrink", type=float, metavar="S", help="pull the full model toward the offset, 0..1 (default: the engine's)"
+    )
+    an.add_argument(
+        "--retime", action=argparse.BooleanOptionalAction, help="§3.6: give B' its own timing (--no-retime: B's)"
+    )
+    an.add_argument(
+        "--cleanup",
+        action=argparse.BooleanOptionalAction,
+        help="§3.7 footskate cleanup (--no-cleanup skips it; foot sliding is still reported)",
     )
     an.add_argument(
         "--feet",
@@ -132,14 +139,15 @@ def _analogize(args: argparse.Namespace) -> int:
         if args.prior < 0:
             raise UsageError("--prior must be non-negative")
         w = Weights(w_a=w.w_a, w_b=w.w_b, mu=args.prior)
+    if args.shrink is not None and not 0.0 <= args.shrink <= 1.0:
+        raise UsageError("--shrink must be between 0 and 1")
+    given = {"root": args.root, "shrink": args.shrink, "retime": args.retime, "cleanup": args.cleanup}
     config = AnalogyConfig(
         align=args.align,
         weights=w,
-        root=args.root,
         root_mode=args.root_frame,
         model=args.model,
-        retime=not args.no_retime,
-        cleanup=not args.no_cleanup,
+        **{k: v for k, v in given.items() if v is not None},
         feet=None if not args.feet else tuple(tuple(n.strip() for n in leg.split(",")) for leg in args.feet),
     )
     n_pairs = len(a)
@@ -166,8 +174,10 @@ def _analogize(args: argparse.Namespace) -> int:
             "align": config.align,
             "weights": {"w_a": w.w_a, "w_b": w.w_b, "mu": w.mu},
             "root": config.root,
+            "root_used": d.root,
             "root_frame": config.root_mode,
             "model": config.model,
+            "shrink": config.shrink,
             "retime": config.retime,
             "cleanup": config.cleanup,
             "feet": [list(leg) for leg in config.feet] if config.feet else None,
