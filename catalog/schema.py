@@ -82,3 +82,33 @@ QUALITY = (
     "excluded_pairs",
     "verdict",
 )
+
+
+def schema_mismatch(schema: pa.Schema) -> str | None:
+    """Why a part with this schema is not an index part, or None when it is one.
+
+    A part may lack columns added later in the same version (every one of them nullable: it
+    reads with nulls there, catalog/README.md); any other difference — a column the index does
+    not have, a type changed, a required column missing — makes it foreign.
+    """
+    ours = {f.name: f for f in INDEX_SCHEMA}
+    for f in schema:
+        if f.name not in ours:
+            return f"column {f.name!r} is not an index column"
+        if not f.type.equals(ours[f.name].type):
+            return f"column {f.name!r} is {f.type}, not {ours[f.name].type}"
+    missing = [f.name for f in INDEX_SCHEMA if f.name not in schema.names and not f.nullable]
+    if missing:
+        return f"required column {missing[0]!r} is missing"
+    return None
+
+
+def conform(table: pa.Table) -> pa.Table:
+    """An index part's rows (``schema_mismatch`` is None) in ``INDEX_SCHEMA``: columns added
+    since it was written are null."""
+    n = table.num_rows
+    cols = [
+        table.column(f.name).cast(f.type) if f.name in table.column_names else pa.nulls(n, f.type)
+        for f in INDEX_SCHEMA
+    ]
+    return pa.Table.from_arrays(cols, schema=INDEX_SCHEMA)

@@ -34,7 +34,7 @@ import pyarrow.parquet as pq
 
 from engine.motion import Motion, Skeleton
 
-from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
+from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION, conform, schema_mismatch
 
 FORMAT = "mana-catalog"
 LOCK_TIMEOUT_S = 60.0  # default wait for the write lock; MANA_LOCK_TIMEOUT_S overrides it
@@ -413,9 +413,10 @@ class Catalog:
             return None, f"unreadable ({e.strerror})"
         try:
             pf = pq.ParquetFile(pa.BufferReader(data))
-            if not pf.schema_arrow.equals(INDEX_SCHEMA, check_metadata=False):
-                return None, "its schema is not the index schema (catalog/schema.py)"
-            rows = pf.read().cast(INDEX_SCHEMA)
+            why = schema_mismatch(pf.schema_arrow)
+            if why is not None:
+                return None, f"its schema is not the index schema (catalog/schema.py): {why}"
+            rows = conform(pf.read())
         except (pa.ArrowException, OSError, ValueError) as e:
             return None, f"unreadable Parquet ({_first_line(e)})"
         recorded, unreadable = self.recorded_digest(part)
@@ -681,7 +682,7 @@ class Catalog:
         lines = []
         for part in self._parts():
             try:
-                if pq.read_schema(part).equals(INDEX_SCHEMA, check_metadata=False):
+                if schema_mismatch(pq.read_schema(part)) is None:
                     lines.append(f"{file_sha256(part)}  {part.name}\n")
             except (OSError, pa.ArrowException):
                 continue  # a damaged part stays unrecorded: fsck names it

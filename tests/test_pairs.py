@@ -105,6 +105,7 @@ def test_cli_reports_pair_scores_and_refuses_all_bad(tmp_path):
 
 
 def test_index_parts_written_before_the_pair_columns_still_read(tmp_path):
+    import h5py
     import pyarrow.parquet as pq
 
     from catalog import Catalog
@@ -117,10 +118,14 @@ def test_index_parts_written_before_the_pair_columns_still_read(tmp_path):
     cat = Catalog.create(tmp_path / "cat")
     assert ingest(cat, [src], workers=1).ok
     new = ("foot_slide_own_before", "foot_slide_own_after", "pair_scores", "excluded_pairs", "verdict")
-    for part in cat.index_dir.glob("part-*.parquet"):  # as an older mana wrote it
+    for part in cat.index_dir.glob("part-*.parquet"):  # as an older mana wrote it: no commit records either
         t = pq.read_table(part)
         pq.write_table(t.drop_columns(list(new)), part)
         assert not set(new) & set(pq.read_schema(part).names)
+    (cat.index_dir / "records.sha256").unlink(missing_ok=True)
+    for shard in cat.shards.glob("shard-*.h5"):
+        with h5py.File(shard, "r+") as f:
+            del f.attrs["index_part_sha256"]
     for cache in cat.cache_dir.glob("index-*.arrow"):
         cache.unlink()
     table = Catalog(cat.root).table()
