@@ -61,7 +61,7 @@ class AnalogyConfig:
     shrink : float in [0, 1]
         How far the full model is pulled toward the offset: (1 − shrink)·full + shrink·offset.
     retime : bool
-        Apply §3.6 (B' gets its own length and rhythm); off keeps B's timeline.
+        Apply §3.6 (B' gets its own length and rhythm); off (the default) keeps B's timeline.
     slope : int
         DTW slope limit (the paper's 3). Pairs whose lengths differ by more get a wider limit,
         reported in the diagnostics (NOTES 19).
@@ -77,11 +77,19 @@ class AnalogyConfig:
 
     align: str = "auto"
     weights: Weights = field(default_factory=Weights)
-    root: Literal["transfer", "keep", "auto"] = "transfer"
+    # "auto", not the paper's "transfer": transferring a walk's path onto waves and raises made
+    # B' walk off and the cleanup then wrecked its legs (bench/RESULTS.md, "Quality benchmark",
+    # finding 2: tuning-half median gain 0.85 with transfer, 1.06 with auto).
+    root: Literal["transfer", "keep", "auto"] = "auto"
     root_mode: Literal["local", "world"] = "local"
     model: Literal["full", "offset"] = "full"
-    shrink: float = 0.0
-    retime: bool = True
+    # Half-way to the offset: the full model overfits where A and B differ in content; 0.5 had
+    # the best tuning-half median gain of the fit grid (bench/RESULTS.md, "Quality benchmark",
+    # finding 3).
+    shrink: float = 0.5
+    # Off: on the tuning half §3.6 doubled the cadence error (0.52 vs 0.26 steps/s against the
+    # captured truth) for no pose gain (bench/RESULTS.md, "Quality benchmark", finding 4).
+    retime: bool = False
     slope: int = 3
     band: int | None = None
     cleanup: bool = True

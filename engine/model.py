@@ -42,8 +42,9 @@ MIN_PRIOR = 1e-8
 class Weights:
     """Fit weights (dimensionless, on normalised DOFs).
 
-    Defaults were chosen by measurement on the ``data_samples/`` quadruples with captured
-    truth (``bench/tune_weights.py``; NOTES 17): see ``bench/RESULTS.md``.
+    Defaults chosen on the quality benchmark's tuning half (``bench/tune_weights.py``, NOTES 17):
+    with shrink 0.5 toward the offset (``AnalogyConfig.shrink``), w = 8, μ = 0.1 gave the best
+    median gain of the grid (bench/RESULTS.md, "Quality benchmark", finding 3).
     """
 
     w_a: float = 8.0

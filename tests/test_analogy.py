@@ -31,7 +31,8 @@ def test_pair_reproduces_a_prime_as_weights_vanish(clip):
     a, ap = clip("walk_normal_001"), clip("walk_masculine_001")
     errors = []
     for w in (Weights(32.0, 32.0, 1.0), Weights(2.0, 2.0, 0.1), Weights(0.01, 0.01, 0.0)):
-        errors.append(pose_distance(analogize(a, ap, a, AnalogyConfig(weights=w, cleanup=False)).motion, ap))
+        cfg = AnalogyConfig(weights=w, shrink=0.0, retime=True, cleanup=False)  # the paper's model
+        errors.append(pose_distance(analogize(a, ap, a, cfg).motion, ap))
     print("d(B', A') cm as weights shrink:", [round(e, 3) for e in errors])
     assert errors[0] > errors[1] > errors[2]
     # Measured: 0.68 cm against d(A, A') = 6.25 cm. What is left is the retiming's resampling
@@ -52,7 +53,7 @@ def test_retimed_example_retimes_b(clip, s):
     a, b = clip("walk_normal_001"), clip("walk-turn-left_normal_001")
     # Without cleanup: B' travels ~10% short of B's path here, so cleanup rightly re-poses the
     # legs to stop the feet sliding, and B' would no longer be B's poses retimed.
-    r = analogize(a, _retimed(a, s), b, AnalogyConfig(cleanup=False))
+    r = analogize(a, _retimed(a, s), b, AnalogyConfig(retime=True, cleanup=False))
     assert abs(r.motion.n_frames / (s * b.n_frames) - 1.0) < 0.05
     # B's poses, played at the new rate: compare with B retimed the same way
     d = pose_distance(r.motion, _retimed(b, r.motion.n_frames / b.n_frames))
@@ -92,7 +93,7 @@ def test_several_pairs_are_fitted_together(clip):
     ap = clip("walk_elderly_001")
     b = clip("run_normal_001")
     one = analogize(a1, ap, b)
-    two = analogize([a1, a2], [ap, ap], b)
+    two = analogize([a1, a2], [ap, ap], b, AnalogyConfig(retime=True))
     assert set(two.diagnostics.alignment_costs) == {"A0->B", "A'0->A0", "A1->B", "A'1->A1"}
     assert not np.allclose(one.model.b, two.model.b)
     assert two.motion.n_frames > b.n_frames  # elderly is slower: B' is longer
@@ -100,7 +101,7 @@ def test_several_pairs_are_fitted_together(clip):
 
 def test_single_channel_alignment_and_ranges(clip):
     a, ap, b = clip("walk_normal_001"), clip("walk_elderly_001"), clip("run_normal_001")
-    r = analogize(a, ap, b, AnalogyConfig(align="Hips.Xrotation"), range_a=(10, 200), range_b=(5, 60))
+    r = analogize(a, ap, b, AnalogyConfig(align="Hips.Xrotation", retime=True), range_a=(10, 200), range_b=(5, 60))
     assert r.diagnostics.frames == {"a": [190], "a_prime": [414], "b": 55}
     assert r.motion.n_frames > 55
     with pytest.raises(AnalogyError, match="Hips.Nope"):

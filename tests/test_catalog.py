@@ -19,7 +19,7 @@ from catalog.fsck import fsck
 from catalog.ingest import ingest, label_regex, label_tags
 from catalog.query import lineage, query, sql
 from engine import kinematics as K
-from engine.analogy import analogize
+from engine.analogy import AnalogyConfig, analogize
 from engine.bvh import read_bvh, write_bvh
 from engine.motion import Motion
 
@@ -159,7 +159,7 @@ def test_derived_clips_provenance_and_two_layer_lineage(tmp_path):
     digest = {k: cat.row(v)["digest"] for k, v in ids.items()}
 
     def make(target_id: str, target, recipe: str):
-        r = analogize(a, ap, target)
+        r = analogize(a, ap, target, AnalogyConfig(retime=True))  # retimed: length_ratio is queried
         parents = [
             Parent("a", ids["walk_normal_001"], digest["walk_normal_001"]),
             Parent("a_prime", ids["walk_elderly_001"], digest["walk_elderly_001"]),

@@ -29,7 +29,7 @@ def test_analogize_writes_b_prime_and_a_report(tmp_path):
     out, report = tmp_path / "run_elderly.bvh", tmp_path / "r.json"
     p = _mana(
         "analogize", _s("walk_normal_001"), _s("walk_elderly_001"), _s("run_normal_001"),
-        "-o", out, "--report", report, "--range-b", "0:60", "--weights", "4,4",
+        "-o", out, "--report", report, "--range-b", "0:60", "--weights", "4,4", "--retime",
     )
     assert p.returncode == 0, p.stderr
     assert str(out) in p.stdout and "frames" in p.stdout

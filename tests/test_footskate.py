@@ -37,7 +37,8 @@ def cleaned(clip):
     out = {}
     for quad in GAIT:
         a, ap, b = (clip(x) for x in quad[:3])
-        r = analogize(a, ap, b, AnalogyConfig(cleanup=False))
+        # The paper's pipeline (full model, path transferred, retimed): B' clips that slide.
+        r = analogize(a, ap, b, AnalogyConfig(cleanup=False, shrink=0.0, root="transfer", retime=True))
         feet = find_feet(b.skeleton)
         contacts = retime_contacts(detect_contacts(b, feet, estimate_ground(b, feet)), r.retiming.b_of_b_prime)
         out[f"{quad[2]}->{quad[1].split('_')[1]}"] = (r.motion, contacts, cleanup(r.motion, contacts))

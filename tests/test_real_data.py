@@ -44,7 +44,7 @@ def test_neutral_takes_change_little(clip):
 
 
 # Two gains known from an independent implementation of the definition, with the settings mana
-# had then (w_a = w_b = 8, mu = 0.1, retiming on, no cleanup); pinned here so that they do not
+# had then (w_a = w_b = 8, mu = 0.1, no shrink, root transfer, retiming on, no cleanup); pinned here so that they do not
 # move with later defaults.
 KNOWN = [
     (("raise-up-right-hand_normal_001", "raise-up-left-hand_normal_001",
@@ -56,7 +56,9 @@ KNOWN = [
 @pytest.mark.parametrize("quad,expected", KNOWN, ids=["raise-right-elderly->left", "run-active->elderly"])
 def test_gain_reproduces_the_definition(clip, quad, expected):
     a, ap, b, truth = (clip(x) for x in quad)
-    config = AnalogyConfig(weights=Weights(w_a=8.0, w_b=8.0, mu=0.1), retime=True, cleanup=False, model="full")
+    config = AnalogyConfig(
+        weights=Weights(w_a=8.0, w_b=8.0, mu=0.1), shrink=0.0, root="transfer", retime=True, cleanup=False, model="full"
+    )
     g = gain(b, analogize(a, ap, b, config).motion, truth)
     print(f"\n{quad[2]} -> {quad[3]}: gain {g:.3f} (definition: {expected})")
     assert g == pytest.approx(expected, abs=0.015)
