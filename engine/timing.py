@@ -85,7 +85,9 @@ def monotone_quadratic_fit(y: np.ndarray, slope_limit: float, knot_every: int = 
     n_ctrl = int(np.clip(n // knot_every, 3, n))
     h = (n - 1) / (n_ctrl - 2)  # uniform knot spacing over [0, n − 1]
     knots = np.arange(-2, n_ctrl + 1) * h
-    x = np.arange(n, dtype=float)
+    # (n_ctrl - 2)·h can round to just below n − 1 (n = 126, 224, …), and design_matrix refuses
+    # a sample past the base interval: clip the last one by that ulp.
+    x = np.minimum(np.arange(n, dtype=float), knots[n_ctrl])
     basis = BSpline.design_matrix(x, knots, 2).toarray()  # (n, n_ctrl)
     # control points c = L · [c0, δ1 … δ_{n_ctrl−1}], L lower-triangular ones
     design = np.cumsum(basis[:, ::-1], axis=1)[:, ::-1]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from engine.model import Weights
 from engine.timing import invert, monotone_quadratic_fit, retime
@@ -35,3 +36,11 @@ def test_retiming_factor_is_recovered_exactly():
         r = retime([s_a], [s * s_a], Weights(8.0, 8.0, 1.0), slope_limit=3)
         assert np.abs(r.b_prime_of_b - s * np.arange(n_b)).max() < 1e-6
         assert r.b_of_b_prime.size == round(s * (n_b - 1)) + 1
+
+
+@pytest.mark.parametrize("n", [126, 224, 249, 456])
+def test_lengths_whose_knots_round_short_are_fitted(n):
+    """(n_ctrl - 2)·h rounds to just below n - 1 for these n: the fit must still cover every sample."""
+    y = 1.3 * np.arange(n, dtype=float)
+    fitted = monotone_quadratic_fit(y, 3.0)
+    assert np.allclose(fitted, y, atol=1e-6)
