@@ -397,7 +397,7 @@ def plot(recs, subset: list[Case], variants: list[str], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shown = [v for v in variants if v not in ("B",)]
+    shown = [v for v in variants if v not in ("B", "truth")]
     fig, ax = plt.subplots(figsize=(max(8, 0.6 * len(shown)), 5))
     data = [np.log2([recs[(c.id, v)]["gain"] for c in subset]) for v in shown]
     ax.boxplot(data, whis=(0, 100))
