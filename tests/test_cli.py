@@ -63,6 +63,7 @@ def test_user_errors_are_one_line_and_fail(tmp_path):
         ([_s("walk_normal_001"), tmp_path / "missing.bvh", _s("run_normal_001")], "missing.bvh: no such file"),
         ([_s("walk_normal_001"), bad, _s("run_normal_001")], "broken.bvh"),
         ([_s("walk_normal_001"), _s("walk_elderly_001"), _s("run_normal_001"), "--align", "Hips.Wobble"], "Wobble"),
+        ([_s("walk_normal_001"), _s("walk_elderly_001"), _s("run_normal_001"), "--shrink", "2"], "--shrink"),
     ]
     for args, expected in cases:
         p = _mana("analogize", *args, "-o", tmp_path / "x.bvh")
@@ -71,6 +72,21 @@ def test_user_errors_are_one_line_and_fail(tmp_path):
         assert len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert "Traceback" not in p.stderr
     assert not (tmp_path / "x.bvh").exists()
+
+
+def test_in_place_target_keeps_its_path_by_default(tmp_path):
+    """root = auto: a wave stays where it is; the report says what auto chose."""
+    out = tmp_path / "wave.bvh"
+    p = _mana(
+        "analogize", _s("walk_normal_001"), _s("walk_elderly_001"), _s("wave-right-hand_normal_001"),
+        "-o", out, "--format", "json", "--no-cleanup",
+    )
+    assert p.returncode == 0, p.stderr
+    config = json.loads(p.stdout)["config"]
+    assert (config["root"], config["root_used"], config["shrink"], config["retime"]) == ("auto", "keep", 0.5, False)
+    b = read_bvh(_s("wave-right-hand_normal_001"))
+    hips = b.skeleton.index("Hips")
+    assert np.allclose(K.positions(read_bvh(out))[:, hips, [0, 2]], K.positions(b)[:, hips, [0, 2]], atol=0.01)
 
 
 def test_help_lists_the_options():
