@@ -1,7 +1,7 @@
 """Real analogy quadruples in data_samples/ whose B' was captured (SOURCES.md's suggestions).
 
 Shared by the weight tuning, the benchmarks and the real-data test, so all three score the
-same cases the same way (engine.score.pose_distance).
+same cases the same way (engine.metrics.pose_distance). The full benchmark is bench/quality.py.
 """
 
 from __future__ import annotations
