@@ -97,6 +97,8 @@ def schema_mismatch(schema: pa.Schema) -> str | None:
             return f"column {f.name!r} is not an index column"
         if not f.type.equals(ours[f.name].type):
             return f"column {f.name!r} is {f.type}, not {ours[f.name].type}"
+        if f.nullable and not ours[f.name].nullable:
+            return f"column {f.name!r} may hold nulls"
     missing = [f.name for f in INDEX_SCHEMA if f.name not in schema.names and not f.nullable]
     if missing:
         return f"required column {missing[0]!r} is missing"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -141,7 +142,8 @@ def test_a_part_the_catalog_did_not_write_is_reported_and_not_read(cat, tmp_path
     )
     p = _mana("fsck", "--catalog", cat.root)
     assert p.returncode == 1
-    problems = sorted(_lines(p.stdout, "problem: "))
+    # The schema problem goes on to say which column differs: compare up to that.
+    problems = sorted(re.sub(r"(\(catalog/schema\.py\)): .*", r"\1", line) for line in _lines(p.stdout, "problem: "))
     assert problems == sorted(
         [
             f"problem: index/{first.name}: its schema is not the index schema (catalog/schema.py)",
