@@ -25,12 +25,14 @@ align = "auto"
 w_a = 8.0
 w_b = 8.0
 mu = 0.1
-root = "transfer"                      # or "keep"
+root = "auto"                          # or "transfer", "keep"
 root_mode = "local"                    # or "world"
 model = "full"                         # or "offset"
+shrink = 0.5                           # pull toward the offset, 0..1
 retime = true
 slope = 3                              # DTW slope limit, 3..10
 band = 40                              # DTW band half-width in frames, 0..100000 (default: none)
+cycles = "off"                         # or "auto": align locomotion step to step (engine/cycles.py)
 ```
 
 Weights are finite numbers in [0, 1e6]; the engine's ranges are checked when the recipe is
@@ -65,9 +67,17 @@ _ENGINE = {
     "root": str,
     "root_mode": str,
     "model": str,
+    "shrink": float,
     "retime": bool,
     "slope": int,
     "band": int,
+    "cycles": str,
+}
+_CHOICES = {
+    "root": ("transfer", "keep", "auto"),
+    "root_mode": ("local", "world"),
+    "model": ("full", "offset"),
+    "cycles": ("off", "auto"),
 }
 
 
@@ -119,9 +129,11 @@ class Recipe:
             "root": c.root,
             "root_mode": c.root_mode,
             "model": c.model,
+            "shrink": c.shrink,
             "retime": c.retime,
             "slope": c.slope,
             "band": c.band,
+            "cycles": c.cycles,
         }
 
 
@@ -212,6 +224,8 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
             ok = True
         if not ok:
             raise _fail(source, f"engine.{k}", f"must be {typ.__name__}, not {v!r}")
+        if k == "shrink" and not 0.0 <= v <= 1.0:
+            raise _fail(source, f"engine.{k}", "must be between 0 and 1")
     recipe = Recipe(
         name=name,
         description=str(data.get("description", "")),

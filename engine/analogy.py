@@ -7,7 +7,8 @@
 4. Analogise the timing curves, refine and invert them, and resample B̃' onto B''s own
    timeline (§3.6, ``timing.py``).
 5. Clean up footskate (§3.7, ``footskate.py``): B's foot contacts, carried onto B''s timeline,
-   pin B''s feet by leg IK. Foot sliding before and after is reported either way.
+   pin B''s feet by leg IK, then again with the contacts a detector finds on the cleaned B'.
+   Foot sliding before and after is reported either way, on both sets of contacts.
 
 Several (A, A') pairs may be given (several takes of one example): each is aligned to B on
 its own and their data terms add up in one fit.
@@ -16,20 +17,22 @@ its own and their data terms add up in one fit.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 
 from .align import Alignment, dtw, required_slope
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
+from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
 from .features import pose_features, standardise
-from .footskate import cleanup as clean_feet
-from .kinematics import body_height
+from .footskate import cleanup_own, own_foot_sliding
+from .kinematics import body_height, positions
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
 from .motion import Motion, channel_curve
-from .represent import Layout, from_matrix, make_layout, to_matrix
+from .pairs import SCORE_WEIGHTS, PairLimits, PairScore, judge, length_ratio, verdict
+from .represent import Layout, from_matrix, make_layout, to_matrix, travelling_root
 from .timing import Retiming, retime
 from .warp import compose, resample, source_times, warp
 
@@ -71,7 +74,12 @@ MAX_BAND = 100_000
 # How far a pair's slope limit is widened for unequal lengths (NOTES 19) before the pair is
 # refused: each limit is its own compiled kernel, whose time and run rows grow with it.
 MAX_WIDENED_SLOPE = 32
-_CHOICES = {"root": ("transfer", "keep"), "root_mode": ("local", "world"), "model": ("full", "offset")}
+_CHOICES = {
+    "root": ("transfer", "keep", "auto"),
+    "root_mode": ("local", "world"),
+    "model": ("full", "offset"),
+    "cycles": ("off", "auto"),
+}
 
 
 def _check_weight(name: str, value: object) -> None:
@@ -98,13 +106,17 @@ class AnalogyConfig:
     weights : Weights
         Smoothness weights w_a, w_b and the prior μ toward a = 1 (normalised units), each
         finite and in [0, 1e6].
-    root : "transfer" or "keep"
+    root : "transfer", "keep" or "auto"
         Transfer the root's path (heading and ground motion) from the examples, as the paper
-        does, or keep B's own path and transfer only the poses (NOTES 18).
+        does, or keep B's own path and transfer only the poses (NOTES 18). "auto" transfers it
+        only when B travels (its root covers at least ``TRAVELS`` body heights per second): a
+        walk's change of pace carried onto a wave made the waving character walk off.
     root_mode : "local" or "world"
         Root DOFs in the character's own frame (NOTES 7) or the paper's world-frame deltas.
     model : "full" or "offset"
         The paper's time-varying a(t), b(t), or the baseline a = 1, b constant.
+    shrink : float in [0, 1]
+        How far the full model is pulled toward the offset: (1 − shrink)·full + shrink·offset.
     retime : bool
         Apply §3.6 (B' gets its own length and rhythm); off keeps B's timeline.
     slope : int
@@ -118,18 +130,32 @@ class AnalogyConfig:
     feet : tuple of (ankle,) or (ankle, toe) joint-name tuples, or None
         The legs' foot joints, for skeletons whose names ``contacts.find_feet`` does not
         recognise; found by name by default.
+    cycles : "off" or "auto"
+        ``"auto"``: align locomotion step to step against every A cycle away from A's ends
+        (``cycles.py``, NOTES 20) when B and every A show enough alternating foot strikes,
+        else the DTW; ``"off"``: always the DTW of §3.2.
+    cycles_per_pair : int or None
+        With cycles, use at most this many A cycles per pair (those nearest A's middle); None:
+        every cycle away from A's ends.
+    pair_limits : PairLimits or None
+        Example pairs scoring beyond these are left out of the fit (``pairs.py``, NOTES 21);
+        if every pair does, the analogy is refused. None fits every pair whatever its scores.
     """
 
     align: str = "auto"
     weights: Weights = field(default_factory=Weights)
-    root: Literal["transfer", "keep"] = "transfer"
+    root: Literal["transfer", "keep", "auto"] = "transfer"
     root_mode: Literal["local", "world"] = "local"
     model: Literal["full", "offset"] = "full"
+    shrink: float = 0.0
     retime: bool = True
     slope: int = 3
     band: int | None = None
     cleanup: bool = True
     feet: tuple[tuple[str, ...], ...] | None = None
+    pair_limits: PairLimits | None = field(default_factory=PairLimits)
+    cycles: Literal["off", "auto"] = "off"
+    cycles_per_pair: int | None = None
 
     def __post_init__(self) -> None:
         """Check every field once, here, so a bad value fails before any clip is touched
@@ -177,6 +203,22 @@ class Diagnostics:
     cleanup made to any joint on any frame, degrees; ``cleanup_max_root_shift``: its largest
     vertical root shift, units. Without cleanup the "after" values equal the "before" ones.
     ``cleanup_note``: why nothing was measured or cleaned (no foot joints found), else "".
+    ``contacts_own`` (on the final B'), ``foot_slide_own_before`` / ``_after``: the sliding
+    measured the other way, on contacts detected on B' itself (height and speed, its own
+    floor: the detector and measure a captured clip is judged by,
+    ``footskate.own_foot_sliding``), before and after cleanup (after: detected again on the
+    cleaned clip). A B' that slides fast before cleanup may show no contacts of its own.
+
+    ``alignment``: "dtw" (§3.2) or "cycles" (``cycles.py``); ``steps``: alternating steps found
+    on each A and on B (and ``a_cycles``, the A cycles each pair contributed), when looked for.
+    With cycles, ``alignment_costs`` holds only the A'->A alignments.
+
+    Example pairs (``pairs.py``): ``pair_scores``, one dict per pair given (``PairScore``:
+    length ratio, A'->A alignment cost per frame, fit residual alone, excluded, reasons);
+    ``excluded_pairs``: the pairs left out of the fit; ``verdict``: one line when an input
+    looks unfit, else "".
+
+    ``root``: how B''s path was made, "transfer" or "keep" (what ``root = "auto"`` chose).
     """
 
     frames: dict[str, list[int] | int]
@@ -196,6 +238,15 @@ class Diagnostics:
     cleanup_max_joint_change: float = 0.0
     cleanup_max_root_shift: float = 0.0
     cleanup_note: str = ""
+    contacts_own: int = 0
+    foot_slide_own_before: float = 0.0
+    foot_slide_own_after: float = 0.0
+    alignment: str = "dtw"
+    steps: dict = field(default_factory=dict)
+    pair_scores: list[dict] = field(default_factory=list)
+    excluded_pairs: list[int] = field(default_factory=list)
+    verdict: str = ""
+    root: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -211,6 +262,19 @@ class AnalogyResult:
     model: LinearModel
     retiming: Retiming
     diagnostics: Diagnostics
+
+
+# Below this many body heights per second of net ground travel, B counts as in place for
+# root = "auto". On the Bandai developer set: walks, turns and runs cover 0.27-2.7 body heights
+# per second, waves and raises at most 0.017 (bench/RESULTS.md, "Quality benchmark").
+TRAVELS = 0.15
+
+
+def travel_speed(m: Motion) -> float:
+    """Net horizontal travel of the travelling root over the clip's duration, units per second."""
+    root = travelling_root(m.skeleton, [m])
+    p = positions(m)[:, root]
+    return float(np.hypot(*(p[-1, [0, 2]] - p[0, [0, 2]])) / (m.n_frames * m.frame_time))
 
 
 def _as_list(x: Motion | list[Motion] | tuple[Motion, ...]) -> list[Motion]:
@@ -335,30 +399,58 @@ def analogize(
         stage_ms={},
     )
     n_b = b.n_frames
-    wa, wap, sa, sap = [], [], [], []
+    height = body_height(b)
+    floor = np.where(layout.angular, 1e-2, 1e-3 * height)
+    wa, wap, sa, sap, scores, slopes = [], [], [], [], [], []  # per pair: lists (one entry per A cycle used)
+    strikes = _strikes(a_list, b, feet, config, diag)
     for p, (ma, map_) in enumerate(zip(a_list, ap_list, strict=True)):
-        al_ab = _align(feats[id(ma)], feats[id(b)], config, f"A{p}->B", diag)
         al_apa = _align(feats[id(map_)], feats[id(ma)], config, f"A'{p}->A{p}", diag)
-        ap_b = compose((al_apa.path_x, al_apa.path_y), (al_ab.path_x, al_ab.path_y))
-        wa.append(warp(xa[p], al_ab.path_x, al_ab.path_y, n_b, layout.delta))
-        wap.append(warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta))
-        sa.append(source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0])
-        sap.append(source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0])
+        if strikes is not None:
+            ap_of_a = source_times(al_apa.path_x, al_apa.path_y, map_.n_frames, ma.n_frames)[0]
+            got, need = _by_cycles(xa[p], xap[p], ap_of_a, strikes[p], strikes[-1], n_b, layout.delta, config)
+            for lst, out in zip(got, (wa, wap, sa, sap), strict=True):
+                out.append(lst)
+            slopes.append((need, al_apa.slope))
+        else:
+            al_ab = _align(feats[id(ma)], feats[id(b)], config, f"A{p}->B", diag)
+            ap_b = compose((al_apa.path_x, al_apa.path_y), (al_ab.path_x, al_ab.path_y))
+            wa.append([warp(xa[p], al_ab.path_x, al_ab.path_y, n_b, layout.delta)])
+            wap.append([warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta)])
+            sa.append([source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0]])
+            sap.append([source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0]])
+            slopes.append((al_ab.slope, al_apa.slope))
+        scores.append(
+            PairScore(
+                pair=p,
+                frames_a=ma.n_frames,
+                frames_a_prime=map_.n_frames,
+                length_ratio=length_ratio(ma.n_frames, map_.n_frames),
+                align_cost=diag.alignment_costs[f"A'{p}->A{p}"],
+            )
+        )
     stage["align_warp"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    height = body_height(b)
-    floor = np.where(layout.angular, 1e-2, 1e-3 * height)
-    model = fit(wa, wap, config.weights, floor=floor, kind=config.model)
+    keep = _judge_pairs(scores, wa, wap, floor, config, diag, b.name)
+    if diag.excluded_pairs:
+        # Start again from the fit pairs alone: the excluded ones must leave no trace, not even
+        # in the reference rotations of the layout or the normalisation of the fit.
+        stage["fit_transform"] = time.perf_counter() - t0
+        return _without_excluded(a_list, ap_list, b, keep, config, diag, stage)
+    wa, wap, sa, sap = ([x for per_pair in lst for x in per_pair] for lst in (wa, wap, sa, sap))  # all pairs kept
+    model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)
     bt = model.apply(xb)
-    if config.root == "keep":
+    diag.root = config.root
+    if diag.root == "auto":
+        diag.root = "transfer" if travel_speed(b) >= TRAVELS * height else "keep"
+    if diag.root == "keep":
         bt[:, layout.path] = xb[:, layout.path]
     diag.fit_residual = model.residual
     stage["fit_transform"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     if config.retime:
-        slope = max(diag.slopes.values())
+        slope = max(max(s) for s in slopes)
         retiming = retime(sa, sap, config.weights, slope_limit=slope)
         xbp = resample(bt, retiming.b_of_b_prime, layout.delta)
     else:
@@ -378,6 +470,102 @@ def analogize(
     return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)
 
 
+def _by_cycles(
+    xa: np.ndarray,
+    xap: np.ndarray,
+    ap_of_a: np.ndarray,
+    st_a: Strikes,
+    st_b: Strikes,
+    n_b: int,
+    delta: np.ndarray,
+    config: AnalogyConfig,
+) -> tuple[tuple[list[np.ndarray], ...], int]:
+    """One pair on B's timeline by cycles (``cycles.py``): per A cycle used, A and A' sampled
+    once per B frame and their timing curves S_A, S_A' (§3.6); and the slope limit the timing
+    fit needs (the largest local A'/A rate ratio, at least ``config.slope``)."""
+    got: tuple[list[np.ndarray], ...] = ([], [], [], [])
+    need = config.slope
+    for c in a_cycles(st_a, config.cycles_per_pair):
+        ta, ra = cycle_map(st_b, n_b, st_a, c, xa.shape[0])
+        tap, rap = follow(ta, ra, ap_of_a)
+        values = (sample(xa, ta, ra, delta), sample(xap, tap, rap, delta), unwrap(ta, ra), unwrap(tap, rap))
+        for lst, v in zip(got, values, strict=True):
+            lst.append(v)
+        ratio = rap / ra
+        need = max(need, int(np.ceil(max(ratio.max(), 1.0 / max(ratio.min(), 1e-9)))))
+    return got, need
+
+
+def _strikes(
+    a_list: list[Motion], b: Motion, feet: Feet | None, config: AnalogyConfig, diag: Diagnostics
+) -> list[Strikes] | None:
+    """Foot strikes of every A and of B (last) when the analogy aligns cycle to cycle, else None.
+
+    ``config.cycles == "auto"``: when B and every A show at least ``cycles.MIN_STEPS``
+    alternating steps (locomotion); otherwise, and for skeletons without recognised feet, the
+    DTW of §3.2. The choice and the step counts are in the diagnostics.
+    """
+    diag.alignment = "dtw"
+    if config.cycles == "off" or feet is None:
+        return None
+    found = [foot_strikes(m, feet) for m in [*a_list, b]]
+    diag.steps = {"a": [s.n_steps for s in found[:-1]], "b": found[-1].n_steps}
+    if not all(is_cyclic(s) for s in found):
+        return None
+    diag.alignment = "cycles"
+    diag.steps["a_cycles"] = [len(a_cycles(s, config.cycles_per_pair)) for s in found[:-1]]
+    return found
+
+
+def _without_excluded(
+    a_list: list[Motion],
+    ap_list: list[Motion],
+    b: Motion,
+    keep: list[int],
+    config: AnalogyConfig,
+    diag: Diagnostics,
+    stage: dict[str, float],
+) -> AnalogyResult:
+    """The analogy made with the kept pairs only, carrying the scores of all the pairs given
+    (their alignments, slopes, verdict) and the time spent scoring them."""
+    result = analogize([a_list[p] for p in keep], [ap_list[p] for p in keep], b, replace(config, pair_limits=None))
+    d = result.diagnostics
+    # (alignment and steps are the rerun's own: it decides again, on the kept pairs)
+    for name in ("frames", "alignment_costs", "slopes", "widened", "pair_scores", "excluded_pairs", "verdict"):
+        setattr(d, name, getattr(diag, name))
+    for k, v in stage.items():
+        d.stage_ms[k] = d.stage_ms.get(k, 0.0) + v * 1e3
+    return result
+
+
+def _judge_pairs(
+    scores: list[PairScore],
+    wa: list[list[np.ndarray]],
+    wap: list[list[np.ndarray]],
+    floor: np.ndarray,
+    config: AnalogyConfig,
+    diag: Diagnostics,
+    b_name: str,
+) -> list[int]:
+    """Score each pair's own fit, judge every pair (``pairs.py``) and return the pairs to fit.
+
+    Raises AnalogyError, one line naming B, when every pair is unfit: a B' made from them
+    falls apart (NOTES 21), and an error says why where a broken clip would not.
+    """
+    for s in scores:
+        p = s.pair
+        s.fit_residual = fit(wa[p], wap[p], SCORE_WEIGHTS, floor=floor).residual
+    if config.pair_limits is not None:
+        judge(scores, config.pair_limits)
+    diag.pair_scores = [s.to_dict() for s in scores]
+    diag.excluded_pairs = [s.pair for s in scores if s.excluded]
+    diag.verdict = verdict(scores)
+    keep = [s.pair for s in scores if not s.excluded]
+    if not keep:
+        raise AnalogyError(f"{b_name}: every example pair looks unfit: {diag.verdict}")
+    return keep
+
+
 def _footskate(
     b: Motion, b_prime: Motion, retiming: Retiming, feet: Feet | None, config: AnalogyConfig, diag: Diagnostics
 ) -> Motion:
@@ -394,9 +582,17 @@ def _footskate(
     diag.foot_slide_before = diag.foot_slide_after = before.per_frame
     diag.foot_slide_total_before = diag.foot_slide_total_after = before.total
     diag.penetration_before = diag.penetration_after = penetration(b_prime, ground, feet)
+    own = own_foot_sliding(b_prime, feet)
+    diag.contacts_own = own.contacts
+    diag.foot_slide_own_before = diag.foot_slide_own_after = own.per_frame
     if not config.cleanup:
         return b_prime
-    result = clean_feet(b_prime, contacts)
+    # Cleaned on B's contacts and then also on those a detector finds on the cleaned B'
+    # (footskate.cleanup_own): the second is how a captured clip's sliding is judged.
+    result = cleanup_own(b_prime, contacts)
+    own = own_foot_sliding(result.motion, feet)
+    diag.contacts_own = own.contacts
+    diag.foot_slide_own_after = own.per_frame
     after = foot_sliding(result.motion, contacts)
     diag.foot_slide_after = after.per_frame
     diag.foot_slide_total_after = after.total

@@ -105,9 +105,9 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--prior", type=float, metavar="MU", help="pull of a(t) toward 1 (NOTES 4)")
     an.add_argument(
         "--root",
-        choices=("transfer", "keep"),
-        default="transfer",
-        help="transfer the root path from the examples, or keep B's path (default: transfer)",
+        choices=("transfer", "keep", "auto"),
+        help="transfer the root path from the examples, keep B's path, or transfer it only when B travels"
+        " (auto; default: AnalogyConfig's)",
     )
     an.add_argument(
         "--root-frame",
@@ -116,9 +116,22 @@ def _parser() -> argparse.ArgumentParser:
         help="root DOFs in the character's own frame (default) or the paper's world deltas",
     )
     an.add_argument("--model", choices=("full", "offset"), default="full", help="a(t)·x+b(t) or a constant offset")
-    an.add_argument("--no-retime", action="store_true", help="keep B's timeline (skip §3.6)")
     an.add_argument(
-        "--no-cleanup", action="store_true", help="skip the footskate cleanup (§3.7); foot sliding is still reported"
+        "--cycles",
+        choices=("off", "auto"),
+        default="off",
+        help="auto: align locomotion foot strike to foot strike against every cycle of A (else DTW)",
+    )
+    an.add_argument(
+        "--shrink", type=float, metavar="S", help="pull the full model toward the offset, 0..1 (default: the engine's)"
+    )
+    an.add_argument(
+        "--retime", action=argparse.BooleanOptionalAction, help="§3.6: give B' its own timing (--no-retime: B's)"
+    )
+    an.add_argument(
+        "--cleanup",
+        action=argparse.BooleanOptionalAction,
+        help="§3.7 footskate cleanup (--no-cleanup skips it; foot sliding is still reported)",
     )
     an.add_argument(
         "--feet",
@@ -168,14 +181,16 @@ def _analogize(args: argparse.Namespace) -> int:
         w = Weights(w_a=args.weights[0], w_b=args.weights[1], mu=w.mu)
     if args.prior is not None:
         w = Weights(w_a=w.w_a, w_b=w.w_b, mu=args.prior)
+    if args.shrink is not None and not 0.0 <= args.shrink <= 1.0:
+        raise UsageError("--shrink must be between 0 and 1")
+    given = {"root": args.root, "shrink": args.shrink, "retime": args.retime, "cleanup": args.cleanup}
     config = engine_config(
         align=args.align,
         weights=w,
-        root=args.root,
         root_mode=args.root_frame,
         model=args.model,
-        retime=not args.no_retime,
-        cleanup=not args.no_cleanup,
+        cycles=args.cycles,
+        **{k: v for k, v in given.items() if v is not None},
         feet=None if not args.feet else tuple(tuple(n.strip() for n in leg.split(",")) for leg in args.feet),
     )
     a = [_read(args.a)] + [_read(p) for p, _ in args.pair]
@@ -205,13 +220,17 @@ def _analogize(args: argparse.Namespace) -> int:
             "align": config.align,
             "weights": {"w_a": w.w_a, "w_b": w.w_b, "mu": w.mu},
             "root": config.root,
+            "root_used": d.root,
             "root_frame": config.root_mode,
             "model": config.model,
+            "shrink": config.shrink,
             "retime": config.retime,
+            "cycles": config.cycles,
             "cleanup": config.cleanup,
             "feet": [list(leg) for leg in config.feet] if config.feet else None,
         },
         "frames": {"b": b.n_frames if args.range_b is None else d.frames["b"], "b_prime": result.motion.n_frames},
+        "verdict": d.verdict,
         "diagnostics": d.to_dict(),
     }
     if args.report:
@@ -228,10 +247,21 @@ def _analogize(args: argparse.Namespace) -> int:
         f"length ratio {d.length_ratio:.3f})"
     )
     costs = ", ".join(f"{k} {v:.3g}" for k, v in d.alignment_costs.items())
+    if d.alignment == "cycles":
+        print(f"alignment: foot strike to foot strike (steps: A {d.steps['a']}, B {d.steps['b']})")
     print(f"alignment cost per frame: {costs}")
     if d.widened:
         print(f"slope limit widened for: {', '.join(f'{k} (to {d.slopes[k]})' for k in d.widened)}")
     print(f"fit residual (normalised RMS): {d.fit_residual:.4f}")
+    for ps in d.pair_scores:
+        state = "EXCLUDED" if ps["excluded"] else "fitted"
+        print(
+            f"pair {ps['pair']}: {state}; A/A' {ps['frames_a']}/{ps['frames_a_prime']} frames "
+            f"(length ratio {ps['length_ratio']:.2f}), A'->A cost per frame {ps['align_cost']:.3g}, "
+            f"fit residual alone {ps['fit_residual']:.3f}"
+        )
+    if d.verdict:
+        print(f"verdict: {d.verdict}")
     if d.cleanup_note and not d.contacts:
         print(f"footskate: {d.cleanup_note}")
     else:
@@ -242,6 +272,10 @@ def _analogize(args: argparse.Namespace) -> int:
             f"{d.foot_slide_before:.3f} -> {d.foot_slide_after:.3f} cm per contact frame, "
             f"total {d.foot_slide_total_before:.1f} -> {d.foot_slide_total_after:.1f} cm; "
             f"deepest below the floor {d.penetration_before:.2f} -> {d.penetration_after:.2f} cm"
+        )
+        print(
+            f"foot slide on B''s own contacts ({d.contacts_own} found on the final B' by height and speed): "
+            f"{d.foot_slide_own_before:.3f} -> {d.foot_slide_own_after:.3f} cm per contact frame"
         )
         if config.cleanup:
             print(
