@@ -143,9 +143,17 @@ def enrich(
                     "target": o.job.target,
                     "b_prime": ids.get(o.job.target),
                     "status": o.status,
+                    "tags": list(o.job.tags),
                     **{
                         k: o.diagnostics.get(k)
-                        for k in ("fit_residual", "length_ratio", "foot_slide_after", "excluded_pairs", "verdict")
+                        for k in (
+                            "fit_residual",
+                            "length_ratio",
+                            "foot_slide_after",
+                            "cleanup_max_joint_change",
+                            "excluded_pairs",
+                            "verdict",
+                        )
                     },
                     "reason": o.error,
                 }

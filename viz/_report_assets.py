@@ -9,13 +9,23 @@ CSS = r"""
 * { box-sizing: border-box; }
 body { margin: 0; font: 14px/1.45 system-ui, -apple-system, "Segoe UI", "DejaVu Sans", sans-serif; color: var(--fg);
        background: var(--bg); }
-header, section { max-width: 1200px; margin: 0 auto; padding: 10px 18px; }
+/* 1,360 px: a 1,400 px window with a scroll bar shows everything without scrolling sideways. */
+header, section { max-width: 1360px; margin: 0 auto; padding: 10px 18px; }
+.cols { display: grid; grid-template-columns: minmax(0, 1fr) minmax(0, 1fr); gap: 28px; }
+dl#legend { margin: 0; font-size: 13px; }
+dl#legend dt { font: 600 12px/1.4 ui-monospace, "DejaVu Sans Mono", monospace; }
+dl#legend dd { margin: 0 0 5px 14px; color: var(--muted); }
+.warn { color: #a40; }
+#pwarn { font-size: 13px; }
+#curves { width: 100%; height: 230px; background: #fff; border: 1px solid var(--line); display: block; }
+#filters input[type=number] { width: 9ch; }
 h1 { font-size: 20px; margin: 10px 0 2px; }
 h2 { font-size: 15px; margin: 14px 0 6px; }
 .sub { color: var(--muted); margin: 0; }
 table.kv { border-collapse: collapse; font-size: 13px; }
 table.kv td { border-bottom: 1px solid var(--line); padding: 3px 12px 3px 0; vertical-align: top; }
 table.kv td:first-child { color: var(--muted); white-space: nowrap; }
+table.kv code { overflow-wrap: anywhere; }
 code, pre { font: 12px/1.4 ui-monospace, "DejaVu Sans Mono", monospace; }
 pre { background: #fff; border: 1px solid var(--line); padding: 8px; overflow: auto; max-height: 260px; }
 ul.examples { margin: 0; padding-left: 18px; }
@@ -43,6 +53,8 @@ table#targets { border-collapse: collapse; width: 100%; font-size: 13px; }
 #targets tbody tr:hover { background: #f6f6f8; }
 #targets tbody tr.selected { background: var(--sel); }
 td.ok { color: var(--ok); } td.bad { color: var(--bad); }
+#targets td.warncell { color: #a40; }
+#targets tr.warned td:first-child::before { content: "\26A0  "; color: #a40; }
 """
 
 JS = r"""
@@ -50,6 +62,7 @@ JS = r"""
 (function () {
   const meta = JSON.parse(document.getElementById("mana-meta").textContent);
   const cols = meta.columns, rows = meta.rows, targets = meta.targets, skels = meta.skeletons;
+  const examples = meta.examples || [], chsets = meta.channel_sets || [];
   const COLOURS = meta.colours;
   const canvas = document.getElementById("view");
   const ctx = canvas.getContext("2d");
@@ -57,6 +70,12 @@ JS = r"""
   const clock = document.getElementById("clock"), realBox = document.getElementById("realtime");
   const title = document.getElementById("ptitle");
   const tbody = document.querySelector("#targets tbody"), thead = document.querySelector("#targets thead");
+  const pairSel = document.getElementById("pair"), dofSel = document.getElementById("dof");
+  const svg = document.getElementById("curves"), curveNote = document.getElementById("curvenote");
+  const pwarn = document.getElementById("pwarn");
+  const filterBox = document.getElementById("filter"), metricSel = document.getElementById("metric");
+  const opSel = document.getElementById("op"), thrBox = document.getElementById("threshold");
+  const onlyWarn = document.getElementById("onlywarn"), nshown = document.getElementById("nshown");
 
   // ---- table -------------------------------------------------------------------------
   let order = rows.map((_, i) => i), sortCol = -1, sortDir = 1, selected = -1;
@@ -69,14 +88,32 @@ JS = r"""
   }
   function cellClass(v, name) {
     if (typeof v === "number") return "num";
+    if (name === "warnings") return "warncell";
     if (name === "status" && typeof v === "string") return v === "ok" ? "ok" : "bad";
     return "";
   }
   thead.innerHTML = "<tr>" + cols.map((c, k) => `<th data-k="${k}" scope="col">${esc(c)}</th>`).join("") + "</tr>";
+  // ---- filters: words (every one in some cell: a tag, a name, a status) and one metric bound
+  const numeric = cols.map((_, k) => rows.some((r) => typeof r[k] === "number"));
+  metricSel.add(new Option("metric\u2026", ""));
+  cols.forEach((c, k) => { if (numeric[k]) metricSel.add(new Option(c, String(k))); });
+  const haystack = rows.map((r) => r.map(fmt).join("\u0001").toLowerCase());
+  function passes(i) {
+    if (onlyWarn.checked && !(targets[i].warn && targets[i].warn.length)) return false;
+    const k = metricSel.value === "" ? -1 : Number(metricSel.value), thr = parseFloat(thrBox.value);
+    if (k >= 0 && Number.isFinite(thr)) {
+      const v = rows[i][k];
+      if (typeof v !== "number" || (opSel.value === "ge" ? v < thr : v > thr)) return false;
+    }
+    for (const w of filterBox.value.toLowerCase().split(/\s+/)) if (w && !haystack[i].includes(w)) return false;
+    return true;
+  }
+  for (const el of [filterBox, metricSel, opSel, thrBox, onlyWarn]) el.addEventListener("input", () => renderRows());
   function renderRows() {
-    const html = new Array(order.length);
+    const html = [];
     for (let n = 0; n < order.length; n++) {
       const i = order[n], r = rows[i];
+      if (!passes(i)) continue;
       let tds = "";
       for (let k = 0; k < cols.length; k++) {
         const text = esc(fmt(r[k]));
@@ -84,9 +121,11 @@ JS = r"""
         const tip = text.length > 36 ? ` title="${text}"` : "";
         tds += `<td class="${cellClass(r[k], cols[k])}"${tip}>${text}</td>`;
       }
-      html[n] = `<tr data-i="${i}"${i === selected ? ' class="selected"' : ""}>${tds}</tr>`;
+      const cls = [i === selected ? "selected" : "", targets[i].warn && targets[i].warn.length ? "warned" : ""];
+      html.push(`<tr data-i="${i}" class="${cls.join(" ").trim()}">${tds}</tr>`);
     }
     tbody.innerHTML = html.join("");
+    nshown.textContent = `${html.length} of ${rows.length} shown`;
   }
   function compare(a, b) {
     const x = rows[a][sortCol], y = rows[b][sortCol];
@@ -116,13 +155,35 @@ JS = r"""
 
   // ---- clip data: decoded only when a target is shown -----------------------------------
   const cache = new Map();
-  async function loadClip(cm) {
-    if (cache.has(cm.id)) return cache.get(cm.id);
-    const text = document.getElementById(cm.id).textContent.trim();
+  async function inflate(id) {
+    const text = document.getElementById(id).textContent.trim();
     const bin = atob(text), bytes = new Uint8Array(bin.length);
     for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
     const stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("deflate"));
-    const q = new Int16Array(await new Response(stream).arrayBuffer());
+    return await new Response(stream).arrayBuffer();
+  }
+  async function loadCurves(cv) {
+    // [lo float32 (C)][hi float32 (C)][uint8 (C, S)]: each channel's steps above lo,
+    // differenced along time modulo 256.
+    if (cache.has(cv.id)) return cache.get(cv.id);
+    const buf = await inflate(cv.id), names = chsets[cv.channels], C = names.length, S = cv.samples;
+    const lo = new Float32Array(buf, 0, C), hi = new Float32Array(buf, 4 * C, C);
+    const q = new Uint8Array(buf, 8 * C, C * S);
+    const index = new Map(names.map((n, k) => [n, k]));
+    const out = {names, index, S, get(name) {
+      const k = index.get(name);
+      if (k === undefined) return null;
+      const v = new Float32Array(S), span = (hi[k] - lo[k]) / cv.levels;
+      let acc = 0;
+      for (let s = 0; s < S; s++) { acc = (acc + q[k * S + s]) & 255; v[s] = lo[k] + acc * span; }
+      return v;
+    }};
+    cache.set(cv.id, out);
+    return out;
+  }
+  async function loadClip(cm) {
+    if (cache.has(cm.id)) return cache.get(cm.id);
+    const q = new Int16Array(await inflate(cm.id));
     const stride = cm.points * 3;
     // Frame-to-frame differences (int16, wrapping) back to values; Int16Array stores wrap too.
     for (let i = stride; i < q.length; i++) q[i] = q[i] + q[i - stride];
@@ -130,7 +191,8 @@ JS = r"""
     for (let i = 0; i < q.length; i++) pos[i] = q[i] * cm.quantum + cm.origin[i % 3];
     const clip = Object.assign({pos: pos}, cm, {skel: skels[cm.skeleton]});
     cache.set(cm.id, clip);
-    if (cache.size > 32) cache.delete(cache.keys().next().value);
+    if (cm.curves) clip.curves = await loadCurves(cm.curves);
+    if (cache.size > 64) cache.delete(cache.keys().next().value);
     return clip;
   }
 
@@ -238,8 +300,12 @@ JS = r"""
     }
     const t = views.map((c) => `${c.role} ${(frameOf(c) / c.fps).toFixed(2)} s`).join("  ");
     clock.textContent = (realBox.checked ? "" : `u = ${u.toFixed(3)}  `) + t;
-    // For scripts and tests: which target is on the canvas, with how many views.
+    // For scripts and tests: which target is on the canvas, with how many views, at which frames.
     canvas.dataset.shown = `${selected}:${views.length}`;
+    canvas.dataset.roles = views.map((c) => c.role).join(",");
+    canvas.dataset.frames = views.map(frameOf).join(",");
+    const cursor = document.getElementById("cursor");
+    if (cursor) { const x = curveX(u); cursor.setAttribute("x1", x); cursor.setAttribute("x2", x); }
     if (window.manaFirstDraw === undefined) window.manaFirstDraw = performance.now();
   }
   async function select(i) {
@@ -249,15 +315,100 @@ JS = r"""
     if (tr) tr.classList.add("selected");
     const t = targets[i], my = ++ticket;
     title.textContent = t.title;
-    const parts = [];
-    if (t.b) parts.push(loadClip(t.b).then((c) => Object.assign({}, c, {role: "B"})));
-    if (t.bp) parts.push(loadClip(t.bp).then((c) => Object.assign({}, c, {role: "B\u2032"})));
+    pwarn.textContent = t.warn && t.warn.length ? "\u26A0 " + t.warn.join("; ") : "";
+    const parts = [], ex = examples[Number(pairSel.value) || 0];
+    const role = (cm, r) => loadClip(cm).then((c) => Object.assign({}, c, {role: r}));
+    if (ex && ex.a) parts.push(role(ex.a, "A"));
+    if (ex && ex.ap) parts.push(role(ex.ap, "A\u2032"));
+    if (t.b) parts.push(role(t.b, "B"));
+    if (t.bp) parts.push(role(t.bp, "B\u2032"));
     const got = await Promise.all(parts);
     if (my !== ticket) return;  // another row was clicked meanwhile
     views = got;
-    if (views.length) yaw = views[0].yaw;
+    const b = views.find((c) => c.role === "B") || views[0];
+    if (b) yaw = b.yaw;
+    fillDofs();
     draw();
   }
+  examples.forEach((e, k) => pairSel.add(new Option(e.label, String(k))));
+  if (examples.length < 2) document.getElementById("pairpick").hidden = true;
+  pairSel.addEventListener("change", () => { if (selected >= 0) select(selected); });
+
+  // ---- DOF curves (the paper's Fig. 4): one channel of every view over normalised time ------
+  const STYLE = {"A": ["#8c8c8c", "6 4"], "A\u2032": ["#222222", ""], "B": ["#1f5fbf", "6 4"],
+                 "B\u2032": ["#d0452b", ""]};
+  const CW = 1320, CH = 230, ML = 64, MR = 90, MT = 12, MB = 26;
+  function curveX(t) { return (ML + t * (CW - ML - MR)).toFixed(1); }
+  function fillDofs() {
+    const withCurves = views.filter((c) => c.curves);
+    const keep = dofSel.value;
+    const first = views.find((c) => c.role === "B" && c.curves) || withCurves[0];
+    const names = first ? first.curves.names : [];
+    const key = names.join("\u0001");
+    if (dofSel.dataset.key !== key) {
+      dofSel.replaceChildren(...names.map((n) => new Option(n, n)));
+      dofSel.dataset.key = key;
+    }
+    if (names.includes(keep)) dofSel.value = keep;
+    else if (names.length) dofSel.value = biggestChange(names);
+    drawCurves();
+  }
+  function biggestChange(names) {
+    // The rotation channel B' changes most from B: where the style shows.
+    const b = views.find((c) => c.role === "B" && c.curves), bp = views.find((c) => c.role === "B\u2032" && c.curves);
+    if (!b || !bp) return names.find((n) => n.endsWith("rotation")) || names[0];
+    let best = names[0], most = -1;
+    for (const n of names) {
+      if (!n.endsWith("rotation")) continue;
+      const x = b.curves.get(n), y = bp.curves.get(n);
+      if (!x || !y) continue;
+      let d = 0;
+      for (let s = 0; s < x.length; s++) d += Math.abs(x[s] - y[s]);
+      if (d > most) { most = d; best = n; }
+    }
+    return best;
+  }
+  function drawCurves() {
+    const name = dofSel.value, lines = [];
+    for (const c of views) {
+      const v = c.curves && name ? c.curves.get(name) : null;
+      if (v) lines.push([c.role, v]);
+    }
+    if (!lines.length) {
+      svg.innerHTML = `<text x="20" y="30" fill="#6b6b70">no channel curves for this target</text>`;
+      curveNote.textContent = "";
+      return;
+    }
+    let lo = Infinity, hi = -Infinity;
+    for (const [, v] of lines) for (const x of v) { if (x < lo) lo = x; if (x > hi) hi = x; }
+    if (!(hi > lo)) { lo -= 1; hi += 1; }
+    const y = (x) => (MT + (hi - x) / (hi - lo) * (CH - MT - MB)).toFixed(1);
+    const unit = name.endsWith("rotation") ? "\u00b0" : " units";
+    const label = (x, yy, text, end) =>
+      `<text x="${x}" y="${yy}" font-size="11" fill="#6b6b70"${end ? ' text-anchor="end"' : ""}>${text}</text>`;
+    let out = `<line x1="${ML}" y1="${CH - MB}" x2="${CW - MR}" y2="${CH - MB}" stroke="#bbb"/>`;
+    out += `<line x1="${ML}" y1="${MT}" x2="${ML}" y2="${CH - MB}" stroke="#bbb"/>`;
+    out += label(ML - 6, MT + 10, hi.toFixed(1) + unit, true) + label(ML - 6, CH - MB, lo.toFixed(1) + unit, true);
+    out += label(ML, CH - 8, "0", false) + label(CW - MR, CH - 8, "normalised time 1", true);
+    lines.forEach(([r, v], n) => {
+      const [col, dash] = STYLE[r];
+      let d = "";
+      for (let s = 0; s < v.length; s++) d += (s ? "L" : "M") + curveX(s / (v.length - 1)) + " " + y(v[s]);
+      out += `<path class="curve" data-role="${r}" d="${d}" fill="none" stroke="${col}" stroke-width="1.8"` +
+             (dash ? ` stroke-dasharray="${dash}"` : "") + "/>";
+      const ly = MT + 14 + 18 * n;
+      out += `<line x1="${CW - MR + 10}" y1="${ly - 4}" x2="${CW - MR + 36}" y2="${ly - 4}" stroke="${col}"` +
+             ` stroke-width="1.8"` + (dash ? ` stroke-dasharray="${dash}"` : "") + "/>" +
+             `<text x="${CW - MR + 42}" y="${ly}" font-size="12">${r}</text>`;
+    });
+    const x = curveX(u);
+    out += `<line id="cursor" x1="${x}" y1="${MT}" x2="${x}" y2="${CH - MB}" stroke="#999" stroke-width="1"/>`;
+    svg.innerHTML = out;
+    const missing = views.filter((c) => !c.curves || !c.curves.index.has(name)).map((c) => c.role);
+    curveNote.textContent = (name.endsWith("rotation") ? "degrees, unwrapped" : "skeleton units") +
+      (missing.length ? ` · no such channel in ${missing.join(", ")}` : "");
+  }
+  dofSel.addEventListener("change", drawCurves);
   function tick(now) {
     if (!playing) return;
     const tmax = Math.max(...views.map(duration), 1e-3);

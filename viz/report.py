@@ -1,5 +1,7 @@
-"""One self-contained HTML file: the recipe, the example pairs, a sortable table of targets, and
-an in-page 3D player showing B and B' of the selected target.
+"""One self-contained HTML file: the recipe, the example pairs, a filterable, sortable table of
+targets with warnings on suspect numbers, an in-page 3D player showing A, A', B and B' of the
+selected target side by side on one timeline, and the DOF curves of the paper's Fig. 4 for a
+chosen channel.
 
 Nothing is fetched: the CSS, the JavaScript and the motion data are all inline, so the file
 can be mailed, archived or opened from a catalog folder as it is.
@@ -12,6 +14,10 @@ Each clip is kept at no more than ``max_fps`` frames per second, positions relat
 root's first ground position are quantised (about 0.1 cm for a human-size skeleton in cm:
 1/1500 of the body height) to int16, differenced frame to frame, deflated, and base64-coded;
 the browser reverses that with its built-in ``DecompressionStream``.
+
+The example pairs A, A' are the same for every target, so their blocks are written once per
+page, not per target. The curves come from a compact block per clip: every BVH channel
+resampled to ``CURVE_SAMPLES`` points of normalised time (``encode_curves``).
 """
 
 from __future__ import annotations
@@ -31,12 +37,53 @@ from typing import Any
 
 import numpy as np
 
-from engine.motion import Motion
+from engine.motion import Motion, channel_curve
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
 from ._report_assets import CSS, JS
 
 RESERVED = ("b", "b_prime")
+
+# Curves of Fig. 4 are drawn from this many points of each clip's normalised time.
+CURVE_SAMPLES = 101
+# Each channel is quantised to this many steps of its own range: under a pixel of the curve
+# panel's 180-pixel plot (8 bits: the curve block is half the size of 12 bits' at 101 points).
+CURVE_LEVELS = 255
+
+# Where a number makes a result suspect (the legend on the page states them too).
+# The fit residual and length ratio bounds lie beyond every good analogy on data_samples/
+# (bench/report_thresholds.py, in bench/RESULTS.md: residual at most 0.78, length ratio
+# 0.64 to 3.75), rounded outward: a warning is a number no good example produced.
+FIT_RESIDUAL_WARN = 1.0
+LENGTH_RATIO_WARN = (0.25, 4.0)
+# Foot cleanup turning a joint this far rewrites the pose rather than fixing a foot; good
+# analogies on data_samples/ reach it too (RESULTS.md), so it asks for a look, no more.
+JOINT_CHANGE_WARN = 80.0
+
+
+def warnings_of(row: dict) -> list[str]:
+    """One short line per number of a target's row that says its result is suspect: fit
+    residual, cleanup's largest joint change (degrees), length ratio, an example pair left out
+    (``verdict``). Missing or non-finite numbers are not warned about (a failed target's
+    status says it)."""
+
+    def num(k: str) -> float | None:
+        v = row.get(k)
+        if isinstance(v, np.generic):
+            v = v.item()
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+    out = []
+    if (v := num("fit_residual")) is not None and v > FIT_RESIDUAL_WARN:
+        out.append(f"high fit residual {v:.3g} (> {FIT_RESIDUAL_WARN:g})")
+    if (v := num("cleanup_max_joint_change")) is not None and v >= JOINT_CHANGE_WARN:
+        out.append(f"cleanup turned a joint {v:.0f}\u00b0 (\u2265 {JOINT_CHANGE_WARN:g}\u00b0)")
+    lo, hi = LENGTH_RATIO_WARN
+    if (v := num("length_ratio")) is not None and not lo <= v <= hi:
+        out.append(f"length ratio {v:.3g} (outside {lo:g}\u2013{hi:g})")
+    if row.get("verdict"):
+        out.append(f"example pair left out: {row['verdict']}")
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,6 +185,43 @@ def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: floa
     return meta, data
 
 
+@dataclass(frozen=True)
+class EncodedCurves:
+    """A clip's channels for the curve panel: ``channels`` names (``JOINT.CHANNEL``) and the
+    data block's text, base64 of deflated [lo float32 (C,), hi float32 (C,), uint8 (C, S)]:
+    each channel's steps of ``(hi - lo) / CURVE_LEVELS`` above lo, as differences modulo 256
+    along its S = ``samples`` points (the first from 0)."""
+
+    channels: tuple[str, ...]
+    samples: int
+    data: str
+
+
+def encode_curves(motion: Motion, samples: int = CURVE_SAMPLES) -> EncodedCurves:
+    """Every BVH channel of ``motion`` (``channel_curve``: rotations unwrapped, degrees;
+    positions in skeleton units) at ``samples`` evenly spaced points of normalised time,
+    frame 0 to the last (linear interpolation), quantised per channel to 1/``CURVE_LEVELS``
+    of its range."""
+    sk = motion.skeleton
+    specs = tuple(f"{name}.{ch}" for name, chs in zip(sk.names, sk.channels, strict=True) for ch in chs)
+    values = np.stack([channel_curve(motion, spec) for spec in specs], axis=1) if specs else np.zeros((1, 0))
+    n = values.shape[0]
+    t = np.linspace(0.0, n - 1, samples)
+    i0 = np.minimum(np.floor(t).astype(np.int64), max(n - 2, 0))
+    i1 = np.minimum(i0 + 1, n - 1)
+    f = (t - i0)[:, None]
+    res = values[i0] * (1 - f) + values[i1] * f  # (samples, channels)
+    res = np.where(np.isfinite(res), res, 0.0)
+    lo, hi = res.min(axis=0).astype(np.float32), res.max(axis=0).astype(np.float32)
+    span = np.where(hi > lo, hi.astype(np.float64) - lo, 1.0)
+    q = np.clip(np.round((res - lo) / span * CURVE_LEVELS), 0, CURVE_LEVELS).astype(np.int32).T
+    # Differences along time (wrapping, as bytes): smooth curves give small numbers, which
+    # deflate better than the values.
+    d = (np.diff(q, axis=1, prepend=0) & 0xFF).astype(np.uint8)
+    raw = lo.astype("<f4").tobytes() + hi.astype("<f4").tobytes() + d.tobytes()
+    return EncodedCurves(specs, samples, base64.b64encode(zlib.compress(raw, 9)).decode("ascii"))
+
+
 def _yaw_of(forward: np.ndarray) -> float:
     """The player's camera yaw (radians about +Y) for the previews' three-quarter view."""
     v = Camera.three_quarter(forward).toward_viewer
@@ -182,12 +266,14 @@ class EncodedClip:
     data: str
     parents: tuple[int, ...]
     sides: tuple[int, ...]
+    curves: EncodedCurves | None = None
 
 
 def encode_target(
     b: Motion | PlayerClip | None, b_prime: Motion | PlayerClip | None, max_fps: float = 15.0
 ) -> dict[str, EncodedClip | None]:
-    """A target's B and B' encoded for the player, ``{"b": ..., "bp": ...}`` (None where absent).
+    """A target's B and B' encoded for the player, ``{"b": ..., "bp": ...}`` (None where absent),
+    with their curve blocks where they are Motions (a PlayerClip has no channels).
 
     Plain data, so it can be computed where B and B' are in memory (an enrich worker, whose
     Motions already hold their forward kinematics) and shipped to the report's writer. B'
@@ -203,7 +289,8 @@ def encode_target(
             continue
         meta, data, clip = _encode_source(src, max_fps, yaw)
         sides = clip.sides if clip.sides is not None else np.zeros(len(clip.parents), dtype=np.int64)
-        out[role] = EncodedClip(meta, data, tuple(int(x) for x in clip.parents), tuple(int(x) for x in sides))
+        curves = encode_curves(src) if isinstance(src, Motion) else None
+        out[role] = EncodedClip(meta, data, tuple(int(x) for x in clip.parents), tuple(int(x) for x in sides), curves)
     return out
 
 
@@ -241,8 +328,9 @@ class ReportWriter:
         recipe: dict,
         examples: Sequence[tuple[str, str]],
         *,
+        example_clips: Sequence[tuple[Motion | PlayerClip | None, Motion | PlayerClip | None]] = (),
         max_fps: float = 15.0,
-        canvas_px: tuple[int, int] = (1100, 430),
+        canvas_px: tuple[int, int] = (1320, 360),
     ):
         self.path = Path(path)
         self.title, self.recipe, self.examples = title, recipe, list(examples)
@@ -254,29 +342,61 @@ class ReportWriter:
         self._players: list[dict] = []
         self._skeletons: list[dict] = []
         self._skeleton_index: dict[tuple, int] = {}
+        self._channel_sets: list[list[str]] = []
+        self._channel_index: dict[tuple[str, ...], int] = {}
+        # The example pairs are the same for every target: their blocks are written once.
+        self._examples: list[dict] = []
+        try:
+            for k, (a, ap) in enumerate(example_clips):
+                enc = encode_target(a, ap, max_fps)
+                label = self.examples[k] if k < len(self.examples) else ("A", "A'")
+                self._examples.append(
+                    {
+                        "label": f"{label[0]} : {label[1]}",
+                        "a": self._block(enc.get("b"), f"e{k}a"),
+                        "ap": self._block(enc.get("bp"), f"e{k}ap"),
+                    }
+                )
+        except BaseException:
+            self.abort()
+            raise
+
+    def _block(self, clip: EncodedClip | None, cid: str) -> dict | None:
+        """Write a clip's player block (and curve block) now; its metadata for the page."""
+        if clip is None:
+            return None
+        sk_key = (clip.parents, clip.sides)
+        if sk_key not in self._skeleton_index:
+            self._skeleton_index[sk_key] = len(self._skeletons)
+            self._skeletons.append({"parents": list(clip.parents), "sides": list(clip.sides)})
+        meta = {**clip.meta, "id": cid, "skeleton": self._skeleton_index[sk_key]}
+        self._blocks.write(f'<script type="application/x-mana-clip" id="{cid}">{clip.data}</script>\n')
+        if clip.curves is not None:
+            names = clip.curves.channels
+            if names not in self._channel_index:
+                self._channel_index[names] = len(self._channel_sets)
+                self._channel_sets.append(list(names))
+            meta["curves"] = {"id": f"q{cid}", "channels": self._channel_index[names], "samples": clip.curves.samples,
+                              "levels": CURVE_LEVELS}
+            self._blocks.write(f'<script type="application/x-mana-curves" id="q{cid}">{clip.curves.data}</script>\n')
+        return meta
 
     def add(self, target: dict, encoded: dict[str, EncodedClip | None] | None = None) -> None:
         """One target: ``"b"`` and ``"b_prime"`` Motions or PlayerClips (or None), every other
         key a table column (see ``write_report``). ``encoded``: the clips already encoded by
-        ``encode_target`` (where B and B' were computed), instead of ``"b"`` and ``"b_prime"``."""
+        ``encode_target`` (where B and B' were computed), instead of ``"b"`` and ``"b_prime"``.
+        A ``"warnings"`` column is added: ``warnings_of`` the row."""
         if encoded is None:
             encoded = encode_target(target.get("b"), target.get("b_prime"), self.max_fps)
         i = len(self._players)
         entry: dict[str, Any] = {"title": str(target.get("title") or target.get("target") or f"target {i + 1}")}
         for role in ("b", "bp"):
-            clip = encoded.get(role)
-            if clip is None:
-                entry[role] = None
-                continue
-            sk_key = (clip.parents, clip.sides)
-            if sk_key not in self._skeleton_index:
-                self._skeleton_index[sk_key] = len(self._skeletons)
-                self._skeletons.append({"parents": list(clip.parents), "sides": list(clip.sides)})
-            cid = f"c{i}{role}"
-            entry[role] = {**clip.meta, "id": cid, "skeleton": self._skeleton_index[sk_key]}
-            self._blocks.write(f'<script type="application/x-mana-clip" id="{cid}">{clip.data}</script>\n')
+            entry[role] = self._block(encoded.get(role), f"c{i}{role}")
+        row = {k: v for k, v in target.items() if k not in RESERVED}
+        warn = warnings_of(row)
+        entry["warn"] = warn
         self._players.append(entry)
-        self._targets.append({k: v for k, v in target.items() if k not in RESERVED})
+        self._targets.append(row | {"warnings": "; ".join(warn)})
 
     def close(self) -> Path:
         self._blocks.close()
@@ -289,7 +409,9 @@ class ReportWriter:
             "columns": columns,
             "rows": [[_cell(t.get(k)) for k in columns] for t in self._targets],
             "targets": self._players,
+            "examples": self._examples,
             "skeletons": self._skeletons,
+            "channel_sets": self._channel_sets,
             "colours": list(SIDE_COLOURS),
         }
         # The inputs' verdicts (an example pair left out as unfit) go above the table too: a
@@ -298,7 +420,8 @@ class ReportWriter:
         for t in self._targets:
             if t.get("verdict"):
                 verdicts[str(t["verdict"])] = verdicts.get(str(t["verdict"]), 0) + 1
-        head, tail = _page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px, verdicts)
+        n_warn = sum(1 for p in self._players if p["warn"])
+        head, tail = _page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px, verdicts, n_warn)
         tmp = self.path.with_name(f".{self.path.name}.tmp")
         try:
             with open(tmp, "w", encoding="utf-8") as out, open(self._blocks_path, encoding="utf-8") as blocks:
@@ -334,8 +457,9 @@ def write_report(
     examples: Sequence[tuple[str, str]],
     targets: Iterable[dict],
     *,
+    example_clips: Sequence[tuple[Motion | PlayerClip | None, Motion | PlayerClip | None]] = (),
     max_fps: float = 15.0,
-    canvas_px: tuple[int, int] = (1100, 430),
+    canvas_px: tuple[int, int] = (1320, 360),
 ) -> Path:
     """Write the HTML report.
 
@@ -347,6 +471,9 @@ def write_report(
         Shown as a key/value table and as JSON.
     examples : sequence of (label_a, label_a_prime)
         The example pair(s).
+    example_clips : sequence of (A, A'), Motions or PlayerClips
+        The example pairs' clips, shown in the player next to each target's B and B' (the
+        first pair unless another is chosen on the page); encoded once for the page.
     targets : iterable of dict
         One per target, consumed one at a time (a generator keeps memory to one target's
         clips). ``"b"`` and ``"b_prime"`` are Motions or PlayerClips (``"b_prime"`` may be
@@ -362,10 +489,30 @@ def write_report(
     -------
     Path
     """
-    with ReportWriter(path, title, recipe, examples, max_fps=max_fps, canvas_px=canvas_px) as w:
+    opts = {"example_clips": example_clips, "max_fps": max_fps, "canvas_px": canvas_px}
+    with ReportWriter(path, title, recipe, examples, **opts) as w:
         for t in targets:
             w.add(t)
     return w.path
+
+
+def _legend() -> str:
+    """What each metric of the table means, in which units, and where its warning starts."""
+    lo, hi = LENGTH_RATIO_WARN
+    items = [
+        ("fit_residual", "RMS misfit of the example pairs by the fitted model a(t)&middot;x + b(t), "
+         f"normalised units (per-DOF standard deviations). Warning above {FIT_RESIDUAL_WARN:g}."),
+        ("length_ratio", f"frames of B&prime; / frames of B (retiming). Warning outside {lo:g}&ndash;{hi:g}."),
+        ("foot_slide_after", "ground distance a planted foot joint slides in B&prime; after cleanup, skeleton "
+         "units (cm for the sample skeletons) per contact frame."),
+        ("cleanup_max_joint_change", "largest change of a joint's rotation made by the foot cleanup, degrees. "
+         f"Warning at {JOINT_CHANGE_WARN:g}&deg; or more."),
+        ("verdict", "why an example pair was left out of the fit (too short, too far from its partner); "
+         "empty when every pair was used. Always a warning."),
+        ("frames", "frames of B (and B&prime;) as captured/derived; the player shows at most 15 fps."),
+        ("status", "ok, cached (taken from an earlier run) or failed, with the reason."),
+    ]
+    return "\n".join(f"<dt>{html.escape(k)}</dt><dd>{v}</dd>" for k, v in items)
 
 
 def _page(
@@ -375,9 +522,11 @@ def _page(
     n_targets: int,
     canvas_px: tuple[int, int],
     verdicts: dict[str, int] | None = None,
+    n_warned: int = 0,
 ) -> tuple[str, str]:
     """The page before the clips' data blocks, and after them. ``verdicts``: each distinct
-    verdict of the targets (an unfit input) and how many targets it concerns."""
+    verdict of the targets (an unfit input) and how many targets it concerns; ``n_warned``:
+    how many targets have a warning."""
     shown = list((verdicts or {}).items())
     warnings_html = "\n".join(
         f'<p class="warn" style="color:#a40">&#9888; {n} target(s): {html.escape(v)}</p>' for v, n in shown[:5]
@@ -385,6 +534,11 @@ def _page(
     if len(shown) > 5:
         more = f"and {len(shown) - 5} more verdicts: see the table"
         warnings_html += f'\n<p class="warn" style="color:#a40">&#9888; {more}</p>'
+    if n_warned:
+        warnings_html += (
+            f'\n<p class="warn" id="warnsummary">&#9888; {n_warned} of {n_targets} target(s) have a '
+            "warning (column <b>warnings</b>; tick &ldquo;only with warnings&rdquo; to list them)</p>"
+        )
     examples_html = "\n".join(
         f"<li><b>A</b> {html.escape(str(a))} &nbsp;:&nbsp; <b>A&prime;</b> {html.escape(str(ap))}</li>"
         for a, ap in examples
@@ -404,7 +558,8 @@ def _page(
 <h1>{html.escape(title)}</h1>
 <p class="sub">{n_targets} target(s) · written {when} · self-contained: opens offline</p>
 </header>
-<section id="recipe">
+<section id="recipe" class="cols">
+<div>
 <h2>Recipe</h2>
 <table class="kv">
 {_kv_rows(recipe)}
@@ -415,9 +570,18 @@ def _page(
 {examples_html}
 </ul>
 {warnings_html}
+</div>
+<div>
+<h2>What the numbers mean</h2>
+<dl id="legend">
+{_legend()}
+</dl>
+</div>
 </section>
 <section id="player">
 <div class="controls"><span id="ptitle"></span>
+<span id="pwarn" class="warn"></span>
+<label id="pairpick">example pair <select id="pair"></select></label>
 <span class="hint">drag to orbit · wheel to zoom · click a row below to show it</span></div>
 <canvas id="view" width="{w}" height="{h}"></canvas>
 <div class="controls">
@@ -428,8 +592,22 @@ def _page(
 <button id="resetview" type="button">reset view</button>
 </div>
 </section>
+<section id="curvepanel">
+<div class="controls"><b>DOF curves (Fig. 4)</b>
+<label>channel <select id="dof"></select></label>
+<span id="curvenote" class="hint"></span></div>
+<svg id="curves" viewBox="0 0 1320 230" preserveAspectRatio="none" role="img" aria-label="DOF curves"></svg>
+</section>
 <section>
 <h2>Targets ({n_targets})</h2>
+<div class="controls" id="filters">
+<label>filter <input id="filter" type="search" placeholder="text or tag, e.g. style:elderly" size="28"></label>
+<label><select id="metric"></select></label>
+<select id="op"><option value="ge">&ge;</option><option value="le">&le;</option></select>
+<input id="threshold" type="number" step="any" placeholder="value" aria-label="threshold">
+<label><input id="onlywarn" type="checkbox"> only with warnings</label>
+<span id="nshown" class="hint"></span>
+</div>
 <div class="tablewrap"><table id="targets"><thead></thead><tbody></tbody></table></div>
 </section>
 """

@@ -49,19 +49,21 @@ def report_path(catalog: Catalog, run: dict) -> Path:
 
 def run_writer(catalog: Catalog, run: dict, out: str | Path | None = None) -> ReportWriter:
     """A streaming writer for a run's report (recipe and examples from the run record);
-    targets are added with ``add_target``."""
-    examples = []
+    targets are added with ``add_target``. The example pairs' clips go in the page once, for
+    the player next to every target (a pair that cannot be read is listed without them)."""
+    examples, clips = [], []
     for a, ap in run.get("examples", []):
-        got = list(catalog.read_motions([a, ap]))
-        names = [m.name if isinstance(m, Motion) and m.name else c for m, c in zip(got, (a, ap), strict=True)]
+        got = [m if isinstance(m, Motion) else None for m in catalog.read_motions([a, ap])]
+        names = [m.name if m is not None and m.name else c for m, c in zip(got, (a, ap), strict=True)]
         examples.append((names[0], names[1]))
+        clips.append((got[0], got[1]))
     title = f"mana enrich — {run['recipe']} (run {run.get('run_name') or run['run_id']})"
     recipe = run.get("recipe_params", {"name": run["recipe"]})
-    return ReportWriter(Path(out) if out else report_path(catalog, run), title, recipe, examples)
+    return ReportWriter(Path(out) if out else report_path(catalog, run), title, recipe, examples, example_clips=clips)
 
 
 def add_target(writer: ReportWriter, recipe: str, row: dict, encoded: dict[str, EncodedClip | None]) -> None:
-    """One row of a run record (target, b_prime, status, reason, metrics) with its encoded B
+    """One row of a run record (target, tags, b_prime, status, reason, metrics) with its encoded B
     and B' (``encode_target``; empty where there is nothing to show)."""
     b, bp = encoded.get("b"), encoded.get("bp")
     name = (b.meta.get("name") if b else None) or row["target"]
@@ -69,6 +71,7 @@ def add_target(writer: ReportWriter, recipe: str, row: dict, encoded: dict[str, 
         {
             "target": row["target"],
             "name": name,
+            "tags": " ".join(row.get("tags") or []),
             "b_prime_id": row.get("b_prime") or "",
             "status": row["status"] if not row.get("reason") else f"failed: {row['reason']}",
             "frames": b.meta["source_frames"] if b else None,
@@ -76,6 +79,7 @@ def add_target(writer: ReportWriter, recipe: str, row: dict, encoded: dict[str, 
             "fit_residual": row.get("fit_residual"),
             "length_ratio": row.get("length_ratio"),
             "foot_slide_after": row.get("foot_slide_after"),
+            "cleanup_max_joint_change": row.get("cleanup_max_joint_change"),
             # Which example pair was left out, and why (engine/pairs.py): "" when all were fit.
             "verdict": row.get("verdict") or "",
             "title": f"{name}  →  {recipe}",
