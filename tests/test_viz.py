@@ -18,10 +18,11 @@ from PIL import Image
 
 from engine.analogy import analogize
 from engine.kinematics import positions
+from engine.motion import channel_curve
 from engine.represent import to_matrix, travelling_root
 from viz.curves import CurveInputs, plot_dof
 from viz.preview import HEADER_PX, LABEL_PX, VizError, preview
-from viz.report import PlayerClip, encode_clip, write_report
+from viz.report import CURVE_LEVELS, PlayerClip, encode_clip, encode_curves, warnings_of, write_report
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data_samples"
 CHROMIUM = Path("/usr/bin/chromium")
@@ -226,6 +227,10 @@ def _playwright():
     return sync_playwright
 
 
+# The planted target: real clips, numbers that each call for a warning.
+PLANTED = {"fit_residual": 5.0, "cleanup_max_joint_change": 95.0, "verdict": "pair 1 excluded: too short"}
+
+
 @pytest.fixture(scope="module")
 def report(quad, clip, cmu_clip, tmp_path_factory):
     a, ap, _, _ = quad
@@ -235,16 +240,21 @@ def report(quad, clip, cmu_clip, tmp_path_factory):
         r = analogize(a, ap, b)
         d = r.diagnostics
         targets.append(
-            {"target": label, "B' id": f"{label}'", "status": "ok", "frames": r.motion.n_frames,
-             "fit_residual": d.fit_residual, "length_ratio": d.length_ratio, "b": b, "b_prime": r.motion}
+            {"target": label, "tags": f"content:{label.split('_')[0]} style:{label.split('_')[1]}",
+             "B' id": f"{label}'", "status": "ok", "frames": r.motion.n_frames,
+             "fit_residual": d.fit_residual, "length_ratio": d.length_ratio,
+             "cleanup_max_joint_change": min(d.cleanup_max_joint_change, 79.0), "verdict": "",
+             "b": b, "b_prime": r.motion}
         )
+    targets[3] |= PLANTED
     targets.append(
-        {"target": "131_01 <cmu>", "B' id": None, "status": "failed: skeletons do not match", "frames": None,
-         "fit_residual": None, "length_ratio": None, "b": cmu_clip, "b_prime": None}
+        {"target": "131_01 <cmu>", "tags": "", "B' id": None, "status": "failed: skeletons do not match",
+         "frames": None, "fit_residual": None, "length_ratio": None, "cleanup_max_joint_change": None,
+         "verdict": "", "b": cmu_clip, "b_prime": None}
     )
     path = tmp_path_factory.mktemp("report") / "report.html"
     write_report(path, "walk : elderly walk", {"a": "walk_normal_001", "weights": {"w_a": 8}},
-                 [("walk_normal_001", "walk_elderly_001")], targets)
+                 [("walk_normal_001", "walk_elderly_001")], targets, example_clips=[(a, ap)])
     return path, targets
 
 
@@ -301,7 +311,8 @@ def test_report_table_lists_every_target_and_sorts(page, report):
     cells = pg.locator("#targets tbody tr td:first-child").all_inner_texts()
     assert sorted(cells) == sorted(t["target"] for t in targets)
     headers = pg.locator("#targets th").all_inner_texts()
-    assert headers == ["target", "B' id", "status", "frames", "fit_residual", "length_ratio"]
+    assert headers == ["target", "tags", "B' id", "status", "frames", "fit_residual", "length_ratio",
+                       "cleanup_max_joint_change", "verdict", "warnings"]
     k = headers.index("frames") + 1
 
     def column() -> list[str]:
@@ -322,14 +333,176 @@ def test_report_selecting_a_row_shows_that_target(page):
     before = _canvas(pg)
     shown = "document.getElementById('view').dataset.shown"
     pg.click("#targets tbody tr:has-text('wave-right-hand_normal_001')")
-    pg.wait_for_function(f"{shown} === '2:2'")  # target 2 (in the order given), B and B'
+    pg.wait_for_function(f"{shown} === '2:4'")  # target 2 (in the order given): A, A', B, B'
     assert pg.text_content("#ptitle") == "wave-right-hand_normal_001"
     assert np.abs(_canvas(pg) - before).sum() > 5000
     assert pg.locator("#targets tbody tr.selected").inner_text().startswith("wave-right-hand_normal_001")
-    # A failed target has only B: the player shows it alone.
+    # A failed target has only B: the player shows it with the examples.
     pg.click("#targets tbody tr:has-text('131_01')")
-    pg.wait_for_function(f"{shown} === '4:1'")
+    pg.wait_for_function(f"{shown} === '4:3'")
     assert pg.text_content("#clock").count("B") == 1
+
+
+def _show(pg, label: str, views: int) -> None:
+    i = pg.get_attribute(f"#targets tbody tr:has-text('{label}')", "data-i")
+    pg.click(f"#targets tbody tr:has-text('{label}')")
+    pg.wait_for_function(f"document.getElementById('view').dataset.shown === '{i}:{views}'")
+
+
+def _frames(pg) -> list[int]:
+    return [int(x) for x in pg.get_attribute("#view", "data-frames").split(",")]
+
+
+def test_report_four_clips_play_in_step(page, report):
+    pg, _ = page
+    _show(pg, "run_normal_001", 4)
+    assert pg.get_attribute("#view", "data-roles") == "A,A\u2032,B,B\u2032"
+    meta = json.loads(pg.text_content("#mana-meta"))
+    i = int(pg.get_attribute("#targets tbody tr.selected", "data-i"))
+    n = np.array([meta["examples"][0]["a"]["frames"], meta["examples"][0]["ap"]["frames"],
+                  meta["targets"][i]["b"]["frames"], meta["targets"][i]["bp"]["frames"]])
+    assert len(set(n)) >= 3  # clips of different lengths, on one timeline
+    for u in (0, 250, 500, 1000):
+        pg.evaluate(f"(() => {{ const s = document.getElementById('scrub'); s.value = '{u}';"
+                    "s.dispatchEvent(new Event('input')); })()")
+        assert _frames(pg) == [int(np.floor(u / 1000 * (k - 1) + 0.5)) for k in n]  # JS Math.round
+    pg.click("#play")
+    seen = []
+    for _ in range(6):
+        pg.wait_for_timeout(120)
+        seen.append(np.array(_frames(pg)))
+    pg.click("#play")
+    # Every sample: the four at the same normalised time (within a frame of each).
+    for f in seen:
+        t = f / (n - 1)
+        assert t.max() - t.min() <= 1.0 / (n.min() - 1) + 1e-9
+    assert len({tuple(f) for f in seen}) >= 3  # and they advanced, together
+    for f0, f1 in zip(seen, seen[1:], strict=False):  # all forward, or all back at the loop's wrap
+        assert (f1 >= f0).all() or (f1 <= f0).all()
+
+
+def test_report_curve_panel_draws_the_chosen_channel(page):
+    pg, _ = page
+    _show(pg, "wave-right-hand_normal_001", 4)
+    options = pg.locator("#dof option").all_inner_texts()
+    assert "UpperArm_R.Zrotation" in options and len(options) > 50
+    pg.select_option("#dof", "UpperArm_R.Zrotation")
+    paths = pg.locator("#curves path.curve")
+    assert paths.count() == 4
+    ds = {paths.nth(k).get_attribute("data-role"): paths.nth(k).get_attribute("d") for k in range(4)}
+    assert set(ds) == {"A", "A\u2032", "B", "B\u2032"}
+    for d in ds.values():
+        assert d.count("L") == 100  # 101 points of normalised time
+    assert ds["B"] != ds["B\u2032"] and ds["A"] != ds["A\u2032"]
+    before = ds["B"]
+    pg.select_option("#dof", "Hips.Xrotation")
+    assert pg.locator("#curves path.curve[data-role='B']").get_attribute("d") != before
+    # The choice stays when another target is shown.
+    _show(pg, "run_normal_001", 4)
+    assert pg.input_value("#dof") == "Hips.Xrotation"
+
+
+def _visible(pg) -> list[str]:
+    return pg.locator("#targets tbody tr td:first-child").all_inner_texts()
+
+
+def test_report_filters_hide_rows(page, report):
+    pg, _ = page
+    _, targets = report
+    pg.fill("#filter", "style:active")
+    assert _visible(pg) == ["run_active_001"]
+    pg.fill("#filter", "content:run")
+    assert sorted(_visible(pg)) == ["run_active_001", "run_normal_001"]
+    pg.fill("#filter", "")
+    assert len(_visible(pg)) == len(targets)
+    pg.select_option("#metric", label="fit_residual")
+    pg.fill("#threshold", "1")
+    assert _visible(pg) == ["run_active_001"]  # the planted 5.0
+    pg.select_option("#op", "le")
+    low = [t["target"] for t in targets if t["fit_residual"] is not None and t["fit_residual"] <= 1]
+    assert sorted(_visible(pg)) == sorted(low) and len(low) == 3
+    assert pg.text_content("#nshown") == f"3 of {len(targets)} shown"
+    pg.fill("#threshold", "")
+    pg.check("#onlywarn")
+    warned = [t["target"] for t in targets if warnings_of(t)]
+    assert sorted(_visible(pg)) == sorted(warned) and "run_active_001" in warned
+    pg.uncheck("#onlywarn")
+    assert len(_visible(pg)) == len(targets)
+
+
+def test_report_warns_on_suspect_numbers(page, report):
+    pg, _ = page
+    cell = pg.locator("#targets tbody tr:has-text('run_active_001') td").last.inner_text()
+    assert cell == "; ".join(warnings_of(PLANTED))
+    for what in ("high fit residual 5", "cleanup turned a joint 95\u00b0", "example pair left out: pair 1"):
+        assert what in cell
+    assert "warned" in pg.get_attribute("#targets tbody tr:has-text('run_active_001')", "class")
+    _show(pg, "run_active_001", 4)
+    assert "high fit residual" in pg.text_content("#pwarn")
+    assert "target(s) have a warning" in pg.text_content("#warnsummary")
+    _show(pg, "run_normal_001", 4)
+    assert pg.text_content("#pwarn") == ""
+    # Each threshold alone, and its edge.
+    assert warnings_of({"cleanup_max_joint_change": 80.0}) and not warnings_of({"cleanup_max_joint_change": 79.9})
+    assert warnings_of({"length_ratio": 4.5}) and warnings_of({"length_ratio": 0.2})
+    assert not warnings_of({"length_ratio": 3.75, "fit_residual": 0.78, "verdict": ""})
+    assert not warnings_of({"fit_residual": float("nan"), "length_ratio": None})
+
+
+def test_report_legend_and_1400px_layout(page):
+    pg, _ = page
+    terms = pg.locator("#legend dt").all_inner_texts()
+    for k in ("fit_residual", "length_ratio", "foot_slide_after", "cleanup_max_joint_change", "verdict"):
+        assert k in terms
+    assert "degrees" in pg.text_content("#legend")
+    pg.set_viewport_size({"width": 1400, "height": 900})
+    try:
+        assert pg.evaluate("document.documentElement.scrollWidth") <= 1400
+        box = pg.locator("#view").bounding_box()
+        assert box["width"] > 1200  # the four views use the width
+    finally:
+        pg.set_viewport_size({"width": 1280, "height": 1000})
+
+
+def test_report_made_no_requests_while_used(page):
+    _, log = page
+    assert set(log["requests"]) == {log["url"]}
+    assert [c for c in log["console"] if c[0] in ("error", "pageerror", "warning")] == []
+
+
+def test_curve_block_round_trip(quad):
+    a = quad[0]
+    enc = encode_curves(a, samples=101)
+    raw = zlib.decompress(base64.b64decode(enc.data))
+    c = len(enc.channels)
+    lo = np.frombuffer(raw[: 4 * c], "<f4")
+    hi = np.frombuffer(raw[4 * c : 8 * c], "<f4")
+    q = np.cumsum(np.frombuffer(raw[8 * c :], np.uint8).reshape(c, 101).astype(np.int64), axis=1) & 255
+    got = lo[:, None] + q * ((hi - lo) / CURVE_LEVELS)[:, None]
+    k = enc.channels.index("Hips.Xrotation")
+    want = np.interp(np.linspace(0, a.n_frames - 1, 101), np.arange(a.n_frames), channel_curve(a, "Hips.Xrotation"))
+    assert np.abs(got[k] - want).max() <= (hi[k] - lo[k]) / CURVE_LEVELS / 2 + 1e-3
+    assert hi[k] - lo[k] > 1.0  # a channel that moves
+
+
+def test_report_holds_the_examples_once(quad, tmp_path):
+    a, ap, b, result = quad
+    bp = result.motion
+    sizes = []
+    for n in (1, 2, 3):
+        path = tmp_path / f"r{n}.html"
+        targets = [{"target": f"t{i}", "b": b, "b_prime": bp} for i in range(n)]
+        write_report(path, "t", {}, [("a", "ap")], targets, example_clips=[(a, ap)])
+        sizes.append(path.stat().st_size)
+        text = path.read_text()
+    blocks = dict(re.findall(r'<script type="application/x-mana-(?:clip|curves)" id="([^"]+)">([^<]*)</script>', text))
+    assert text.count('id="e0a"') == 1 and text.count('id="e0ap"') == 1
+    examples = sum(len(blocks[k]) for k in ("e0a", "e0ap", "qe0a", "qe0ap"))
+    one_target = sum(len(blocks[k]) for k in ("c1b", "c1bp", "qc1b", "qc1bp"))
+    step1, step2 = sizes[1] - sizes[0], sizes[2] - sizes[1]
+    assert abs(step2 - step1) < 0.01 * step1
+    # A target adds its own blocks and a little metadata, not the examples again.
+    assert one_target < step1 < one_target + 3000 < one_target + examples
 
 
 # ---- CLI -------------------------------------------------------------------------------------
