@@ -7,8 +7,8 @@ metrics. Then headless Chromium (Debian's) opens the file several times, each in
 page, and we read from the page's own clock:
 
 * load: navigation start to the end of the load event;
-* first draw: navigation start to the player's first drawing of B and B' (``manaFirstDraw``);
-* select: a click on the middle row to its B and B' on the canvas;
+* first draw: navigation start to the player's first drawing of A, A', B and B' (``manaFirstDraw``);
+* select: a click on the middle row to its A, A', B and B' on the canvas (and its curves);
 * sort: a click on a column header to the 1,000 re-ordered rows.
 
 Target: first draw under 2 s.
@@ -76,7 +76,8 @@ def build(path: Path, n: int) -> float:
                 # Distinct values per row, so sorting has real work to do.
                 "fit_residual": d.fit_residual * (1 + 0.001 * (i % 97)),
                 "length_ratio": d.length_ratio,
-                "foot_slide": round(0.1 * ((i * 37) % 50), 2),
+                "foot_slide_after": round(0.1 * ((i * 37) % 50), 2),
+                "cleanup_max_joint_change": d.cleanup_max_joint_change,
                 # Fresh Motion objects: nothing memoised, so write_report does each target's
                 # forward kinematics and encoding, as for 1,000 distinct clips.
                 "b": _fresh(b),
@@ -85,7 +86,7 @@ def build(path: Path, n: int) -> float:
         )
     t0 = time.perf_counter()
     write_report(path, "bench: walk : elderly walk", {"a": "walk_normal_001", "a_prime": "walk_elderly_001"},
-                 [("walk_normal_001", "walk_elderly_001")], targets)
+                 [("walk_normal_001", "walk_elderly_001")], targets, example_clips=[(_fresh(a), _fresh(ap))])
     return time.perf_counter() - t0
 
 
@@ -112,7 +113,7 @@ def measure(path: Path, runs: int) -> dict[str, list[float]]:
                 const rows = document.querySelectorAll('#targets tbody tr');
                 const row = rows[Math.floor(rows.length / 2)];
                 row.click();
-                const want = row.dataset.i + ':2';
+                const want = row.dataset.i + ':4';  // A, A', B, B'
                 while (document.getElementById('view').dataset.shown !== want)
                     await new Promise(r => requestAnimationFrame(r));
                 return performance.now() - t0;

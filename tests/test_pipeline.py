@@ -102,6 +102,12 @@ def test_enrich_end_to_end_with_provenance(tmp_path):
     blocks = re.compile(r'<script type="application/x-mana-clip" id="(c\d+b?p?)">([^<]*)</script>')
     streamed, rewritten = dict(blocks.findall(html)), dict(blocks.findall((tmp_path / "r.html").read_text()))
     assert len(streamed) == 10 and streamed == rewritten
+    # The recipe's example pair is in the page once, for the player next to every target; each
+    # target's row carries its tags (for the page's filter).
+    assert html.count('id="e0a"') == 1 and html.count('id="e0ap"') == 1 and html.count("x-mana-curves") == 12
+    meta = json.loads(re.search(r'id="mana-meta">(.*?)</script>', html).group(1))
+    tags = meta["rows"][0][meta["columns"].index("tags")]
+    assert "content:" in tags and set(tags.split()) == set(cat.row(meta["rows"][0][0])["tags"])
 
 
 def test_reruns_compute_only_what_is_new(tmp_path):
