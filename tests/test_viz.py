@@ -479,10 +479,11 @@ def test_curve_block_round_trip(quad):
     hi = np.frombuffer(raw[4 * c : 8 * c], "<f4")
     q = np.cumsum(np.frombuffer(raw[8 * c :], np.uint8).reshape(c, 101).astype(np.int64), axis=1) & 255
     got = lo[:, None] + q * ((hi - lo) / CURVE_LEVELS)[:, None]
-    k = enc.channels.index("Hips.Xrotation")
-    want = np.interp(np.linspace(0, a.n_frames - 1, 101), np.arange(a.n_frames), channel_curve(a, "Hips.Xrotation"))
-    assert np.abs(got[k] - want).max() <= (hi[k] - lo[k]) / CURVE_LEVELS / 2 + 1e-3
-    assert hi[k] - lo[k] > 1.0  # a channel that moves
+    t = np.linspace(0, a.n_frames - 1, 101)
+    for k, spec in enumerate(enc.channels):  # every channel, as channel_curve gives it
+        want = np.interp(t, np.arange(a.n_frames), channel_curve(a, spec))
+        assert np.abs(got[k] - want).max() <= (hi[k] - lo[k]) / CURVE_LEVELS / 2 + 1e-3, spec
+    assert hi[enc.channels.index("Hips.Xrotation")] - lo[enc.channels.index("Hips.Xrotation")] > 1.0
 
 
 def test_report_holds_the_examples_once(quad, tmp_path):

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from engine.motion import Motion, channel_curve
+from engine.motion import ROTATION_CHANNELS, Motion
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
 from ._report_assets import CSS, JS
@@ -198,13 +198,20 @@ class EncodedCurves:
 
 
 def encode_curves(motion: Motion, samples: int = CURVE_SAMPLES) -> EncodedCurves:
-    """Every BVH channel of ``motion`` (``channel_curve``: rotations unwrapped, degrees;
-    positions in skeleton units) at ``samples`` evenly spaced points of normalised time,
+    """Every BVH channel of ``motion`` (as ``engine.motion.channel_curve`` gives it: rotations
+    unwrapped, degrees; positions in skeleton units) at ``samples`` evenly spaced points of
+    normalised time,
     frame 0 to the last (linear interpolation), quantised per channel to 1/``CURVE_LEVELS``
     of its range."""
     sk = motion.skeleton
     specs = tuple(f"{name}.{ch}" for name, chs in zip(sk.names, sk.channels, strict=True) for ch in chs)
-    values = np.stack([channel_curve(motion, spec) for spec in specs], axis=1) if specs else np.zeros((1, 0))
+    # What channel_curve gives each channel, for all of them at once (a call per channel costs
+    # more than the rest of the encoding): the channels in BVH order, rotations unwrapped.
+    values = np.array(motion.channels, dtype=np.float64)
+    rot = np.array([spec.rpartition(".")[2] in ROTATION_CHANNELS for spec in specs], dtype=bool)
+    if values.shape[1] != len(specs) or values.shape[0] < 1:
+        raise VizError(f"report: {motion.name or 'a clip'} has {values.shape} channels for {len(specs)} names")
+    values[:, rot] = np.unwrap(values[:, rot], period=360.0, axis=0)
     n = values.shape[0]
     t = np.linspace(0.0, n - 1, samples)
     i0 = np.minimum(np.floor(t).astype(np.int64), max(n - 2, 0))
@@ -219,7 +226,7 @@ def encode_curves(motion: Motion, samples: int = CURVE_SAMPLES) -> EncodedCurves
     # deflate better than the values.
     d = (np.diff(q, axis=1, prepend=0) & 0xFF).astype(np.uint8)
     raw = lo.astype("<f4").tobytes() + hi.astype("<f4").tobytes() + d.tobytes()
-    return EncodedCurves(specs, samples, base64.b64encode(zlib.compress(raw, 9)).decode("ascii"))
+    return EncodedCurves(specs, samples, base64.b64encode(zlib.compress(raw, 6)).decode("ascii"))  # 9: 3x slower, 0.3% smaller
 
 
 def _yaw_of(forward: np.ndarray) -> float:
