@@ -226,7 +226,8 @@ def encode_curves(motion: Motion, samples: int = CURVE_SAMPLES) -> EncodedCurves
     # deflate better than the values.
     d = (np.diff(q, axis=1, prepend=0) & 0xFF).astype(np.uint8)
     raw = lo.astype("<f4").tobytes() + hi.astype("<f4").tobytes() + d.tobytes()
-    return EncodedCurves(specs, samples, base64.b64encode(zlib.compress(raw, 6)).decode("ascii"))  # 9: 3x slower, 0.3% smaller
+    # Level 6: level 9 takes three times as long for blocks 0.3% smaller.
+    return EncodedCurves(specs, samples, base64.b64encode(zlib.compress(raw, 6)).decode("ascii"))
 
 
 def _yaw_of(forward: np.ndarray) -> float:
