@@ -228,7 +228,7 @@ def _playwright():
 
 
 # The planted target: real clips, numbers that each call for a warning.
-PLANTED = {"fit_residual": 5.0, "cleanup_max_joint_change": 95.0, "verdict": "pair 1 excluded: too short"}
+PLANTED = {"fit_residual": 5.0, "cleanup_max_joint_change": 95.0, "verdict": "pair 1 excluded: <img src=x id=evil>"}
 
 
 @pytest.fixture(scope="module")
@@ -437,6 +437,8 @@ def test_report_warns_on_suspect_numbers(page, report):
     for what in ("high fit residual 5", "cleanup turned a joint 95\u00b0", "example pair left out: pair 1"):
         assert what in cell
     assert "warned" in pg.get_attribute("#targets tbody tr:has-text('run_active_001')", "class")
+    assert pg.locator("#evil").count() == 0  # the verdict's markup is text, in the table and above it
+    assert "&lt;img src=x id=evil&gt;" in pg.inner_html("#recipe")
     _show(pg, "run_active_001", 4)
     assert "high fit residual" in pg.text_content("#pwarn")
     assert "target(s) have a warning" in pg.text_content("#warnsummary")
