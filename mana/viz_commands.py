@@ -187,6 +187,8 @@ def _report_files(args: argparse.Namespace) -> int:
         else:
             d = result.diagnostics
             row.update(frames=result.motion.n_frames, fit_residual=d.fit_residual, length_ratio=d.length_ratio)
+            row.update(foot_slide_after=d.foot_slide_after, cleanup_max_joint_change=d.cleanup_max_joint_change)
+            row.update(verdict=d.verdict)
             row.update(b=b, b_prime=result.motion)
         row["ms"] = round((time.perf_counter() - t0) * 1e3, 1)
         targets.append(row)
@@ -199,7 +201,7 @@ def _report_files(args: argparse.Namespace) -> int:
         "weights": {"w_a": config.weights.w_a, "w_b": config.weights.w_b, "mu": config.weights.mu},
     }
     title = args.title or f"{args.a.stem} : {args.a_prime.stem}"
-    write_report(args.output, title, recipe, [(args.a.stem, args.a_prime.stem)], targets)
+    write_report(args.output, title, recipe, [(args.a.stem, args.a_prime.stem)], targets, example_clips=[(a, ap)])
     failed = sum(1 for t in targets if t["status"] != "ok")
     print(f"report: {args.output}  ({len(targets)} target(s), {failed} failed)")
     return 0

@@ -537,6 +537,10 @@ def test_cli_preview_plot_dof_and_report_files(tmp_path):
     status = data["columns"].index("status")
     assert [r[status] for r in data["rows"]][:2] == ["ok", "ok"] and data["rows"][2][status].startswith("failed")
     assert data["targets"][2]["bp"] is None and data["targets"][0]["bp"]["frames"] > 0
+    # The example pair is in the page once, with its curves, for the player next to every target.
+    ex = data["examples"]
+    assert len(ex) == 1 and ex[0]["a"]["frames"] > 0 and ex[0]["ap"]["curves"]["samples"] == 101
+    assert "cleanup_max_joint_change" in data["columns"] and "warnings" in data["columns"]
 
 
 def test_cli_errors_are_one_line(tmp_path):
