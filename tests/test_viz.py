@@ -506,6 +506,13 @@ def test_report_holds_the_examples_once(quad, tmp_path):
     assert abs(step2 - step1) < 0.01 * step1
     # A target adds its own blocks and a little metadata, not the examples again.
     assert one_target < step1 < one_target + 3000 < one_target + examples
+    # Two pairs: both in the page once each, for the page's choice of pair.
+    path = tmp_path / "two.html"
+    write_report(path, "t", {}, [("a", "ap"), ("b", "bp")], [{"target": "t", "b": b, "b_prime": bp}],
+                 example_clips=[(a, ap), (b, bp)])
+    meta = json.loads(re.search(r'id="mana-meta">(.*?)</script>', path.read_text()).group(1))
+    assert [e["label"] for e in meta["examples"]] == ["a : ap", "b : bp"]
+    assert [e["a"]["id"] for e in meta["examples"]] == ["e0a", "e1a"]
 
 
 # ---- CLI -------------------------------------------------------------------------------------
