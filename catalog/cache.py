@@ -147,7 +147,7 @@ class ResultCache:
         fsynced: a killed process loses nothing written, and what a power cut could damage
         ``get`` reads as a miss (the catalog's own files are the ones made durable)."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".tmp-{uuid.uuid4().hex}{path.suffix}")
+        tmp = path.with_name(f".tmp-{uuid.uuid4().hex}{path.suffix}.tmp")  # no *.npz glob matches it
         try:
             with open(tmp, "wb") as f:
                 write(f)

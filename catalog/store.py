@@ -50,10 +50,20 @@ MAX_ABS_VALUE = 1e9
 log = logging.getLogger("mana.catalog")
 
 # The names of every temporary file mana writes (catalog/README.md, "Temporary files"): what
-# fsck lists and ``--repair`` may remove. Anything else in the catalog is never touched.
+# fsck lists and ``--repair`` may remove. Anything else in the catalog is never touched. Every
+# one ends in ".tmp", so no glob an analyst points at the catalog (DuckDB's 'index/*.parquet'
+# matches hidden files too, 'shards/*.h5', 'runs/*.json') can pick up a half-written file; the
+# names without the suffix are what a mana from before wrote, still listed so repair removes them.
+TMP_SUFFIX = ".tmp"
 _ATOMIC_TMP = re.compile(r"\.tmp-[0-9a-f]+-.+")  # _atomic_write: shards, parts, records, skeletons, runs, snapshots
-_CACHE_TMP = re.compile(r"\.tmp-[0-9a-f]+\.(npz|failed)")  # ResultCache entries
+_CACHE_TMP = re.compile(r"\.tmp-[0-9a-f]+\.(npz|failed)(\.tmp)?")  # ResultCache entries
 _REPORT_TMP = re.compile(r"\..+\.html(\.blocks)?\.tmp")  # ReportWriter's page and its streamed blocks
+
+
+def temp_name(final: str) -> str:
+    """The temporary name a file is written under before its rename to ``final``: hidden,
+    unique, and ending in ``.tmp`` (no ``*.parquet``, ``*.h5`` or ``*.json`` glob matches it)."""
+    return f".tmp-{uuid.uuid4().hex}-{final}{TMP_SUFFIX}"
 
 
 class CatalogError(ValueError):
@@ -168,7 +178,7 @@ def _fsync_dir(path: Path) -> None:
 
 def _atomic_write(path: Path, write) -> None:
     """``write(tmp_path)``, flush to disk, rename over ``path``; no partial file ever visible."""
-    tmp = path.with_name(f".tmp-{uuid.uuid4().hex}-{path.name}")
+    tmp = path.with_name(temp_name(path.name))
     try:
         write(tmp)
         fd = os.open(tmp, os.O_RDONLY)
@@ -284,7 +294,7 @@ class Catalog:
                 for sub in LAYOUT:
                     (root / sub).mkdir(parents=True, exist_ok=True)
                 info = {"format": FORMAT, "index_version": INDEX_VERSION, "created_at": _now().isoformat()}
-                tmp = root / "index" / f".tmp-{uuid.uuid4().hex}-catalog.json"
+                tmp = root / "index" / temp_name("catalog.json")
                 try:
                     tmp.write_text(json.dumps(info, indent=2) + "\n")
                     fd = os.open(tmp, os.O_RDONLY)
@@ -316,7 +326,7 @@ class Catalog:
         folders inside.
         """
         try:
-            with tempfile.TemporaryFile(dir=self.root, prefix=".tmp-"):
+            with tempfile.TemporaryFile(dir=self.root, prefix=".tmp-", suffix=TMP_SUFFIX):
                 pass
         except OSError as e:
             raise CatalogReadOnly(f"{self.root}: catalog is read-only ({e.strerror or e})") from None
@@ -498,7 +508,7 @@ class Catalog:
                 writer.write_table(table)
 
         prefix = self._snapshot_prefix(key)
-        tmp = self.cache_dir / f".tmp-{uuid.uuid4().hex}-{prefix}.arrow"
+        tmp = self.cache_dir / temp_name(f"{prefix}.arrow")
         try:
             self.cache_dir.mkdir(exist_ok=True)
             write(tmp)
@@ -744,7 +754,7 @@ def _being_created(root: Path) -> bool:
             return False
         for sub in names:
             inside = os.listdir(root / sub)
-            if any(not (sub == "index" and n.startswith(".tmp-") and n.endswith("-catalog.json")) for n in inside):
+            if any(not (sub == "index" and _ATOMIC_TMP.fullmatch(n) and "-catalog.json" in n) for n in inside):
                 return (root / "catalog.json").is_file()  # created meanwhile, then written to
     except (NotADirectoryError, FileNotFoundError):
         return False

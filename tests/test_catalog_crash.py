@@ -11,6 +11,7 @@ the same clips as a clean ingest in another catalog.
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import os
 import random
@@ -21,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+import duckdb
+import h5py
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -222,8 +225,44 @@ def check_committed(cat_path: Path, ref: dict[str, str]) -> set[str]:
     return set(ids)
 
 
+def check_analyst_globs(cat_path: Path) -> list[str]:
+    """What someone without mana sees of a killed writer's catalog: DuckDB's glob over the
+    index counts exactly the committed rows (no temporary part read twice or half), and every
+    file a ``*.parquet``, ``*.h5`` or ``*.json`` glob of the catalog matches is whole. Returns
+    the temporary files there (relative paths), each of which ends in ``.tmp``."""
+    raw = _raw_index(cat_path)
+    glob = f"'{cat_path}/index/*.parquet'"  # DuckDB's glob matches hidden files too
+    con = duckdb.connect()
+    try:
+        if raw.num_rows == 0:  # killed before its first commit: the glob matches no file at all
+            with pytest.raises(duckdb.IOException, match="No files found"):
+                con.execute(f"SELECT count(*) FROM {glob}")
+        else:
+            n, distinct = con.execute(f"SELECT count(*), count(DISTINCT clip_id) FROM {glob}").fetchone()
+            ids = [r[0] for r in con.execute(f"SELECT clip_id FROM {glob} ORDER BY 1").fetchall()]
+            assert n == distinct == raw.num_rows
+            assert ids == sorted(raw.column("clip_id").to_pylist())
+    finally:
+        con.close()
+    temps = []
+    for p in sorted(cat_path.rglob("*")):
+        if not p.is_file() or ".prefect" in p.parts:
+            continue
+        if p.name.startswith(".tmp-"):
+            assert p.name.endswith(".tmp"), p
+            temps.append(str(p.relative_to(cat_path)))
+        elif fnmatch.fnmatch(p.name, "*.parquet"):
+            pq.read_metadata(p)
+        elif fnmatch.fnmatch(p.name, "*.h5"):
+            h5py.File(p, "r").close()
+        elif fnmatch.fnmatch(p.name, "*.json"):
+            json.loads(p.read_text())
+    return temps
+
+
 def check_fsck_and_repair(cat_path: Path, ref: dict[str, str]) -> list[str]:
     """fsck names exactly the leftovers; repair removes only them; a second fsck is clean."""
+    check_analyst_globs(cat_path)
     committed = check_committed(cat_path, ref)
     leftovers = _expected_leftovers(cat_path)
     report = fsck(Catalog(cat_path))
@@ -278,6 +317,7 @@ def test_kill_during_shard_write(work, procs):
     cat, tags, _ = _crash_cycle(work, "shard", procs, _during_shard_write, hit, [(64, 0), (128, 0), (176, 0)])
     committed = check_committed(cat, work["ref"])
     assert 0 < len(committed) < len(work["ref"])  # killed mid-run, after a committed batch
+    assert any(t.startswith("shards/.tmp-") and t.endswith(".h5.tmp") for t in check_analyst_globs(cat))
     leftovers = check_fsck_and_repair(cat, work["ref"])
     assert leftovers and all(x.startswith("shards/.tmp-") for x in leftovers)
     finish_and_compare(cat, work, tags=tags)
@@ -297,6 +337,28 @@ def test_kill_before_index_part_commit(work, procs):
     orphan = [x for x in leftovers if x.startswith("shards/shard-")]
     assert len(orphan) == 1
     assert all(x.startswith("index/.tmp-") for x in leftovers if x not in orphan)
+    finish_and_compare(cat, work, tags=tags)
+
+
+def test_kill_while_index_part_is_written(work, procs):
+    """The first query an analyst types, DuckDB's ``SELECT count(*) FROM 'CAT/index/*.parquet'``,
+    after a writer was killed with its index part half-written next to the committed ones."""
+
+    def writing_part(cat: Path):
+        def cond() -> bool:
+            _, index = _listing(cat)
+            return any(n.startswith("part-") for n in index) and any(n.startswith(".tmp-") for n in index)
+
+        return cond
+
+    def hit(cat: Path) -> bool:
+        return any(p.name.startswith(".tmp-") for p in (cat / "index").iterdir())
+
+    attempts = [(64, 400), (64, 800), (128, 800), (128, 1600)]
+    cat, tags, _ = _crash_cycle(work, "writing", procs, writing_part, hit, attempts)
+    temps = check_analyst_globs(cat)
+    assert any(t.startswith("index/.tmp-") and t.endswith(".parquet.tmp") for t in temps)
+    check_fsck_and_repair(cat, work["ref"])
     finish_and_compare(cat, work, tags=tags)
 
 

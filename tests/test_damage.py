@@ -432,6 +432,16 @@ def test_fsck_lists_and_repair_removes_every_temp_file_and_nothing_else(cat):
         f"runs/.tmp-{hexid}-{hexid}.json",
         "reports/.elderly-01234567.html.tmp",
         "reports/.elderly-01234567.html.blocks.tmp",
+        # the names this mana writes (the ones above without ".tmp" are a mana's from before)
+        f".tmp-{hexid}-catalog.json.tmp",
+        f"shards/.tmp-{hexid}-shard-20260101T000000-00000001.h5.tmp",
+        f"index/.tmp-{hexid}-part-20260101T000000-00000001.parquet.tmp",
+        f"index/.tmp-{hexid}-records.sha256.tmp",
+        f"skeletons/.tmp-{hexid}-s0123456789abcde.json.tmp",
+        f"cache/.tmp-{hexid}-index-0123456789abcdef0123-.arrow.tmp",
+        f"cache/results/ab/.tmp-{hexid}.npz.tmp",
+        f"cache/results/ab/.tmp-{hexid}.failed.tmp",
+        f"runs/.tmp-{hexid}-{hexid}.json.tmp",
     ]
     foreign = [
         "notes.txt",
@@ -439,6 +449,7 @@ def test_fsck_lists_and_repair_removes_every_temp_file_and_nothing_else(cat):
         "shards/readme.h5.txt",
         "index/.tmp-x",
         "cache/results/ab/.tmp-keep.npz",
+        "cache/results/ab/.tmp-keep.npz.tmp",
         f"cache/results/ab/{key}.npz.bak",
         "reports/mine.html.tmp",
         f".prefect/.tmp-{hexid}-x.json",
