@@ -13,6 +13,7 @@ from engine import ENGINE_VERSION
 from engine.motion import Motion
 from mana import __version__ as MANA_VERSION
 
+from .describe import derived_name, nominal_fps
 from .schema import QUALITY
 from .store import Catalog, StagedClip, _now, clip_id_of, motion_digest, skeleton_id
 
@@ -42,6 +43,7 @@ class DerivedClip:
     metrics: dict[str, float | None] = field(default_factory=dict)
     run: dict[str, str | None] = field(default_factory=dict)
     derivation_key: str | None = None
+    b_name: str | None = None  # B's readable name (its row's ``name``); B's clip id if it has none
 
 
 def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[str]:
@@ -75,7 +77,7 @@ def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
         "joints": m.skeleton.n_joints,
         "channels": m.skeleton.n_channels,
         "frames": m.n_frames,
-        "fps": m.fps,
+        "fps": nominal_fps(m.frame_time),
         "duration": m.n_frames * m.frame_time,
         "tags": derived_tags(item.b_tags, item.set_tags, item.recipe),
         "ingested_at": now,
@@ -91,11 +93,17 @@ def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
         "flow_run_name": item.run.get("flow_run_name"),
         "deployment_name": item.run.get("deployment_name"),
         **{k: item.metrics.get(k) for k in QUALITY},
+        "name": derived_name(item.b_name or _b_id(item), item.recipe),
+        "frame_time": float(m.frame_time),
     }
     provenance = {k: v for k, v in row.items() if k not in ("ingested_at", "created_at")}
     provenance["created_at"] = now.isoformat()
     provenance["params"] = item.params
     return StagedClip(row=row, motion=m, provenance=json.dumps(provenance, sort_keys=True))
+
+
+def _b_id(item: DerivedClip) -> str:
+    return next((p.clip_id for p in item.parents if p.role == "b"), "derived")
 
 
 def stage_all(items: list[DerivedClip]) -> list[StagedClip]:

@@ -23,6 +23,7 @@ from engine.motion import Motion, Skeleton
 
 from .cache import CachedResult, ResultCache
 from .derived import DerivedClip, Parent, stage_all
+from .describe import captured_name
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
 from .store import SHARD_ERRORS, Catalog, CatalogError, CatalogLocked, check_motion, lock_timeout
@@ -40,6 +41,7 @@ class Job:
     key: str
     shard: str | None = None
     skeleton_id: str | None = None
+    name: str | None = None  # the target's readable name (its row's ``name``), for B''s
 
 
 @dataclass
@@ -101,6 +103,7 @@ def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
                     key=key,
                     shard=t["shard"],
                     skeleton_id=t["skeleton_id"],
+                    name=t.get("name") or (captured_name(t["source"]) if t.get("source") else None),
                 )
             )
     return Plan(resolved=resolved, todo=todo, done=done, known_failures=failures)
@@ -328,6 +331,7 @@ def commit_outcomes(
                 metrics={k: o.diagnostics.get(k) for k in QUALITY},
                 run=run or {},
                 derivation_key=o.job.key,
+                b_name=o.job.name,
             )
         )
     staged = stage_all(items)

@@ -17,6 +17,7 @@ from pathlib import Path
 from engine.bvh import BvhError, read_bvh
 from engine.motion import Motion
 
+from .describe import captured_name, nominal_fps
 from .lifeline import exit_with_parent
 from .store import Catalog, CatalogError, StagedClip, _now, check_motion, clip_id_of, motion_digest, skeleton_id
 
@@ -189,12 +190,14 @@ def stage(path: Path, motion: Motion, tags: list[str], previous: dict[str, str])
         "joints": sk.n_joints,
         "channels": sk.n_channels,
         "frames": motion.n_frames,
-        "fps": motion.fps,
+        "fps": nominal_fps(motion.frame_time),
         "duration": motion.n_frames * motion.frame_time,
         "tags": all_tags,
         "source": str(path),
         "replaces": prior if prior and prior != cid else None,
         "ingested_at": now,
+        "name": captured_name(path),
+        "frame_time": float(motion.frame_time),
     }
     return StagedClip(row=row, motion=motion)
 

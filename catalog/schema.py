@@ -53,6 +53,9 @@ INDEX_SCHEMA = pa.schema(
         pa.field("foot_slide_total_after", pa.float64()),  # … after cleanup, total cm over the clip
         pa.field("penetration_after", pa.float64()),  # deepest foot joint below the floor after cleanup, cm
         pa.field("cleanup_max_joint_change", pa.float64()),  # largest joint rotation change by cleanup, degrees
+        # Added later (nullable: parts written before them read with nulls, see ``conform``):
+        pa.field("name", pa.string()),  # readable: the source file's stem, or "<B's name> -> <recipe>"
+        pa.field("frame_time", pa.float64()),  # seconds per frame, exactly as the BVH gives it
     ],
     metadata={"mana.index.version": INDEX_VERSION},
 )
@@ -70,3 +73,28 @@ QUALITY = (
     "penetration_after",
     "cleanup_max_joint_change",
 )
+
+
+def missing_fields(schema: pa.Schema) -> list[pa.Field] | None:
+    """The index fields a part's ``schema`` lacks, or None if it is not the index schema.
+
+    A part written by an earlier mana lacks the columns added since; it is still the index's
+    as long as every field it has is the index's own (name, type, nullability) and every one it
+    lacks is nullable. Any other field, or a missing required one, makes it foreign.
+    """
+    mine = {f.name: f for f in INDEX_SCHEMA}
+    if len(set(schema.names)) != len(schema.names):
+        return None
+    if any(f.name not in mine or not f.equals(mine[f.name]) for f in schema):
+        return None
+    missing = [f for f in INDEX_SCHEMA if f.name not in schema.names]
+    return None if any(not f.nullable for f in missing) else missing
+
+
+def conform(table: pa.Table) -> pa.Table:
+    """A part's rows in the index schema: the columns added since it was written are null.
+    The caller has checked ``missing_fields(table.schema)`` is not None."""
+    n = table.num_rows
+    have = set(table.column_names)
+    cols = [table.column(f.name) if f.name in have else pa.nulls(n, f.type) for f in INDEX_SCHEMA]
+    return pa.Table.from_arrays(cols, schema=INDEX_SCHEMA)

@@ -34,7 +34,8 @@ import pyarrow.parquet as pq
 
 from engine.motion import Motion, Skeleton
 
-from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
+from .describe import channel_attrs, end_offset_attrs, offset_attrs
+from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION, conform, missing_fields
 
 FORMAT = "mana-catalog"
 LOCK_TIMEOUT_S = 60.0  # default wait for the write lock; MANA_LOCK_TIMEOUT_S overrides it
@@ -423,9 +424,9 @@ class Catalog:
             return None, f"unreadable ({e.strerror})"
         try:
             pf = pq.ParquetFile(pa.BufferReader(data))
-            if not pf.schema_arrow.equals(INDEX_SCHEMA, check_metadata=False):
+            if missing_fields(pf.schema_arrow) is None:  # a part from before newer columns is the index's
                 return None, "its schema is not the index schema (catalog/schema.py)"
-            rows = pf.read().cast(INDEX_SCHEMA)
+            rows = conform(pf.read())
         except (pa.ArrowException, OSError, ValueError) as e:
             return None, f"unreadable Parquet ({_first_line(e)})"
         recorded, unreadable = self.recorded_digest(part)
@@ -661,13 +662,17 @@ class Catalog:
                     clips = f.create_group("clips")
                     for s in fresh:
                         g = clips.create_group(s.row["clip_id"])
-                        g.create_dataset("channels", data=np.asarray(s.motion.channels, dtype="<f8"))
-                        g.create_dataset("offsets", data=s.motion.skeleton.offsets)
-                        g.create_dataset("end_offsets", data=s.motion.skeleton.end_offsets)
+                        sk = s.motion.skeleton
+                        # Each dataset says what it holds (catalog/README.md, "Shards"), so
+                        # h5py alone can interpret a clip.
+                        d = g.create_dataset("channels", data=np.asarray(s.motion.channels, dtype="<f8"))
+                        _set_attrs(d, channel_attrs(sk, s.motion.frame_time))
+                        _set_attrs(g.create_dataset("offsets", data=sk.offsets), offset_attrs(sk))
+                        _set_attrs(g.create_dataset("end_offsets", data=sk.end_offsets), end_offset_attrs(sk))
                         g.attrs["frame_time"] = float(s.motion.frame_time)
                         g.attrs["skeleton_id"] = s.row["skeleton_id"]
                         g.attrs["digest"] = s.row["digest"]
-                        g.attrs["name"] = s.motion.name
+                        g.attrs["name"] = s.row.get("name") or s.motion.name
                         if s.provenance is not None:
                             g.attrs["provenance"] = s.provenance
 
@@ -691,7 +696,7 @@ class Catalog:
         lines = []
         for part in self._parts():
             try:
-                if pq.read_schema(part).equals(INDEX_SCHEMA, check_metadata=False):
+                if missing_fields(pq.read_schema(part)) is not None:
                     lines.append(f"{file_sha256(part)}  {part.name}\n")
             except (OSError, pa.ArrowException):
                 continue  # a damaged part stays unrecorded: fsck names it
@@ -718,6 +723,15 @@ class Catalog:
         found += [p for d in [results, *_listdir(results)] for p in _listdir(d) if _CACHE_TMP.fullmatch(p.name)]
         found += [p for p in _listdir(self.root / "reports") if _REPORT_TMP.fullmatch(p.name)]
         return [p for p in found if p.is_file() and not p.is_symlink()]
+
+
+def _set_attrs(obj: h5py.HLObject, attrs: dict) -> None:
+    """HDF5 attributes; lists of text as arrays of variable-length UTF-8 strings (what h5py
+    reads back as ``str``)."""
+    for k, v in attrs.items():
+        if isinstance(v, list) and all(isinstance(x, str) for x in v):
+            v = np.array(v, dtype=h5py.string_dtype())
+        obj.attrs[k] = v
 
 
 def _listdir(d: Path) -> list[Path]:
