@@ -4,7 +4,6 @@ catalog/README.md, "Shards")."""
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -49,16 +48,6 @@ def derived_name(b_name: str, recipe: str) -> str:
     shells, and printed in logs and consoles of any encoding.
     """
     return f"{b_name}{NAME_SEP}{recipe}"
-
-
-def file_stem(name: str, limit: int = 120) -> str:
-    """``name`` as a safe file name stem: the arrow of derived names as ``--``, every run of
-    characters other than ASCII letters, digits, ``.``, ``_`` and ``-`` as ``_``, no leading
-    ``.`` or ``-`` (a hidden file, an option), at most ``limit`` characters; "clip" if nothing
-    is left."""
-    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", name.replace(NAME_SEP, "--"))
-    stem = stem.lstrip(".-")[:limit]
-    return stem or "clip"
 
 
 def channel_names(sk: Skeleton) -> list[str]:

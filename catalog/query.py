@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
@@ -52,6 +53,33 @@ def select(
     if recipe is not None:
         mask &= np.asarray(pc.fill_null(pc.equal(table.column("recipe"), recipe), False).to_numpy(zero_copy_only=False))
     return table.filter(pa.array(mask))
+
+
+def unknown_terms(table: pa.Table, tags: Iterable[str] = (), recipe: str | None = None) -> list[str]:
+    """A one-line hint for each of ``tags`` no clip has and for a ``recipe`` no clip was made
+    by, naming the closest ones the catalog has (``difflib``): a query for something nobody
+    has is most likely a typo, and its empty answer alone would not say so."""
+    known_tags = set(pc.unique(pc.list_flatten(table.column("tags"))).to_pylist()) if table.num_rows else set()
+    recipes = table.column("recipe").drop_null().unique().to_pylist() if table.num_rows else []
+    hints = []
+    asked = [("tag", t, known_tags) for t in dict.fromkeys(tags)]
+    if recipe is not None:
+        asked.append(("recipe", recipe, set(recipes)))
+    for what, term, known in asked:
+        if term in known:
+            continue
+        close = difflib.get_close_matches(term, sorted(known), n=3, cutoff=0.6)
+        if close:
+            hint = "did you mean " + ", ".join(repr(c) for c in close) + "?"
+        elif not table.num_rows:
+            hint = "the catalog is empty"
+        elif not known:
+            hint = "the catalog has no derived clips"
+        else:
+            hint = f"none is close ({len(known)} {what}s in the catalog)"
+        verb = "has tag" if what == "tag" else "was made by recipe"
+        hints.append(f"no clip {verb} {term!r}; {hint}")
+    return hints
 
 
 def query(
@@ -145,8 +173,8 @@ def sql(catalog: Catalog, statement: str) -> pd.DataFrame:
 
 
 def lineage(catalog: Catalog, clip_id: str) -> dict:
-    """The clip and, recursively, its parents: ``{"clip_id", "kind", "recipe", "role",
-    "parents": [...]}``. Parents missing from the catalog are marked ``"missing": True``."""
+    """The clip and, recursively, its parents: ``{"clip_id", "name", "kind", "recipe", "role",
+    "source", "parents": [...]}``. Parents missing from the catalog are marked ``"missing": True``."""
     ids = catalog.ids()
 
     def node(cid: str, role: str | None, depth: int) -> dict:
@@ -155,6 +183,7 @@ def lineage(catalog: Catalog, clip_id: str) -> dict:
         row = catalog.row(cid)
         out = {
             "clip_id": cid,
+            "name": row["name"],
             "role": role,
             "kind": row["kind"],
             "recipe": row["recipe"],

@@ -226,19 +226,25 @@ def _cell(v) -> str:
 
 
 def _query(args: argparse.Namespace) -> int:
-    from catalog.query import query
+    from catalog.query import query, unknown_terms
 
+    cat = _open(args.catalog)
     df = query(
-        _open(args.catalog),
+        cat,
         tags_all=args.tag,
         tags_any=args.any_tag,
         kind=args.kind,
         recipe=args.recipe,
         where=args.where,
     )
-    cols = ["clip_id", "kind", "frames", "fps", "recipe", "fit_residual", "foot_slide_after", "tags"]
+    cols = ["name", "clip_id", "kind", "frames", "fps", "recipe", "fit_residual", "foot_slide_after", "tags"]
     _print_frame(df, args.format, cols)
-    return 0
+    # A tag or recipe no clip has is most likely a typo: say so on stderr (stdout stays the
+    # answer, valid JSON or CSV), and fail when it left the answer empty (README, "Commands").
+    hints = unknown_terms(cat.table(), [*args.tag, *args.any_tag], args.recipe)
+    for hint in hints:
+        print(f"mana query: {hint}", file=sys.stderr)
+    return 1 if hints and df.empty else 0
 
 
 def _sql(args: argparse.Namespace) -> int:
@@ -258,8 +264,8 @@ def _show(args: argparse.Namespace) -> int:
         return 0
     from rich.table import Table
 
-    t = Table("field", "value", title=row["clip_id"])
-    for k, v in out.items():
+    t = Table("field", "value", title=f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"])
+    for k, v in sorted(out.items(), key=lambda kv: kv[0] != "name"):  # the name first
         if v is not None:
             t.add_row(k, _cell(v) if not isinstance(v, str) else v)
     _console().print(t)
@@ -280,7 +286,7 @@ def _lineage(args: argparse.Namespace) -> int:
         if n.get("missing"):
             return f"{role}{n['clip_id']} (missing)"
         what = f"recipe {n['recipe']}" if n["kind"] == "derived" else (n["source"] or "captured")
-        return f"{role}{n['clip_id']}  {what}"
+        return f"{role}{n['name']}  {n['clip_id']}  {what}" if n.get("name") else f"{role}{n['clip_id']}  {what}"
 
     def grow(node: Tree, n: dict) -> None:
         for p in n["parents"]:
