@@ -194,11 +194,12 @@ def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
         out.to_csv(sys.stdout, index=False)
         return
     from rich.table import Table
+    from rich.text import Text
 
     shown = df[columns] if columns else df
     t = Table(*[str(c) for c in shown.columns])
     for row in shown.itertuples(index=False):
-        t.add_row(*[_cell(v) for v in row])
+        t.add_row(*[Text(_cell(v)) for v in row])  # Text: a name like "[b]x" is no rich markup
     _console().print(t)
     print(f"{len(df)} row(s)")
 
@@ -263,11 +264,13 @@ def _show(args: argparse.Namespace) -> int:
         print(json.dumps({**out, "provenance": prov}, indent=2, default=str))
         return 0
     from rich.table import Table
+    from rich.text import Text
 
-    t = Table("field", "value", title=f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"])
+    title = f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"]
+    t = Table("field", "value", title=Text(title))
     for k, v in sorted(out.items(), key=lambda kv: kv[0] != "name"):  # the name first
         if v is not None:
-            t.add_row(k, _cell(v) if not isinstance(v, str) else v)
+            t.add_row(k, Text(_cell(v) if not isinstance(v, str) else v))
     _console().print(t)
     return 0
 
@@ -279,6 +282,7 @@ def _lineage(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(json.dumps(tree, indent=2))
         return 0
+    from rich.text import Text
     from rich.tree import Tree
 
     def label(n: dict) -> str:
@@ -288,11 +292,12 @@ def _lineage(args: argparse.Namespace) -> int:
         what = f"recipe {n['recipe']}" if n["kind"] == "derived" else (n["source"] or "captured")
         return f"{role}{n['name']}  {n['clip_id']}  {what}" if n.get("name") else f"{role}{n['clip_id']}  {what}"
 
+    # Text, not markup: the roles "[b]", "[a0]" and names in brackets are no rich styles.
     def grow(node: Tree, n: dict) -> None:
         for p in n["parents"]:
-            grow(node.add(label(p)), p)
+            grow(node.add(Text(label(p))), p)
 
-    root = Tree(label(tree))
+    root = Tree(Text(label(tree)))
     grow(root, tree)
     _console().print(root)
     return 0

@@ -73,6 +73,10 @@ def test_enrich_end_to_end_with_provenance(tmp_path):
         assert row["flow_run_id"] == s["run_id"] and row["flow_run_name"]
         assert json.loads(row["params"])["w_a"] == 8.0 and row["engine_version"] and row["derivation_key"]
         assert "style:normal" not in row["tags"] and "kind:captured" not in row["tags"]
+        assert row["name"] == f"{b['name']} -> elderly" and b["name"] == Path(b["source"]).stem
+        assert row["fps"] == 30 and row["frame_time"] == b["frame_time"] == 0.0333333
+        with h5py.File(cat.shards / row["shard"], "r") as f:
+            assert f["clips"][row["clip_id"]].attrs["name"] == row["name"]
     run = json.loads((cat.root / "runs" / f"{s['run_id']}.json").read_text())
     assert run["computed"] == 5 and len(run["rows"]) == 5
     html = Path(s["report"]).read_text()
