@@ -42,7 +42,12 @@ LOCK_TIMEOUT_S = 60.0  # default wait for the write lock; MANA_LOCK_TIMEOUT_S ov
 LAYOUT = ("shards", "index", "skeletons", "cache")  # what ``create`` makes before the marker
 SNAPSHOT_ROWS = 5000  # below this, reading the Parquet parts is already fast
 PART_DIGEST_ATTR = "index_part_sha256"  # on a shard's root: the SHA-256 of its batch's index part
-RECORDS = "records.sha256"  # index/records.sha256: parts committed before shards held their digest
+# index/_records.sha256: parts committed before shards held their digest. The leading "_" keeps
+# it out of a dataset read of the folder (pyarrow, pandas, Spark skip "_" and "." files:
+# `pd.read_parquet("CAT/index")` reads the parts only); catalogs recorded by a mana from before
+# have it as records.sha256, read as well.
+RECORDS = "_records.sha256"
+LEGACY_RECORDS = "records.sha256"
 # What a committed clip may hold (catalog/README.md, "What a commit accepts"): seconds per frame
 # between 10,000 fps and 0.1 fps, and values no BVH of a body in cm and degrees comes near.
 FRAME_TIME_RANGE = (1e-4, 10.0)
@@ -385,17 +390,22 @@ class Catalog:
         return sorted(p for p in self.index_dir.glob("part-*.parquet"))
 
     def _recording(self) -> bool:
-        """Whether this catalog keeps commit records: ``index/records.sha256`` exists once this
+        """Whether this catalog keeps commit records: ``index/_records.sha256`` exists once this
         mana has committed to it (a catalog from before has none until its next commit)."""
         if not self._records_seen:
-            self._records_seen = (self.index_dir / RECORDS).is_file()
+            self._records_seen = self._records_file().is_file()
         return self._records_seen
+
+    def _records_file(self) -> Path:
+        """``index/_records.sha256``, or ``index/records.sha256`` where a mana from before wrote it."""
+        legacy = self.index_dir / LEGACY_RECORDS
+        return legacy if legacy.is_file() and not (self.index_dir / RECORDS).exists() else self.index_dir / RECORDS
 
     def recorded_digest(self, part: Path) -> tuple[str | None, str | None]:
         """(the SHA-256 the commit recorded for an index part, None), or (None, why there is
         none to be found). The record is the ``index_part_sha256`` attribute of its batch's
         shard (written and made durable before the part's rename) or, for a part from before
-        that, its line in ``index/records.sha256``."""
+        that, its line in ``index/_records.sha256``."""
         batch = part.name[len("part-") : -len(".parquet")]
         shard = self.shards / f"shard-{batch}.h5"
         unreadable = None
@@ -409,7 +419,7 @@ class Catalog:
         except SHARD_ERRORS as e:
             unreadable = f"its commit record is in shards/{shard.name}, which is unreadable ({_first_line(e)})"
         try:
-            digest = _parse_records((self.index_dir / RECORDS).read_text(encoding="ascii")).get(part.name)
+            digest = _parse_records(self._records_file().read_text(encoding="ascii")).get(part.name)
         except (OSError, UnicodeDecodeError):
             digest = None
         return digest, None if digest else unreadable
@@ -688,7 +698,7 @@ class Catalog:
 
     def _adopt_unrecorded_parts(self) -> None:
         """Under the lock: the first commit by a mana that keeps commit records writes
-        ``index/records.sha256`` with the digest of every part already there (none in a new
+        ``index/_records.sha256`` with the digest of every part already there (none in a new
         catalog), as they are (catalog/README.md, "Commit record"). A catalog that already
         records adopts nothing again: from then on a part without a record is foreign."""
         if self._recording():

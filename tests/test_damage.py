@@ -150,14 +150,16 @@ def test_a_part_the_catalog_did_not_write_is_reported_and_not_read(cat, tmp_path
         ]
     )
     q = _mana("query", "--catalog", cat.root, "--tag", "owner:mallory", "--format", "json")
-    assert q.returncode == 0 and json.loads(q.stdout) == []
-    assert len(q.stderr.strip().splitlines()) == 3  # one line per refused part
+    assert q.returncode == 1 and json.loads(q.stdout) == []  # only refused parts had that tag
+    lines = q.stderr.strip().splitlines()
+    assert len(lines) == 4  # one line per refused part, and the hint that no clip has the tag
+    assert lines[-1].startswith("mana query: no clip has tag 'owner:mallory'")
     assert Catalog(cat.root).table().num_rows == 0 and truth.num_rows == 4
 
 
 def test_parts_from_before_commit_records_are_noted_then_adopted(cat, tmp_path):
     # A catalog written before commit records: no records file, shards without the digest.
-    (cat.index_dir / "records.sha256").unlink()
+    (cat.index_dir / "_records.sha256").unlink()
     for shard in cat.shards.glob("shard-*.h5"):
         with h5py.File(shard, "r+") as f:
             del f.attrs["index_part_sha256"]
@@ -436,7 +438,7 @@ def test_fsck_lists_and_repair_removes_every_temp_file_and_nothing_else(cat):
         f".tmp-{hexid}-catalog.json.tmp",
         f"shards/.tmp-{hexid}-shard-20260101T000000-00000001.h5.tmp",
         f"index/.tmp-{hexid}-part-20260101T000000-00000001.parquet.tmp",
-        f"index/.tmp-{hexid}-records.sha256.tmp",
+        f"index/.tmp-{hexid}-_records.sha256.tmp",
         f"skeletons/.tmp-{hexid}-s0123456789abcde.json.tmp",
         f"cache/.tmp-{hexid}-index-0123456789abcdef0123-.arrow.tmp",
         f"cache/results/ab/.tmp-{hexid}.npz.tmp",

@@ -260,6 +260,38 @@ def test_parts_from_before_names_still_read(cat, tmp_path):
     assert p.returncode == 0 and len(json.loads(p.stdout)) == 23
 
 
+def test_the_index_folder_reads_as_a_dataset_and_legacy_records_still_count(cat, tmp_path):
+    """`pd.read_parquet("CAT/index")` reads the parts alone (the commit records file starts with
+    "_", which dataset readers skip); a catalog whose records a mana from before wrote as
+    `index/records.sha256` is still checked against them."""
+    import pandas as pd
+
+    df = pd.read_parquet(cat.root / "index")
+    assert sorted(df["clip_id"]) == sorted(r["clip_id"] for r in _index(cat))
+    old = tmp_path / "legacy"
+    shutil.copytree(cat.root, old, ignore=shutil.ignore_patterns("cache"))
+    (old / "index" / "_records.sha256").unlink()  # from before records: none anywhere
+    for shard in (old / "shards").glob("shard-*.h5"):
+        with h5py.File(shard, "r+") as f:
+            del f.attrs[PART_DIGEST_ATTR]
+    c = Catalog(old)
+    row = c.row(next(r["clip_id"] for r in _index(cat) if r["name"] == "dataset-2_walk_normal_001"))
+    m = c.read_motion(row["clip_id"])
+    b = Parent("b", row["clip_id"], row["digest"])
+    item = DerivedClip(Motion(m.skeleton, m.channels * 0.25, m.frame_time), [b], "style-more", {}, row["tags"])
+    add_derived(c, [item])  # this commit adopts the 3 parts there: their digests in the records file
+    records = (old / "index" / "_records.sha256").read_text().splitlines()
+    assert len(records) == 3
+    (old / "index" / "_records.sha256").rename(old / "index" / "records.sha256")  # as a mana from before named it
+    again = Catalog(old)
+    assert again.table().num_rows == 26 and again.skipped == {}
+    assert fsck(Catalog(old)).clean
+    part = sorted((old / "index").glob("part-*.parquet"))[0]
+    pq.write_table(pq.read_table(part), part, compression="none")  # the same rows, not the recorded bytes
+    changed = Catalog(old)
+    assert changed.table().num_rows < 26 and "does not match its commit record" in changed.skipped[part.name]
+
+
 # -- typos ------------------------------------------------------------------------------------
 
 
