@@ -4,6 +4,7 @@ catalog/README.md, "Shards")."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,10 @@ def nominal_fps(frame_time: float) -> float:
     (relative) of it, so that ``WHERE fps = 30`` finds a clip of 0.0333333 s frames; otherwise
     ``1 / frame_time`` rounded to 3 decimals. The exact value stays in ``frame_time``.
     """
-    fps = 1.0 / float(frame_time)
+    ft = float(frame_time)
+    fps = 1.0 / ft if ft > 0 else float("nan")
+    if not math.isfinite(fps):  # a frame time the commit refuses (check_motion): no rate to name
+        return fps
     for rate in (float(round(fps)), *NTSC_RATES):
         if rate > 0 and abs(fps - rate) <= FPS_TOLERANCE * rate:
             return rate
