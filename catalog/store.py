@@ -666,7 +666,9 @@ class Catalog:
             part_bytes = sink.getvalue().to_pybytes()
 
             def write_shard(tmp: Path) -> None:
-                with h5py.File(tmp, "w") as f:
+                # The 1.8 file format (2008) stores attributes beyond 64 KiB (the channel names
+                # of a 1000-joint skeleton); the earliest one refuses them.
+                with h5py.File(tmp, "w", libver=("v108", "latest")) as f:
                     # The commit record: the shard is durable before its part is renamed in.
                     f.attrs[PART_DIGEST_ATTR] = hashlib.sha256(part_bytes).hexdigest()
                     clips = f.create_group("clips")

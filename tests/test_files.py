@@ -26,9 +26,10 @@ from catalog.derived import DerivedClip, Parent, add_derived
 from catalog.describe import nominal_fps
 from catalog.export import export, safe_stem
 from catalog.fsck import fsck
+from catalog.ingest import stage
 from catalog.schema import INDEX_SCHEMA
 from catalog.store import PART_DIGEST_ATTR, Catalog, file_sha256
-from engine.motion import Motion
+from engine.motion import Motion, Skeleton
 
 ROOT = Path(__file__).resolve().parents[1]
 BANDAI = ROOT / "data_samples" / "bandai"
@@ -163,6 +164,25 @@ def test_derived_shard_name_is_the_derived_name(cat):
     for r in rows:
         with h5py.File(cat.root / "shards" / r["shard"], "r") as f:
             assert f["clips"][r["clip_id"]].attrs["name"] == r["name"]
+
+
+def test_a_skeleton_of_the_largest_size_gets_its_attributes(tmp_path):
+    """1000 joints of 6 channels (the reader's limit): 6000 channel names, beyond what an HDF5
+    attribute of the earliest file format holds."""
+    n = 1000
+    sk = Skeleton(
+        names=tuple(f"joint_{j:04d}" for j in range(n)),
+        parents=np.arange(-1, n - 1),
+        offsets=np.ones((n, 3)),
+        channels=((*[f"{x}position" for x in "XYZ"], *[f"{x}rotation" for x in "ZXY"]),) * n,
+    )
+    m = Motion(sk, np.zeros((2, 6 * n)), 1 / 60, "big")
+    c = Catalog.create(tmp_path / "cat")
+    [row] = c.commit([stage(tmp_path / "big.bvh", m, [], {})])
+    with h5py.File(c.shards / row["shard"], "r") as f:
+        a = f["clips"][row["clip_id"]]["channels"].attrs
+        assert len(a["channel_names"]) == 6000 and a["channel_names"][-1] == "joint_0999.Yrotation"
+        assert set(a["rotation_order"]) == {"ZXY"} and a["fps"] == 60
 
 
 # -- fps and frame time ---------------------------------------------------------------------
