@@ -59,6 +59,8 @@ INDEX_SCHEMA = pa.schema(
         pa.field("pair_scores", pa.string()),  # JSON list, one object per example pair (engine/pairs.py)
         pa.field("excluded_pairs", pa.list_(pa.int32())),  # example pairs left out of the fit
         pa.field("verdict", pa.string()),  # one line when an input looks unfit, else ""
+        pa.field("name", pa.string()),  # readable: the source file's stem, or "<B's name> -> <recipe>"
+        pa.field("frame_time", pa.float64()),  # seconds per frame, exactly as the BVH gives it
     ],
     metadata={"mana.index.version": INDEX_VERSION},
 )
@@ -92,6 +94,8 @@ def schema_mismatch(schema: pa.Schema) -> str | None:
     not have, a type changed, a required column missing — makes it foreign.
     """
     ours = {f.name: f for f in INDEX_SCHEMA}
+    if len(set(schema.names)) != len(schema.names):
+        return "a column appears twice"
     for f in schema:
         if f.name not in ours:
             return f"column {f.name!r} is not an index column"

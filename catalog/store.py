@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 
 from engine.motion import Motion, Skeleton
 
+from .describe import channel_attrs, end_offset_attrs, offset_attrs
 from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION, conform, schema_mismatch
 
 FORMAT = "mana-catalog"
@@ -41,7 +42,12 @@ LOCK_TIMEOUT_S = 60.0  # default wait for the write lock; MANA_LOCK_TIMEOUT_S ov
 LAYOUT = ("shards", "index", "skeletons", "cache")  # what ``create`` makes before the marker
 SNAPSHOT_ROWS = 5000  # below this, reading the Parquet parts is already fast
 PART_DIGEST_ATTR = "index_part_sha256"  # on a shard's root: the SHA-256 of its batch's index part
-RECORDS = "records.sha256"  # index/records.sha256: parts committed before shards held their digest
+# index/_records.sha256: parts committed before shards held their digest. The leading "_" keeps
+# it out of a dataset read of the folder (pyarrow, pandas, Spark skip "_" and "." files:
+# `pd.read_parquet("CAT/index")` reads the parts only); catalogs recorded by a mana from before
+# have it as records.sha256, read as well.
+RECORDS = "_records.sha256"
+LEGACY_RECORDS = "records.sha256"
 # What a committed clip may hold (catalog/README.md, "What a commit accepts"): seconds per frame
 # between 10,000 fps and 0.1 fps, and values no BVH of a body in cm and degrees comes near.
 FRAME_TIME_RANGE = (1e-4, 10.0)
@@ -50,10 +56,20 @@ MAX_ABS_VALUE = 1e9
 log = logging.getLogger("mana.catalog")
 
 # The names of every temporary file mana writes (catalog/README.md, "Temporary files"): what
-# fsck lists and ``--repair`` may remove. Anything else in the catalog is never touched.
+# fsck lists and ``--repair`` may remove. Anything else in the catalog is never touched. Every
+# one ends in ".tmp", so no glob an analyst points at the catalog (DuckDB's 'index/*.parquet'
+# matches hidden files too, 'shards/*.h5', 'runs/*.json') can pick up a half-written file; the
+# names without the suffix are what a mana from before wrote, still listed so repair removes them.
+TMP_SUFFIX = ".tmp"
 _ATOMIC_TMP = re.compile(r"\.tmp-[0-9a-f]+-.+")  # _atomic_write: shards, parts, records, skeletons, runs, snapshots
-_CACHE_TMP = re.compile(r"\.tmp-[0-9a-f]+\.(npz|failed)")  # ResultCache entries
+_CACHE_TMP = re.compile(r"\.tmp-[0-9a-f]+\.(npz|failed)(\.tmp)?")  # ResultCache entries
 _REPORT_TMP = re.compile(r"\..+\.html(\.blocks)?\.tmp")  # ReportWriter's page and its streamed blocks
+
+
+def temp_name(final: str) -> str:
+    """The temporary name a file is written under before its rename to ``final``: hidden,
+    unique, and ending in ``.tmp`` (no ``*.parquet``, ``*.h5`` or ``*.json`` glob matches it)."""
+    return f".tmp-{uuid.uuid4().hex}-{final}{TMP_SUFFIX}"
 
 
 class CatalogError(ValueError):
@@ -168,7 +184,7 @@ def _fsync_dir(path: Path) -> None:
 
 def _atomic_write(path: Path, write) -> None:
     """``write(tmp_path)``, flush to disk, rename over ``path``; no partial file ever visible."""
-    tmp = path.with_name(f".tmp-{uuid.uuid4().hex}-{path.name}")
+    tmp = path.with_name(temp_name(path.name))
     try:
         write(tmp)
         fd = os.open(tmp, os.O_RDONLY)
@@ -284,7 +300,7 @@ class Catalog:
                 for sub in LAYOUT:
                     (root / sub).mkdir(parents=True, exist_ok=True)
                 info = {"format": FORMAT, "index_version": INDEX_VERSION, "created_at": _now().isoformat()}
-                tmp = root / "index" / f".tmp-{uuid.uuid4().hex}-catalog.json"
+                tmp = root / "index" / temp_name("catalog.json")
                 try:
                     tmp.write_text(json.dumps(info, indent=2) + "\n")
                     fd = os.open(tmp, os.O_RDONLY)
@@ -316,7 +332,7 @@ class Catalog:
         folders inside.
         """
         try:
-            with tempfile.TemporaryFile(dir=self.root, prefix=".tmp-"):
+            with tempfile.TemporaryFile(dir=self.root, prefix=".tmp-", suffix=TMP_SUFFIX):
                 pass
         except OSError as e:
             raise CatalogReadOnly(f"{self.root}: catalog is read-only ({e.strerror or e})") from None
@@ -374,17 +390,22 @@ class Catalog:
         return sorted(p for p in self.index_dir.glob("part-*.parquet"))
 
     def _recording(self) -> bool:
-        """Whether this catalog keeps commit records: ``index/records.sha256`` exists once this
+        """Whether this catalog keeps commit records: ``index/_records.sha256`` exists once this
         mana has committed to it (a catalog from before has none until its next commit)."""
         if not self._records_seen:
-            self._records_seen = (self.index_dir / RECORDS).is_file()
+            self._records_seen = self._records_file().is_file()
         return self._records_seen
+
+    def _records_file(self) -> Path:
+        """``index/_records.sha256``, or ``index/records.sha256`` where a mana from before wrote it."""
+        legacy = self.index_dir / LEGACY_RECORDS
+        return legacy if legacy.is_file() and not (self.index_dir / RECORDS).exists() else self.index_dir / RECORDS
 
     def recorded_digest(self, part: Path) -> tuple[str | None, str | None]:
         """(the SHA-256 the commit recorded for an index part, None), or (None, why there is
         none to be found). The record is the ``index_part_sha256`` attribute of its batch's
         shard (written and made durable before the part's rename) or, for a part from before
-        that, its line in ``index/records.sha256``."""
+        that, its line in ``index/_records.sha256``."""
         batch = part.name[len("part-") : -len(".parquet")]
         shard = self.shards / f"shard-{batch}.h5"
         unreadable = None
@@ -398,7 +419,7 @@ class Catalog:
         except SHARD_ERRORS as e:
             unreadable = f"its commit record is in shards/{shard.name}, which is unreadable ({_first_line(e)})"
         try:
-            digest = _parse_records((self.index_dir / RECORDS).read_text(encoding="ascii")).get(part.name)
+            digest = _parse_records(self._records_file().read_text(encoding="ascii")).get(part.name)
         except (OSError, UnicodeDecodeError):
             digest = None
         return digest, None if digest else unreadable
@@ -499,7 +520,7 @@ class Catalog:
                 writer.write_table(table)
 
         prefix = self._snapshot_prefix(key)
-        tmp = self.cache_dir / f".tmp-{uuid.uuid4().hex}-{prefix}.arrow"
+        tmp = self.cache_dir / temp_name(f"{prefix}.arrow")
         try:
             self.cache_dir.mkdir(exist_ok=True)
             write(tmp)
@@ -646,19 +667,25 @@ class Catalog:
             part_bytes = sink.getvalue().to_pybytes()
 
             def write_shard(tmp: Path) -> None:
-                with h5py.File(tmp, "w") as f:
+                # The 1.8 file format (2008) stores attributes beyond 64 KiB (the channel names
+                # of a 1000-joint skeleton); the earliest one refuses them.
+                with h5py.File(tmp, "w", libver=("v108", "latest")) as f:
                     # The commit record: the shard is durable before its part is renamed in.
                     f.attrs[PART_DIGEST_ATTR] = hashlib.sha256(part_bytes).hexdigest()
                     clips = f.create_group("clips")
                     for s in fresh:
                         g = clips.create_group(s.row["clip_id"])
-                        g.create_dataset("channels", data=np.asarray(s.motion.channels, dtype="<f8"))
-                        g.create_dataset("offsets", data=s.motion.skeleton.offsets)
-                        g.create_dataset("end_offsets", data=s.motion.skeleton.end_offsets)
+                        sk = s.motion.skeleton
+                        # Each dataset says what it holds (catalog/README.md, "Shards"), so
+                        # h5py alone can interpret a clip.
+                        d = g.create_dataset("channels", data=np.asarray(s.motion.channels, dtype="<f8"))
+                        _set_attrs(d, channel_attrs(sk, s.motion.frame_time))
+                        _set_attrs(g.create_dataset("offsets", data=sk.offsets), offset_attrs(sk))
+                        _set_attrs(g.create_dataset("end_offsets", data=sk.end_offsets), end_offset_attrs(sk))
                         g.attrs["frame_time"] = float(s.motion.frame_time)
                         g.attrs["skeleton_id"] = s.row["skeleton_id"]
                         g.attrs["digest"] = s.row["digest"]
-                        g.attrs["name"] = s.motion.name
+                        g.attrs["name"] = s.row.get("name") or s.motion.name
                         if s.provenance is not None:
                             g.attrs["provenance"] = s.provenance
 
@@ -674,7 +701,7 @@ class Catalog:
 
     def _adopt_unrecorded_parts(self) -> None:
         """Under the lock: the first commit by a mana that keeps commit records writes
-        ``index/records.sha256`` with the digest of every part already there (none in a new
+        ``index/_records.sha256`` with the digest of every part already there (none in a new
         catalog), as they are (catalog/README.md, "Commit record"). A catalog that already
         records adopts nothing again: from then on a part without a record is foreign."""
         if self._recording():
@@ -711,6 +738,15 @@ class Catalog:
         return [p for p in found if p.is_file() and not p.is_symlink()]
 
 
+def _set_attrs(obj: h5py.HLObject, attrs: dict) -> None:
+    """HDF5 attributes; lists of text as arrays of variable-length UTF-8 strings (what h5py
+    reads back as ``str``)."""
+    for k, v in attrs.items():
+        if isinstance(v, list) and all(isinstance(x, str) for x in v):
+            v = np.array(v, dtype=h5py.string_dtype())
+        obj.attrs[k] = v
+
+
 def _listdir(d: Path) -> list[Path]:
     try:
         return list(d.iterdir()) if d.is_dir() and not d.is_symlink() else []
@@ -745,7 +781,7 @@ def _being_created(root: Path) -> bool:
             return False
         for sub in names:
             inside = os.listdir(root / sub)
-            if any(not (sub == "index" and n.startswith(".tmp-") and n.endswith("-catalog.json")) for n in inside):
+            if any(not (sub == "index" and _ATOMIC_TMP.fullmatch(n) and "-catalog.json" in n) for n in inside):
                 return (root / "catalog.json").is_file()  # created meanwhile, then written to
     except (NotADirectoryError, FileNotFoundError):
         return False

@@ -194,11 +194,12 @@ def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
         out.to_csv(sys.stdout, index=False)
         return
     from rich.table import Table
+    from rich.text import Text
 
     shown = df[columns] if columns else df
     t = Table(*[str(c) for c in shown.columns])
     for row in shown.itertuples(index=False):
-        t.add_row(*[_cell(v) for v in row])
+        t.add_row(*[Text(_cell(v)) for v in row])  # Text: a name like "[b]x" is no rich markup
     _console().print(t)
     print(f"{len(df)} row(s)")
 
@@ -226,19 +227,25 @@ def _cell(v) -> str:
 
 
 def _query(args: argparse.Namespace) -> int:
-    from catalog.query import query
+    from catalog.query import query, unknown_terms
 
+    cat = _open(args.catalog)
     df = query(
-        _open(args.catalog),
+        cat,
         tags_all=args.tag,
         tags_any=args.any_tag,
         kind=args.kind,
         recipe=args.recipe,
         where=args.where,
     )
-    cols = ["clip_id", "kind", "frames", "fps", "recipe", "fit_residual", "foot_slide_after", "tags"]
+    cols = ["name", "clip_id", "kind", "frames", "fps", "recipe", "fit_residual", "foot_slide_after", "tags"]
     _print_frame(df, args.format, cols)
-    return 0
+    # A tag or recipe no clip has is most likely a typo: say so on stderr (stdout stays the
+    # answer, valid JSON or CSV), and fail when it left the answer empty (README, "Commands").
+    hints = unknown_terms(cat.table(), [*args.tag, *args.any_tag], args.recipe)
+    for hint in hints:
+        print(f"mana query: {hint}", file=sys.stderr)
+    return 1 if hints and df.empty else 0
 
 
 def _sql(args: argparse.Namespace) -> int:
@@ -257,11 +264,13 @@ def _show(args: argparse.Namespace) -> int:
         print(json.dumps({**out, "provenance": prov}, indent=2, default=str))
         return 0
     from rich.table import Table
+    from rich.text import Text
 
-    t = Table("field", "value", title=row["clip_id"])
-    for k, v in out.items():
+    title = f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"]
+    t = Table("field", "value", title=Text(title))
+    for k, v in sorted(out.items(), key=lambda kv: kv[0] != "name"):  # the name first
         if v is not None:
-            t.add_row(k, _cell(v) if not isinstance(v, str) else v)
+            t.add_row(k, Text(_cell(v) if not isinstance(v, str) else v))
     _console().print(t)
     return 0
 
@@ -273,6 +282,7 @@ def _lineage(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(json.dumps(tree, indent=2))
         return 0
+    from rich.text import Text
     from rich.tree import Tree
 
     def label(n: dict) -> str:
@@ -280,13 +290,14 @@ def _lineage(args: argparse.Namespace) -> int:
         if n.get("missing"):
             return f"{role}{n['clip_id']} (missing)"
         what = f"recipe {n['recipe']}" if n["kind"] == "derived" else (n["source"] or "captured")
-        return f"{role}{n['clip_id']}  {what}"
+        return f"{role}{n['name']}  {n['clip_id']}  {what}" if n.get("name") else f"{role}{n['clip_id']}  {what}"
 
+    # Text, not markup: the roles "[b]", "[a0]" and names in brackets are no rich styles.
     def grow(node: Tree, n: dict) -> None:
         for p in n["parents"]:
-            grow(node.add(label(p)), p)
+            grow(node.add(Text(label(p))), p)
 
-    root = Tree(label(tree))
+    root = Tree(Text(label(tree)))
     grow(root, tree)
     _console().print(root)
     return 0
