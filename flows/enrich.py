@@ -17,8 +17,9 @@ from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
-from prefect import flow, get_run_logger, runtime
+from prefect import flow, get_run_logger, runtime, tags
 from prefect.artifacts import (
+    create_link_artifact,
     create_markdown_artifact,
     create_progress_artifact,
     create_table_artifact,
@@ -65,6 +66,52 @@ def _recipe(recipe: str | dict) -> Recipe:
     return load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe.get("name", "<ad hoc>"))
 
 
+def run_tags(recipe: str, catalog: str | Path, kind: str) -> tuple[str, ...]:
+    """Tags of a run on the Prefect server: the recipe, the catalog's folder name, and the kind
+    of run ("enrich" from the command line, "nightly", "dry-run")."""
+    return (f"recipe:{recipe}", f"catalog:{Path(catalog).resolve().name}", kind)
+
+
+def _local_time() -> str:
+    return datetime.now().astimezone().strftime("%Y-%m-%d %H:%M")
+
+
+def _enrich_run_name() -> str:
+    """`style-elderly 2026-12-15 02:00`: the recipe and the local time the run started."""
+    recipe = runtime.flow_run.parameters.get("recipe")
+    try:
+        name = _recipe(recipe).name
+    except (ValueError, OSError, TypeError, AttributeError):  # the flow itself reports a broken recipe
+        name = Path(recipe).stem if isinstance(recipe, str) else "enrich"
+    return f"{name} {_local_time()}"
+
+
+def _nightly_run_name() -> str:
+    return f"nightly {Path(runtime.flow_run.parameters.get('recipes', '.')).name} {_local_time()}"
+
+
+def _clip_name(row: dict) -> str:
+    """A clip's readable name: its own, else the stem of the file it was ingested from, else its id."""
+    if row.get("name"):
+        return str(row["name"])
+    return Path(row["source"]).stem if row.get("source") else row["clip_id"]
+
+
+def _prefect_used() -> dict:
+    """Which Prefect API this run reports to, as ``mana`` chose it (pipeline_commands), or as
+    Prefect resolved it for a run started elsewhere (a deployment's worker)."""
+    if os.environ.get("MANA_PREFECT_USED"):
+        try:
+            return json.loads(os.environ["MANA_PREFECT_USED"])
+        except ValueError:
+            pass
+    from prefect.context import SettingsContext
+    from prefect.settings import get_current_settings
+
+    ctx = SettingsContext.get()
+    return {"api": get_current_settings().api.url, "profile": ctx.profile.name if ctx else None}
+
+
 def _run_info() -> dict:
     return {
         "flow_run_id": str(runtime.flow_run.id) if runtime.flow_run.id else None,
@@ -73,7 +120,7 @@ def _run_info() -> dict:
     }
 
 
-@flow(name="enrich")
+@flow(name="enrich", flow_run_name=_enrich_run_name)
 def enrich(
     catalog: str,
     recipe: str | dict,
@@ -97,6 +144,7 @@ def enrich(
     info = _run_info()
     summary = summary_of(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
     summary["task_runner"] = type(FlowRunContext.get().task_runner).__name__
+    summary["prefect"] = _prefect_used()
     if dry_run:
         summary["would_compute"] = [j.target for j in the_plan.todo]
         return summary
@@ -115,7 +163,16 @@ def enrich(
     progress_id = create_progress_artifact(progress=0.0, description=f"enrich {the_recipe.name}")
     _progress(0, n, the_recipe.name)
     pairs = the_plan.pair_ids()
-    work = batches(the_plan.todo, batch_size or batch_size_for(n, workers))
+    work = list(enumerate(batches(the_plan.todo, batch_size or batch_size_for(n, workers)), 1))
+    names = {t["clip_id"]: _clip_name(t) for t in the_plan.resolved.targets}
+
+    def submit(numbered):
+        i, jobs = numbered
+        # Named for the server's task list: which batch of how many, and its size.
+        name = f"analogize batch {i}/{len(work)} ({len(jobs)} target{'s' if len(jobs) != 1 else ''})"
+        task = analogize_batch.with_options(task_run_name=name)
+        return task.submit(catalog, the_recipe, pairs, jobs, writer is not None)
+
     # The report streams: each batch's targets go to it as the batch is committed, with the
     # player data its worker encoded (so memory stays one batch's, and no clip is read twice).
     writer = run_writer(cat, summary) if report and n else None
@@ -125,9 +182,7 @@ def enrich(
         for row in summary["rows"]:
             if writer is not None and row["status"] == "failed before":
                 add_target(writer, the_recipe.name, row, {})
-        for fut in _in_flight(
-            work, workers, lambda jobs: analogize_batch.submit(catalog, the_recipe, pairs, jobs, writer is not None)
-        ):
+        for fut in _in_flight(work, workers, submit):
             outcomes = fut.result()
             ids = commit_patiently(
                 cat, the_plan, outcomes, info, on_wait=lambda why: log.warning("%s; trying again", why)
@@ -167,7 +222,7 @@ def enrich(
     if writer is not None:
         summary["report"] = str(writer.close())
     summary |= {"status": "completed", "finished_at": _now()}
-    _publish(cat, summary)
+    _publish(cat, summary, names)
     return summary
 
 
@@ -227,12 +282,23 @@ def _release(fut, outcomes) -> None:
         release()
 
 
-def _publish(cat: Catalog, summary: dict) -> None:
-    """A table artifact for the Prefect UI, and the run's record in CAT/runs/ (for reports)."""
-    table = [{k: ("" if v is None else v) for k, v in r.items()} for r in summary["rows"]]
+def _publish(cat: Catalog, summary: dict, names: dict[str, str]) -> None:
+    """Artifacts for the Prefect UI (a table of targets by name, the summary, a link to the
+    report), and the run's record in CAT/runs/ (for reports)."""
+    table = [
+        {"name": names.get(r["target"], ""), **{k: ("" if v is None else v) for k, v in r.items()}}
+        for r in summary["rows"]
+    ]
     key = "enrich-" + "".join(c if c.isalnum() else "-" for c in summary["recipe"].lower())
-    create_table_artifact(table=table, key=key, description=f"enrich {summary['recipe']}")
+    create_table_artifact(table=table, key=key, description=f"enrich {summary['recipe']}: targets by name")
     path = _write_record(cat, summary)
+    if summary.get("report"):
+        create_link_artifact(
+            link=Path(summary["report"]).resolve().as_uri(),
+            link_text=f"report of {summary['recipe']} ({Path(summary['report']).name})",
+            key=key + "-report",
+            description="the run's HTML report (one offline file, on the machine that ran it)",
+        )
     create_markdown_artifact(
         markdown=(
             f"**{summary['recipe']}**: {summary['computed']} computed, {summary['cached']} cached, "
@@ -245,7 +311,9 @@ def _publish(cat: Catalog, summary: dict) -> None:
 
 # A deployment (``mana serve``, prefect.yaml) runs the flow as decorated: on processes, which
 # start only if some recipe has work.
-@flow(name="nightly", task_runner=task_runner("processes", None, os.cpu_count() or 2))
+@flow(
+    name="nightly", flow_run_name=_nightly_run_name, task_runner=task_runner("processes", None, os.cpu_count() or 2)
+)
 def nightly(
     catalog: str, recipes: str, batch_size: int | None = None, workers: int = 2, retry_failed: bool = False
 ) -> dict:
@@ -260,8 +328,10 @@ def nightly(
     runner = FlowRunContext.get().task_runner
     for p in paths:
         try:
+            name = load_recipe(str(p)).name
             one = enrich.with_options(task_runner=runner.duplicate())
-            results.append(one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed))
+            with tags(*run_tags(name, catalog, "nightly")):
+                results.append(one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed))
         except CommitAbandoned:
             raise  # the catalog stayed locked: the next recipe could not commit either
         except ValueError as e:  # a broken recipe stops only itself

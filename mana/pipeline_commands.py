@@ -29,20 +29,50 @@ MAX_WORKERS = 256
 MAX_BATCH = 10_000
 
 
-def prefect_environment(catalog: Path, verbose: bool = False) -> None:
-    """Settings for an embedded run; must be applied before Prefect is imported."""
-    env = {
-        "PREFECT_HOME": str(catalog.resolve() / ".prefect"),
-        "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
-        "PREFECT_LOGGING_LEVEL": "INFO" if verbose else "WARNING",
-        "PREFECT_LOGGING_SERVER_LEVEL": "CRITICAL",
-        "PREFECT_LOGGING_TO_API_ENABLED": "false" if not verbose else "true",
-        # The temporary API's first start creates and migrates CAT/.prefect/prefect.db: ~10 s
-        # on 2 idle cores, past Prefect's default limit of 20 s on a busy machine.
-        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
-    }
+def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
+    """Choose the Prefect API a run reports to, and say which on stderr; must be called
+    before anything else of Prefect is imported.
+
+    The user's own Prefect configuration first, as Prefect resolves it (PREFECT_API_URL in the
+    environment, or in the active profile of PREFECT_HOME/profiles.toml, ``prefect config
+    set``): the run goes to that server, with its logs. Only when none names an API, the
+    temporary local API, with its state (PREFECT_HOME) in the catalog and quiet unless
+    ``verbose``. Returns what was chosen: {"api": URL or "temporary", "profile", "home"}
+    (the run record keeps it)."""
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    home_before = Path(os.environ.get("PREFECT_HOME") or Path.home() / ".prefect")
+    made_home = not home_before.exists()
+    from prefect.context import SettingsContext, refresh_global_settings_context
+    from prefect.settings import get_current_settings
+
+    settings = get_current_settings()
+    profile = SettingsContext.get().profile.name
+    if settings.api.url:
+        used = {"api": settings.api.url, "profile": profile, "home": str(settings.home)}
+        env = {} if verbose else {"PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL": "WARNING"}
+        print(f"prefect: server {settings.api.url} (profile {profile})", file=sys.stderr, flush=True)
+    else:
+        # Importing Prefect made its default home; mana's run keeps its state in the catalog.
+        if made_home and home_before.is_dir() and not any(home_before.iterdir()):
+            home_before.rmdir()
+        home = os.environ.get("PREFECT_HOME") or str(catalog.resolve() / ".prefect")
+        used = {"api": "temporary", "profile": None, "home": home}
+        env = {
+            "PREFECT_HOME": home,
+            "PREFECT_LOGGING_LEVEL": "INFO" if verbose else "WARNING",
+            "PREFECT_LOGGING_TO_API_ENABLED": "false" if not verbose else "true",
+            # The temporary API's first start creates and migrates CAT/.prefect/prefect.db: ~10 s
+            # on 2 idle cores, past Prefect's default limit of 20 s on a busy machine.
+            "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
+        }
+        print(f"prefect: temporary local API (state in {home})", file=sys.stderr, flush=True)
+    env["PREFECT_LOGGING_SERVER_LEVEL"] = "CRITICAL"
     for k, v in env.items():
         os.environ.setdefault(k, v)
+    # The flow's run record says which API it reported to (flows/enrich.py).
+    os.environ["MANA_PREFECT_USED"] = json.dumps(used)
+    refresh_global_settings_context()  # Prefect read its settings on import: read them again
+    return used
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -183,7 +213,10 @@ def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
     # Prefect's state lives in the catalog too: on a read-only one its API would not start.
     Catalog(catalog).check_writable()
     supervise()  # Prefect's temporary API and the runner's workers end with this process
-    from flows.enrich import add_progress_listener, enrich
+    from prefect import tags
+
+    from catalog.recipes import load_recipe
+    from flows.enrich import add_progress_listener, enrich, run_tags
 
     bar = nullcontext()
     if progress:
@@ -196,12 +229,12 @@ def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
         add_progress_listener(
             lambda done, total, name: bar.update(task, completed=done, total=total, description=f"enrich {name}")
         )
-    with bar, api_for_workers(runner):
+    name = recipe["name"] if isinstance(recipe, dict) else load_recipe(recipe).name
+    with bar, api_for_workers(runner), tags(*run_tags(name, catalog, "enrich")):
         return enrich.with_options(task_runner=runner)(str(catalog), recipe, **params)
 
 
 def _enrich(args: argparse.Namespace) -> int:
-    prefect_environment(args.catalog, args.verbose)
     from catalog import Catalog
     from catalog.enrich import plan, summary_of
     from catalog.recipes import load_recipe, parse_recipe
@@ -219,7 +252,8 @@ def _enrich(args: argparse.Namespace) -> int:
         summary["would_compute"] = [j.target for j in the_plan.todo]
         _print_summary(summary, args.format, args.dry_run)
         return 1 if summary["failed"] and not args.dry_run else 0
-    cat.check_writable()  # before anything imports Prefect, which makes its home in the catalog
+    cat.check_writable()  # before anything imports Prefect, which may make its home in the catalog
+    prefect_environment(args.catalog, args.verbose)
     runner = _runner(args, len(the_plan.todo))
     _silence_shutdown_noise()
     summary = run_enrich(
@@ -249,6 +283,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
             "cached": summary["cached"],
             "already_derived": summary["skipped"],
             "task_runner": summary.get("task_runner"),
+            "prefect": summary.get("prefect"),
         }
         if dry_run:
             out["would_compute"] = summary["would_compute"]
