@@ -3,7 +3,9 @@
 #   prefect work-pool create mana-pool --type process
 #   prefect deploy --name nightly          # from this folder
 #   prefect worker start --pool mana-pool  # on a machine that can see the catalog
-# Edit `catalog` (and `recipes`) to your paths first.
+# Edit `catalog` (and `recipes`) to your paths, and `timezone` to the zone the cron is meant in
+# (an IANA name), first. `mana serve` makes a deployment of its own (nightly/mana-serve): the
+# two do not take each other over, and stopping serve pauses only its own.
 name: mana
 prefect-version: 3.4.0
 
@@ -16,6 +18,7 @@ pull:
 deployments:
   - name: nightly
     description: Every recipe in recipes/ over the catalog, then a summary.
+    tags: [mana, nightly]
     entrypoint: flows/enrich.py:nightly
     parameters:
       catalog: /data/mana/catalog

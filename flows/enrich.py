@@ -311,9 +311,7 @@ def _publish(cat: Catalog, summary: dict, names: dict[str, str]) -> None:
 
 # A deployment (``mana serve``, prefect.yaml) runs the flow as decorated: on processes, which
 # start only if some recipe has work.
-@flow(
-    name="nightly", flow_run_name=_nightly_run_name, task_runner=task_runner("processes", None, os.cpu_count() or 2)
-)
+@flow(name="nightly", flow_run_name=_nightly_run_name, task_runner=task_runner("processes", None, os.cpu_count() or 2))
 def nightly(
     catalog: str, recipes: str, batch_size: int | None = None, workers: int = 2, retry_failed: bool = False
 ) -> dict:

@@ -27,6 +27,18 @@ ROOT = Path(__file__).resolve().parents[1]
 # is given with --address), and a batch is one task's work, about 2 s per target.
 MAX_WORKERS = 256
 MAX_BATCH = 10_000
+# `mana serve`'s deployment: not prefect.yaml's `nightly`, which serve would pause when it stops.
+SERVE_NAME = "mana-serve"
+
+
+def _timezone(name: str) -> str:
+    from zoneinfo import ZoneInfo
+
+    try:
+        ZoneInfo(name)
+    except (ValueError, OSError):
+        raise argparse.ArgumentTypeError(f"{name!r} is not an IANA time zone (e.g. Europe/Paris, UTC)") from None
+    return name
 
 
 def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
@@ -39,22 +51,14 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
     temporary local API, with its state (PREFECT_HOME) in the catalog and quiet unless
     ``verbose``. Returns what was chosen: {"api": URL or "temporary", "profile", "home"}
     (the run record keeps it)."""
-    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    home_before = Path(os.environ.get("PREFECT_HOME") or Path.home() / ".prefect")
-    made_home = not home_before.exists()
-    from prefect.context import SettingsContext, refresh_global_settings_context
-    from prefect.settings import get_current_settings
+    from prefect.context import refresh_global_settings_context
 
-    settings = get_current_settings()
-    profile = SettingsContext.get().profile.name
-    if settings.api.url:
-        used = {"api": settings.api.url, "profile": profile, "home": str(settings.home)}
+    url, profile, prefect_home = configured_api()
+    if url:
+        used = {"api": url, "profile": profile, "home": prefect_home}
         env = {} if verbose else {"PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL": "WARNING"}
-        print(f"prefect: server {settings.api.url} (profile {profile})", file=sys.stderr, flush=True)
+        print(f"prefect: server {url} (profile {profile})", file=sys.stderr, flush=True)
     else:
-        # Importing Prefect made its default home; mana's run keeps its state in the catalog.
-        if made_home and home_before.is_dir() and not any(home_before.iterdir()):
-            home_before.rmdir()
         home = os.environ.get("PREFECT_HOME") or str(catalog.resolve() / ".prefect")
         used = {"api": "temporary", "profile": None, "home": home}
         env = {
@@ -73,6 +77,47 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
     os.environ["MANA_PREFECT_USED"] = json.dumps(used)
     refresh_global_settings_context()  # Prefect read its settings on import: read them again
     return used
+
+
+def configured_api() -> tuple[str | None, str | None, str]:
+    """The API URL the user's Prefect configuration names, as Prefect itself resolves it (the
+    environment, the active profile, prefect.toml): (URL or None, profile name, PREFECT_HOME)."""
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    home_before = Path(os.environ.get("PREFECT_HOME") or Path.home() / ".prefect")
+    made_home = not home_before.exists()
+    from prefect.context import SettingsContext
+    from prefect.settings import get_current_settings
+
+    settings = get_current_settings()
+    if not settings.api.url and made_home and home_before.is_dir() and not any(home_before.iterdir()):
+        # Importing Prefect made its default home, empty; mana keeps its own Prefect state elsewhere.
+        home_before.rmdir()
+    return settings.api.url, SettingsContext.get().profile.name, str(settings.home)
+
+
+def local_timezone() -> str:
+    """This machine's time zone as an IANA name (for schedules): TZ, else the /etc/localtime
+    link, else /etc/timezone; "UTC" if none names a zone Python knows."""
+    from zoneinfo import ZoneInfo
+
+    candidates = [os.environ.get("TZ", "").lstrip(":")]
+    try:
+        link = os.readlink("/etc/localtime")
+        candidates.append(link.split("zoneinfo/", 1)[1] if "zoneinfo/" in link else "")
+    except OSError:
+        pass
+    try:
+        candidates.append(Path("/etc/timezone").read_text().strip())
+    except (OSError, UnicodeDecodeError):
+        pass
+    for name in candidates:
+        if name and not name.startswith("/"):
+            try:
+                ZoneInfo(name)
+                return name
+            except (ValueError, OSError):
+                continue
+    return "UTC"
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -122,7 +167,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--recipes", metavar="DIR", type=Path, required=True)
     p.add_argument("--cron", default="0 2 * * *", help="schedule (default: 02:00 every night)")
     p.add_argument("--interval", type=float, metavar="SECONDS", help="run every N seconds instead of --cron")
-    p.add_argument("--name", default="nightly", help="deployment name")
+    p.add_argument(
+        "--name",
+        default=SERVE_NAME,
+        help=f"deployment name (default {SERVE_NAME}; prefect.yaml's is `nightly`: serve does not take it over)",
+    )
+    p.add_argument(
+        "--timezone",
+        type=_timezone,
+        default=None,
+        metavar="ZONE",
+        help="IANA time zone of the schedule, e.g. Europe/Paris (default: this machine's)",
+    )
     p.add_argument("--port", type=int, default=4200, help="port for the server mana starts (default 4200)")
     p.set_defaults(func=_serve)
 
@@ -331,18 +387,46 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
         con.print("new clips: " + " ".join(summary["clips"]))
 
 
+# What a nightly run lists target by target: what changed, failed or was left out; the targets
+# already derived before are only counted (most of them, most nights).
+_QUIET_STATUSES = {"already derived"}
+
+
+def _print_recipe_line(summary: dict) -> None:
+    """One recipe of a nightly run: a line of counts, then one line per target that changed,
+    failed or was excluded."""
+    counts = (
+        f"recipe {summary['recipe']}: {summary['computed']} computed, {summary['cached']} from cache, "
+        f"{summary['skipped']} already derived, {summary['failed']} failed"
+    )
+    if isinstance(summary.get("excluded"), int):  # targets or example pairs the run left out
+        counts += f", {summary['excluded']} excluded"
+    print(counts + (f" · report {summary['report']}" if summary.get("report") else ""))
+    for r in summary["rows"]:
+        if r["status"] in _QUIET_STATUSES:
+            continue
+        line = f"  {r['status']} {r['target']}"
+        if r.get("b_prime"):
+            line += f" -> {r['b_prime']}"
+        if r.get("reason"):
+            line += f": {r['reason']}"
+        print(line)
+
+
 def _nightly(args: argparse.Namespace) -> int:
-    prefect_environment(args.catalog, args.verbose)
     from catalog import Catalog
     from catalog.lifeline import supervise
 
     Catalog(args.catalog).check_writable()
+    prefect_environment(args.catalog, args.verbose)
     supervise()
+    from prefect import tags
+
     from flows.enrich import nightly
 
     _silence_shutdown_noise()
     runner = _runner(args)
-    with api_for_workers(runner):
+    with api_for_workers(runner), tags(f"catalog:{args.catalog.resolve().name}", "nightly"):
         result = nightly.with_options(task_runner=runner)(
             str(args.catalog), str(args.recipes), workers=args.workers, retry_failed=args.retry_failed
         )
@@ -350,7 +434,7 @@ def _nightly(args: argparse.Namespace) -> int:
         print(json.dumps({k: v for k, v in result.items() if k != "pid"}, indent=2, default=str))
     else:
         for s in result["recipes"]:
-            _print_summary(s, "table")
+            _print_recipe_line(s)
         for b in result["broken"]:
             print(f"broken recipe {b['recipe']}: {b['reason']}")
         print(
@@ -411,7 +495,8 @@ def _serve(args: argparse.Namespace) -> int:
     for r in recipes:
         load_recipe(r)
     server = None
-    if not os.environ.get("PREFECT_API_URL"):
+    url, profile, _ = configured_api()
+    if not url:
         if not _free_port(args.port):
             from .cli import UsageError
 
@@ -419,23 +504,57 @@ def _serve(args: argparse.Namespace) -> int:
         home = args.catalog.resolve() / ".prefect-server"
         print(f"starting prefect server on 127.0.0.1:{args.port} (state in {home})", flush=True)
         server = start_server(args.port, home)
-        os.environ["PREFECT_API_URL"] = f"http://127.0.0.1:{args.port}/api"
-    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+        url = os.environ["PREFECT_API_URL"] = f"http://127.0.0.1:{args.port}/api"
+        from prefect.context import refresh_global_settings_context
+
+        refresh_global_settings_context()
+    from prefect.schedules import Cron, Interval
+
     from flows.enrich import nightly
 
-    schedule = {"interval": args.interval} if args.interval else {"cron": args.cron}
-    print(f"serving deployment nightly/{args.name} ({schedule}) at {os.environ['PREFECT_API_URL']}", flush=True)
+    _refuse_a_deployment_of_a_pool(args.name)
+    tz = args.timezone or local_timezone()
+    schedule = Interval(args.interval, timezone=tz) if args.interval else Cron(args.cron, timezone=tz)
+    what = f"every {args.interval:g} s" if args.interval else f"cron {args.cron!r}"
+    print(
+        f"serving deployment nightly/{args.name} ({what}, {tz}) at {url}"
+        + (f" (profile {profile})" if server is None else ""),
+        flush=True,
+    )
     try:
+        # Stopping pauses this deployment's schedule (Prefect's pause_on_shutdown), and only this
+        # one: runs nobody serves would pile up as Late.
         nightly.serve(
             name=args.name,
             parameters={"catalog": str(args.catalog.resolve()), "recipes": str(args.recipes.resolve())},
-            **schedule,
+            schedules=[schedule],
+            tags=["mana", "nightly", f"catalog:{args.catalog.resolve().name}"],
         )
     finally:
         if server is not None:
             server.terminate()
             server.wait(timeout=30)
     return 0
+
+
+def _refuse_a_deployment_of_a_pool(name: str) -> None:
+    """A deployment of the same name made by `prefect deploy` (it has a work pool): serving it
+    would take it over and pause its schedule on stop. One line, and nothing changed."""
+    from prefect import get_client
+    from prefect.exceptions import ObjectNotFound
+
+    with get_client(sync_client=True) as client:
+        try:
+            d = client.read_deployment_by_name(f"nightly/{name}")
+        except ObjectNotFound:
+            return
+    if d.work_pool_name:
+        from .cli import UsageError
+
+        raise UsageError(
+            f"deployment nightly/{name} exists on work pool {d.work_pool_name} (prefect deploy); "
+            f"serving it would pause its schedule when serve stops: give serve another --name"
+        )
 
 
 # The demo marks the catalog it makes, and replaces only a folder with this mark (or an empty
