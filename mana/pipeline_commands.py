@@ -36,7 +36,7 @@ def _timezone(name: str) -> str:
 
     try:
         ZoneInfo(name)
-    except (ValueError, OSError):
+    except (ValueError, KeyError, OSError):  # ZoneInfoNotFoundError is a KeyError
         raise argparse.ArgumentTypeError(f"{name!r} is not an IANA time zone (e.g. Europe/Paris, UTC)") from None
     return name
 
@@ -51,8 +51,6 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
     temporary local API, with its state (PREFECT_HOME) in the catalog and quiet unless
     ``verbose``. Returns what was chosen: {"api": URL or "temporary", "profile", "home"}
     (the run record keeps it)."""
-    from prefect.context import refresh_global_settings_context
-
     url, profile, prefect_home = configured_api()
     if url:
         used = {"api": url, "profile": profile, "home": prefect_home}
@@ -75,6 +73,8 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
         os.environ.setdefault(k, v)
     # The flow's run record says which API it reported to (flows/enrich.py).
     os.environ["MANA_PREFECT_USED"] = json.dumps(used)
+    from prefect.context import refresh_global_settings_context
+
     refresh_global_settings_context()  # Prefect read its settings on import: read them again
     return used
 
@@ -115,7 +115,7 @@ def local_timezone() -> str:
             try:
                 ZoneInfo(name)
                 return name
-            except (ValueError, OSError):
+            except (ValueError, KeyError, OSError):  # ZoneInfoNotFoundError is a KeyError
                 continue
     return "UTC"
 
