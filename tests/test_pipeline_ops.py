@@ -57,9 +57,11 @@ WAIT_S = 120.0  # no single wait in this file is longer (a cold embedded run: ~3
 
 
 def _env(**extra: str) -> dict[str, str]:
-    """The parent's environment without any PREFECT_*/DASK_* setting, plus ``extra``."""
+    """The parent's environment without any PREFECT_*/DASK_* setting or Prefect profile, plus ``extra``."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "DASK_"))}
     env |= {"PYTHONPATH": str(ROOT), "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PYTHONUNBUFFERED": "1"}
+    # mana follows the user's Prefect profile: none here, whatever ~/.prefect/profiles.toml says.
+    env["PREFECT_PROFILES_PATH"] = os.devnull
     return env | extra
 
 

@@ -57,6 +57,14 @@ def base(tmp_path_factory) -> Path:
     return root
 
 
+def _user_env(home: Path, **extra: str) -> dict[str, str]:
+    """The environment of a user whose HOME is ``home``: Prefect finds its profiles as it would
+    for them (PREFECT_HOME, else ~/.prefect)."""
+    env = _env(HOME=str(home), **extra)
+    del env["PREFECT_PROFILES_PATH"]
+    return env
+
+
 def _profile_home(tmp: Path, url: str) -> Path:
     """A PREFECT_HOME whose active profile names the server, as `prefect config set` leaves it."""
     home = tmp / "prefect-home"
@@ -84,7 +92,7 @@ def served_run(base, prefect_server, tmp_path_factory):  # noqa: F811
     tmp = tmp_path_factory.mktemp("profile")
     cat = tmp / "catalog"
     shutil.copytree(base / "catalog", cat)
-    env = _env(HOME=str(tmp), PREFECT_HOME=str(_profile_home(tmp, prefect_server)))
+    env = _user_env(tmp, PREFECT_HOME=str(_profile_home(tmp, prefect_server)))
     ps = Procs(tmp)
     try:
         args = [MANA, "enrich", "--catalog", cat, "--recipe", base / "recipes" / "tiny.toml", "--batch-size", "1"]
@@ -139,7 +147,7 @@ def test_without_a_profile_the_temporary_api_is_used_and_named(base, prefect_ser
     recipe.write_text(
         TINY.replace('"content:walk-turn-left"]', '"content:walk-turn-left", "content:raise-up-right-hand"]')
     )
-    env = _env(HOME=str(tmp_path))  # no PREFECT_HOME, no ~/.prefect: nothing configured
+    env = _user_env(tmp_path)  # no PREFECT_HOME, no ~/.prefect: nothing configured
     rc, out, err = _run(
         procs, "enrich", [MANA, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"], env
     )
@@ -183,7 +191,7 @@ def _deployment(url: str, name: str) -> dict | None:
 def test_serve_and_prefect_deploy_do_not_collide(base, prefect_server, procs, tmp_path):  # noqa: F811
     cat = tmp_path / "catalog"
     shutil.copytree(base / "catalog", cat)
-    env = _env(HOME=str(tmp_path), PREFECT_HOME=str(_profile_home(tmp_path, prefect_server)), MANA_HOME=str(ROOT))
+    env = _user_env(tmp_path, PREFECT_HOME=str(_profile_home(tmp_path, prefect_server)), MANA_HOME=str(ROOT))
     serve_args = [MANA, "serve", "--catalog", cat, "--recipes", base / "recipes", "--interval", "3600"]
     serve = procs.start("serve", [*serve_args, "--timezone", "Europe/Paris"], env)
     deadline = time.monotonic() + WAIT_S
