@@ -1,5 +1,5 @@
 # The nightly deployment for teams that run Prefect work pools (`mana serve` does the same
-# without a pool). Usage, against your Prefect server (PREFECT_API_URL set):
+# without a pool). Usage, against your Prefect server (PREFECT_API_URL or a profile names it):
 #   prefect work-pool create mana-pool --type process
 #   prefect deploy --name nightly          # from this folder
 #   prefect worker start --pool mana-pool  # on a machine that can see the catalog

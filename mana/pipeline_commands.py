@@ -1,8 +1,9 @@
 """`mana enrich | nightly | serve | demo`: the Prefect pipeline from the command line.
 
-Embedded by default: with no PREFECT_API_URL, Prefect runs a temporary local API for the
-duration of the command, with its state (PREFECT_HOME) inside the catalog. Nothing needs a
-server to be set up, nor the network.
+Runs report to the Prefect server the user's configuration names (PREFECT_API_URL, or the
+active Prefect profile). With none, Prefect runs a temporary local API for the duration of the
+command, with its state (PREFECT_HOME) inside the catalog: nothing needs a server to be set up,
+nor the network.
 """
 
 from __future__ import annotations
@@ -161,7 +162,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "serve",
         help="serve the nightly flow on a schedule (needs a Prefect server)",
         description="Serve the nightly flow as a Prefect deployment with a cron schedule. Uses the server at "
-        "PREFECT_API_URL, or starts `prefect server start` on 127.0.0.1 for you.",
+        "PREFECT_API_URL or in your Prefect profile, or starts `prefect server start` on 127.0.0.1 for you.",
     )
     p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
     p.add_argument("--recipes", metavar="DIR", type=Path, required=True)
