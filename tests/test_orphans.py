@@ -89,6 +89,7 @@ def _env(**extra: str) -> dict[str, str]:
     """The parent's environment without any PREFECT_*/DASK_*/MANA_* setting, plus ``extra``."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "DASK_", "MANA_"))}
     env |= {"PYTHONPATH": str(ROOT), "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PYTHONUNBUFFERED": "1"}
+    env["PREFECT_PROFILES_PATH"] = os.devnull  # mana follows the user's Prefect profile: none here
     return env | extra
 
 
