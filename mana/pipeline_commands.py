@@ -54,6 +54,7 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
     (the run record keeps it)."""
     url, profile, prefect_home = configured_api()
     if url:
+        _check_answers(url, profile)
         used = {"api": url, "profile": profile, "home": prefect_home}
         env = {} if verbose else {"PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL": "WARNING"}
         print(f"prefect: server {url} (profile {profile})", file=sys.stderr, flush=True)
@@ -78,6 +79,26 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
 
     refresh_global_settings_context()  # Prefect read its settings on import: read them again
     return used
+
+
+def _check_answers(url: str, profile: str | None) -> None:
+    """A UsageError naming the server if nothing answers at ``url`` (any HTTP answer counts:
+    a server that wants a key still answers), rather than Prefect's traceback minutes later."""
+    import urllib.error
+    import urllib.request
+
+    try:
+        urllib.request.urlopen(url.rstrip("/") + "/health", timeout=10).close()
+    except urllib.error.HTTPError:
+        return
+    except (OSError, ValueError) as e:
+        from .cli import UsageError
+
+        why = getattr(e, "reason", None) or e
+        raise UsageError(
+            f"prefect: server {url} (profile {profile}) does not answer ({why}); start it, or unset "
+            "PREFECT_API_URL (`prefect config unset PREFECT_API_URL`) to use a temporary local API"
+        ) from None
 
 
 def configured_api() -> tuple[str | None, str | None, str]:

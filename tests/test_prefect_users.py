@@ -163,6 +163,22 @@ def test_without_a_profile_the_temporary_api_is_used_and_named(base, prefect_ser
         _api(prefect_server, f"/flow_runs/{summary['run_id']}")
 
 
+def test_a_profile_naming_a_server_that_is_down_is_one_line(base, procs, tmp_path):  # noqa: F811
+    import socket
+
+    with socket.socket() as sock:  # a port nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        dead = f"http://127.0.0.1:{sock.getsockname()[1]}/api"
+    cat = tmp_path / "catalog"
+    shutil.copytree(base / "catalog", cat)
+    env = _user_env(tmp_path, PREFECT_HOME=str(_profile_home(tmp_path, dead)))
+    args = [MANA, "enrich", "--catalog", cat, "--recipe", base / "recipes" / "tiny.toml"]
+    rc, out, err = _run(procs, "enrich", args, env)
+    assert rc == 1 and f"prefect: server {dead} (profile team) does not answer" in err, err[-3000:]
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (cat / "runs").exists() and not (cat / ".prefect").exists()
+
+
 def test_nightly_with_nothing_to_do_prints_a_line_per_recipe(served_run, base, prefect_server, procs):  # noqa: F811
     cat, summary, _, env = served_run
     args = [MANA, "nightly", "--catalog", cat, "--recipes", base / "recipes", "--runner", "threads"]
