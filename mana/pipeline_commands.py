@@ -518,7 +518,9 @@ def _serve(args: argparse.Namespace) -> int:
         load_recipe(r)
     server = None
     url, profile, _ = configured_api()
-    if not url:
+    if url:
+        _check_answers(url, profile)
+    else:
         if not _free_port(args.port):
             from .cli import UsageError
 
