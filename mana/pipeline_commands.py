@@ -97,7 +97,7 @@ def _check_answers(url: str, profile: str | None) -> None:
         why = getattr(e, "reason", None) or e
         raise UsageError(
             f"prefect: server {url} (profile {profile}) does not answer ({why}); start it, or unset "
-            "PREFECT_API_URL (`prefect config unset PREFECT_API_URL`) to use a temporary local API"
+            "PREFECT_API_URL (`prefect config unset PREFECT_API_URL`) for mana's own"
         ) from None
 
 
