@@ -68,7 +68,7 @@ def _recipe(recipe: str | dict) -> Recipe:
 
 def run_tags(recipe: str, catalog: str | Path, kind: str) -> tuple[str, ...]:
     """Tags of a run on the Prefect server: the recipe, the catalog's folder name, and the kind
-    of run ("enrich" from the command line, "nightly", "dry-run")."""
+    of run ("enrich" from the command line, "nightly" in a nightly run)."""
     return (f"recipe:{recipe}", f"catalog:{Path(catalog).resolve().name}", kind)
 
 
