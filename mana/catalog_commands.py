@@ -1,4 +1,4 @@
-"""`mana init | ingest | query | sql | show | lineage | export | fsck`: the catalog commands."""
+"""`mana init | ingest | query | sql | show | lineage | export | runs | fsck`: the catalog commands."""
 
 from __future__ import annotations
 
@@ -7,25 +7,36 @@ import json
 import sys
 from pathlib import Path
 
-from .cli import whole_number
+from . import tables
+from .cli import UsageError, catalog_option, whole_number
+
+
+def _selection_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tag", action="append", default=[], metavar="TAG", help="clips must have every --tag")
+    p.add_argument("--any-tag", action="append", default=[], metavar="TAG", help="...and at least one --any-tag")
+    p.add_argument("--kind", choices=("captured", "derived"))
+    p.add_argument("--recipe", metavar="NAME")
+    p.add_argument("--where", metavar="SQL", help="one SQL expression on the columns, e.g. 'foot_slide_after < 0.5'")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    def catalog_arg(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True, help="catalog directory")
-
-    p = sub.add_parser("init", help="create an empty catalog", description="Create an empty catalog directory.")
-    p.add_argument("catalog", metavar="CAT", type=Path)
+    p = sub.add_parser(
+        "init",
+        help="create an empty catalog",
+        description="Create an empty catalog directory (`mana init CAT` still works, deprecated).",
+    )
+    catalog_option(p, positional=True)
     p.set_defaults(func=_init)
 
     p = sub.add_parser(
         "ingest",
         help="add BVH files to a catalog",
-        description="Scan folders recursively for BVH files and add them (the catalog is created if needed). "
-        "Bad files are reported and skipped; exit status 1 if any failed.",
+        description="Add BVH files, and every *.bvh under folders (recursively), to a catalog (created if "
+        "needed). Bad files, missing paths and files that are not .bvh are reported and skipped; exit status 1 "
+        "if any failed.",
     )
-    p.add_argument("folders", metavar="DIR", nargs="+", type=Path)
-    catalog_arg(p)
+    p.add_argument("folders", metavar="PATH", nargs="+", type=Path, help="BVH files or folders")
+    catalog_option(p)
     p.add_argument("--tag", action="append", default=[], metavar="KEY:VALUE", help="tag every clip (repeatable)")
     p.add_argument(
         "--label-pattern",
@@ -42,14 +53,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_ingest)
 
-    p = sub.add_parser("query", help="find clips by tag, kind and recipe", description="Find clips by tags.")
-    catalog_arg(p)
-    p.add_argument("--tag", action="append", default=[], metavar="TAG", help="clips must have every --tag")
-    p.add_argument("--any-tag", action="append", default=[], metavar="TAG", help="...and at least one --any-tag")
-    p.add_argument("--kind", choices=("captured", "derived"))
-    p.add_argument("--recipe", metavar="NAME")
-    p.add_argument("--where", metavar="SQL", help="one SQL expression on the columns, e.g. 'foot_slide_after < 0.5'")
-    p.add_argument("--format", choices=("table", "csv", "json"), default="table")
+    p = sub.add_parser(
+        "query",
+        help="find clips by tag, kind and recipe",
+        description="Find clips by tags. --format ids prints one clip id per line, for `mana export -`.",
+    )
+    catalog_option(p)
+    _selection_args(p)
+    p.add_argument("--format", choices=("table", "csv", "json", "ids"), default="table")
     p.set_defaults(func=_query)
 
     p = sub.add_parser(
@@ -59,13 +70,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "DuckDB. The table is `clips`; `tags` is a list column (e.g. WHERE list_contains(tags, 'style:elderly')). "
         "The query sees that table and nothing else: no files, no network, no extensions (see README.md).",
     )
-    catalog_arg(p)
+    catalog_option(p)
     p.add_argument("statement", metavar="SQL")
     p.add_argument("--format", choices=("table", "csv", "json"), default="table")
     p.set_defaults(func=_sql)
 
     p = sub.add_parser("show", help="everything about one clip", description="Show a clip's index row and provenance.")
-    catalog_arg(p)
+    catalog_option(p)
     p.add_argument("clip", metavar="CLIP", help="clip id or a unique prefix")
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_show)
@@ -73,16 +84,33 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "lineage", help="a clip's chain of parents", description="Show the parents of a clip, recursively."
     )
-    catalog_arg(p)
+    catalog_option(p)
     p.add_argument("clip", metavar="CLIP")
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_lineage)
 
-    p = sub.add_parser("export", help="write clips as BVH files", description="Export clips as BVH, one file per clip.")
-    catalog_arg(p)
-    p.add_argument("clips", metavar="CLIP", nargs="+")
+    p = sub.add_parser(
+        "export",
+        help="write clips as BVH files",
+        description="Export clips as BVH, one file per clip: the clips named (ids or unique prefixes; `-` reads "
+        "ids from stdin, one per line, e.g. from `mana query --format ids`), or the clips a selection finds "
+        "(--tag, --any-tag, --kind, --recipe, --where: as for `mana query`).",
+    )
+    catalog_option(p)
+    p.add_argument("clips", metavar="CLIP", nargs="*", help="clip ids; - reads them from stdin")
+    _selection_args(p)
     p.add_argument("-o", "--output", metavar="DIR", type=Path, required=True)
     p.set_defaults(func=_export)
+
+    p = sub.add_parser(
+        "runs",
+        help="list enrich runs",
+        description="List the enrich runs recorded in CAT/runs/, newest first: id, recipe, status, counts, "
+        "report. A run killed before it ended stays 'running' (mana fsck says which).",
+    )
+    catalog_option(p)
+    p.add_argument("--format", choices=("table", "json"), default="table")
+    p.set_defaults(func=_runs)
 
     p = sub.add_parser(
         "fsck",
@@ -91,16 +119,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "shape, finite values), the skeleton files and run records; list files no row uses and mana's temporary "
         "files. --repair removes only those; damaged committed data is named, never deleted.",
     )
-    catalog_arg(p)
+    catalog_option(p)
     p.add_argument("--repair", action="store_true")
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_fsck)
 
 
 def _console():
-    from rich.console import Console
-
-    return Console()
+    return tables.console()
 
 
 def _open(path: Path):
@@ -156,25 +182,20 @@ def _ingest(args: argparse.Namespace) -> int:
             )
         )
     else:
-        from rich.table import Table
-
-        con = _console()
-        con.print(
+        _console().print(
             f"added {len(report.added)} clip(s), {report.already_present} already present, "
             f"{len(report.failed)} failed  →  {args.catalog}"
         )
         if report.failed:
-            t = Table("file", "reason", title="failed files")
+            t = tables.Table("file", "reason", title="failed files")
             for p, r in report.failed:
                 t.add_row(p, r)
-            con.print(t)
+            tables.show(t)
     return 1 if report.failed else 0
 
 
 def _console_err():
-    from rich.console import Console
-
-    return Console(stderr=True)
+    return tables.console(stderr=True)
 
 
 def _records(df) -> list[dict]:
@@ -193,13 +214,11 @@ def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
                 out[c] = out[c].map(_csv_list)
         out.to_csv(sys.stdout, index=False)
         return
-    from rich.table import Table
-
     shown = df[columns] if columns else df
-    t = Table(*[str(c) for c in shown.columns])
+    t = tables.Table(*[str(c) for c in shown.columns])
     for row in shown.itertuples(index=False):
         t.add_row(*[_cell(v) for v in row])
-    _console().print(t)
+    tables.show(t)
     print(f"{len(df)} row(s)")
 
 
@@ -237,6 +256,10 @@ def _query(args: argparse.Namespace) -> int:
         where=args.where,
     )
     cols = ["clip_id", "kind", "frames", "fps", "recipe", "fit_residual", "foot_slide_after", "tags"]
+    if args.format == "ids":
+        for cid in df["clip_id"]:
+            print(cid)
+        return 0
     _print_frame(df, args.format, cols)
     return 0
 
@@ -256,13 +279,11 @@ def _show(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(json.dumps({**out, "provenance": prov}, indent=2, default=str))
         return 0
-    from rich.table import Table
-
-    t = Table("field", "value", title=row["clip_id"])
+    t = tables.Table("field", "value", title=row["clip_id"])
     for k, v in out.items():
         if v is not None:
             t.add_row(k, _cell(v) if not isinstance(v, str) else v)
-    _console().print(t)
+    tables.show(t)
     return 0
 
 
@@ -273,7 +294,6 @@ def _lineage(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(json.dumps(tree, indent=2))
         return 0
-    from rich.tree import Tree
 
     def label(n: dict) -> str:
         role = f"[{n['role']}{n.get('pair', '') if n['role'] != 'b' else ''}] " if n.get("role") else ""
@@ -281,6 +301,18 @@ def _lineage(args: argparse.Namespace) -> int:
             return f"{role}{n['clip_id']} (missing)"
         what = f"recipe {n['recipe']}" if n["kind"] == "derived" else (n["source"] or "captured")
         return f"{role}{n['clip_id']}  {what}"
+
+    if not tables.is_terminal(sys.stdout):
+        # Plain: each parent two spaces deeper than its child, no tree guides.
+        def lines(n: dict, depth: int = 0):
+            yield "  " * depth + label(n)
+            for p in n["parents"]:
+                yield from lines(p, depth + 1)
+
+        for line in lines(tree):
+            print(tables.plain_text(line))
+        return 0
+    from rich.tree import Tree
 
     def grow(node: Tree, n: dict) -> None:
         for p in n["parents"]:
@@ -292,12 +324,77 @@ def _lineage(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stdin_ids() -> list[str]:
+    """Clip ids from stdin, one per line; blank lines and a `clip_id` heading (the first line
+    of `mana query --format csv | cut -d, -f1`) are skipped."""
+    if tables.is_terminal(sys.stdin):
+        raise UsageError("CLIP '-' reads clip ids from stdin, which is a terminal: pipe them in")
+    ids = [line.strip() for line in sys.stdin]
+    return [i for i in ids if i and i != "clip_id"]
+
+
 def _export(args: argparse.Namespace) -> int:
     from catalog.export import export
+    from catalog.query import query
 
-    for path in export(_open(args.catalog), args.clips, args.output):
+    selection = args.tag or args.any_tag or args.kind or args.recipe or args.where
+    if args.clips and selection:
+        raise UsageError("give CLIP ids or a selection (--tag, --any-tag, --kind, --recipe, --where), not both")
+    cat = _open(args.catalog)
+    if selection:
+        found = query(
+            cat, tags_all=args.tag, tags_any=args.any_tag, kind=args.kind, recipe=args.recipe, where=args.where
+        )
+        clips = list(found["clip_id"])
+        if not clips:
+            raise UsageError("no clip matches the selection (see `mana query` with the same options)")
+    else:
+        if not args.clips:
+            raise UsageError("give CLIP ids, - to read them from stdin, or a selection such as --tag")
+        clips = [c for arg in args.clips for c in (_stdin_ids() if arg == "-" else [arg])]
+        if not clips:
+            raise UsageError("no clip ids on stdin")
+    for path in export(cat, clips, args.output):
         print(path)
     return 0
+
+
+def _runs(args: argparse.Namespace) -> int:
+    from viz.runs import all_runs
+
+    runs, problems = all_runs(_open(args.catalog))
+    for problem in problems:
+        print(f"mana runs: {problem}", file=sys.stderr)
+    fields = ("run_id", "run_name", "recipe", "status", "started_at", "finished_at", "targets", "computed")
+    fields += ("cached", "skipped", "failed", "task_runner", "report")
+    if args.format == "json":
+        print(json.dumps([{k: r.get(k) for k in fields} for r in runs], indent=2, default=str))
+        return 1 if problems else 0
+    t = tables.Table(
+        "run", "recipe", "status", "started (UTC)", "finished", "computed", "done before", "failed", "report"
+    )
+    for r in runs:
+        t.add_row(
+            r.get("run_id"),
+            r.get("recipe"),
+            r.get("status", "completed"),
+            _when(r.get("started_at")),
+            _when(r.get("finished_at")),
+            r.get("computed", 0),
+            (r.get("skipped") or 0) + (r.get("cached") or 0),
+            r.get("failed", 0),
+            r.get("report") or "",
+        )
+    tables.show(t)
+    print(f"{len(runs)} run(s)")
+    return 1 if problems else 0
+
+
+def _when(iso) -> str:
+    """An ISO time of a run record as 'YYYY-MM-DD HH:MM:SS' (records are written in UTC)."""
+    if not isinstance(iso, str):
+        return ""
+    return iso[:19].replace("T", " ")
 
 
 def _fsck(args: argparse.Namespace) -> int:

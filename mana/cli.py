@@ -57,6 +57,43 @@ def whole_number(lo: int, hi: int) -> Callable[[str], int]:
     return parse
 
 
+CATALOG_ENV = "MANA_CATALOG"
+
+
+def catalog_option(p: argparse.ArgumentParser, required: bool = True, positional: bool = False) -> None:
+    """``--catalog/-c CAT``, the one spelling of a command's catalog; ``$MANA_CATALOG`` when not
+    given. ``required``: without either, a one-line usage error. ``positional``: also accept the
+    old ``mana init CAT`` form (deprecated)."""
+    p.add_argument(
+        "--catalog",
+        "-c",
+        metavar="CAT",
+        type=Path,
+        help=f"catalog directory (default: ${CATALOG_ENV})",
+    )
+    if positional:
+        p.add_argument("catalog_positional", metavar="CAT", nargs="?", type=Path, help="deprecated: use --catalog")
+    p.set_defaults(catalog_parser=p, catalog_required=required)
+
+
+def _resolve_catalog(args: argparse.Namespace) -> None:
+    """Fill ``args.catalog`` from the old positional form or ``$MANA_CATALOG``."""
+    parser = getattr(args, "catalog_parser", None)
+    if parser is None:
+        return
+    old = getattr(args, "catalog_positional", None)
+    if old is not None:
+        if args.catalog is not None and args.catalog != old:
+            parser.error(f"two catalogs given: {old} and --catalog {args.catalog}")
+        note = f"give the catalog as --catalog {old} (CAT alone is deprecated)"
+        print(f"mana {args.command}: note: {note}", file=sys.stderr)
+        args.catalog = old
+    if args.catalog is None and os.environ.get(CATALOG_ENV):
+        args.catalog = Path(os.environ[CATALOG_ENV])
+    if args.catalog is None and args.catalog_required:
+        parser.error(f"no catalog: give --catalog CAT or set {CATALOG_ENV}")
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (the CLI's rule for every user error)."""
 
@@ -271,6 +308,7 @@ def _user_errors() -> tuple[type[Exception], ...]:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    _resolve_catalog(args)
     try:
         status = args.func(args)
         sys.stdout.flush()  # a reader that went away is found here, not at exit
