@@ -20,7 +20,8 @@ from pathlib import Path
 
 from flows.runners import RUNNERS, api_for_workers, task_runner
 
-from .cli import whole_number
+from . import tables
+from .cli import catalog_option, whole_number
 
 ROOT = Path(__file__).resolve().parents[1]
 # Bounds of the counts users give: more workers than this only thrashes one machine (a cluster
@@ -52,7 +53,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         description="Derive B' for every target of a recipe that is not derived yet. Give a recipe file, "
         "or the ad-hoc form: --name, --a/--a-prime pairs, --target-tag, --set-tag.",
     )
-    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
+    catalog_option(p)
     p.add_argument("--recipe", metavar="R.toml", type=Path)
     p.add_argument("--name", help="ad-hoc recipe name")
     p.add_argument("--a", action="append", default=[], metavar="CLIP", help="example A (repeat with --a-prime)")
@@ -75,7 +76,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "nightly", help="run every recipe in a folder", description="Run every *.toml recipe in a folder."
     )
-    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
+    catalog_option(p)
     p.add_argument("--recipes", metavar="DIR", type=Path, required=True)
     _runner_args(p)
     p.add_argument("--format", choices=("table", "json"), default="table")
@@ -88,7 +89,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         description="Serve the nightly flow as a Prefect deployment with a cron schedule. Uses the server at "
         "PREFECT_API_URL, or starts `prefect server start` on 127.0.0.1 for you.",
     )
-    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
+    catalog_option(p)
     p.add_argument("--recipes", metavar="DIR", type=Path, required=True)
     p.add_argument("--cron", default="0 2 * * *", help="schedule (default: 02:00 every night)")
     p.add_argument("--interval", type=float, metavar="SECONDS", help="run every N seconds instead of --cron")
@@ -101,7 +102,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="the whole job on data_samples/",
         description="Build a catalog from data_samples/, enrich it with a demo recipe, query and export the results.",
     )
-    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, default=Path("out/demo/catalog"))
+    p.add_argument(
+        "--catalog",
+        "-c",
+        metavar="CAT",
+        type=Path,
+        default=Path("out/demo/catalog"),
+        help="where to make the demo's new catalog (default: out/demo/catalog; $MANA_CATALOG is not used)",
+    )
     p.add_argument("--samples", type=Path, default=ROOT / "data_samples")
     p.add_argument("--recipe", type=Path, default=ROOT / "recipes" / "style-elderly.toml")
     p.add_argument("--export", type=Path, default=Path("out/demo/export"))
@@ -185,19 +193,49 @@ def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
     supervise()  # Prefect's temporary API and the runner's workers end with this process
     from flows.enrich import add_progress_listener, enrich
 
-    bar = nullcontext()
-    if progress:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-        bar = Progress(
-            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True
-        )
-        task = bar.add_task("enrich", total=None)
-        add_progress_listener(
-            lambda done, total, name: bar.update(task, completed=done, total=total, description=f"enrich {name}")
-        )
-    with bar, api_for_workers(runner):
+    with progress_display(progress, add_progress_listener), api_for_workers(runner):
         return enrich.with_options(task_runner=runner)(str(catalog), recipe, **params)
+
+
+def _prefect_label() -> str:
+    """What a run waits for before its first batch: Prefect's temporary API starting, or the
+    configured server."""
+    from prefect.settings import get_current_settings
+
+    url = get_current_settings().api.url
+    return f"connecting to Prefect at {url}…" if url else "starting Prefect (temporary local API)…"
+
+
+def progress_display(show: bool, add_listener):
+    """The progress of enrich runs on stderr. On a terminal, a bar whose label says what it
+    waits for: Prefect starting, then ``enrich RECIPE done/total``. Off a terminal (a log),
+    plain lines: the wait, then each recipe's start and end. ``add_listener`` registers
+    the flow's progress callback ``(done, total, recipe)``."""
+    if not show:
+        return nullcontext()
+    label = _prefect_label()
+    if not tables.is_terminal(sys.stderr):
+        print(label, file=sys.stderr, flush=True)
+
+        def line(done: int, total: int, name: str) -> None:
+            if done == 0 or done == total:
+                print(f"enrich {name} {done}/{total}", file=sys.stderr, flush=True)
+
+        add_listener(line)
+        return nullcontext()
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=tables.console(stderr=True),
+        transient=True,
+    )
+    task = bar.add_task(label, total=None)
+    add_listener(lambda done, total, name: bar.update(task, completed=done, total=total, description=f"enrich {name}"))
+    return bar
 
 
 def _enrich(args: argparse.Namespace) -> int:
@@ -226,7 +264,7 @@ def _enrich(args: argparse.Namespace) -> int:
         args.catalog,
         recipe,
         runner,
-        args.format == "table" and sys.stderr.isatty(),
+        args.format == "table",
         batch_size=args.batch_size,
         workers=args.workers,
         retry_failed=args.retry_failed,
@@ -254,10 +292,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
             out["would_compute"] = summary["would_compute"]
         print(json.dumps(out, indent=2))
         return
-    from rich.console import Console
-    from rich.table import Table
-
-    con = Console()
+    con = tables.console()
     if dry_run:
         con.print(
             f"recipe {summary['recipe']}: {len(summary['would_compute'])} to compute, "
@@ -266,7 +301,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
         for t in summary["would_compute"]:
             con.print(f"  would compute {t}")
         return
-    t = Table(
+    t = tables.Table(
         "target", "B'", "status", "fit residual", "length ratio", "foot slide", title=f"recipe {summary['recipe']}"
     )
     for r in summary["rows"]:
@@ -282,7 +317,7 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
             num(r.get("length_ratio")),
             num(r.get("foot_slide_after")),
         )
-    con.print(t)
+    tables.show(t)
     con.print(
         f"computed {summary['computed']}, already done {already} "
         f"({summary['skipped']} derived before, {summary['cached']} from cache), failed {summary['failed']}"
@@ -303,11 +338,11 @@ def _nightly(args: argparse.Namespace) -> int:
 
     Catalog(args.catalog).check_writable()
     supervise()
-    from flows.enrich import nightly
+    from flows.enrich import add_progress_listener, nightly
 
     _silence_shutdown_noise()
     runner = _runner(args)
-    with api_for_workers(runner):
+    with progress_display(args.format == "table", add_progress_listener), api_for_workers(runner):
         result = nightly.with_options(task_runner=runner)(
             str(args.catalog), str(args.recipes), workers=args.workers, retry_failed=args.retry_failed
         )
@@ -459,7 +494,7 @@ def _demo(args: argparse.Namespace) -> int:
     workers = os.cpu_count() or 2
     todo = len(plan(cat, recipe).todo)
     runner = task_runner("local", None, workers, todo)
-    summary = run_enrich(args.catalog, str(args.recipe), runner, sys.stderr.isatty(), workers=workers)
+    summary = run_enrich(args.catalog, str(args.recipe), runner, True, workers=workers)
     _print_summary(summary, "table")
     tags = " ".join(f"--tag {t}" for t in recipe.set_tags)
     print(f"\nfind the results:  mana query --catalog {args.catalog} --kind derived --recipe {recipe.name} {tags}")

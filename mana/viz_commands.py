@@ -13,13 +13,20 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from .cli import catalog_option
+
 ROLES = ("A", "A'", "B", "B'")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     def catalog_arg(p: argparse.ArgumentParser) -> None:
         p.add_argument(
-            "--catalog", "-c", metavar="CAT", type=Path, help="read clips from this catalog: CLIPs are clip ids"
+            "--catalog",
+            "-c",
+            metavar="CAT",
+            type=Path,
+            help="read clips from this catalog: CLIPs are clip ids (without it they are files; $MANA_CATALOG "
+            "is not used here)",
         )
 
     p = sub.add_parser(
@@ -74,7 +81,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         description="Write the HTML report of an enrich run from its record in CAT/runs/ (enrich writes it "
         "to CAT/reports/ by itself; this makes it again, anywhere).",
     )
-    p.add_argument("--catalog", "-c", metavar="CAT", type=Path, required=True)
+    catalog_option(p)
     p.add_argument("--run", metavar="RUN_ID", default="latest", help="a run id or unique prefix (default: latest)")
     p.add_argument("-o", "--output", metavar="REPORT.html", type=Path, required=True)
     p.set_defaults(func=_run_report)
