@@ -98,3 +98,25 @@ def write_run_report(catalog: Catalog, run: dict, out: str | Path | None = None)
             bp = bp if isinstance(bp, Motion) and r.get("b_prime") else None
             add_target(w, run["recipe"], r, encode_target(b, bp))
     return w.path
+
+
+def all_runs(catalog: Catalog) -> tuple[list[dict], list[str]]:
+    """Every run record in ``CAT/runs/``, newest first (by ``started_at``, else the file's
+    time), and a one-line problem for each record that cannot be read."""
+    runs, problems = [], []
+    for path in (catalog.root / "runs").glob("*.json"):
+        if path.name.startswith("."):  # temp files
+            continue
+        try:
+            run = _load(path)
+        except CatalogError as e:
+            problems.append(str(e))
+            continue
+        started = run.get("started_at")
+        if not isinstance(started, str):
+            from datetime import UTC, datetime
+
+            started = datetime.fromtimestamp(path.stat().st_mtime, UTC).isoformat()
+        runs.append((started, run))
+    runs.sort(key=lambda sr: sr[0], reverse=True)
+    return [r for _, r in runs], sorted(problems)
