@@ -60,17 +60,16 @@ def check_tag(tag: str) -> str:
 
 
 def scan(folders: Iterable[str | os.PathLike[str]]) -> list[Path]:
-    """Every ``*.bvh`` (any case) under the folders, recursively, sorted; folders must exist.
+    """Every ``*.bvh`` (any case) under the folders, recursively, and the other paths given, sorted.
 
     Only names are listed, nothing is opened: a FIFO, a device or a symlink to one named
     ``*.bvh`` is listed like a file and refused, by name, when it is read. Symlinked folders
-    are not followed (no loops). A path given that is not a folder is taken as a file.
+    are not followed (no loops). A path given that is not a folder is taken as a file, and
+    listed even if it is missing or not ``*.bvh``: reading it fails it alone, by name.
     """
     found: set[Path] = set()
     for folder in folders:
         folder = Path(folder)
-        if not folder.exists() and not folder.is_symlink():
-            raise CatalogError(f"{folder}: no such folder")
         if not folder.is_dir():
             found.add(folder.absolute())
             continue
@@ -92,6 +91,10 @@ def _parse(path: Path) -> tuple[Path, Motion | None, str | None]:
         # printed as it is. The report gets it with the bad bytes escaped.
         shown = os.fsencode(path).decode("utf-8", "backslashreplace")
         return Path(shown), None, "file name is not valid UTF-8 (rename the file)"
+    if not path.exists() and not path.is_symlink():
+        return path, None, "no such file or folder"
+    if path.suffix.lower() != ".bvh":  # only a path given by name can be another file
+        return path, None, "not a .bvh file"
     try:
         return path, read_bvh(path), None
     except BvhError as e:
