@@ -6,7 +6,8 @@
 - ``local``: of those two, the one measured faster for the job's size (bench/RESULTS.md,
   "Enrich pipeline"): threads below ``PROCESSES_FROM`` targets to compute, else processes.
 - ``dask``: prefect-dask's DaskTaskRunner on an existing dask.distributed scheduler
-  (``address``), or on a local process cluster it starts.
+  (``address``), or on a local process cluster it starts. prefect-dask is the optional extra
+  ``mana[dask]``.
 
 A process pool spawns its workers on the first submitted batch, so a run with nothing to
 compute starts none. Its workers end when the process that made the runner does
@@ -42,7 +43,10 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
     if runner not in RUNNERS:
         raise RunnerError(f"unknown runner {runner!r} (one of {', '.join(RUNNERS)})")
     if runner == "dask":
-        from prefect_dask import DaskTaskRunner
+        try:
+            from prefect_dask import DaskTaskRunner
+        except ImportError:  # an optional extra (pyproject.toml)
+            raise RunnerError("--runner dask needs prefect-dask: pip install 'mana[dask]'") from None
 
         if address:
             return DaskTaskRunner(address=address)
