@@ -366,7 +366,7 @@ def test_read_only_catalog_is_said_at_once(base_catalog, read_only_mount, procs,
     commands = {
         "enrich": [MANA, "enrich", "--catalog", cat, "--recipe", RECIPE],
         "ingest": [MANA, "ingest", "--catalog", cat, src],
-        "init": [MANA, "init", cat],
+        "init": [MANA, "init", "--catalog", cat],
         "nightly": [MANA, "nightly", "--catalog", cat, "--recipes", RECIPE.parent],
     }
     for name, args in commands.items():
