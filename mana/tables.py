@@ -2,8 +2,9 @@
 
 Off a terminal (a pipe, a log, CI) rich would wrap at 80 columns and cut long ids with an
 ellipsis. There a table is plain text instead: one line per row, columns aligned with spaces,
-no box drawing, no colour, nothing cut. On a terminal rich draws it, folding (never
-eliding) a cell that does not fit. Rich honours NO_COLOR (https://no-color.org) by itself.
+no box drawing, no colour, nothing cut. On a terminal rich draws it, folding (never eliding)
+a cell that does not fit, and keeping the first column, which names the row, whole. Rich
+honours NO_COLOR (https://no-color.org) by itself.
 """
 
 from __future__ import annotations
@@ -64,8 +65,9 @@ def show(table: Table, stream: TextIO | None = None) -> None:
         from rich.table import Table as RichTable
 
         t = RichTable(title=table.title)
-        for c in table.columns:
-            t.add_column(c, overflow="fold")
+        for i, c in enumerate(table.columns):
+            # The first column names the row (a clip id, a target, a file): kept whole on one line.
+            t.add_column(c, overflow="fold", no_wrap=i == 0)
         for row in table.rows:
             t.add_row(*row)
         console(stderr=stream is sys.stderr).print(t)
