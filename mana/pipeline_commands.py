@@ -183,8 +183,8 @@ def _skip_catalog_errors(record) -> bool:
 
 
 def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
-    """The enrich flow on ``runner``, with a progress bar on stderr if ``progress``; ``params``
-    are the flow's other parameters."""
+    """The enrich flow on ``runner``, with its progress on stderr if ``progress`` (see
+    ``progress_display``); ``params`` are the flow's other parameters."""
     from catalog import Catalog  # checks the catalog before Prefect starts
     from catalog.lifeline import supervise
 
