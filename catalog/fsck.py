@@ -200,3 +200,9 @@ def _written_under_lock(catalog: Catalog, p: Path) -> bool:
     """Temporary files of commits (shards, index parts and records, skeletons) are written
     under the lock fsck holds; the cache's, reports' and run records' are not."""
     return p.parent in (catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.root) and p.name != "lock"
+
+
+def run_alive(run: dict) -> bool:
+    """Whether the process of a run record is alive on this machine (a record left "running"
+    by a process that is gone is a killed run)."""
+    return _alive(run)

@@ -105,8 +105,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "runs",
         help="list enrich runs",
-        description="List the enrich runs recorded in CAT/runs/, newest first: id, recipe, status, counts, "
-        "report. A run killed before it ended stays 'running' (mana fsck says which).",
+        description="List the enrich runs recorded in CAT/runs/, newest first: id, recipe, status (running, "
+        "completed, failed, or 'never finished': killed while running), counts, report. JSON: the records' "
+        "fields, and 'alive' for a running one.",
     )
     catalog_option(p)
     p.add_argument("--format", choices=("table", "json"), default="table")
@@ -360,13 +361,16 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _runs(args: argparse.Namespace) -> int:
+    from catalog.fsck import run_alive
     from viz.runs import all_runs
 
     runs, problems = all_runs(_open(args.catalog))
+    for r in runs:  # a record left "running" by a process that is gone: the run was killed
+        r["alive"] = run_alive(r) if r.get("status") == "running" else None
     for problem in problems:
         print(f"mana runs: {problem}", file=sys.stderr)
     fields = ("run_id", "run_name", "recipe", "status", "started_at", "finished_at", "targets", "computed")
-    fields += ("cached", "skipped", "failed", "task_runner", "report")
+    fields += ("cached", "skipped", "failed", "task_runner", "report", "alive")
     if args.format == "json":
         print(json.dumps([{k: r.get(k) for k in fields} for r in runs], indent=2, default=str))
         return 1 if problems else 0
@@ -377,7 +381,7 @@ def _runs(args: argparse.Namespace) -> int:
         t.add_row(
             r.get("run_id"),
             r.get("recipe"),
-            r.get("status", "completed"),
+            "never finished" if r["alive"] is False else r.get("status", "completed"),
             _when(r.get("started_at")),
             _when(r.get("finished_at")),
             r.get("computed", 0),

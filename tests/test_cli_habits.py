@@ -16,6 +16,7 @@ import os
 import pty
 import re
 import shutil
+import socket
 import struct
 import subprocess
 import sys
@@ -240,12 +241,28 @@ def test_runs_lists_the_real_runs_newest_first(cat, tmp_path):
     for r, line in zip(runs, lines[1:3], strict=True):
         assert line.startswith(r["run_id"] + "  ") and line.endswith(r["report"]) and " completed " in line
 
-    # an unreadable record is named on stderr, the others still listed, exit status 1
+    # records left "running": by a live process (this one), by one that is gone (killed)
     copy = tmp_path / "cat"
     shutil.copytree(root, copy, ignore=shutil.ignore_patterns(".prefect"))
+    gone = subprocess.Popen(["true"])
+    gone.wait()  # its pid now names no process
+    record = json.loads((root / "runs" / f"{runs[0]['run_id']}.json").read_text())
+    for run_id, pid, started in (("1" * 32, os.getpid(), "2999-01-01T00:00:00+00:00"), ("2" * 32, gone.pid, "2998")):
+        live = record | {"run_id": run_id, "status": "running", "pid": pid, "host": socket.gethostname()}
+        (copy / "runs" / f"{run_id}.json").write_text(json.dumps(live | {"started_at": started, "finished_at": None}))
+    listed = json.loads(_mana("runs", "-c", copy, "--format", "json").stdout)
+    assert [(r["run_id"][:1], r["status"], r["alive"]) for r in listed[:2]] == [
+        ("1", "running", True),
+        ("2", "running", False),
+    ]
+    assert [r["alive"] for r in listed[2:]] == [None, None]
+    lines = _mana("runs", "-c", copy).stdout.splitlines()
+    assert lines[1].split()[2] == "running" and lines[2].split()[2:4] == ["never", "finished"]
+
+    # an unreadable record is named on stderr, the others still listed, exit status 1
     (copy / "runs" / "broken.json").write_text("{not json")
     p = _mana("runs", "-c", copy, "--format", "json")
-    assert p.returncode == 1 and len(json.loads(p.stdout)) == 2
+    assert p.returncode == 1 and len(json.loads(p.stdout)) == 4
     assert "broken.json: unreadable run record" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
