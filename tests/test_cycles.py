@@ -81,7 +81,7 @@ def test_analogize_chooses_cycles_for_locomotion_only(clip):
 def test_cycles_keep_the_exact_checks(clip):
     """A : A :: B gives B; A' = A retimed by s gives B retimed by s (NOTES, exact checks)."""
     a, b = clip("walk_normal_001"), clip("walk-turn-left_normal_001")
-    config = AnalogyConfig(cycles="auto", cleanup=False)
+    config = AnalogyConfig(cycles="auto", cleanup=False, retime=True)  # the retiming check needs §3.6 on
     same = analogize(a, a, b, config)
     assert same.diagnostics.alignment == "cycles" and same.motion.n_frames == b.n_frames
     assert np.abs(K.positions(same.motion) - K.positions(b)).max() < 1e-6 * K.body_height(b)

@@ -302,12 +302,16 @@ def test_sliding_on_b_primes_own_contacts_is_reported_and_at_the_captured_level(
     from engine.footskate import own_foot_sliding
 
     b, truth = clip("run_normal_001"), clip("run_elderly_001")
-    r = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b)
+    # Measured with §3.6 on (as in bench/RESULTS.md): on B's own timeline the transferred path
+    # outruns the run's legs, and B''s own detector finds no contact to measure.
+    config = AnalogyConfig(retime=True)
+    r = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b, config)
     d = r.diagnostics
     captured = own_foot_sliding(truth)
     assert 0.1 < captured.per_frame < 0.2 and captured.contacts > 10
     assert d.contacts_own > 0
     assert d.foot_slide_own_after == pytest.approx(own_foot_sliding(r.motion).per_frame)
     assert d.foot_slide_own_after <= captured.per_frame
-    raw = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b, AnalogyConfig(cleanup=False)).diagnostics
+    raw = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b, AnalogyConfig(retime=True, cleanup=False))
+    raw = raw.diagnostics
     assert raw.foot_slide_own_after == raw.foot_slide_own_before == d.foot_slide_own_before
