@@ -26,6 +26,20 @@ class RunnerError(ValueError):
     """A runner asked for with options it does not take."""
 
 
+def check_runner(runner: str, address: str | None) -> None:
+    """Refuse a runner that cannot be made, without importing Prefect (so a command can say so
+    before it sets Prefect up): an unknown name, ``--address`` without dask, or dask without
+    its optional extra (pyproject.toml)."""
+    import importlib.util
+
+    if runner not in RUNNERS:
+        raise RunnerError(f"unknown runner {runner!r} (one of {', '.join(RUNNERS)})")
+    if runner == "dask" and importlib.util.find_spec("prefect_dask") is None:
+        raise RunnerError("--runner dask needs prefect-dask: pip install 'mana[dask]'")
+    if runner != "dask" and address:
+        raise RunnerError("--address needs --runner dask")
+
+
 def task_runner(runner: str, address: str | None, workers: int, todo: int | None = None):
     """The task runner for a run.
 
@@ -39,19 +53,13 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
     todo : int, optional
         Targets the run will compute, for ``local`` to choose by; unknown means processes.
     """
-    if runner not in RUNNERS:
-        raise RunnerError(f"unknown runner {runner!r} (one of {', '.join(RUNNERS)})")
+    check_runner(runner, address)
     if runner == "dask":
-        try:
-            from prefect_dask import DaskTaskRunner
-        except ImportError:  # an optional extra (pyproject.toml)
-            raise RunnerError("--runner dask needs prefect-dask: pip install 'mana[dask]'") from None
+        from prefect_dask import DaskTaskRunner
 
         if address:
             return DaskTaskRunner(address=address)
         return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True})
-    if address:
-        raise RunnerError("--address needs --runner dask")
     from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
     from catalog.lifeline import watch_parent

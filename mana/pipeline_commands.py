@@ -247,10 +247,12 @@ def _runner_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _runner(args: argparse.Namespace, todo: int | None = None):
-    from flows.runners import RunnerError
+def _runner(args: argparse.Namespace, todo: int | None = None, check_only: bool = False):
+    from flows.runners import RunnerError, check_runner
 
     try:
+        if check_only:
+            return check_runner(args.runner, args.address)
         return task_runner(args.runner, args.address, args.workers, todo)
     except RunnerError as e:
         from .cli import UsageError
@@ -329,10 +331,8 @@ def progress_display(show: bool, add_listener):
     the flow's progress callback ``(done, total, recipe)``."""
     if not show:
         return nullcontext()
-    label = _prefect_label()
     if not tables.is_terminal(sys.stderr):
-        print(label, file=sys.stderr, flush=True)
-
+        # Off a terminal, `prefect_environment`'s line has said which API the run waits for.
         def line(done: int, total: int, name: str) -> None:
             if done == 0 or done == total:
                 print(f"enrich {name} {done}/{total}", file=sys.stderr, flush=True)
@@ -349,7 +349,7 @@ def progress_display(show: bool, add_listener):
         console=tables.console(stderr=True),
         transient=True,
     )
-    task = bar.add_task(label, total=None)
+    task = bar.add_task(_prefect_label(), total=None)
     add_listener(lambda done, total, name: bar.update(task, completed=done, total=total, description=f"enrich {name}"))
     return bar
 
@@ -373,6 +373,7 @@ def _enrich(args: argparse.Namespace) -> int:
         _print_summary(summary, args.format, args.dry_run)
         return 1 if summary["failed"] and not args.dry_run else 0
     cat.check_writable()  # before anything imports Prefect, which may make its home in the catalog
+    _runner(args, check_only=True)  # a runner that cannot be made is said before Prefect is set up
     prefect_environment(args.catalog, args.verbose)
     runner = _runner(args, len(the_plan.todo))
     _silence_shutdown_noise()
@@ -485,6 +486,7 @@ def _nightly(args: argparse.Namespace) -> int:
     from catalog.lifeline import supervise
 
     Catalog(args.catalog).check_writable()
+    _runner(args, check_only=True)
     prefect_environment(args.catalog, args.verbose)
     supervise()
     from prefect import tags

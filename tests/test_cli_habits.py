@@ -150,8 +150,8 @@ def test_pipes_get_full_width_plain_tables(cat):
     assert p.returncode == 0, p.stderr
     _plain(p.stdout)
     lines = p.stdout.splitlines()
-    assert lines[0].split()[:3] == ["clip_id", "kind", "frames"] and lines[0].split()[-1] == "tags"
-    rows = {ln.split()[0]: ln for ln in lines[1:-1]}
+    assert lines[0].split()[:3] == ["name", "clip_id", "kind"] and lines[0].split()[-1] == "tags"
+    rows = {ln.split()[1]: ln for ln in lines[1:-1]}  # by clip id, the column after the name
     assert sorted(rows) == sorted(_ids(root, "--kind", "captured")) and len(rows) == 4
     assert all(LONG_TAG in ln and len(ln) > 200 for ln in rows.values())  # one line each, nothing cut
     assert lines[-1] == "4 row(s)"
@@ -173,7 +173,9 @@ def test_pipes_get_full_width_plain_tables(cat):
     lineage = _mana("lineage", "-c", root, b_prime)
     _plain(lineage.stdout)
     tree = lineage.stdout.splitlines()
-    assert tree[0] == f"{b_prime}  recipe habits-tty" and f"  [b] {clip}  {FILES[2]}" in tree[1:]
+    b_name = FILES[2].stem
+    assert tree[0] == f"{b_name} -> habits-tty  {b_prime}  recipe habits-tty"
+    assert f"  [b] {b_name}  {clip}  {FILES[2]}" in tree[1:]
 
     # the enrich summary printed to a pipe: plain, B' id whole
     _, out, _ = cat["runs"]["habits-tty"]
@@ -348,5 +350,6 @@ def test_progress_says_what_it_waits_for(cat):
     assert "enrich 0/?" not in tty
     _, _, log = cat["runs"]["habits-pipe"]  # off a terminal: plain lines, no bar
     lines = [ln for ln in log.splitlines() if ln.strip()]
-    assert lines[:3] == ["starting Prefect (temporary local API)…", "enrich habits-pipe 0/1", "enrich habits-pipe 1/1"]
+    assert lines[0].startswith("prefect: temporary local API (state in ")
+    assert lines[1:3] == ["enrich habits-pipe 0/1", "enrich habits-pipe 1/1"]
     assert "\x1b" not in log

@@ -235,11 +235,12 @@ def test_tables_show_names_first(cat):
     assert "dataset-2_run_normal_001 " in p.stdout and rows["dataset-2_run_normal_001"]["clip_id"] in p.stdout
     p = _mana("show", "--catalog", cat.root, layered["clip_id"], env=WIDE)
     assert p.returncode == 0, p.stderr
-    fields = [ln.split("│")[1].strip() for ln in p.stdout.splitlines() if ln.count("│") == 3]
+    # Off a terminal the table is plain: the title, the headings, then a line per field.
+    fields = [ln.split()[0] for ln in p.stdout.splitlines()[2:]]
     assert fields[0] == "name" and layered["name"] in p.stdout
     p = _mana("show", "--catalog", cat.root, rows[HOSTILE]["clip_id"], env=WIDE)
     assert p.returncode == 0 and p.stdout.splitlines()[0].strip() == f"{HOSTILE}  {rows[HOSTILE]['clip_id']}"
-    assert re.search(r"│ name +│ " + re.escape(HOSTILE) + " ", p.stdout)
+    assert re.search(r"^name +" + re.escape(HOSTILE) + "$", p.stdout, re.M)
     p = _mana("lineage", "--catalog", cat.root, layered["clip_id"], env=WIDE)
     assert p.returncode == 0, p.stderr
     assert p.stdout.splitlines()[0].startswith(layered["name"] + "  " + layered["clip_id"])

@@ -111,6 +111,7 @@ def test_index_parts_written_before_the_pair_columns_still_read(tmp_path):
     from catalog import Catalog
     from catalog.ingest import ingest
     from catalog.schema import INDEX_SCHEMA
+    from catalog.store import LEGACY_RECORDS, RECORDS
 
     src = tmp_path / "src"
     src.mkdir()
@@ -122,7 +123,8 @@ def test_index_parts_written_before_the_pair_columns_still_read(tmp_path):
         t = pq.read_table(part)
         pq.write_table(t.drop_columns(list(new)), part)
         assert not set(new) & set(pq.read_schema(part).names)
-    (cat.index_dir / "records.sha256").unlink(missing_ok=True)
+    for records in (RECORDS, LEGACY_RECORDS):
+        (cat.index_dir / records).unlink(missing_ok=True)
     for shard in cat.shards.glob("shard-*.h5"):
         with h5py.File(shard, "r+") as f:
             del f.attrs["index_part_sha256"]
