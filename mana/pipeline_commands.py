@@ -672,6 +672,10 @@ def _demo(args: argparse.Namespace) -> int:
     from catalog import Catalog
 
     replace_demo_catalog(args.catalog)
+    # The catalog first: Prefect makes its home (CAT/.prefect) when it is set up, and a folder
+    # holding that is no longer empty to `Catalog.create`.
+    cat = Catalog.create(args.catalog)
+    (args.catalog / DEMO_MARK).write_text(_DEMO_MARK_TEXT)
     prefect_environment(args.catalog)
     from catalog.enrich import plan
     from catalog.export import export
@@ -679,8 +683,6 @@ def _demo(args: argparse.Namespace) -> int:
     from catalog.query import query
     from catalog.recipes import load_recipe
 
-    cat = Catalog.create(args.catalog)
-    (args.catalog / DEMO_MARK).write_text(_DEMO_MARK_TEXT)
     report = ingest(cat, [args.samples])
     print(f"ingested {len(report.added)} clips from {args.samples} into {args.catalog}")
     recipe = load_recipe(args.recipe)

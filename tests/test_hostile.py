@@ -8,6 +8,7 @@ import csv
 import hashlib
 import io
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +18,7 @@ import pytest
 
 from catalog import Catalog, CatalogError
 from catalog.derived import DerivedClip, Parent, add_derived
+from catalog.fsck import fsck
 from catalog.ingest import ingest
 from catalog.query import query, sql
 from catalog.recipes import RecipeError, is_name, load_recipe, parse_recipe
@@ -350,3 +352,25 @@ def test_where_on_columns_holding_nulls(mixed):
     df = query(cat, where="recipe IS NULL")
     assert len(df) == 4 and derived not in set(df["clip_id"])
     assert np.all(df["kind"] == "captured")
+
+
+def test_demo_runs_twice_into_the_folder_it_made(tmp_path):
+    """`make demo` twice: the second run replaces the catalog the first one made (and Prefect's
+    home inside it does not make the new folder look foreign)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_")}
+    env["PREFECT_PROFILES_PATH"] = "/dev/null"  # the temporary local API, whatever the user set up
+    cat, export = tmp_path / "demo" / "catalog", tmp_path / "demo" / "export"
+    for _ in range(2):
+        p = subprocess.run(
+            [sys.executable, "-m", "mana.cli", "demo", "--catalog", str(cat), "--export", str(export)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=ROOT,
+            env=env,
+        )
+        assert p.returncode == 0, p.stderr
+        assert "computed 5" in p.stdout
+    rows = Catalog(cat).table().to_pylist()
+    assert sum(r["kind"] == "derived" for r in rows) == 5 and sum(r["kind"] == "captured" for r in rows) == 23
+    assert fsck(Catalog(cat)).clean
