@@ -32,6 +32,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from engine.bvh import FRAME_TIME_RANGE, MAX_VALUE
 from engine.motion import Motion, Skeleton
 
 from .describe import channel_attrs, end_offset_attrs, offset_attrs
@@ -48,10 +49,10 @@ PART_DIGEST_ATTR = "index_part_sha256"  # on a shard's root: the SHA-256 of its 
 # have it as records.sha256, read as well.
 RECORDS = "_records.sha256"
 LEGACY_RECORDS = "records.sha256"
-# What a committed clip may hold (catalog/README.md, "What a commit accepts"): seconds per frame
-# between 10,000 fps and 0.1 fps, and values no BVH of a body in cm and degrees comes near.
-FRAME_TIME_RANGE = (1e-4, 10.0)
-MAX_ABS_VALUE = 1e9
+# What a committed clip may hold (catalog/README.md, "What a commit accepts") is what a BVH file
+# may hold (engine/bvh.py's FRAME_TIME_RANGE and MAX_VALUE): every committed clip can be
+# exported and read back.
+MAX_ABS_VALUE = MAX_VALUE
 
 log = logging.getLogger("mana.catalog")
 
