@@ -1,11 +1,13 @@
 """The motion-analogy engine: pure numpy/scipy/numba, no storage, no orchestration."""
 
+from .errors import EngineError
+
 # Part of every derivation key: bumped whenever the same inputs and parameters can give another
 # B' (2: the quality benchmark's defaults, unfit example pairs left out, cleanup on B''s own
 # contacts — bench/RESULTS.md), so no cached result or derived row of the old engine is reused.
 ENGINE_VERSION = "2"
 
-__all__ = ["ENGINE_VERSION", "AnalogyConfig", "AnalogyError", "AnalogyResult", "Weights", "analogize"]
+__all__ = ["ENGINE_VERSION", "AnalogyConfig", "AnalogyError", "AnalogyResult", "EngineError", "Weights", "analogize"]
 
 
 def __getattr__(name: str):

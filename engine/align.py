@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .errors import EngineError
+
 __all__ = ["Alignment", "AlignmentError", "band_rows", "dtw", "dtw_kernel", "required_slope"]
 
 
@@ -43,7 +45,7 @@ __all__ = ["Alignment", "AlignmentError", "band_rows", "dtw", "dtw_kernel", "req
 MAX_DTW_BYTES = 2 * 2**30
 
 
-class AlignmentError(ValueError):
+class AlignmentError(EngineError):
     """No warping path exists under the slope limit (and band) for the given lengths."""
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from .align import Alignment, dtw, required_slope
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
 from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
+from .errors import EngineError
 from .features import pose_features, standardise
 from .footskate import cleanup_own, own_foot_sliding
 from .kinematics import body_height, positions
@@ -37,7 +38,7 @@ from .timing import Retiming, retime
 from .warp import compose, resample, source_times, warp
 
 
-class AnalogyError(ValueError):
+class AnalogyError(EngineError):
     """The inputs cannot make an analogy (mismatched skeletons, unknown DOF, bad range …)."""
 
 

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import EngineError
 from .motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
 
 __all__ = ["BvhError", "format_bvh", "parse_bvh", "read_bvh", "write_bvh"]
@@ -72,7 +73,7 @@ MAX_HIERARCHY_TOKENS = 200_000
 MAX_HIERARCHY_LINE = 100_000
 
 
-class BvhError(ValueError):
+class BvhError(EngineError):
     """A BVH file that cannot be read.
 
     The message is one line, ``"{path}:{line}: {what}"``, or ``"{path}: {what}"`` when no single

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import EngineError
 from .kinematics import positions
 from .motion import Motion, Skeleton
 from .represent import travelling_root
@@ -36,7 +37,7 @@ _TOE_WORDS = ("toe", "toes", "toebase", "ball")
 _SIDE_WORDS = {"l": "L", "left": "L", "r": "R", "right": "R"}
 
 
-class FootError(ValueError):
+class FootError(EngineError):
     """No usable foot joints (none found by name, or a named one is missing)."""
 
 

@@ -12,12 +12,14 @@ from functools import cached_property
 
 import numpy as np
 
+from .errors import EngineError
+
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 AXIS = {"X": 0, "Y": 1, "Z": 2}
 
 
-class SkeletonMismatch(ValueError):
+class SkeletonMismatch(EngineError):
     """Two clips do not share a skeleton topology (joint names or parents differ)."""
 
 
