@@ -11,12 +11,10 @@
 
 from __future__ import annotations
 
+import one_core  # noqa: F401  (one core each for numpy, BLAS and numba: before numpy)
+
+# isort: split
 import os
-
-os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, as the issue asks
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-
 import platform  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402

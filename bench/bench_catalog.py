@@ -43,7 +43,7 @@ import pyarrow.parquet as pq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from machine import RESULTS, cpu_model, write_section  # noqa: E402
+from machine import RESULTS, cpu_model, publish  # noqa: E402
 
 from catalog.ingest import BATCH, label_regex, label_tags, scan, stage  # noqa: E402
 from catalog.query import query, select, sql  # noqa: E402
@@ -401,10 +401,7 @@ def main() -> None:
             *read_rows,
         ]
     )
-    print(text)
-    if args.write:
-        write_section(HEADING, text)
-        print(f"\nwrote {RESULTS}", file=sys.stderr)
+    publish(HEADING, text, args.write)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from machine import RESULTS, cpu_model, write_section  # noqa: E402
+from machine import RESULTS, cpu_model, publish  # noqa: E402
 
 from engine.align import band_rows  # noqa: E402
 from engine.align import dtw as mana_dtw  # noqa: E402
@@ -164,10 +164,7 @@ def main() -> None:
             *info,
         ]
     )
-    print(text)
-    if args.write:
-        write_section(HEADING, text)
-        print(f"\nwrote {RESULTS}", file=sys.stderr)
+    publish(HEADING, text, args.write)
 
 
 if __name__ == "__main__":

@@ -17,12 +17,10 @@ time (``Diagnostics.stage_ms["cleanup"]``) over the wall time of the same call, 
 
 from __future__ import annotations
 
+import one_core  # noqa: F401  (one core each for numpy, BLAS and numba: before numpy)
+
+# isort: split
 import os
-
-os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, like bench_analogize.py
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402

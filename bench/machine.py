@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import platform
 import re
+import sys
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
@@ -27,3 +28,11 @@ def write_section(heading: str, text: str) -> None:
     section = f"{heading}\n\n{text.rstrip()}\n\n"
     new = pattern.sub(lambda _: section, old) if pattern.search(old) else old.rstrip() + "\n\n" + section
     RESULTS.write_text(new.rstrip() + "\n")
+
+
+def publish(heading: str, text: str, write: bool) -> None:
+    """Print a benchmark's section and, with ``write``, put it into RESULTS.md under ``heading``."""
+    print(text)
+    if write:
+        write_section(heading, text)
+        print(f"\nwrote {RESULTS}", file=sys.stderr)

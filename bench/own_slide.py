@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from machine import cpu_model, write_section  # noqa: E402
+from machine import cpu_model, publish  # noqa: E402
 from quadruples import QUADRUPLES, sample_path  # noqa: E402
 
 from engine.analogy import AnalogyConfig, analogize  # noqa: E402
@@ -124,9 +124,7 @@ def main() -> None:
         lines.append(f"- {name}: {cl.max_joint_change:.2f} / {ch.mean():.3f}; frames over 1 deg: {share:.0%}")
     lines.append(f"\n({time.time() - t0:.0f} s)")
     text = "\n".join(lines)
-    print(text)
-    if args.write:
-        write_section("## Foot sliding on a clip's own contacts (bench/own_slide.py)", text)
+    publish("## Foot sliding on a clip's own contacts (bench/own_slide.py)", text, args.write)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.machine import cpu_model, write_section  # noqa: E402
+from bench.machine import cpu_model, publish  # noqa: E402
 from engine.analogy import AnalogyConfig, analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
 from engine.metrics import gain  # noqa: E402
@@ -155,9 +155,7 @@ def main() -> None:
         "3.6 (cycles), beyond any 31-frame fragment (0.94-1.14).",
     ]
     text = "\n".join(lines)
-    print(text)
-    if args.write:
-        write_section("## Example pair scores (bench/pair_scores.py)", text)
+    publish("## Example pair scores (bench/pair_scores.py)", text, args.write)
 
 
 if __name__ == "__main__":
