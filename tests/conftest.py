@@ -1,4 +1,5 @@
-"""Shared fixtures: the committed sample clips and, where present, the full developer set."""
+"""Shared fixtures: the committed sample clips and, where present, the full developer set;
+``procs``, the real processes a test starts (``subprocs.py``)."""
 
 from __future__ import annotations
 
@@ -34,3 +35,15 @@ def clip():
 @pytest.fixture(scope="session")
 def cmu_clip():
     return _load(SAMPLES / "cmu" / "131_01.bvh")
+
+
+@pytest.fixture
+def procs(tmp_path):
+    """A :class:`subprocs.Procs` logging to ``tmp_path``; every process it started is ended after."""
+    from subprocs import Procs
+
+    ps = Procs(tmp_path)
+    try:
+        yield ps
+    finally:
+        ps.close()

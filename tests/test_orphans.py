@@ -29,24 +29,29 @@ from pathlib import Path
 
 import psutil
 import pytest
+from subprocs import (
+    BANDAI,
+    COPIES,
+    MANA,
+    N_SAMPLES,
+    N_TARGETS,
+    RECIPE,
+    TARGET_CLIPS,
+    WAIT_S,
+    Procs,
+    child_env,
+    copy_catalog,
+    crowded_catalog,
+    perturbed,
+)
 
 from catalog.enrich import CommitAbandoned, commit_patiently, compute_batch, plan
 from catalog.fsck import fsck
-from catalog.ingest import ingest
 from catalog.recipes import load_recipe, parse_recipe
 from catalog.store import Catalog
 from engine.bvh import read_bvh, write_bvh
 from engine.motion import Motion
 
-ROOT = Path(__file__).resolve().parents[1]
-BANDAI = ROOT / "data_samples" / "bandai"
-BIN = Path(sys.executable).parent
-MANA = shutil.which("mana", path=str(BIN)) or "mana"
-RECIPE = ROOT / "recipes" / "style-elderly.toml"  # targets style:normal clips that are not walks
-TARGET_CLIPS = ["run_normal", "wave-right-hand_normal", "raise-up-left-hand_normal",
-                "raise-up-right-hand_normal", "walk-turn-left_normal"]  # fmt: skip
-COPIES = 6  # perturbed copies of each target clip: 35 targets in all
-WAIT_S = 120.0  # no single wait here is longer (a cold embedded Prefect start: ~30 s)
 GONE_S = 10.0  # how long a killed command's descendants may outlive it
 
 HOLDER = r"""
@@ -83,68 +88,6 @@ for r in range(rounds):
 
 
 # -- processes ------------------------------------------------------------------------------
-
-
-def _env(**extra: str) -> dict[str, str]:
-    """The parent's environment without any PREFECT_*/DASK_*/MANA_* setting, plus ``extra``."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "DASK_", "MANA_"))}
-    env |= {"PYTHONPATH": str(ROOT), "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PYTHONUNBUFFERED": "1"}
-    env["PREFECT_PROFILES_PATH"] = os.devnull  # mana follows the user's Prefect profile: none here
-    return env | extra
-
-
-class Procs:
-    """Subprocesses of one test, each in its own session, and every descendant seen; teardown
-    kills whatever is left (psutil will not signal a pid that now names another process)."""
-
-    def __init__(self, logs: Path):
-        self.logs = logs
-        self.started: list[tuple[subprocess.Popen, str]] = []
-        self.family: dict[int, psutil.Process] = {}
-
-    def start(self, name: str, args: list, env: dict) -> subprocess.Popen:
-        with open(self.logs / f"{name}.out", "w") as out, open(self.logs / f"{name}.err", "w") as err:
-            p = subprocess.Popen(
-                [str(a) for a in args], cwd=ROOT, env=env, stdout=out, stderr=err, start_new_session=True
-            )
-        self.started.append((p, name))
-        return p
-
-    def descendants(self, p: subprocess.Popen) -> list[psutil.Process]:
-        try:
-            kids = psutil.Process(p.pid).children(recursive=True)
-        except psutil.NoSuchProcess:
-            return []
-        for c in kids:
-            self.family.setdefault(c.pid, c)
-        return kids
-
-    def output(self, name: str) -> tuple[str, str]:
-        return (self.logs / f"{name}.out").read_text(), (self.logs / f"{name}.err").read_text()
-
-    def close(self) -> None:
-        for p, _ in self.started:
-            if p.poll() is None:
-                self.descendants(p)
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except (ProcessLookupError, PermissionError):
-                    pass
-            p.wait(timeout=WAIT_S)
-        for c in self.family.values():
-            try:
-                c.kill()
-            except psutil.Error:
-                pass
-
-
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    try:
-        yield ps
-    finally:
-        ps.close()
 
 
 def _cmd(p: psutil.Process) -> str:
@@ -202,35 +145,12 @@ def _uvicorn(kids: list[psutil.Process]) -> list[psutil.Process]:
 # -- data -----------------------------------------------------------------------------------
 
 
-def _perturbed(label: str, k: int) -> Motion:
-    m = read_bvh(BANDAI / f"dataset-2_{label}.bvh")
-    ch = m.channels.copy()
-    ch[0, 0] += (k + 1) * 1e-3  # root X of frame 0: a distinct clip
-    ch[:, -1] += (k + 1) * 0.05
-    return Motion(m.skeleton, ch, m.frame_time, m.name)
-
-
 @pytest.fixture(scope="module")
 def base_catalog(tmp_path_factory) -> Path:
-    """The 22 sample clips plus perturbed copies (takes 101..) of the five the recipe targets."""
-    base = tmp_path_factory.mktemp("orphans")
-    src = base / "src"
-    shutil.copytree(BANDAI, src / "bandai")
-    for k in range(COPIES):
-        sub = src / f"k{k:02d}"
-        sub.mkdir()
-        for label in TARGET_CLIPS:
-            write_bvh(_perturbed(f"{label}_001", k), sub / f"dataset-2_{label}_{101 + k}.bvh")
-    cat = base / "catalog"
-    report = ingest(Catalog.create(cat), [src], workers=1)
-    assert report.failed == [] and len(report.added) == 22 + COPIES * len(TARGET_CLIPS)
-    assert len(plan(Catalog(cat), load_recipe(RECIPE)).todo) == (COPIES + 1) * len(TARGET_CLIPS)
+    """The sample clips plus perturbed copies of the five the recipe targets."""
+    cat = crowded_catalog(tmp_path_factory.mktemp("orphans"))
+    assert len(plan(Catalog(cat), load_recipe(RECIPE)).todo) == N_TARGETS
     return cat
-
-
-def _copy(base: Path, dest: Path) -> Path:
-    shutil.copytree(base, dest, ignore=shutil.ignore_patterns(".prefect*", "lock"))
-    return dest
 
 
 def _results(cat: Path) -> set[str]:
@@ -267,9 +187,9 @@ def _adhoc_args(recipe: dict) -> list[str]:
 
 
 def test_killed_enrich_leaves_no_server_and_no_worker(base_catalog, procs, tmp_path):
-    cat = _copy(base_catalog, tmp_path / "cat")
+    cat = copy_catalog(base_catalog, tmp_path / "cat")
     args = [MANA, "enrich", "--catalog", cat, "--recipe", RECIPE, "--format", "json"]
-    p = procs.start("enrich", [*args, "--runner", "processes", "--workers", "2", "--batch-size", "1"], _env())
+    p = procs.start("enrich", [*args, "--runner", "processes", "--workers", "2", "--batch-size", "1"], child_env())
 
     # The temporary API server and both pool workers exist, and the workers are computing
     # (the first results come ~50 s after the start on 2 loaded cores).
@@ -299,7 +219,9 @@ def test_killed_ingest_leaves_no_parser(procs, tmp_path):
             ch[0, 0] += (k + 1) * 1e-3
             write_bvh(Motion(m.skeleton, ch, m.frame_time, m.name), sub / f"{f.stem}-{k}.bvh")
     cat = tmp_path / "cat"
-    p = procs.start("ingest", [MANA, "ingest", "--catalog", cat, src, "--workers", "2", "--format", "json"], _env())
+    p = procs.start(
+        "ingest", [MANA, "ingest", "--catalog", cat, src, "--workers", "2", "--format", "json"], child_env()
+    )
     family = _wait_for_family(procs, p, "ingest", lambda kids: len(_spawned(kids)) >= 2)
     took = _kill_and_check_orphans(p, procs.descendants(p) or family)
     print(f"\nparsers of the killed ingest gone {took:.2f} s after the kill")
@@ -308,7 +230,7 @@ def test_killed_ingest_leaves_no_parser(procs, tmp_path):
 
 
 def test_killed_serve_leaves_no_prefect_server(base_catalog, procs, tmp_path):
-    cat = _copy(base_catalog, tmp_path / "cat")
+    cat = copy_catalog(base_catalog, tmp_path / "cat")
     recipes = tmp_path / "recipes"
     recipes.mkdir()
     shutil.copy(RECIPE, recipes)
@@ -316,7 +238,7 @@ def test_killed_serve_leaves_no_prefect_server(base_catalog, procs, tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     args = [MANA, "serve", "--catalog", cat, "--recipes", recipes, "--port", port, "--cron", "0 0 1 1 *"]
-    p = procs.start("serve", args, _env(PREFECT_LOGGING_LEVEL="WARNING"))
+    p = procs.start("serve", args, child_env(PREFECT_LOGGING_LEVEL="WARNING"))
 
     def ready(kids):
         if not any("server start" in _cmd(c) for c in kids):
@@ -358,12 +280,12 @@ def read_only_mount(tmp_path):
 
 def test_read_only_catalog_is_said_at_once(base_catalog, read_only_mount, procs, tmp_path):
     mnt, read_only = read_only_mount
-    cat = _copy(base_catalog, mnt / "cat")
+    cat = copy_catalog(base_catalog, mnt / "cat")
     read_only()
     with pytest.raises(OSError):
         (cat / "probe").touch()
     src = tmp_path / "new.bvh"
-    write_bvh(_perturbed("run_normal_001", 50), src)
+    write_bvh(perturbed("run_normal_001", 50), src)
     commands = {
         "enrich": [MANA, "enrich", "--catalog", cat, "--recipe", RECIPE],
         "ingest": [MANA, "ingest", "--catalog", cat, src],
@@ -372,7 +294,7 @@ def test_read_only_catalog_is_said_at_once(base_catalog, read_only_mount, procs,
     }
     for name, args in commands.items():
         t0 = time.monotonic()
-        p = procs.start(name, args, _env())
+        p = procs.start(name, args, child_env())
         rc = p.wait(timeout=WAIT_S)
         seconds = time.monotonic() - t0
         out, err = procs.output(name)
@@ -381,9 +303,9 @@ def test_read_only_catalog_is_said_at_once(base_catalog, read_only_mount, procs,
         assert seconds < 30, f"{name} took {seconds:.1f} s to say so"  # no Prefect start (~10+ s)
     # Reading still works: a dry run plans without writing.
     dry = [MANA, "enrich", "--catalog", cat, "--recipe", RECIPE, "--dry-run", "--format", "json"]
-    p = procs.start("dry", dry, _env())
+    p = procs.start("dry", dry, child_env())
     assert p.wait(timeout=WAIT_S) == 0, procs.output("dry")[1]
-    assert len(json.loads(procs.output("dry")[0])["would_compute"]) == (COPIES + 1) * len(TARGET_CLIPS)
+    assert len(json.loads(procs.output("dry")[0])["would_compute"]) == N_TARGETS
 
 
 def test_unwritable_catalog_for_a_user_is_said_at_once(base_catalog, procs):
@@ -392,10 +314,10 @@ def test_unwritable_catalog_for_a_user_is_said_at_once(base_catalog, procs):
     top = Path(os.path.realpath("/tmp")) / f"mana-ro-{os.getpid()}"
     top.mkdir(mode=0o755)
     try:
-        cat = _copy(base_catalog, top / "cat")
+        cat = copy_catalog(base_catalog, top / "cat")
         for d in [cat, *cat.rglob("*")]:
             d.chmod(0o555 if d.is_dir() else 0o444)
-        env = _env(HOME=str(top), NUMBA_CACHE_DIR=str(top / "numba"))
+        env = child_env(HOME=str(top), NUMBA_CACHE_DIR=str(top / "numba"))
         user = None
         if os.geteuid() == 0:
             user = 65534
@@ -427,11 +349,11 @@ def test_two_ingests_create_one_catalog_at_once(procs, tmp_path):
     files = {}
     for me, k in (("a", 1), ("b", 2)):
         files[me] = tmp_path / f"dataset-2_run_normal_{k:03d}.bvh"
-        write_bvh(_perturbed("run_normal_001", 100 + k), files[me])
+        write_bvh(perturbed("run_normal_001", 100 + k), files[me])
     script = tmp_path / "creator.py"
     script.write_text(CREATOR)
     ps = {
-        me: procs.start(f"creator-{me}", [sys.executable, script, tmp_path, me, f, rounds], _env())
+        me: procs.start(f"creator-{me}", [sys.executable, script, tmp_path, me, f, rounds], child_env())
         for me, f in files.items()
     }
     for r in range(rounds):
@@ -460,7 +382,7 @@ def _hold_lock(procs: Procs, cat: Path, tmp_path: Path) -> tuple[subprocess.Pope
     script = tmp_path / "holder.py"
     script.write_text(HOLDER)
     held, release = tmp_path / "held", tmp_path / "release"
-    holder = procs.start("holder", [sys.executable, script, cat, held, release], _env())
+    holder = procs.start("holder", [sys.executable, script, cat, held, release], child_env())
     deadline = time.monotonic() + WAIT_S
     while not held.exists():
         assert holder.poll() is None and time.monotonic() < deadline, procs.output("holder")[1]
@@ -469,13 +391,13 @@ def _hold_lock(procs: Procs, cat: Path, tmp_path: Path) -> tuple[subprocess.Pope
 
 
 def test_locked_catalog_names_the_holder_and_enrich_waits_for_it(base_catalog, procs, tmp_path):
-    cat = _copy(base_catalog, tmp_path / "cat")
+    cat = copy_catalog(base_catalog, tmp_path / "cat")
     holder, release = _hold_lock(procs, cat, tmp_path)
-    env = _env(MANA_LOCK_TIMEOUT_S="2")
+    env = child_env(MANA_LOCK_TIMEOUT_S="2")
 
     # An ingest gives up after the timeout, naming the process that holds the lock now.
     src = tmp_path / "new.bvh"
-    write_bvh(_perturbed("run_normal_001", 60), src)
+    write_bvh(perturbed("run_normal_001", 60), src)
     p = procs.start("ingest", [MANA, "ingest", "--catalog", cat, src], env)
     assert p.wait(timeout=WAIT_S) == 1
     err = procs.output("ingest")[1].strip()
@@ -503,7 +425,7 @@ def test_locked_catalog_names_the_holder_and_enrich_waits_for_it(base_catalog, p
 
 
 def test_commit_that_gives_up_keeps_its_results_for_the_rerun(base_catalog, procs, tmp_path, monkeypatch):
-    cat_path = _copy(base_catalog, tmp_path / "cat")
+    cat_path = copy_catalog(base_catalog, tmp_path / "cat")
     cat = Catalog(cat_path)
     recipe = parse_recipe(_one_target_recipe(cat_path), "one-run")
     the_plan = plan(cat, recipe)
@@ -521,7 +443,7 @@ def test_commit_that_gives_up_keeps_its_results_for_the_rerun(base_catalog, proc
     message = str(info.value)
     assert f"pid {holder.pid}" in message and "rerun to commit them without recomputing" in message
     assert waits and all(f"pid {holder.pid}" in w for w in waits)
-    assert cat.table().num_rows == 22 + COPIES * len(TARGET_CLIPS)  # nothing committed
+    assert cat.table().num_rows == N_SAMPLES + COPIES * len(TARGET_CLIPS)  # nothing committed
 
     release.touch()
     assert holder.wait(timeout=WAIT_S) == 0

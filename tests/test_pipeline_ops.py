@@ -21,7 +21,6 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import time
 import urllib.request
 import uuid
@@ -30,127 +29,38 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
+from subprocs import (
+    BANDAI,
+    BIN,
+    COPIES,
+    MANA,
+    N_SAMPLES,
+    N_TARGETS,
+    RECIPE,
+    TARGET_CLIPS,
+    WAIT_S,
+    child_env,
+    copy_catalog,
+    crowded_catalog,
+    signal_group,
+)
 
 from catalog.enrich import plan
 from catalog.fsck import fsck
 from catalog.ingest import ingest
 from catalog.recipes import load_recipe
 from catalog.store import Catalog, motion_digest
-from engine.bvh import read_bvh, write_bvh
-from engine.motion import Motion
 
-ROOT = Path(__file__).resolve().parents[1]
-BANDAI = ROOT / "data_samples" / "bandai"
-BIN = Path(sys.executable).parent
-MANA = shutil.which("mana", path=str(BIN)) or "mana"
 DASK = shutil.which("dask", path=str(BIN)) or "dask"
-RECIPE = ROOT / "recipes" / "style-elderly.toml"  # targets style:normal clips that are not walks
-# Perturbed copies of the sample clips the recipe targets: 5 clips x 6 copies + the 5 originals.
-TARGET_CLIPS = ["run_normal", "wave-right-hand_normal", "raise-up-left-hand_normal",
-                "raise-up-right-hand_normal", "walk-turn-left_normal"]  # fmt: skip
-COPIES = 6
-N_TARGETS = len(TARGET_CLIPS) * (COPIES + 1)
-WAIT_S = 120.0  # no single wait in this file is longer (a cold embedded run: ~30 s here)
 
 
 # -- processes ------------------------------------------------------------------------------
-
-
-def _env(**extra: str) -> dict[str, str]:
-    """The parent's environment without any PREFECT_*/DASK_* setting or Prefect profile, plus ``extra``."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "DASK_"))}
-    env |= {"PYTHONPATH": str(ROOT), "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PYTHONUNBUFFERED": "1"}
-    # mana follows the user's Prefect profile: none here, whatever ~/.prefect/profiles.toml says.
-    env["PREFECT_PROFILES_PATH"] = os.devnull
-    return env | extra
-
-
-class Procs:
-    """Subprocesses of one test, each in its own session; teardown ends whatever is left."""
-
-    def __init__(self, logs: Path):
-        self.logs = logs
-        self.started: list[tuple[subprocess.Popen, str]] = []
-        self.family: dict[int, psutil.Process] = {}  # descendants seen while running
-
-    def start(self, name: str, args: list, env: dict, cwd: Path = ROOT) -> subprocess.Popen:
-        out = open(self.logs / f"{name}.out", "w")
-        err = open(self.logs / f"{name}.err", "w")
-        p = subprocess.Popen([str(a) for a in args], cwd=cwd, env=env, stdout=out, stderr=err, start_new_session=True)
-        out.close()
-        err.close()
-        self.started.append((p, name))
-        return p
-
-    def note_family(self) -> None:
-        """Remember every live descendant (dask workers start their own session)."""
-        for p, _ in self.started:
-            if p.poll() is None:
-                try:
-                    for c in psutil.Process(p.pid).children(recursive=True):
-                        self.family.setdefault(c.pid, c)
-                except psutil.NoSuchProcess:
-                    pass
-
-    def output(self, name: str) -> tuple[str, str]:
-        return (self.logs / f"{name}.out").read_text(), (self.logs / f"{name}.err").read_text()
-
-    def stop(self, p: subprocess.Popen, grace: float = 20.0) -> None:
-        """SIGTERM the process group, then SIGKILL it if it has not ended within ``grace``."""
-        if p.poll() is None:
-            self.note_family()
-            _signal_group(p, signal.SIGTERM)
-            try:
-                p.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                _signal_group(p, signal.SIGKILL)
-                p.wait(timeout=WAIT_S)
-        _signal_group(p, signal.SIGKILL)  # stragglers left in the group (grandchildren)
-
-    def close(self) -> None:
-        for p, _ in reversed(self.started):
-            self.stop(p)
-        for c in self.family.values():  # descendants that left the group, by pid
-            try:
-                if c.is_running():
-                    c.kill()
-                    c.wait(timeout=WAIT_S)
-            except psutil.Error:
-                pass
-
-
-def _signal_group(p: subprocess.Popen, sig: int) -> None:
-    try:
-        os.killpg(p.pid, sig)  # start_new_session: the group id is the child's pid
-    except (ProcessLookupError, PermissionError):
-        pass
-
-
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    try:
-        yield ps
-    finally:
-        ps.close()
 
 
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _finish(procs: Procs, p: subprocess.Popen, name: str, timeout: float = WAIT_S) -> dict:
-    """Wait for a `mana ... --format json` process; its JSON output."""
-    try:
-        rc = p.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        procs.stop(p)
-        pytest.fail(f"{name} did not finish within {timeout:g} s:\n{procs.output(name)[1][-3000:]}")
-    out, err = procs.output(name)
-    assert rc == 0, f"{name} exited with {rc}:\n{err[-3000:]}"
-    return json.loads(out)
 
 
 def _enrich_args(cat: Path, *extra) -> list:
@@ -162,31 +72,11 @@ def _enrich_args(cat: Path, *extra) -> list:
 
 @pytest.fixture(scope="module")
 def base_catalog(tmp_path_factory) -> Path:
-    """The 22 sample clips plus perturbed copies (takes 101..) of the five the recipe targets;
-    file names follow the Bandai scheme, so ingest tags the copies style:normal too."""
-    base = tmp_path_factory.mktemp("pipeline")
-    src = base / "src"
-    shutil.copytree(BANDAI, src / "bandai")
-    for k in range(COPIES):
-        sub = src / f"k{k:02d}"
-        sub.mkdir()
-        for label in TARGET_CLIPS:
-            m = read_bvh(BANDAI / f"dataset-2_{label}_001.bvh")
-            ch = m.channels.copy()
-            ch[0, 0] += (k + 1) * 1e-3  # root X of frame 0
-            ch[:, -1] += (k + 1) * 0.05  # the last rotation channel, every frame
-            write_bvh(Motion(m.skeleton, ch, m.frame_time, m.name), sub / f"dataset-2_{label}_{101 + k}.bvh")
-    cat = base / "catalog"
-    report = ingest(Catalog.create(cat), [src], workers=1)
-    assert report.failed == [] and len(report.added) == 22 + COPIES * len(TARGET_CLIPS)
+    """The sample clips plus perturbed copies of the five the recipe targets."""
+    cat = crowded_catalog(tmp_path_factory.mktemp("pipeline"))
     the_plan = plan(Catalog(cat), load_recipe(RECIPE))
     assert len(the_plan.todo) == N_TARGETS and not the_plan.done
     return cat
-
-
-def _copy(base: Path, dest: Path) -> Path:
-    shutil.copytree(base, dest, ignore=shutil.ignore_patterns(".prefect*", "lock"))
-    return dest
 
 
 def _derived(cat: Path) -> dict[str, dict]:
@@ -259,20 +149,20 @@ def _cache_keys(cat: Path) -> set[str]:
 
 
 def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_server, procs, tmp_path):
-    cat = _copy(base_catalog, tmp_path / "killed")
+    cat = copy_catalog(base_catalog, tmp_path / "killed")
     keys = {j.key: j.target for j in plan(Catalog(cat), load_recipe(RECIPE)).todo}
     assert len(keys) == N_TARGETS
     ingest_parts = _parts(cat)
     # Embedded Prefect (no PREFECT_API_URL), state in CAT/.prefect: the command as a user runs it.
     args = _enrich_args(cat, "--batch-size", "2")
-    p = procs.start("killed", args, _env())
+    p = procs.start("killed", args, child_env())
     deadline = time.monotonic() + WAIT_S
     while not _parts(cat) - ingest_parts:  # the first derived commit (not its temporary file)
         assert p.poll() is None, f"enrich ended before its first commit:\n{procs.output('killed')[1][-3000:]}"
         assert time.monotonic() < deadline, "no derived commit within the time limit"
         time.sleep(0.002)
     procs.note_family()
-    _signal_group(p, signal.SIGKILL)  # the flow process and its temporary Prefect server
+    signal_group(p, signal.SIGKILL)  # the flow process and its temporary Prefect server
     assert p.wait(timeout=WAIT_S) == -signal.SIGKILL
     # Its record was written first and is left "running" (it never finished), naming at most
     # what it committed.
@@ -287,7 +177,7 @@ def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_ser
     assert set(sizes) <= {1, 2} and sum(sizes) == len(done)  # one commit per batch of 2 (the 35th alone)
     assert {r["derivation_key"] for r in done.values()} <= set(keys)
     report = fsck(Catalog(cat))
-    assert report.problems == [] and report.rows == 22 + COPIES * len(TARGET_CLIPS) + len(done)
+    assert report.problems == [] and report.rows == N_SAMPLES + COPIES * len(TARGET_CLIPS) + len(done)
     repaired = fsck(Catalog(cat), repair=True)
     assert repaired.problems == [] and sorted(repaired.removed) == sorted(report.orphans)
     assert fsck(Catalog(cat)).clean
@@ -295,7 +185,7 @@ def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_ser
     # What the killed run computed but never committed is in the cache: the rerun reuses it.
     committed_keys = {r["derivation_key"] for r in done.values()}
     in_cache = (_cache_keys(cat) & set(keys)) - committed_keys
-    rerun = _finish(procs, procs.start("rerun", args, _env()), "rerun")
+    rerun = procs.json(procs.start("rerun", args, child_env()), "rerun")
     remaining = N_TARGETS - len(done)
     assert rerun["failed"] == 0 and rerun["failures"] == []
     assert rerun["already_derived"] == len(done)
@@ -311,8 +201,8 @@ def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_ser
           f"{rerun['cached']} from the cache")  # fmt: skip
 
     # A clean single run in a second catalog built the same way (other batch size, via a server).
-    ref = _copy(base_catalog, tmp_path / "reference")
-    clean = _finish(procs, procs.start("clean", _enrich_args(ref), _env(PREFECT_API_URL=prefect_server)), "clean")
+    ref = copy_catalog(base_catalog, tmp_path / "reference")
+    clean = procs.json(procs.start("clean", _enrich_args(ref), child_env(PREFECT_API_URL=prefect_server)), "clean")
     assert clean["computed"] == N_TARGETS and clean["failed"] == 0
     resumed, reference = _derived(cat), _derived(ref)
     assert len(reference) == N_TARGETS  # every B' is a distinct clip
@@ -361,7 +251,7 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     # The cluster knows no Prefect API: the tasks use the one their flow's settings name.
-    cluster_env = _env(PREFECT_HOME=str(tmp_path / "worker-prefect-home"))
+    cluster_env = child_env(PREFECT_HOME=str(tmp_path / "worker-prefect-home"))
     sched = procs.start(
         "scheduler", [DASK, "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard"], cluster_env
     )
@@ -387,14 +277,14 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
     procs.note_family()
     assert worker.poll() is None
 
-    cat_local = _copy(base_catalog, tmp_path / "local")
-    cat_dask = _copy(base_catalog, tmp_path / "dask")
-    local_env = _env(PREFECT_API_URL=prefect_server, PREFECT_HOME=str(tmp_path / "local-prefect-home"))
-    local = _finish(procs, procs.start("local", [*_enrich_args(cat_local), "--runner", "local"], local_env), "local")
+    cat_local = copy_catalog(base_catalog, tmp_path / "local")
+    cat_dask = copy_catalog(base_catalog, tmp_path / "dask")
+    local_env = child_env(PREFECT_API_URL=prefect_server, PREFECT_HOME=str(tmp_path / "local-prefect-home"))
+    local = procs.json(procs.start("local", [*_enrich_args(cat_local), "--runner", "local"], local_env), "local")
     before = _analogize_tasks_on(address)
     # Embedded Prefect (no PREFECT_API_URL anywhere): the workers report to the flow's own API.
-    remote = _finish(
-        procs, procs.start("dask", [*_enrich_args(cat_dask), "--runner", "dask", "--address", address], _env()), "dask"
+    remote = procs.json(
+        procs.start("dask", [*_enrich_args(cat_dask), "--runner", "dask", "--address", address], child_env()), "dask"
     )
     for s in (local, remote):
         assert s["computed"] == N_TARGETS and s["failed"] == 0 and s["cached"] == 0
@@ -414,8 +304,8 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
 
 def test_process_pool_gives_the_same_clips_as_threads(base_catalog, procs, tmp_path):
     # Embedded Prefect: the spawned workers report to the flow's temporary API.
-    cats = {r: _copy(base_catalog, tmp_path / r) for r in ("threads", "processes", "local")}
-    out = {r: _finish(procs, procs.start(r, [*_enrich_args(c), "--runner", r], _env()), r) for r, c in cats.items()}
+    cats = {r: copy_catalog(base_catalog, tmp_path / r) for r in ("threads", "processes", "local")}
+    out = {r: procs.json(procs.start(r, [*_enrich_args(c), "--runner", r], child_env()), r) for r, c in cats.items()}
     assert out["processes"]["task_runner"] == "ProcessPoolTaskRunner"
     assert out["threads"]["task_runner"] == "ThreadPoolTaskRunner"
     assert out["local"]["task_runner"] == "ThreadPoolTaskRunner"  # a small job: threads start faster
@@ -425,13 +315,15 @@ def test_process_pool_gives_the_same_clips_as_threads(base_catalog, procs, tmp_p
     assert _by_target(_derived(cats["local"])) == _by_target(_derived(cats["threads"]))
     # Nothing left to do: answered from the plan, no flow run (no new run record), exit 0.
     runs = sorted((cats["local"] / "runs").glob("*.json"))
-    again = subprocess.run([*map(str, _enrich_args(cats["local"]))], env=_env(), capture_output=True, text=True)
+    again = subprocess.run([*map(str, _enrich_args(cats["local"]))], env=child_env(), capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     noop = json.loads(again.stdout)
     assert (noop["computed"], noop["skipped"], noop["run_id"], noop["clips"]) == (0, N_TARGETS, None, [])
     assert sorted((cats["local"] / "runs").glob("*.json")) == runs
-    dry = _copy(base_catalog, tmp_path / "dry")
-    listed = subprocess.run([*map(str, _enrich_args(dry, "--dry-run"))], env=_env(), capture_output=True, text=True)
+    dry = copy_catalog(base_catalog, tmp_path / "dry")
+    listed = subprocess.run(
+        [*map(str, _enrich_args(dry, "--dry-run"))], env=child_env(), capture_output=True, text=True
+    )
     assert listed.returncode == 0, listed.stderr
     assert len(json.loads(listed.stdout)["would_compute"]) == N_TARGETS and not _derived(dry)
 
@@ -488,7 +380,7 @@ def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tm
     targets = len(plan(Catalog(cat), load_recipe(RECIPE)).todo)
     assert targets == len(TARGET_CLIPS)
     name = f"ops-{uuid.uuid4().hex[:8]}"
-    env = _env(
+    env = child_env(
         PREFECT_API_URL=prefect_server,
         PREFECT_HOME=str(tmp_path / "prefect-home"),
         PREFECT_RUNNER_POLL_FREQUENCY="2",
@@ -497,13 +389,15 @@ def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tm
     serve = procs.start(
         "serve", [MANA, "serve", "--catalog", cat, "--recipes", recipes, "--interval", "5", "--name", name], env
     )
-    deadline = time.monotonic() + WAIT_S
+    # Runs are scheduled every 5 s, two at a time: on a loaded 2-core machine the first one
+    # to complete has taken over two minutes, so this wait is longer than the others.
+    deadline = time.monotonic() + 3 * WAIT_S
     deployment = None
     completed: list[dict] = []
     while not completed:
         assert serve.poll() is None, f"mana serve exited:\n{procs.output('serve')[1][-3000:]}"
         assert time.monotonic() < deadline, (
-            f"no Completed run of nightly/{name} within {WAIT_S:g} s:\n{procs.output('serve')[1][-3000:]}"
+            f"no Completed run of nightly/{name} within {3 * WAIT_S:g} s:\n{procs.output('serve')[1][-3000:]}"
         )
         time.sleep(1.0)
         procs.note_family()

@@ -18,12 +18,12 @@ from __future__ import annotations
 import json
 import re
 import shutil
-import subprocess
 import time
 from pathlib import Path
 
 import pytest
-from test_pipeline_ops import BANDAI, MANA, ROOT, WAIT_S, _api, _env, prefect_server, procs  # noqa: F401 (fixtures)
+from subprocs import BANDAI, MANA, ROOT, WAIT_S, Procs, child_env
+from test_pipeline_ops import _api, prefect_server  # noqa: F401 (a fixture)
 
 from catalog.ingest import ingest
 from catalog.store import Catalog
@@ -60,7 +60,7 @@ def base(tmp_path_factory) -> Path:
 def _user_env(home: Path, **extra: str) -> dict[str, str]:
     """The environment of a user whose HOME is ``home``: Prefect finds its profiles as it would
     for them (PREFECT_HOME, else ~/.prefect)."""
-    env = _env(HOME=str(home), **extra)
+    env = child_env(HOME=str(home), **extra)
     del env["PREFECT_PROFILES_PATH"]
     return env
 
@@ -73,22 +73,9 @@ def _profile_home(tmp: Path, url: str) -> Path:
     return home
 
 
-def _run(ps, name: str, args: list, env: dict, timeout: float = WAIT_S) -> tuple[int, str, str]:
-    p = ps.start(name, args, env)
-    try:
-        rc = p.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        ps.stop(p)
-        pytest.fail(f"{name} did not finish within {timeout:g} s:\n{ps.output(name)[1][-3000:]}")
-    out, err = ps.output(name)
-    return rc, out, err
-
-
 @pytest.fixture(scope="module")
 def served_run(base, prefect_server, tmp_path_factory):  # noqa: F811
     """`mana enrich` with the server in the user's profile: (catalog, JSON summary, stderr, env)."""
-    from test_pipeline_ops import Procs
-
     tmp = tmp_path_factory.mktemp("profile")
     cat = tmp / "catalog"
     shutil.copytree(base / "catalog", cat)
@@ -96,7 +83,7 @@ def served_run(base, prefect_server, tmp_path_factory):  # noqa: F811
     ps = Procs(tmp)
     try:
         args = [MANA, "enrich", "--catalog", cat, "--recipe", base / "recipes" / "tiny.toml", "--batch-size", "1"]
-        rc, out, err = _run(ps, "enrich", [*args, "--format", "json"], env)
+        rc, out, err = ps.run("enrich", [*args, "--format", "json"], env)
     finally:
         ps.close()
     assert rc == 0, err[-3000:]
@@ -148,9 +135,7 @@ def test_without_a_profile_the_temporary_api_is_used_and_named(base, prefect_ser
         TINY.replace('"content:walk-turn-left"]', '"content:walk-turn-left", "content:raise-up-right-hand"]')
     )
     env = _user_env(tmp_path)  # no PREFECT_HOME, no ~/.prefect: nothing configured
-    rc, out, err = _run(
-        procs, "enrich", [MANA, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"], env
-    )
+    rc, out, err = procs.run("enrich", [MANA, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"], env)
     assert rc == 0, err[-3000:]
     summary = json.loads(out)
     assert summary["computed"] == 1
@@ -173,7 +158,7 @@ def test_a_profile_naming_a_server_that_is_down_is_one_line(base, procs, tmp_pat
     shutil.copytree(base / "catalog", cat)
     env = _user_env(tmp_path, PREFECT_HOME=str(_profile_home(tmp_path, dead)))
     args = [MANA, "enrich", "--catalog", cat, "--recipe", base / "recipes" / "tiny.toml"]
-    rc, out, err = _run(procs, "enrich", args, env)
+    rc, out, err = procs.run("enrich", args, env)
     assert rc == 1 and f"prefect: server {dead} (profile team) does not answer" in err, err[-3000:]
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (cat / "runs").exists() and not (cat / ".prefect").exists()
@@ -182,7 +167,7 @@ def test_a_profile_naming_a_server_that_is_down_is_one_line(base, procs, tmp_pat
 def test_nightly_with_nothing_to_do_prints_a_line_per_recipe(served_run, base, prefect_server, procs):  # noqa: F811
     cat, summary, _, env = served_run
     args = [MANA, "nightly", "--catalog", cat, "--recipes", base / "recipes", "--runner", "threads"]
-    rc, out, err = _run(procs, "nightly", args, env)
+    rc, out, err = procs.run("nightly", args, env)
     assert rc == 0, err[-3000:]
     lines = out.strip().splitlines()
     assert lines == [
@@ -224,13 +209,13 @@ def test_serve_and_prefect_deploy_do_not_collide(base, prefect_server, procs, tm
         _api(prefect_server, "/work_pools/", {"name": "mana-pool", "type": "process"})
     except OSError as e:
         assert "409" in str(e)  # made by an earlier run of this module on the same server: fine
-    rc, _, err = _run(procs, "deploy", [PREFECT, "--no-prompt", "deploy", "--name", "nightly"], env)
+    rc, _, err = procs.run("deploy", [PREFECT, "--no-prompt", "deploy", "--name", "nightly"], env)
     assert rc == 0, err[-3000:]
     yaml_dep = _deployment(prefect_server, "nightly")
     assert yaml_dep["id"] != served["id"] and yaml_dep["work_pool_name"] == "mana-pool"
 
     # serve will not take the yaml's deployment over (nor pause it): one line, exit 2.
-    rc, _, err = _run(procs, "serve-nightly", [*serve_args, "--name", "nightly"], env)
+    rc, _, err = procs.run("serve-nightly", [*serve_args, "--name", "nightly"], env)
     assert rc != 0 and "deployment nightly/nightly exists on work pool mana-pool" in err, err[-3000:]
     assert "Traceback" not in err
 
