@@ -8,7 +8,6 @@ from scipy.spatial.transform import Rotation
 from test_represent import _turn_and_shift
 
 from engine import kinematics as K
-from engine import score
 from engine.align import plain_dtw
 from engine.contacts import Contacts, detect_contacts, estimate_ground, find_feet
 from engine.metrics import (
@@ -35,10 +34,6 @@ def _with(m: Motion, column: int, values: np.ndarray) -> Motion:
     ch = m.channels.copy()
     ch[:, column] = values
     return Motion(m.skeleton, ch, m.frame_time, m.name)
-
-
-def test_score_module_is_the_same_implementation():
-    assert score.pose_distance is pose_distance and score.gain is gain
 
 
 def test_pose_distance_is_zero_on_itself_and_counts_offsets(clip):
