@@ -53,6 +53,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from engine import quat  # noqa: E402
 from engine.analogy import AnalogyConfig, analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
 from engine.contacts import ContactParams, detect_contacts  # noqa: E402
@@ -60,7 +61,7 @@ from engine.kinematics import local_rotations, positions  # noqa: E402
 from engine.metrics import pose_distance  # noqa: E402
 from engine.model import Weights  # noqa: E402
 from engine.motion import Motion  # noqa: E402
-from engine.represent import mean_rotations, quat_to_rotvec, travelling_root  # noqa: E402
+from engine.represent import mean_rotations, travelling_root  # noqa: E402
 
 DATA = Path(
     os.environ.get("MANA_QUALITY_DATA", ROOT.parent / "shared" / "data_samples_src" / "bandai_namco_dataset2")
@@ -243,12 +244,10 @@ def _reference():
 def style_features(m: Motion) -> np.ndarray:
     """Per-joint rotation-vector means and spreads (joints below the root, relative to a fixed
     reference so that no component sits near |r| = π), radians, then cadence (steps/s)."""
-    from scipy.spatial.transform import Rotation
-
     joints, ref = _reference()
     rot = local_rotations(m)[:, joints]
-    rel = np.einsum("jba,fjbc->fjac", ref.as_matrix(), rot)
-    v = quat_to_rotvec(Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_quat()).reshape(rot.shape[0], -1)
+    rel = np.einsum("jba,fjbc->fjac", quat.to_matrix(ref), rot)
+    v = quat.to_rotvec(quat.from_matrix(rel)).reshape(rot.shape[0], -1)
     return np.concatenate([v.mean(axis=0), v.std(axis=0), [cadence(m)]])
 
 

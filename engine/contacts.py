@@ -27,10 +27,8 @@ import numpy as np
 
 from .errors import EngineError
 from .kinematics import positions
-from .motion import Motion, Skeleton
+from .motion import UP, Motion, Skeleton
 from .represent import travelling_root
-
-UP = 1  # +Y
 
 _ANKLE_WORDS = ("ankle", "foot")  # in order of preference
 _TOE_WORDS = ("toe", "toes", "toebase", "ball")

@@ -9,11 +9,10 @@ pose.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from . import quat
 from .kinematics import positions, world_transforms
-from .motion import Motion
-from .represent import heading_split, rotate_xz
+from .motion import GROUND, UP, Motion
 
 
 def pose_features(motion: Motion, root: int) -> np.ndarray:
@@ -23,14 +22,14 @@ def pose_features(motion: Motion, root: int) -> np.ndarray:
     """
     sk = motion.skeleton
     pos = positions(motion)
-    psi, _ = heading_split(Rotation.from_matrix(world_transforms(motion)[0][:, root]))
+    psi = quat.heading(quat.from_matrix(world_transforms(motion)[0][:, root]))
     keep = np.ones(pos.shape[1], dtype=bool)
     keep[:root] = False
     # End Sites of joints above the root are still; drop them too.
     keep[sk.n_joints :] = sk.end_parents >= root
     rel = pos[:, keep] - pos[:, root : root + 1] * np.array([1.0, 0.0, 1.0])
-    xz = rotate_xz(rel[..., [0, 2]], -psi[:, None])
-    return np.stack([xz[..., 0], rel[..., 1], xz[..., 1]], axis=-1)
+    xz = quat.rotate_ground(rel[..., GROUND], -psi[:, None])
+    return np.stack([xz[..., 0], rel[..., UP], xz[..., 1]], axis=-1)
 
 
 def standardise(features: list[np.ndarray], min_std: float = 1e-6) -> list[np.ndarray]:

@@ -30,13 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
-from scipy.spatial.transform import Rotation
 
-from .contacts import UP, Contacts, Feet, detect_contacts, find_feet, runs
-from .ik import exp_map, solve_legs
+from . import quat
+from .contacts import Contacts, Feet, detect_contacts, find_feet, runs
+from .ik import solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
-from .motion import Motion
+from .motion import UP, Motion
 from .represent import travelling_root
 
 
@@ -338,7 +338,7 @@ def _lift(
     """
     rest = contacts.ground.rest
     # Where each joint would be: its target, or where the root shift alone takes it.
-    where = np.where(active[..., None], targets, pos + np.array([0.0, 1.0, 0.0]) * shift[:, None, None])
+    where = np.where(active[..., None], targets, pos + np.eye(3)[UP] * shift[:, None, None])
     depth = np.maximum(rest - where[..., UP], 0.0) * usable
     targets = where
     for leg in range(len(contacts.feet.sides)):
@@ -360,7 +360,7 @@ def _euler_near(order: str, mats: np.ndarray, near: np.ndarray) -> np.ndarray:
     whole turns toward ``near``, the closer one, so channel curves stay continuous."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # gimbal lock: the pose is still exact
-        a = Rotation.from_matrix(mats).as_euler(order, degrees=True)
+        a = quat.to_euler(quat.from_matrix(mats), order, degrees=True)
     b = np.stack([a[:, 0] + 180.0, 180.0 - a[:, 1], a[:, 2] + 180.0], axis=-1)
     a = a + 360.0 * np.round((near - a) / 360.0)
     b = b + 360.0 * np.round((near - b) / 360.0)
@@ -478,7 +478,7 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
             angle = np.linalg.norm(delta[:, c], axis=-1)
             moved = angle > 0.0
             change[frames[moved], j] = np.rad2deg(angle[moved])
-            new = lrot[frames[moved], j] @ exp_map(delta[moved, c])
+            new = lrot[frames[moved], j] @ quat.exp_map(delta[moved, c])
             edits.setdefault(sk.rotation_orders[j], []).append((frames[moved], j, new))
     for order, items in edits.items():  # one Euler conversion per rotation order
         rows = np.concatenate([f for f, _, _ in items])

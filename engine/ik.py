@@ -23,18 +23,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-
-def exp_map(r: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of rotation vectors (..., 3) in radians (Rodrigues)."""
-    t2 = np.sum(r * r, axis=-1)[..., None, None]
-    small = t2 < 1e-12
-    t = np.sqrt(np.where(small, 1.0, t2))
-    a = np.where(small, 1.0 - t2 / 6.0, np.sin(t) / t)
-    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(t)) / t**2)
-    k = np.zeros(r.shape + (3,))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -r[..., 2], r[..., 1], -r[..., 0]
-    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = r[..., 2], -r[..., 1], r[..., 0]
-    return np.eye(3) + a * k + b * (k @ k)
+from .motion import UP
 
 
 @numba.njit(cache=True, nogil=True)
@@ -209,7 +198,7 @@ def solve_legs(
     previous: np.ndarray,
     iterations: int,
     max_step: float,
-    up: int = 1,
+    up: int = UP,
     below: float = 1.0,
 ) -> np.ndarray:
     """Hip, knee and ankle rotation changes of one leg on m frames, by Levenberg-Marquardt.

@@ -10,9 +10,9 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from .motion import AXIS, Motion, Skeleton
+from . import quat
+from .motion import AXIS, UP, Motion, Skeleton
 
 
 def _axis_rotations(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -141,19 +141,20 @@ def positions(motion: Motion) -> np.ndarray:
     return np.concatenate([wp, ends], axis=1)
 
 
-def body_height(motion: Motion, up: int = 1) -> float:
+def body_height(motion: Motion, up: int = UP) -> float:
     """Mean vertical extent of the body over the clip (skeleton units): the scale for tolerances."""
     p = positions(motion)[..., up]
     return float(np.mean(p.max(axis=1) - p.min(axis=1)))
 
 
-def euler_channels(order: str, rot: Rotation, k: int = 1, near: np.ndarray | None = None) -> np.ndarray:
+def euler_channels(order: str, rot: np.ndarray, k: int = 1, near: np.ndarray | None = None) -> np.ndarray:
     """Euler angles in degrees for rotation channels listed in ``order`` ("ZXY"), in that order.
 
     Parameters
     ----------
-    rot : Rotation, (frames * k,)
-        Frame-major rotations of k joints sharing the order (k = 1 for one joint).
+    rot : ndarray, (frames * k, 4)
+        Frame-major unit quaternions (``quat.py``) of k joints sharing the order (k = 1 for one
+        joint).
     near : ndarray, (k, len(order)), optional
         Degrees the first frame's angles should be nearest to.
 
@@ -169,7 +170,7 @@ def euler_channels(order: str, rot: Rotation, k: int = 1, near: np.ndarray | Non
     full = order + "".join(a for a in "XYZ" if a not in order)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # scipy's gimbal-lock notice
-        ang = rot.as_euler(full, degrees=True)[:, : len(order)]
+        ang = quat.to_euler(rot, full, degrees=True)[:, : len(order)]
     ang = np.unwrap(ang.reshape(-1, k, len(order)), period=360.0, axis=0)
     if near is not None:
         ang -= 360.0 * np.round((ang[0] - near) / 360.0)
@@ -189,7 +190,7 @@ def motion_from_local(
     Parameters
     ----------
     rotations : ndarray, (frames, joints, 4)
-        Local rotations as quaternions (x, y, z, w), scipy's order.
+        Local rotations as quaternions (``quat.py``), normalised here.
     translations : ndarray, (frames, joints, 3)
         Written into each joint's position channels; joints without them keep their OFFSET.
     near : ndarray, (n_channels,), optional
@@ -204,7 +205,7 @@ def motion_from_local(
             by_order.setdefault(order, []).append(j)
     for order, joints in by_order.items():
         k = len(joints)
-        rot = Rotation.from_quat(rotations[:, joints].reshape(-1, 4))
+        rot = quat.normalise(rotations[:, joints].reshape(-1, 4))
         cols = np.stack([skeleton.rotation_columns[j] for j in joints], axis=1)  # (len(order), k)
         ch[:, cols.T.ravel()] = euler_channels(
             order, rot, k, None if near is None else near[cols.T.ravel()].reshape(k, -1)

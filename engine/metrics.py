@@ -22,13 +22,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from . import quat
 from .align import plain_dtw
-from .contacts import UP, Contacts, Feet, FootError, Ground, find_feet
+from .contacts import Contacts, Feet, FootError, Ground, find_feet
 from .kinematics import local_rotations, positions, world_transforms
-from .motion import Motion, Skeleton
-from .represent import heading_split, mean_rotations, quat_to_rotvec, rotate_xz, travelling_root
+from .motion import GROUND, UP, Motion, Skeleton
+from .represent import mean_rotations, travelling_root
 
 
 def _upper_legs(skeleton: Skeleton) -> tuple[int, int] | None:
@@ -61,10 +61,9 @@ def score_points(motion: Motion, root: int) -> np.ndarray:
         across = pos[:, legs[0] - root] - pos[:, legs[1] - root]
         psi = np.arctan2(across[:, 2], across[:, 0])
     else:
-        psi, _ = heading_split(Rotation.from_matrix(world_transforms(motion)[0][:, root]))
-        psi = -psi
-    xz = rotate_xz(rel[..., [0, 2]], psi[:, None])
-    return np.stack([xz[..., 0], rel[..., 1], xz[..., 1]], axis=-1)
+        psi = -quat.heading(quat.from_matrix(world_transforms(motion)[0][:, root]))
+    xz = quat.rotate_ground(rel[..., GROUND], psi[:, None])
+    return np.stack([xz[..., 0], rel[..., UP], xz[..., 1]], axis=-1)
 
 
 def pose_distance(p: Motion, q: Motion) -> float:
@@ -120,7 +119,7 @@ def foot_sliding(motion: Motion, contacts: Contacts) -> Sliding:
     contacts : Contacts
         On this clip's timeline (for B', B's contacts carried through the retiming).
     """
-    pos = positions(motion)[:, contacts.feet.joints][..., [0, 2]]
+    pos = positions(motion)[:, contacts.feet.joints][..., GROUND]
     step = np.linalg.norm(np.diff(pos, axis=0), axis=-1)  # (frames - 1, points)
     both = contacts.mask[1:] & contacts.mask[:-1]  # steps within one contact
     total = float(step[both].sum())
@@ -139,13 +138,12 @@ def penetration_depths(motion: Motion, ground: Ground, feet: Feet) -> np.ndarray
     return np.maximum(ground.rest - positions(motion)[:, feet.joints, UP], 0.0)
 
 
-def _rotvecs(motion: Motion, joints: np.ndarray, reference: Rotation) -> np.ndarray:
+def _rotvecs(motion: Motion, joints: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Rotation vectors (frames, joints, 3), radians, of the joints' local rotations relative to
-    ``reference`` (joints,): away from |r| = π, so their components have meaningful ranges."""
+    ``reference`` (joints, 4): away from |r| = π, so their components have meaningful ranges."""
     rot = local_rotations(motion)[:, joints]
-    rel = np.einsum("jba,fjbc->fjac", reference.as_matrix(), rot)
-    q = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_quat()
-    return quat_to_rotvec(q).reshape(rot.shape[0], joints.size, 3)
+    rel = np.einsum("jba,fjbc->fjac", quat.to_matrix(reference), rot)
+    return quat.to_rotvec(quat.from_matrix(rel))
 
 
 def joint_limit_excursion(motion: Motion, references: list[Motion]) -> dict[str, float]:

@@ -17,6 +17,11 @@ from .errors import EngineError
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 AXIS = {"X": 0, "Y": 1, "Z": 2}
+# The up axis, +Y as in BVH practice and in both sample datasets, and the two axes of the
+# ground plane (x, z): the one place the engine and the figures say which way is up.
+UP = AXIS["Y"]
+GROUND = np.array([AXIS["X"], AXIS["Z"]])  # an index array: v[..., GROUND] is (..., 2)
+GROUND.flags.writeable = False
 
 
 class SkeletonMismatch(EngineError):

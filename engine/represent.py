@@ -15,7 +15,8 @@ below a still ``joint_Root`` — is stored one of two ways:
 Delta DOFs are flagged so that warping integrates them first (NOTES 15). Their value in row 0
 is a copy of row 1 (so it does not spike the smoothness terms) and is ignored on the way back:
 the integration constants (initial heading and position) come from a template clip.
-The up axis is +Y, as in BVH practice and in both sample datasets.
+The up axis is ``motion.UP`` (+Y), as in BVH practice and in both sample datasets; rotations
+are quaternion arrays (``quat.py``).
 """
 
 from __future__ import annotations
@@ -24,13 +25,19 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from . import quat
 from .kinematics import local_rotations, local_translations, motion_from_local, world_transforms
-from .motion import Motion, Skeleton
+from .motion import GROUND, UP, Motion, Skeleton
 
 RootMode = Literal["local", "world"]
-TWO_PI = 2.0 * np.pi
+TWO_PI = quat.TWO_PI
+
+# Columns within the root block (``Layout.root_dofs``; ``_ROOT_DOFS`` names them): in local
+# mode the heading delta and the two tilt components, in world mode the rotation vector; then,
+# in both, the height and the horizontal step.
+_HEADING, _TILT, _ROOT_ROTATION, _HEIGHT, _STEP = 0, slice(1, 3), slice(0, 3), 3, slice(4, 6)
+_N_ROOT = 6
 
 
 def travelling_root(skeleton: Skeleton, motions: list[Motion]) -> int:
@@ -47,75 +54,6 @@ def travelling_root(skeleton: Skeleton, motions: list[Motion]) -> int:
         if moves or children.size != 1:
             return j
         j = int(children[0])
-
-
-def continuous_rotvec(rot: Rotation | np.ndarray) -> np.ndarray:
-    """Rotation vectors without the 2π jumps of ``as_rotvec`` (NOTES 6), radians.
-
-    Parameters
-    ----------
-    rot : Rotation of length frames, or ndarray (frames, ..., 3) of rotation vectors
-
-    Returns
-    -------
-    ndarray, (frames, ..., 3)
-
-    The axis sign is made consistent frame to frame (a running product of sign flips), then
-    the signed angle is unwrapped: each frame takes the branch ``r + 2πk r̂`` nearest its
-    predecessor.
-    """
-    rv = rot.as_rotvec() if isinstance(rot, Rotation) else np.asarray(rot, dtype=float)
-    theta = np.linalg.norm(rv, axis=-1)
-    safe = theta > 1e-12
-    u = np.where(safe[..., None], rv / np.where(safe, theta, 1.0)[..., None], [1.0, 0.0, 0.0])
-    flips = np.where(np.sum(u[1:] * u[:-1], axis=-1) < 0, -1.0, 1.0)
-    sign = np.concatenate([np.ones_like(theta[:1]), np.cumprod(flips, axis=0)])
-    angle = np.unwrap(sign * theta, period=TWO_PI, axis=0)
-    return u * (sign * angle)[..., None]
-
-
-def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product of quaternions (..., 4) in scipy's (x, y, z, w) order, broadcasting.
-
-    scipy's ``Rotation.__mul__`` costs about a millisecond per call on a clip's worth of
-    joints; this is the same product, vectorised over frames and joints at once.
-    """
-    pv, pw = p[..., :3], p[..., 3:]
-    qv, qw = q[..., :3], q[..., 3:]
-    return np.concatenate([pw * qv + qw * pv + np.cross(pv, qv), pw * qw - np.sum(pv * qv, -1, keepdims=True)], -1)
-
-
-def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """Principal rotation vectors (..., 3), |r| <= π, of quaternions (..., 4) (x, y, z, w)."""
-    q = np.where(q[..., 3:] < 0, -q, q)
-    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, q[..., 3:])
-    # angle / sin(angle / 2) → 2 as the angle → 0
-    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
-    return q[..., :3] * scale
-
-
-def heading_split(world_rot: Rotation) -> tuple[np.ndarray, Rotation]:
-    """Split rotations into heading ψ (yaw about +Y, radians) and the rest: R = R_y(ψ) · S.
-
-    This is the swing–twist decomposition about the up axis; S has no component about Y.
-    """
-    q = world_rot.as_quat()  # x, y, z, w
-    psi = 2.0 * np.arctan2(q[:, 1], q[:, 3])
-    swing = yaw(-psi) * world_rot
-    return psi, swing
-
-
-def yaw(psi: np.ndarray) -> Rotation:
-    """Rotations about +Y by ``psi`` radians."""
-    return Rotation.from_rotvec(np.outer(np.asarray(psi, dtype=float), [0.0, 1.0, 0.0]))
-
-
-def rotate_xz(xz: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """Rotate horizontal vectors (..., 2) given as (x, z) about +Y by ``psi`` radians."""
-    c, s = np.cos(psi), np.sin(psi)
-    x, z = xz[..., 0], xz[..., 1]
-    return np.stack([c * x + s * z, -s * x + c * z], axis=-1)
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -144,8 +82,9 @@ class Layout:
     root : int
         The travelling root joint.
     root_mode : "local" or "world"
-    reference : Rotation, (joints,)
-        Per-joint reference rotations; DOFs are rotation vectors of ``reference⁻¹ · R``.
+    reference : ndarray, (joints, 4)
+        Per-joint reference rotations, quaternions (``quat.py``); DOFs are rotation vectors of
+        ``reference⁻¹ · R``.
     names : tuple of str, (dofs,)
         ``"Spine.rx"`` (radians), ``"Spine.tx"`` (skeleton units), ``"root.dheading"`` …
     delta : ndarray of bool, (dofs,)
@@ -156,12 +95,16 @@ class Layout:
         DOFs in radians (the others are lengths), for unit-aware normalisation floors.
     rot_joints, trans_joints : ndarray of int
         Joints below the root with rotation DOFs / translation DOFs, in column order.
+
+    The columns come in three blocks, named by ``root_dofs`` (the six of the travelling root),
+    ``rotation_dofs`` (three per joint of ``rot_joints``) and ``translation_dofs`` (three per
+    joint of ``trans_joints``).
     """
 
     skeleton: Skeleton
     root: int
     root_mode: RootMode
-    reference: Rotation
+    reference: np.ndarray
     names: tuple[str, ...]
     delta: np.ndarray
     path: np.ndarray
@@ -172,6 +115,22 @@ class Layout:
     @property
     def n_dofs(self) -> int:
         return len(self.names)
+
+    @property
+    def root_dofs(self) -> slice:
+        """The columns of the travelling root: heading or rotation, height, horizontal step."""
+        return slice(0, _N_ROOT)
+
+    @property
+    def rotation_dofs(self) -> slice:
+        """The columns of the joint rotations (radians), x, y, z per joint of ``rot_joints``."""
+        return slice(_N_ROOT, _N_ROOT + 3 * self.rot_joints.size)
+
+    @property
+    def translation_dofs(self) -> slice:
+        """The columns of the joint translations (skeleton units), per joint of ``trans_joints``."""
+        start = self.rotation_dofs.stop
+        return slice(start, start + 3 * self.trans_joints.size)
 
     def column(self, name: str) -> int:
         try:
@@ -200,16 +159,10 @@ _ROOT_DOFS = {
 }
 
 
-def mean_rotations(matrices: np.ndarray) -> Rotation:
-    """Per-joint mean rotation over frames, (joints,), from matrices (frames, joints, 3, 3).
-
-    The quaternion mean (Markley et al.; what ``Rotation.mean`` computes): the dominant
-    eigenvector of the summed outer products, for all joints at once.
-    """
-    f, j = matrices.shape[:2]
-    q = Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_quat().reshape(f, j, 4)
-    _, vecs = np.linalg.eigh(np.einsum("fji,fjk->jik", q, q))
-    return Rotation.from_quat(vecs[:, :, -1])
+def mean_rotations(matrices: np.ndarray) -> np.ndarray:
+    """Per-joint mean rotation over frames, quaternions (joints, 4), from matrices
+    (frames, joints, 3, 3) (``quat.mean``)."""
+    return quat.mean(quat.from_matrix(matrices))
 
 
 def make_layout(
@@ -279,24 +232,26 @@ def to_matrix(motion: Motion, layout: Layout) -> np.ndarray:
     n = motion.n_frames
     rot, trans = local_rotations(motion), local_translations(motion)
     root_rot, root_pos, _, _ = _root_world(motion, layout.root)
-    wrot = Rotation.from_matrix(root_rot)
-    dxz = np.diff(root_pos[:, [0, 2]], axis=0, prepend=root_pos[:1, [0, 2]])
+    wrot = quat.from_matrix(root_rot)
+    dxz = np.diff(root_pos[:, GROUND], axis=0, prepend=root_pos[:1, GROUND])
+    height = root_pos[:, UP : UP + 1]
     if layout.root_mode == "local":
-        psi, swing = heading_split(wrot)
-        tilt = continuous_rotvec(swing)[:, [0, 2]]
+        psi, swing = quat.heading_split(wrot)
+        tilt = quat.continuous_rotvec(quat.to_rotvec(swing, method="scipy"))[:, GROUND]
         dpsi = _wrap(np.diff(psi, prepend=psi[:1]))
-        dxz[1:] = rotate_xz(dxz[1:], -psi[:-1])
-        cols = [dpsi[:, None], tilt, root_pos[:, 1:2], dxz]
+        dxz[1:] = quat.rotate_ground(dxz[1:], -psi[:-1])
+        cols = [dpsi[:, None], tilt, height, dxz]
     else:
-        rv = continuous_rotvec(layout.reference[layout.root].inv() * wrot)
-        cols = [rv, root_pos[:, 1:2], dxz]
+        rel_root = quat.mul(quat.inv(layout.reference[layout.root]), wrot, unit=True)
+        rv = quat.continuous_rotvec(quat.to_rotvec(rel_root, method="scipy"))
+        cols = [rv, height, dxz]
     root_block = np.concatenate(cols, axis=1)
-    root_block[0, layout.delta[:6]] = root_block[1, layout.delta[:6]] if n > 1 else 0.0
+    delta = layout.delta[layout.root_dofs]
+    root_block[0, delta] = root_block[1, delta] if n > 1 else 0.0
 
-    k = layout.rot_joints.size
-    ref = layout.reference[layout.rot_joints].as_matrix()  # (k, 3, 3)
+    ref = quat.to_matrix(layout.reference[layout.rot_joints])  # (k, 3, 3)
     rel = np.einsum("kba,fkbc->fkac", ref, rot[:, layout.rot_joints])  # reference⁻¹ · R
-    rv = continuous_rotvec(quat_to_rotvec(Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_quat()).reshape(n, k, 3))
+    rv = quat.continuous_rotvec(quat.to_rotvec(quat.from_matrix(rel)))
     tr = trans[:, layout.trans_joints]
     return np.concatenate([root_block, rv.reshape(n, -1), tr.reshape(n, -1)], axis=1)
 
@@ -317,29 +272,32 @@ def from_matrix(x: np.ndarray, layout: Layout, template: Motion, frame_time: flo
     n = x.shape[0]
     t_root_rot, t_root_pos, parent_rot, parent_pos = _root_world(template, layout.root)
     t_rot, t_trans = local_rotations(template), local_translations(template)
-    quats = np.repeat(Rotation.from_matrix(t_rot[0]).as_quat()[None], n, axis=0)  # (frames, joints, 4)
+    quats = np.repeat(quat.from_matrix(t_rot[0])[None], n, axis=0)  # (frames, joints, 4)
     trans = np.repeat(t_trans[:1], n, axis=0)
 
+    root = x[:, layout.root_dofs]
     if layout.root_mode == "local":
-        psi0 = heading_split(Rotation.from_matrix(t_root_rot[:1]))[0][0]
-        psi = psi0 + _integrate(x[:, 0])
-        swing = Rotation.from_rotvec(np.stack([x[:, 1], np.zeros(n), x[:, 2]], axis=1))
-        world = yaw(psi) * swing
-        steps = rotate_xz(x[1:, 4:6], psi[:-1])
+        psi0 = quat.heading(quat.from_matrix(t_root_rot[0]))
+        psi = psi0 + _integrate(root[:, _HEADING])
+        tilt = np.zeros((n, 3))
+        tilt[:, GROUND] = root[:, _TILT]
+        world = quat.mul(quat.from_yaw(psi), quat.from_rotvec(tilt), unit=True)
+        steps = quat.rotate_ground(root[1:, _STEP], psi[:-1])
     else:
-        world = layout.reference[layout.root] * Rotation.from_rotvec(x[:, 0:3])
-        steps = x[1:, 4:6]
-    xz = t_root_pos[0, [0, 2]] + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
-    world_pos = np.stack([xz[:, 0], x[:, 3], xz[:, 1]], axis=1)
-    p_inv = Rotation.from_matrix(parent_rot).inv()
-    quats[:, layout.root] = (p_inv * world).as_quat()
-    trans[:, layout.root] = p_inv.apply(world_pos - parent_pos)
+        world = quat.mul(layout.reference[layout.root], quat.from_rotvec(root[:, _ROOT_ROTATION]), unit=True)
+        steps = root[1:, _STEP]
+    xz = t_root_pos[0, GROUND] + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+    world_pos = np.zeros((n, 3))
+    world_pos[:, GROUND] = xz
+    world_pos[:, UP] = root[:, _HEIGHT]
+    p_inv = quat.inv(quat.from_matrix(parent_rot))
+    quats[:, layout.root] = quat.mul(p_inv, world, unit=True)
+    trans[:, layout.root] = quat.apply(p_inv, world_pos - parent_pos)
 
     k, t = layout.rot_joints.size, layout.trans_joints.size
-    rv = x[:, 6 : 6 + 3 * k].reshape(-1, 3)
-    rel = Rotation.from_rotvec(rv).as_quat().reshape(n, k, 4)
-    quats[:, layout.rot_joints] = quat_mul(layout.reference[layout.rot_joints].as_quat(), rel)
-    trans[:, layout.trans_joints] = x[:, 6 + 3 * k : 6 + 3 * (k + t)].reshape(n, t, 3)
+    rel = quat.from_rotvec(x[:, layout.rotation_dofs].reshape(n, k, 3))
+    quats[:, layout.rot_joints] = quat.mul(layout.reference[layout.rot_joints], rel)
+    trans[:, layout.trans_joints] = x[:, layout.translation_dofs].reshape(n, t, 3)
     ft = template.frame_time if frame_time is None else frame_time
     return motion_from_local(sk, quats, trans, ft, template.name, near=template.channels[0])
 

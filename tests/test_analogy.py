@@ -7,6 +7,7 @@ import pytest
 from test_represent import _turn_and_shift
 
 from engine import kinematics as K
+from engine import quat
 from engine import represent as R
 from engine.analogy import AnalogyConfig, AnalogyError, analogize
 from engine.metrics import pose_distance
@@ -68,8 +69,8 @@ def test_turning_and_moving_b_turns_and_moves_b_prime(clip):
     root = R.travelling_root(b.skeleton, [b])  # the still joint_Root above it is not moved
     p, q = K.positions(base)[:, root:], K.positions(moved)[:, root:]
     # Expected: the same rigid motion about +Y through the world origin, then the shift.
-    expected = R.yaw(np.full(p.shape[0], np.deg2rad(120.0)))
-    rotated = np.stack([expected.apply(p[:, k]) for k in range(p.shape[1])], axis=1)
+    expected = quat.from_yaw(np.full(p.shape[0], np.deg2rad(120.0)))
+    rotated = np.stack([quat.apply(expected, p[:, k]) for k in range(p.shape[1])], axis=1)
     rotated[..., [0, 2]] += [250.0, -80.0]
     assert np.abs(rotated - q).max() < 1e-6 * K.body_height(b)
 

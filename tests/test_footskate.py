@@ -265,7 +265,8 @@ def test_cli_no_cleanup_and_slide_report(tmp_path):
 
 def test_ik_reaches_a_pose_the_leg_can_take(clip):
     """Targets made by bending a real leg by known rotations are reached to a micrometre."""
-    from engine.ik import exp_map, solve_legs
+    from engine.ik import solve_legs
+    from engine.quat import exp_map
 
     m = clip("walk_normal_001")
     sk = m.skeleton

@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from engine import kinematics as K
+from engine import quat
 from engine import represent as R
 from engine.motion import Motion
 
@@ -17,12 +18,13 @@ def _turn_and_shift(m: Motion, degrees: float, shift=(0.0, 0.0), spin: float = 0
     sk = m.skeleton
     root = R.travelling_root(sk, [m])
     psi = np.deg2rad(degrees + spin * np.arange(m.n_frames))
-    turn = R.yaw(psi)
-    local = Rotation.from_matrix(K.local_rotations(m)[:, root])
+    turn = quat.from_yaw(psi)
+    local = quat.from_matrix(K.local_rotations(m)[:, root])
     pos = K.local_translations(m)[:, root]
     ch = m.channels.copy()
-    ch[:, sk.rotation_columns[root]] = K.euler_channels(sk.rotation_orders[root], turn * local)[:, 0]
-    new_pos = turn.apply(pos) + np.array([shift[0], 0.0, shift[1]])
+    turned = quat.mul(turn, local, unit=True)
+    ch[:, sk.rotation_columns[root]] = K.euler_channels(sk.rotation_orders[root], turned)[:, 0]
+    new_pos = quat.apply(turn, pos) + np.array([shift[0], 0.0, shift[1]])
     ch[:, sk.position_columns[root]] = new_pos
     return Motion(sk, ch, m.frame_time, m.name)
 
@@ -92,7 +94,7 @@ def test_continuous_rotvec_unwraps_past_pi():
     angles = np.linspace(0.0, 3.0 * np.pi, 200)
     axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
     rot = Rotation.from_rotvec(angles[:, None] * axis)
-    rv = R.continuous_rotvec(rot)
+    rv = quat.continuous_rotvec(rot.as_rotvec())
     assert np.abs(rv - angles[:, None] * axis).max() < 1e-9
     assert np.abs(np.diff(rot.as_rotvec(), axis=0)).max() > 3.0  # scipy's own wraps
 
