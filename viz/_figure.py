@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.kinematics import body_height, positions
-from engine.motion import Motion, Skeleton
+from engine.motion import GROUND, UP, Motion, Skeleton
 from engine.represent import travelling_root
 
-UP = np.array([0.0, 1.0, 0.0])
+UP_VECTOR = np.eye(3)[UP]
 
 
 class VizError(ValueError):
@@ -142,7 +142,7 @@ def floor_height(motions: list[Motion]) -> float:
     and single bad frames aside; the lowest over clips keeps one ground for every row so a
     B' that floats or sinks shows it.
     """
-    return float(min(np.median(Stick.of(m).points[..., 1].min(axis=1)) for m in motions))
+    return float(min(np.median(Stick.of(m).points[..., UP].min(axis=1)) for m in motions))
 
 
 def forward_direction(motion: Motion) -> np.ndarray:
@@ -166,27 +166,29 @@ def forward_of_points(
     (unsigned without it)."""
     p = np.asarray(points, dtype=np.float64)
     r = p[:, root]
-    disp = r[-1, [0, 2]] - r[0, [0, 2]]
+    disp = r[-1, GROUND] - r[0, GROUND]
     height = max(height, 1e-9)
     if np.hypot(*disp) > 0.5 * height:
         f = disp
     else:
-        rel = (p[..., [0, 2]] - r[:, None, [0, 2]]).reshape(-1, 2)
+        rel = (p[..., GROUND] - r[:, None, GROUND]).reshape(-1, 2)
         rel = rel - rel.mean(axis=0)
         _, vecs = np.linalg.eigh(rel.T @ rel)
         f = vecs[:, 0]
         if parents is not None:
             # End Sites are the points nobody descends from; the low ones are toes.
             leaves = np.setdiff1d(np.arange(p.shape[1]), parents)
-            low = leaves[np.mean(p[:, leaves, 1], axis=0) < np.median(p[..., 1].min(axis=1)) + 0.15 * height]
+            low = leaves[np.mean(p[:, leaves, UP], axis=0) < np.median(p[..., UP].min(axis=1)) + 0.15 * height]
             if low.size:
-                toe = (p[:, low] - p[:, parents[low]])[..., [0, 2]].mean(axis=(0, 1))
+                toe = (p[:, low] - p[:, parents[low]])[..., GROUND].mean(axis=(0, 1))
                 if toe @ f < 0:
                     f = -f
     n = np.hypot(*f)
     if n < 1e-12:
         return np.array([0.0, 0.0, 1.0])
-    return np.array([f[0] / n, 0.0, f[1] / n])
+    out = np.zeros(3)
+    out[GROUND] = f / n
+    return out
 
 
 @dataclass(frozen=True)
@@ -214,11 +216,11 @@ class Camera:
         the front separates left from right while the stride still reads from the side.
         """
         f = np.asarray(forward, dtype=float)
-        side = np.cross(f, UP)  # the character's right-hand side: the camera looks at it
+        side = np.cross(f, UP_VECTOR)  # the character's right-hand side: the camera looks at it
         a = np.deg2rad(azimuth_deg)
         v = np.cos(a) * side + np.sin(a) * f
         v /= np.linalg.norm(v)
-        right = np.cross(UP, v)
+        right = np.cross(UP_VECTOR, v)
         return cls(right=right / np.linalg.norm(right), toward_viewer=v)
 
     def screen_x(self, points: np.ndarray) -> np.ndarray:

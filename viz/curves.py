@@ -197,7 +197,7 @@ def plot_dof(
     else:
         raise VizError(
             f"--dof {dof}: neither a BVH channel JOINT.(X|Y|Z)(rotation|position) nor an analogy DOF "
-            f"(e.g. {', '.join(layout.names[6:9])})"
+            f"(e.g. {', '.join(layout.names[layout.rotation_dofs][:3])})"
         )
     plot.a, plot.b = model.a[:, col].copy(), model.b[:, col].copy()
 

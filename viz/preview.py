@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from engine.kinematics import body_height
-from engine.motion import Motion
+from engine.motion import UP, Motion
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, floor_height, forward_direction
 
@@ -72,7 +72,7 @@ class PreviewLayout:
         """Pixel (x, y) of world points (..., 3) in a panel, image origin top left."""
         x0, y0, x1, y1 = self.panels[(row, col)]
         sx = self.camera.screen_x(points) - self.centres[(row, col)]
-        py = (np.asarray(points)[..., 1] - self.floor) * self.px_per_unit
+        py = (np.asarray(points)[..., UP] - self.floor) * self.px_per_unit
         return np.stack([(x0 + x1) / 2 + sx * self.px_per_unit, y1 - FLOOR_MARGIN_PX - py], axis=-1)
 
 
@@ -162,7 +162,7 @@ class _Panel:
         bone_depth = depth[self.bones].mean(axis=1)
         order = np.argsort(bone_depth)
         b = self.bones[order]
-        xy = np.stack([sx, p[:, 1]], axis=1)
+        xy = np.stack([sx, p[:, UP]], axis=1)
         self.lines.set_segments(np.stack([xy[b[:, 0]], xy[b[:, 1]]], axis=1))
         self.lines.set_color(self.bone_colours[order])
         self.dots.set_offsets(xy)
@@ -184,7 +184,7 @@ def _scale(motions: list[Motion], camera: Camera, floor: float, panel: tuple[int
         p, root = stick.points, stick.root
         sx = camera.screen_x(p)
         need_w = max(need_w, 2 * float(np.abs(sx - sx[:, root : root + 1]).max()))
-        need_h = max(need_h, float(p[..., 1].max() - floor))
+        need_h = max(need_h, float(p[..., UP].max() - floor))
     usable_h = (ph - FLOOR_MARGIN_PX) * (1 - margin)
     usable_w = pw * (1 - 2 * margin)
     return min(usable_w / need_w, usable_h / need_h)

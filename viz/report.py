@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from engine.motion import ROTATION_CHANNELS, Motion
+from engine.motion import ROTATION_CHANNELS, UP, Motion
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
 from ._report_assets import CSS, JS
@@ -152,7 +152,7 @@ def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: floa
     p = np.asarray(clip.positions, dtype=np.float64)[::step]
     if p.ndim != 3 or p.shape[-1] != 3 or p.shape[0] < 1:
         raise VizError(f"report: positions of {clip.name or 'a clip'} must be (frames, points, 3), not {p.shape}")
-    vertical = p[..., 1]
+    vertical = p[..., UP]
     height = float(np.mean(vertical.max(axis=1) - vertical.min(axis=1))) or 1.0
     floor = float(np.median(vertical.min(axis=1)))
     origin = np.array([p[0, clip.root, 0], 0.0, p[0, clip.root, 2]])
