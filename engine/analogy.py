@@ -16,7 +16,6 @@ its own and their data terms add up in one fit.
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
@@ -31,9 +30,10 @@ from .footskate import cleanup_own, own_foot_sliding
 from .kinematics import body_height, positions
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
-from .motion import Motion, channel_curve
+from .motion import GROUND, Motion, channel_curve, travelling_root
 from .pairs import SCORE_WEIGHTS, PairLimits, PairScore, judge, length_ratio, verdict
-from .represent import Layout, from_matrix, make_layout, to_matrix, travelling_root
+from .represent import Layout, from_matrix, make_layout, to_matrix
+from .stages import StageTimer
 from .timing import Retiming, retime
 from .warp import compose, resample, source_times, warp
 
@@ -290,7 +290,7 @@ def travel_speed(m: Motion) -> float:
     """Net horizontal travel of the travelling root over the clip's duration, units per second."""
     root = travelling_root(m.skeleton, [m])
     p = positions(m)[:, root]
-    return float(np.hypot(*(p[-1, [0, 2]] - p[0, [0, 2]])) / (m.n_frames * m.frame_time))
+    return float(np.hypot(*(p[-1, GROUND] - p[0, GROUND])) / (m.n_frames * m.frame_time))
 
 
 def _as_list(x: Motion | list[Motion] | tuple[Motion, ...]) -> list[Motion]:
@@ -362,10 +362,66 @@ def analogize(
     ------
     AnalogyError
         Mismatched skeletons or frame rates, an unknown alignment channel, a bad range.
+
+    The stages (the module docstring; their wall times are ``diagnostics.stage_ms``):
+    represent, align_warp, fit_transform, retime, cleanup.
     """
     config = config or AnalogyConfig()
-    stage: dict[str, float] = {}
-    t0 = time.perf_counter()
+    timer = StageTimer()
+    with timer("represent"):
+        a_list, ap_list, b = _inputs(a, a_prime, b, range_a, range_a_prime, range_b)
+        feet = _find_feet(b, config)
+        layout = make_layout(b.skeleton, [*a_list, *ap_list, b], reference_motions=a_list, root_mode=config.root_mode)
+        xa = [to_matrix(m, layout) for m in a_list]
+        xap = [to_matrix(m, layout) for m in ap_list]
+        xb = to_matrix(b, layout)
+
+    with timer("align_warp"):
+        diag = Diagnostics(
+            frames={"a": [m.n_frames for m in a_list], "a_prime": [m.n_frames for m in ap_list], "b": b.n_frames},
+            alignment_costs={},
+            slopes={},
+            widened=[],
+            fit_residual=0.0,
+            length_ratio=1.0,
+            stage_ms={},
+        )
+        height = body_height(b)
+        floor = np.where(layout.angular, 1e-2, 1e-3 * height)
+        on_b = _examples_on_b(a_list, ap_list, b, xa, xap, layout, feet, config, diag)
+
+    with timer("fit_transform"):
+        keep = _judge_pairs(on_b.scores, on_b.wa, on_b.wap, floor, config, diag, b.name)
+    if diag.excluded_pairs:
+        # Start again from the fit pairs alone: the excluded ones must leave no trace, not even
+        # in the reference rotations of the layout or the normalisation of the fit.
+        return _without_excluded(a_list, ap_list, b, keep, config, diag, timer)
+    with timer("fit_transform"):
+        model, bt = _transform(on_b, xb, b, layout, floor, height, config, diag)
+
+    with timer("retime"):
+        retiming, xbp = _retime(on_b, bt, b.n_frames, layout, config)
+        motion = from_matrix(xbp, layout, template=b)
+        motion.name = f"{b.name}'"
+
+    with timer("cleanup"):
+        motion = _footskate(b, motion, retiming, feet, config, diag)
+
+    diag.length_ratio = retiming.length_ratio
+    diag.stage_ms = timer.ms
+    return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)
+
+
+def _inputs(
+    a: Motion | list[Motion],
+    a_prime: Motion | list[Motion],
+    b: Motion,
+    range_a: tuple[int | None, int | None] | list | None,
+    range_a_prime: tuple[int | None, int | None] | list | None,
+    range_b: tuple[int | None, int | None] | None,
+) -> tuple[list[Motion], list[Motion], Motion]:
+    """The example pairs and B, trimmed to their ranges and checked to make an analogy: as
+    many A as A', frames in every clip, one skeleton and one frame rate."""
     a_list, ap_list = _as_list(a), _as_list(a_prime)
     if len(a_list) != len(ap_list) or not a_list:
         raise AnalogyError(f"need as many A as A' clips (got {len(a_list)} and {len(ap_list)})")
@@ -386,56 +442,71 @@ def analogize(
             raise AnalogyError(
                 f"{m.name} vs {b.name}: frame rates differ ({m.fps:.4g} vs {b.fps:.4g} fps); resample first"
             )
+    return a_list, ap_list, b
 
+
+def _find_feet(b: Motion, config: AnalogyConfig) -> Feet | None:
+    """B's foot joints (``config.feet`` or found by name), or None when none are found by name."""
     try:
-        feet: Feet | None = find_feet(b.skeleton, config.feet)
+        return find_feet(b.skeleton, config.feet)
     except FootError as e:
         if config.feet is not None:
             raise AnalogyError(str(e)) from None
-        feet = None  # a skeleton without recognisable feet: no cleanup, said in the diagnostics
+        return None  # a skeleton without recognisable feet: no cleanup, said in the diagnostics
 
-    layout = make_layout(b.skeleton, [*a_list, *ap_list, b], reference_motions=a_list, root_mode=config.root_mode)
-    xa = [to_matrix(m, layout) for m in a_list]
-    xap = [to_matrix(m, layout) for m in ap_list]
-    xb = to_matrix(b, layout)
-    stage["represent"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
+@dataclass
+class _OnB:
+    """The example pairs on B's timeline, per pair: a list with one entry per A cycle used (one
+    entry without cycles). ``wa``, ``wap``: A and A' DOF matrices sampled once per B frame;
+    ``sa``, ``sap``: their timing curves S_A, S_A' (§3.6); ``slopes``: the slope limits the
+    timing fit needs (B side, A' side); ``scores``: the pair scores so far."""
+
+    wa: list[list[np.ndarray]] = field(default_factory=list)
+    wap: list[list[np.ndarray]] = field(default_factory=list)
+    sa: list[list[np.ndarray]] = field(default_factory=list)
+    sap: list[list[np.ndarray]] = field(default_factory=list)
+    slopes: list[tuple[int, int]] = field(default_factory=list)
+    scores: list[PairScore] = field(default_factory=list)
+
+
+def _examples_on_b(
+    a_list: list[Motion],
+    ap_list: list[Motion],
+    b: Motion,
+    xa: list[np.ndarray],
+    xap: list[np.ndarray],
+    layout: Layout,
+    feet: Feet | None,
+    config: AnalogyConfig,
+    diag: Diagnostics,
+) -> _OnB:
+    """§3.2: align A' to A and A to B (or cycle to cycle) and warp both examples onto B's
+    timeline; score each pair's alignment."""
     if config.align == "auto":
         feats = {id(m): pose_features(m, layout.root) for m in [*a_list, *ap_list, b]}
     else:
         feats = {id(m): _channel_feature(m, config.align) for m in [*a_list, *ap_list, b]}
-    diag = Diagnostics(
-        frames={"a": [m.n_frames for m in a_list], "a_prime": [m.n_frames for m in ap_list], "b": b.n_frames},
-        alignment_costs={},
-        slopes={},
-        widened=[],
-        fit_residual=0.0,
-        length_ratio=1.0,
-        stage_ms={},
-    )
     n_b = b.n_frames
-    height = body_height(b)
-    floor = np.where(layout.angular, 1e-2, 1e-3 * height)
-    wa, wap, sa, sap, scores, slopes = [], [], [], [], [], []  # per pair: lists (one entry per A cycle used)
+    out = _OnB()
     strikes = _strikes(a_list, b, feet, config, diag)
     for p, (ma, map_) in enumerate(zip(a_list, ap_list, strict=True)):
         al_apa = _align(feats[id(map_)], feats[id(ma)], config, f"A'{p}->A{p}", diag)
         if strikes is not None:
             ap_of_a = source_times(al_apa.path_x, al_apa.path_y, map_.n_frames, ma.n_frames)[0]
             got, need = _by_cycles(xa[p], xap[p], ap_of_a, strikes[p], strikes[-1], n_b, layout.delta, config)
-            for lst, out in zip(got, (wa, wap, sa, sap), strict=True):
-                out.append(lst)
-            slopes.append((need, al_apa.slope))
+            for lst, per_pair in zip(got, (out.wa, out.wap, out.sa, out.sap), strict=True):
+                per_pair.append(lst)
+            out.slopes.append((need, al_apa.slope))
         else:
             al_ab = _align(feats[id(ma)], feats[id(b)], config, f"A{p}->B", diag)
             ap_b = compose((al_apa.path_x, al_apa.path_y), (al_ab.path_x, al_ab.path_y))
-            wa.append([warp(xa[p], al_ab.path_x, al_ab.path_y, n_b, layout.delta)])
-            wap.append([warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta)])
-            sa.append([source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0]])
-            sap.append([source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0]])
-            slopes.append((al_ab.slope, al_apa.slope))
-        scores.append(
+            out.wa.append([warp(xa[p], al_ab.path_x, al_ab.path_y, n_b, layout.delta)])
+            out.wap.append([warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta)])
+            out.sa.append([source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0]])
+            out.sap.append([source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0]])
+            out.slopes.append((al_ab.slope, al_apa.slope))
+        out.scores.append(
             PairScore(
                 pair=p,
                 frames_a=ma.n_frames,
@@ -444,16 +515,22 @@ def analogize(
                 align_cost=diag.alignment_costs[f"A'{p}->A{p}"],
             )
         )
-    stage["align_warp"] = time.perf_counter() - t0
+    return out
 
-    t0 = time.perf_counter()
-    keep = _judge_pairs(scores, wa, wap, floor, config, diag, b.name)
-    if diag.excluded_pairs:
-        # Start again from the fit pairs alone: the excluded ones must leave no trace, not even
-        # in the reference rotations of the layout or the normalisation of the fit.
-        stage["fit_transform"] = time.perf_counter() - t0
-        return _without_excluded(a_list, ap_list, b, keep, config, diag, stage)
-    wa, wap, sa, sap = ([x for per_pair in lst for x in per_pair] for lst in (wa, wap, sa, sap))  # all pairs kept
+
+def _transform(
+    on_b: _OnB,
+    xb: np.ndarray,
+    b: Motion,
+    layout: Layout,
+    floor: np.ndarray,
+    height: float,
+    config: AnalogyConfig,
+    diag: Diagnostics,
+) -> tuple[LinearModel, np.ndarray]:
+    """§3.3–3.5: fit a(t), b(t) on every kept pair and transform B (Eq. 7); B's own path where
+    the root is kept. Returns the model and B̃, (frames of B, dofs)."""
+    wa, wap = ([x for per_pair in lst for x in per_pair] for lst in (on_b.wa, on_b.wap))
     model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)
     bt = model.apply(xb)
     diag.root = config.root
@@ -462,28 +539,21 @@ def analogize(
     if diag.root == "keep":
         bt[:, layout.path] = xb[:, layout.path]
     diag.fit_residual = model.residual
-    stage["fit_transform"] = time.perf_counter() - t0
+    return model, bt
 
-    t0 = time.perf_counter()
-    if config.retime:
-        slope = max(max(s) for s in slopes)
-        retiming = retime(sa, sap, config.weights, slope_limit=slope)
-        xbp = resample(bt, retiming.b_of_b_prime, layout.delta)
-    else:
+
+def _retime(
+    on_b: _OnB, bt: np.ndarray, n_b: int, layout: Layout, config: AnalogyConfig
+) -> tuple[Retiming, np.ndarray]:
+    """§3.6 when ``config.retime``: B̃ resampled onto B''s own timeline; else B's timeline.
+    Returns the retiming and B' as a DOF matrix, (frames of B', dofs)."""
+    if not config.retime:
         frames = np.arange(n_b, dtype=float)
-        retiming = Retiming(b_prime_of_b=frames, b_of_b_prime=frames)
-        xbp = bt
-    motion = from_matrix(xbp, layout, template=b)
-    motion.name = f"{b.name}'"
-    stage["retime"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    motion = _footskate(b, motion, retiming, feet, config, diag)
-    stage["cleanup"] = time.perf_counter() - t0
-
-    diag.length_ratio = motion.n_frames / n_b
-    diag.stage_ms = {k: v * 1e3 for k, v in stage.items()}
-    return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)
+        return Retiming(b_prime_of_b=frames, b_of_b_prime=frames), bt
+    sa, sap = ([x for per_pair in lst for x in per_pair] for lst in (on_b.sa, on_b.sap))
+    slope = max(max(s) for s in on_b.slopes)
+    retiming = retime(sa, sap, config.weights, slope_limit=slope)
+    return retiming, resample(bt, retiming.b_of_b_prime, layout.delta)
 
 
 def _by_cycles(
@@ -540,7 +610,7 @@ def _without_excluded(
     keep: list[int],
     config: AnalogyConfig,
     diag: Diagnostics,
-    stage: dict[str, float],
+    timer: StageTimer,
 ) -> AnalogyResult:
     """The analogy made with the kept pairs only, carrying the scores of all the pairs given
     (their alignments, slopes, verdict) and the time spent scoring them."""
@@ -549,8 +619,8 @@ def _without_excluded(
     # (alignment and steps are the rerun's own: it decides again, on the kept pairs)
     for name in ("frames", "alignment_costs", "slopes", "widened", "pair_scores", "excluded_pairs", "verdict"):
         setattr(d, name, getattr(diag, name))
-    for k, v in stage.items():
-        d.stage_ms[k] = d.stage_ms.get(k, 0.0) + v * 1e3
+    timer.add(d.stage_ms)
+    d.stage_ms = timer.ms
     return result
 
 

@@ -1,8 +1,9 @@
 """Foot contacts: when a foot joint is planted on the floor (paper §3.7, NOTES "Footskate cleanup").
 
 A foot joint (ankle or toe) is in contact on a frame when its speed and its height above the
-floor are both low. Both thresholds are relative to the body's size (``body_size``), and the
-speed is measured per second over a fixed time span, so one setting works for the Bandai
+floor are both low. Both thresholds are relative to the body's size
+(``kinematics.body_height(motion, from_root=True)``), and the speed is measured per second
+over a fixed time span, so one setting works for the Bandai
 captures (cm, 30 fps) and the CMU ones (~5.64 cm units, 120 fps).
 
 Two thresholds per quantity give hysteresis: a contact is a run of frames under the loose
@@ -26,9 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import EngineError
-from .kinematics import positions
+from .kinematics import body_height, positions
 from .motion import UP, Motion, Skeleton
-from .represent import travelling_root
 
 _ANKLE_WORDS = ("ankle", "foot")  # in order of preference
 _TOE_WORDS = ("toe", "toes", "toebase", "ball")
@@ -205,28 +205,13 @@ class Ground:
     floor : float
         The lowest rest height: the floor level the feet stand on, as far as the joints show.
     scale : float
-        Body size (``body_size``, skeleton units) the thresholds are relative to.
+        Body size (``kinematics.body_height(motion, from_root=True)``, skeleton units) the
+        thresholds are relative to.
     """
 
     rest: np.ndarray
     floor: float
     scale: float
-
-
-def body_size(motion: Motion) -> float:
-    """Mean vertical extent of the body (skeleton units), the scale of the contact thresholds.
-
-    Like ``kinematics.body_height`` but over the travelling root and what hangs below it: a
-    still helper joint above the root (Bandai's ``joint_Root``, at the origin) is not body,
-    and counting it would make the scale depend on where the clip stands.
-    """
-    sk = motion.skeleton
-    root = travelling_root(sk, [motion])
-    keep = np.zeros(sk.n_joints + sk.end_parents.size, dtype=bool)
-    keep[root : sk.n_joints] = True
-    keep[sk.n_joints :] = sk.end_parents >= root
-    y = positions(motion)[:, keep, UP]
-    return float(np.mean(y.max(axis=1) - y.min(axis=1)))
 
 
 def estimate_ground(motion: Motion, feet: Feet, percentile: float = 2.0) -> Ground:
@@ -237,13 +222,14 @@ def estimate_ground(motion: Motion, feet: Feet, percentile: float = 2.0) -> Grou
     """
     y = positions(motion)[:, feet.joints, UP]
     rest = np.percentile(y, percentile, axis=0)
-    return Ground(rest=rest, floor=float(rest.min()), scale=body_size(motion))
+    return Ground(rest=rest, floor=float(rest.min()), scale=body_height(motion, from_root=True))
 
 
 @dataclass(frozen=True)
 class ContactParams:
-    """Thresholds of contact detection, relative to the body size H (``body_size``: 133 cm on
-    the Bandai skeleton, 23.4 units on CMU's).
+    """Thresholds of contact detection, relative to the body size H
+    (``kinematics.body_height(motion, from_root=True)``: 133 cm on the Bandai skeleton, 23.4
+    units on CMU's).
 
     Attributes
     ----------

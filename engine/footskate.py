@@ -36,8 +36,7 @@ from .contacts import Contacts, Feet, detect_contacts, find_feet, runs
 from .ik import solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
-from .motion import UP, Motion
-from .represent import travelling_root
+from .motion import UP, Motion, travelling_root
 
 
 @dataclass(frozen=True)

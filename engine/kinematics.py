@@ -12,7 +12,7 @@ import warnings
 import numpy as np
 
 from . import quat
-from .motion import AXIS, UP, Motion, Skeleton
+from .motion import AXIS, UP, Motion, Skeleton, travelling_root
 
 
 def _axis_rotations(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -141,10 +141,33 @@ def positions(motion: Motion) -> np.ndarray:
     return np.concatenate([wp, ends], axis=1)
 
 
-def body_height(motion: Motion, up: int = UP) -> float:
-    """Mean vertical extent of the body over the clip (skeleton units): the scale for tolerances."""
-    p = positions(motion)[..., up]
-    return float(np.mean(p.max(axis=1) - p.min(axis=1)))
+def vertical_extent(points: np.ndarray) -> float:
+    """Mean over frames of the height spanned by points (frames, points, 3) along ``UP``
+    (their units): the one measure of a body's size."""
+    y = np.asarray(points)[..., UP]
+    return float(np.mean(y.max(axis=1) - y.min(axis=1)))
+
+
+def body_height(motion: Motion, from_root: bool = False) -> float:
+    """Mean vertical extent of the body over the clip (skeleton units): the scale for tolerances.
+
+    Parameters
+    ----------
+    from_root : bool
+        Only the travelling root and what hangs below it (joints and End Sites): a still helper
+        joint above the root (Bandai's ``joint_Root``, at the origin) is not body, and counting
+        it makes the size depend on where the clip stands. The contact thresholds use this;
+        the analogy's tolerances and travel test the whole skeleton (its defaults were tuned so).
+    """
+    p = positions(motion)
+    if from_root:
+        sk = motion.skeleton
+        root = travelling_root(sk, [motion])
+        keep = np.zeros(sk.n_joints + sk.end_parents.size, dtype=bool)
+        keep[root : sk.n_joints] = True
+        keep[sk.n_joints :] = sk.end_parents >= root
+        p = p[:, keep]
+    return vertical_extent(p)
 
 
 def euler_channels(order: str, rot: np.ndarray, k: int = 1, near: np.ndarray | None = None) -> np.ndarray:

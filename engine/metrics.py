@@ -27,8 +27,8 @@ from . import quat
 from .align import plain_dtw
 from .contacts import Contacts, Feet, FootError, Ground, find_feet
 from .kinematics import local_rotations, positions, world_transforms
-from .motion import GROUND, UP, Motion, Skeleton
-from .represent import mean_rotations, travelling_root
+from .motion import GROUND, UP, Motion, Skeleton, travelling_root
+from .represent import mean_rotations
 
 
 def _upper_legs(skeleton: Skeleton) -> tuple[int, int] | None:

@@ -204,3 +204,19 @@ def channel_curve(motion: Motion, spec: str) -> np.ndarray:
         raise ValueError(f"{spec}: joint {joint!r} has channels {' '.join(sk.channels[j]) or 'none'}")
     x = motion.channels[:, sk.channel_start[j] + sk.channels[j].index(channel)]
     return np.unwrap(x, period=360.0) if channel in ROTATION_CHANNELS else x.copy()
+
+
+def travelling_root(skeleton: Skeleton, motions: list[Motion]) -> int:
+    """Topmost joint whose channels move in any of the motions, with only still joints above it.
+
+    Joints above it (``joint_Root`` in the Bandai files) are constant in every clip and are
+    carried over from the template clip on reconstruction.
+    """
+    j = 0
+    while True:
+        start, stop = skeleton.channel_start[j], skeleton.channel_start[j + 1]
+        moves = any(np.ptp(m.channels[:, start:stop], axis=0).max(initial=0.0) > 0 for m in motions)
+        children = np.flatnonzero(skeleton.parents == j)
+        if moves or children.size != 1:
+            return j
+        j = int(children[0])

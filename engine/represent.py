@@ -28,7 +28,7 @@ import numpy as np
 
 from . import quat
 from .kinematics import local_rotations, local_translations, motion_from_local, world_transforms
-from .motion import GROUND, UP, Motion, Skeleton
+from .motion import GROUND, UP, Motion, Skeleton, travelling_root
 
 RootMode = Literal["local", "world"]
 TWO_PI = quat.TWO_PI
@@ -38,22 +38,6 @@ TWO_PI = quat.TWO_PI
 # in both, the height and the horizontal step.
 _HEADING, _TILT, _ROOT_ROTATION, _HEIGHT, _STEP = 0, slice(1, 3), slice(0, 3), 3, slice(4, 6)
 _N_ROOT = 6
-
-
-def travelling_root(skeleton: Skeleton, motions: list[Motion]) -> int:
-    """Topmost joint whose channels move in any of the motions, with only still joints above it.
-
-    Joints above it (``joint_Root`` in the Bandai files) are constant in every clip and are
-    carried over from the template clip on reconstruction.
-    """
-    j = 0
-    while True:
-        start, stop = skeleton.channel_start[j], skeleton.channel_start[j + 1]
-        moves = any(np.ptp(m.channels[:, start:stop], axis=0).max(initial=0.0) > 0 for m in motions)
-        children = np.flatnonzero(skeleton.parents == j)
-        if moves or children.size != 1:
-            return j
-        j = int(children[0])
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
