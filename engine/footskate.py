@@ -36,7 +36,7 @@ from .contacts import Contacts, Feet, detect_contacts, find_feet, runs
 from .ik import solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
-from .motion import UP, Motion, travelling_root
+from .motion import UP, Motion, Skeleton, travelling_root
 
 
 @dataclass(frozen=True)
@@ -381,6 +381,11 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     Returns
     -------
     Cleanup
+
+    The stages: targets for the planted joints (``contact_targets``), the legs that can be
+    solved (``_legs``), the root height where a target is out of reach (``_root_height``),
+    lifting joints out of the floor (``_lift``), the IK per leg (``_solve_leg``), and the new
+    rotations and root height written into the channels (``_write_channels``).
     """
     params = params or CleanupParams()
     sk = motion.skeleton
@@ -388,24 +393,63 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     n = motion.n_frames
     if contacts.mask.shape != (n, feet.n_points):
         raise ValueError(f"{motion.name}: contacts cover {contacts.mask.shape}, the clip {n} frames")
-    wr, wp = world_transforms(motion)
-    lrot, ltr = local_rotations(motion), local_translations(motion)
-    pos = wp[:, feet.joints]
+    wp = world_transforms(motion)[1]
     ease = int(round(params.ease / motion.frame_time))
     size = contacts.ground.scale
+    pos = wp[:, feet.joints]
     targets, active, pinned = contact_targets(pos, contacts, ease, params.hover * size, params.radius * size)
 
-    # Legs: ankle -> knee (its parent) -> hip (the knee's parent), each with 3 rotation channels.
+    legs = _legs(sk, feet)
+    usable = np.isin(feet.leg, [i for i, *_ in legs])
+    active &= usable[None, :]
+    shift, up_local = _root_height(motion, contacts, legs, targets, active, pinned, ease, params)
+    if params.lift:
+        targets, active = _lift(pos, targets, active, shift, contacts, usable)
+
+    change = np.zeros((n, sk.n_joints))
+    edits: dict[str, list[tuple[np.ndarray, int, np.ndarray]]] = {}
+    axes = _knee_axes(local_rotations(motion)[:, [k for _, _, k, _ in legs]]) if legs else np.zeros((0, 3))
+    for leg, knee_axis in zip(legs, axes, strict=True):
+        _solve_leg(motion, feet, leg, knee_axis, targets, active, shift, params, change, edits)
+    return Cleanup(
+        motion=_write_channels(motion, edits, shift, up_local),
+        targets=targets,
+        active=active,
+        joint_change=change,
+        root_shift=shift,
+        legs=[feet.sides[i] for i, *_ in legs],
+    )
+
+
+def _legs(sk: Skeleton, feet: Feet) -> list[tuple[int, int, int, int]]:
+    """The legs IK can solve, as (side index, hip, knee, ankle): ankle -> knee (its parent) ->
+    hip (the knee's parent), each with three rotation channels."""
     legs = []
     for i, a in enumerate(feet.ankles):
         k = int(sk.parents[a])
         h = int(sk.parents[k])
         if all(len(sk.rotation_orders[j]) == 3 for j in (h, k, a)):
             legs.append((i, h, k, int(a)))
-    usable = np.isin(feet.leg, [i for i, *_ in legs])
-    active &= usable[None, :]
+    return legs
 
-    # The root height first, where a planted joint is out of its leg's reach.
+
+def _root_height(
+    motion: Motion,
+    contacts: Contacts,
+    legs: list[tuple[int, int, int, int]],
+    targets: np.ndarray,
+    active: np.ndarray,
+    pinned: np.ndarray,
+    ease: int,
+    params: CleanupParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The root's vertical shift (frames,), skeleton units, where a planted joint is out of its
+    leg's reach (0 where none is, or without ``params.root``), and the world up axis in the
+    root's parent frame (frames, 3), where its translation lives. Moves ``targets`` of the
+    joints that are not held with the root, in place."""
+    sk, feet, n = motion.skeleton, contacts.feet, motion.n_frames
+    wr, wp = world_transforms(motion)
+    ltr = local_translations(motion)
     hip_of = np.zeros(feet.n_points, dtype=np.int64)
     reach = np.full((n, feet.n_points), np.inf)
     for i, h, k, a in legs:
@@ -422,7 +466,7 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     root = travelling_root(sk, [motion])
     up_local = np.zeros((n, 3))
     up_local[:, UP] = 1.0
-    if sk.parents[root] >= 0:  # world +Y in the root's parent frame, where its translation lives
+    if sk.parents[root] >= 0:
         up_local = np.einsum("fba,fb->fa", wr[:, sk.parents[root]], up_local)
     cols = sk.position_columns[root]
     needed_axes = np.abs(up_local).max(axis=0) > 1e-12
@@ -434,68 +478,88 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
         # A foot that is not held follows the root down (or up), in proportion: otherwise a
         # straight swing leg would have to bend a lot to keep its foot where it was.
         targets[..., UP] += np.where(active, (1.0 - pinned) * shift[:, None], 0.0)
+    return shift, up_local
 
-    if params.lift:
-        targets, active = _lift(pos, targets, active, shift, contacts, usable)
 
+def _solve_leg(
+    motion: Motion,
+    feet: Feet,
+    leg: tuple[int, int, int, int],
+    knee_axis: np.ndarray,
+    targets: np.ndarray,
+    active: np.ndarray,
+    shift: np.ndarray,
+    params: CleanupParams,
+    change: np.ndarray,
+    edits: dict[str, list[tuple[np.ndarray, int, np.ndarray]]],
+) -> None:
+    """IK on one leg (``ik.solve_legs``) on the frames where one of its joints is held: the
+    rotation change of hip, knee and ankle goes into ``change`` (frames, joints), degrees, and
+    their new local rotation matrices into ``edits`` by rotation order."""
+    i, h, k, a = leg
+    sk = motion.skeleton
+    pts = np.flatnonzero(feet.leg == i)
+    frames = np.flatnonzero(active[:, pts].any(axis=1))
+    if frames.size == 0:
+        return
+    wr, wp = world_transforms(motion)
+    lrot, ltr = local_rotations(motion), local_translations(motion)
+    length = np.linalg.norm(ltr[0, k]) + np.linalg.norm(ltr[0, a])
+    w = np.repeat(active[frames][:, pts, None] / length, 3, axis=2)
+    w[..., UP] *= np.sqrt(params.w_vertical)
+    u = knee_axis
+    lam = np.zeros((9, 9))
+    lam[0:3, 0:3] = params.w_hip * np.eye(3)
+    lam[3:6, 3:6] = params.w_knee * np.outer(u, u) + params.w_knee_off * (np.eye(3) - np.outer(u, u))
+    lam[6:9, 6:9] = params.w_ankle * np.eye(3)
+    t_pts = np.where((feet.joints[pts] == a)[None, :, None], 0.0, ltr[frames][:, feet.joints[pts]])
+    hip_pos = wp[frames, h].copy()
+    hip_pos[:, UP] += shift[frames]
+    delta = solve_legs(
+        np.ascontiguousarray(wr[frames, sk.parents[h]]),
+        hip_pos,
+        np.ascontiguousarray(lrot[frames][:, [h, k, a]]),
+        np.ascontiguousarray(ltr[frames, k]),
+        np.ascontiguousarray(ltr[frames, a]),
+        np.ascontiguousarray(t_pts),
+        np.ascontiguousarray(targets[frames][:, pts]),
+        w,
+        lam,
+        np.where(np.diff(frames, prepend=-2) == 1, np.arange(frames.size) - 1, -1),
+        params.iterations,
+        params.max_step,
+        UP,
+        float(np.sqrt(params.w_below / params.w_vertical)),
+    ).reshape(-1, 3, 3)
+    for c, j in enumerate((h, k, a)):
+        angle = np.linalg.norm(delta[:, c], axis=-1)
+        moved = angle > 0.0
+        change[frames[moved], j] = np.rad2deg(angle[moved])
+        new = lrot[frames[moved], j] @ quat.exp_map(delta[moved, c])
+        edits.setdefault(sk.rotation_orders[j], []).append((frames[moved], j, new))
+
+
+def _write_channels(
+    motion: Motion,
+    edits: dict[str, list[tuple[np.ndarray, int, np.ndarray]]],
+    shift: np.ndarray,
+    up_local: np.ndarray,
+) -> Motion:
+    """The clip with the legs' new rotations (Euler angles on the branch nearest the old ones)
+    and the root shifted by ``shift`` along ``up_local``."""
+    sk = motion.skeleton
     ch = motion.channels.copy()
-    change = np.zeros((n, sk.n_joints))
-    axes = _knee_axes(lrot[:, [k for _, _, k, _ in legs]]) if legs else np.zeros((0, 3))
-    edits: dict[str, list[tuple[np.ndarray, int, np.ndarray]]] = {}
-    for (i, h, k, a), u in zip(legs, axes, strict=True):
-        pts = np.flatnonzero(feet.leg == i)
-        frames = np.flatnonzero(active[:, pts].any(axis=1))
-        if frames.size == 0:
-            continue
-        length = np.linalg.norm(ltr[0, k]) + np.linalg.norm(ltr[0, a])
-        w = np.repeat(active[frames][:, pts, None] / length, 3, axis=2)
-        w[..., UP] *= np.sqrt(params.w_vertical)
-        lam = np.zeros((9, 9))
-        lam[0:3, 0:3] = params.w_hip * np.eye(3)
-        lam[3:6, 3:6] = params.w_knee * np.outer(u, u) + params.w_knee_off * (np.eye(3) - np.outer(u, u))
-        lam[6:9, 6:9] = params.w_ankle * np.eye(3)
-        t_pts = np.where((feet.joints[pts] == a)[None, :, None], 0.0, ltr[frames][:, feet.joints[pts]])
-        hip_pos = wp[frames, h].copy()
-        hip_pos[:, UP] += shift[frames]
-        delta = solve_legs(
-            np.ascontiguousarray(wr[frames, sk.parents[h]]),
-            hip_pos,
-            np.ascontiguousarray(lrot[frames][:, [h, k, a]]),
-            np.ascontiguousarray(ltr[frames, k]),
-            np.ascontiguousarray(ltr[frames, a]),
-            np.ascontiguousarray(t_pts),
-            np.ascontiguousarray(targets[frames][:, pts]),
-            w,
-            lam,
-            np.where(np.diff(frames, prepend=-2) == 1, np.arange(frames.size) - 1, -1),
-            params.iterations,
-            params.max_step,
-            UP,
-            float(np.sqrt(params.w_below / params.w_vertical)),
-        ).reshape(-1, 3, 3)
-        for c, j in enumerate((h, k, a)):
-            angle = np.linalg.norm(delta[:, c], axis=-1)
-            moved = angle > 0.0
-            change[frames[moved], j] = np.rad2deg(angle[moved])
-            new = lrot[frames[moved], j] @ quat.exp_map(delta[moved, c])
-            edits.setdefault(sk.rotation_orders[j], []).append((frames[moved], j, new))
     for order, items in edits.items():  # one Euler conversion per rotation order
         rows = np.concatenate([f for f, _, _ in items])
-        cols_ = np.concatenate([np.broadcast_to(sk.rotation_columns[j], (f.size, 3)) for f, j, _ in items])
-        near = ch[rows[:, None], cols_]
-        ch[rows[:, None], cols_] = _euler_near(order, np.concatenate([m for _, _, m in items]), near)
+        cols = np.concatenate([np.broadcast_to(sk.rotation_columns[j], (f.size, 3)) for f, j, _ in items])
+        near = ch[rows[:, None], cols]
+        ch[rows[:, None], cols] = _euler_near(order, np.concatenate([m for _, _, m in items]), near)
     moved = np.flatnonzero(shift != 0.0)
     if moved.size:
-        have = cols >= 0
-        ch[np.ix_(moved, cols[have])] += shift[moved, None] * up_local[moved][:, have]
-    return Cleanup(
-        motion=Motion(sk, ch, motion.frame_time, motion.name),
-        targets=targets,
-        active=active,
-        joint_change=change,
-        root_shift=shift,
-        legs=[feet.sides[i] for i, *_ in legs],
-    )
+        pc = sk.position_columns[travelling_root(sk, [motion])]
+        have = pc >= 0
+        ch[np.ix_(moved, pc[have])] += shift[moved, None] * up_local[moved][:, have]
+    return Motion(sk, ch, motion.frame_time, motion.name)
 
 
 def cleanup_own(motion: Motion, contacts: Contacts, params: CleanupParams | None = None) -> Cleanup:
