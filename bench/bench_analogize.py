@@ -35,17 +35,12 @@ from quadruples import sample_path  # noqa: E402
 
 from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
-from engine.motion import Motion  # noqa: E402
 
 CASES = [
     ("walk_normal_001", "walk_masculine_001", "walk-turn-left_normal_001"),  # B 102 frames
     ("walk_normal_001", "walk_elderly_001", "wave-right-hand_normal_001"),  # B 187 frames
     ("walk_normal_001", "walk_exhausted_001", "walk_normal_002"),  # B 265 frames
 ]
-
-
-def _fresh(m: Motion) -> Motion:
-    return Motion(m.skeleton, m.channels, m.frame_time, m.name)
 
 
 def machine() -> str:
@@ -57,11 +52,11 @@ def bench_engine(repeats: int = 15) -> None:
     print("|---|---|---|---|---|---|---|")
     for a_l, ap_l, b_l in CASES:
         a, ap, b = (read_bvh(sample_path(x)) for x in (a_l, ap_l, b_l))
-        analogize(_fresh(a), _fresh(ap), _fresh(b))  # compile / warm caches
+        analogize(a.copy(), ap.copy(), b.copy())  # compile / warm caches
         total, stages = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            r = analogize(_fresh(a), _fresh(ap), _fresh(b))
+            r = analogize(a.copy(), ap.copy(), b.copy())
             total.append((time.perf_counter() - t0) * 1e3)
             stages.append(r.diagnostics.stage_ms)
         med = {k: float(np.median([s[k] for s in stages])) for k in stages[0]}

@@ -40,7 +40,6 @@ from engine.analogy import AnalogyConfig, analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
 from engine.contacts import detect_contacts, estimate_ground, find_feet, retime_contacts  # noqa: E402
 from engine.footskate import cleanup  # noqa: E402
-from engine.motion import Motion  # noqa: E402
 
 CASES = [
     ("walk_normal_001", "walk_masculine_001", "walk-turn-left_normal_001"),  # B 102 frames
@@ -48,10 +47,6 @@ CASES = [
     ("walk_normal_001", "walk_exhausted_001", "walk_normal_002"),  # B 265 frames
     ("walk_normal_001", "walk_elderly_001", "walk_exhausted_001"),  # B 289 frames
 ]
-
-
-def _fresh(m: Motion) -> Motion:
-    return Motion(m.skeleton, m.channels, m.frame_time, m.name)
 
 
 def _median_ms(fn, repeats: int) -> tuple[float, object]:
@@ -67,7 +62,7 @@ def _case(a_l: str, ap_l: str, b_l: str, repeats: int) -> str:
     a, ap, b = (read_bvh(sample_path(x)) for x in (a_l, ap_l, b_l))
 
     def full(cfg: AnalogyConfig = AnalogyConfig()):  # noqa: B008 (a frozen dataclass)
-        return analogize(_fresh(a), _fresh(ap), _fresh(b), cfg)
+        return analogize(a.copy(), ap.copy(), b.copy(), cfg)
 
     full()  # compile / warm caches
     cpu, shares = [], []
@@ -79,7 +74,7 @@ def _case(a_l: str, ap_l: str, b_l: str, repeats: int) -> str:
     off, raw = _median_ms(lambda: full(AnalogyConfig(cleanup=False)), repeats)
     feet = find_feet(b.skeleton)
     contacts = retime_contacts(detect_contacts(b, feet, estimate_ground(b, feet)), raw.retiming.b_of_b_prime)
-    alone, _ = _median_ms(lambda: cleanup(_fresh(raw.motion), contacts), repeats)
+    alone, _ = _median_ms(lambda: cleanup(raw.motion.copy(), contacts), repeats)
     d, n = r.diagnostics, raw.motion.n_frames
     return (
         f"| {a_l} : {ap_l} :: {b_l} | {b.n_frames}, {n} | {np.median(cpu):.1f} | {off:.1f} | "
@@ -100,7 +95,7 @@ def bench(repeats: int = 15) -> None:
     cmu = read_bvh(ROOT / "data_samples" / "cmu" / "131_01.bvh")
     contacts = detect_contacts(cmu)
     cleanup(cmu, contacts)
-    alone, _ = _median_ms(lambda: cleanup(_fresh(cmu), contacts), max(3, repeats // 3))
+    alone, _ = _median_ms(lambda: cleanup(cmu.copy(), contacts), max(3, repeats // 3))
     print(
         f"\nCMU 131_01 (120 fps, {cmu.n_frames} frames, {contacts.n_contacts} contacts): `cleanup()` {alone:.1f} ms, "
         f"{alone * 300 / cmu.n_frames:.1f} ms per 300 frames"

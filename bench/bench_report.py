@@ -34,7 +34,6 @@ from machine import cpu_model  # noqa: E402
 
 from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
-from engine.motion import Motion  # noqa: E402
 from viz.report import write_report  # noqa: E402
 
 SAMPLES = ROOT / "data_samples" / "bandai"
@@ -49,10 +48,6 @@ ARGS = [
     "--disable-quic",
 ]
 TARGETS = ["run_normal_001", "walk-turn-left_normal_001", "wave-right-hand_normal_001", "walk_normal_002"]
-
-
-def _fresh(m: Motion) -> Motion:
-    return Motion(m.skeleton, m.channels, m.frame_time, m.name)
 
 
 def build(path: Path, n: int) -> float:
@@ -80,13 +75,13 @@ def build(path: Path, n: int) -> float:
                 "cleanup_max_joint_change": d.cleanup_max_joint_change,
                 # Fresh Motion objects: nothing memoised, so write_report does each target's
                 # forward kinematics and encoding, as for 1,000 distinct clips.
-                "b": _fresh(b),
-                "b_prime": _fresh(r.motion),
+                "b": b.copy(),
+                "b_prime": r.motion.copy(),
             }
         )
     t0 = time.perf_counter()
     write_report(path, "bench: walk : elderly walk", {"a": "walk_normal_001", "a_prime": "walk_elderly_001"},
-                 [("walk_normal_001", "walk_elderly_001")], targets, example_clips=[(_fresh(a), _fresh(ap))])
+                 [("walk_normal_001", "walk_elderly_001")], targets, example_clips=[(a.copy(), ap.copy())])
     return time.perf_counter() - t0
 
 

@@ -60,8 +60,8 @@ from engine.contacts import ContactParams, detect_contacts  # noqa: E402
 from engine.kinematics import local_rotations, positions  # noqa: E402
 from engine.metrics import pose_distance  # noqa: E402
 from engine.model import Weights  # noqa: E402
-from engine.motion import Motion  # noqa: E402
-from engine.represent import mean_rotations, travelling_root  # noqa: E402
+from engine.motion import Motion, travelling_root  # noqa: E402
+from engine.represent import mean_rotations  # noqa: E402
 
 DATA = Path(
     os.environ.get("MANA_QUALITY_DATA", ROOT.parent / "shared" / "data_samples_src" / "bandai_namco_dataset2")
@@ -230,7 +230,7 @@ def cadence(m: Motion) -> float:
     c = detect_contacts(m, params=HEIGHT_ONLY)
     ankles = [k for k, p in enumerate(c.feet.part) if p == "ankle"]
     mask = c.mask[:, ankles]
-    return float((mask[1:] & ~mask[:-1]).sum() / (m.n_frames * m.frame_time))
+    return float((mask[1:] & ~mask[:-1]).sum() / m.duration)
 
 
 @cache
@@ -260,7 +260,7 @@ def ground_speed(m: Motion) -> float:
     """Mean horizontal speed of the travelling root, units per second (net travel over duration)."""
     root = travelling_root(m.skeleton, [m])
     p = positions(m)[:, root, [0, 2]]
-    return float(np.linalg.norm(p[-1] - p[0]) / (m.n_frames * m.frame_time))
+    return float(np.linalg.norm(p[-1] - p[0]) / m.duration)
 
 
 def run_case(job: tuple[Case, list[str]]) -> list[dict]:

@@ -290,7 +290,7 @@ def travel_speed(m: Motion) -> float:
     """Net horizontal travel of the travelling root over the clip's duration, units per second."""
     root = travelling_root(m.skeleton, [m])
     p = positions(m)[:, root]
-    return float(np.hypot(*(p[-1, GROUND] - p[0, GROUND])) / (m.n_frames * m.frame_time))
+    return float(np.hypot(*(p[-1, GROUND] - p[0, GROUND])) / m.duration)
 
 
 def _as_list(x: Motion | list[Motion] | tuple[Motion, ...]) -> list[Motion]:

@@ -559,7 +559,7 @@ def _write_channels(
         pc = sk.position_columns[travelling_root(sk, [motion])]
         have = pc >= 0
         ch[np.ix_(moved, pc[have])] += shift[moved, None] * up_local[moved][:, have]
-    return Motion(sk, ch, motion.frame_time, motion.name)
+    return motion.with_channels(ch)
 
 
 def cleanup_own(motion: Motion, contacts: Contacts, params: CleanupParams | None = None) -> Cleanup:

@@ -199,4 +199,4 @@ def jerk(motion: Motion) -> float:
 
 def length_ratio(b_prime: Motion, b: Motion) -> float:
     """Duration of B' over that of B (frames times frame time)."""
-    return (b_prime.n_frames * b_prime.frame_time) / (b.n_frames * b.frame_time)
+    return b_prime.duration / b.duration

@@ -180,6 +180,27 @@ class Motion:
     def fps(self) -> float:
         return 1.0 / self.frame_time
 
+    @property
+    def duration(self) -> float:
+        """Length of the clip, seconds (frames times frame time)."""
+        return self.n_frames * self.frame_time
+
+    def with_channels(self, channels: np.ndarray, name: str | None = None) -> Motion:
+        """A new Motion on the same skeleton and frame time with other channel values
+        (frames, n_channels), degrees and skeleton units; the same name unless one is given."""
+        return Motion(self.skeleton, channels, self.frame_time, self.name if name is None else name)
+
+    def copy(self) -> Motion:
+        """The same clip as a new Motion, with none of the derived quantities computed yet."""
+        return self.with_channels(self.channels)
+
+    def decimate(self, step: int) -> Motion:
+        """Every ``step``-th frame from the first, as a new Motion at 1/step the frame rate
+        (frame time times ``step``), e.g. a 120 fps capture at 30 fps with ``step=4``."""
+        if step < 1:
+            raise ValueError(f"{self.name or 'motion'}: decimation step must be at least 1, got {step}")
+        return Motion(self.skeleton, self.channels[::step], self.frame_time * step, self.name)
+
     def trim(self, start: int | None = None, end: int | None = None) -> Motion:
         """Frames [start, end) as a new Motion (Python slice semantics, end exclusive)."""
         s = slice(start, end)

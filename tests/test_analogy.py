@@ -12,6 +12,7 @@ from engine import represent as R
 from engine.analogy import AnalogyConfig, AnalogyError, analogize
 from engine.metrics import pose_distance
 from engine.model import Weights
+from engine.motion import travelling_root
 from engine.warp import resample
 
 
@@ -66,7 +67,7 @@ def test_turning_and_moving_b_turns_and_moves_b_prime(clip):
     a, ap, b = clip("walk_normal_001"), clip("walk_elderly_001"), clip("run_normal_001")
     base = analogize(a, ap, b).motion
     moved = analogize(a, ap, _turn_and_shift(b, 120.0, shift=(250.0, -80.0))).motion
-    root = R.travelling_root(b.skeleton, [b])  # the still joint_Root above it is not moved
+    root = travelling_root(b.skeleton, [b])  # the still joint_Root above it is not moved
     p, q = K.positions(base)[:, root:], K.positions(moved)[:, root:]
     # Expected: the same rigid motion about +Y through the world origin, then the shift.
     expected = quat.from_yaw(np.full(p.shape[0], np.deg2rad(120.0)))
@@ -79,7 +80,7 @@ def test_keep_root_keeps_b_path_shape(clip):
     a, ap, b = clip("walk_normal_001"), clip("walk_elderly_001"), clip("walk-turn-left_normal_001")
     kept = analogize(a, ap, b, AnalogyConfig(root="keep")).motion
     moved = analogize(a, ap, b).motion
-    root = R.travelling_root(b.skeleton, [b])
+    root = travelling_root(b.skeleton, [b])
 
     def end_point(m):
         p = K.positions(m)[:, root]

@@ -104,7 +104,7 @@ def test_running_contacts_are_short_and_walking_ones_long(clip):
 def test_thresholds_do_not_depend_on_the_frame_rate(cmu_clip):
     """The 120 fps CMU clip and the same clip at 30 fps find the same contacts."""
     fast = cmu_clip
-    slow = Motion(fast.skeleton, fast.channels[::4], fast.frame_time * 4, "131_01 at 30 fps")
+    slow = fast.decimate(4)  # 30 fps
     c_fast, c_slow = detect_contacts(fast), detect_contacts(slow)
     assert c_fast.n_contacts >= 8 and c_fast.mask.any(axis=0).all()
     agree = (c_fast.mask[::4] == c_slow.mask).mean()

@@ -21,8 +21,7 @@ from engine.metrics import (
     pose_distance,
     score_points,
 )
-from engine.motion import Motion
-from engine.represent import travelling_root
+from engine.motion import Motion, travelling_root
 
 
 def _still(m: Motion, frame: int = 0, n: int = 40) -> Motion:
@@ -189,5 +188,5 @@ def test_length_ratio(clip):
     b = clip("run_normal_001")
     assert length_ratio(b, b) == 1.0
     assert length_ratio(b.trim(0, 34), b) == pytest.approx(34 / 68)
-    half_rate = Motion(b.skeleton, b.channels[::2], b.frame_time * 2, "half rate")
+    half_rate = b.decimate(2)
     assert length_ratio(half_rate, b) == pytest.approx(1.0)

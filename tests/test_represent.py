@@ -9,14 +9,14 @@ from scipy.spatial.transform import Rotation
 from engine import kinematics as K
 from engine import quat
 from engine import represent as R
-from engine.motion import Motion
+from engine.motion import Motion, travelling_root
 
 
 def _turn_and_shift(m: Motion, degrees: float, shift=(0.0, 0.0), spin: float = 0.0) -> Motion:
     """The clip rotated about +Y by ``degrees`` (plus ``spin`` degrees per frame) and moved
     horizontally, edited on the raw channels of the travelling root (not through represent)."""
     sk = m.skeleton
-    root = R.travelling_root(sk, [m])
+    root = travelling_root(sk, [m])
     psi = np.deg2rad(degrees + spin * np.arange(m.n_frames))
     turn = quat.from_yaw(psi)
     local = quat.from_matrix(K.local_rotations(m)[:, root])
@@ -51,8 +51,8 @@ def test_round_trip_second_skeleton(cmu_clip):
 
 def test_root_is_the_topmost_moving_joint(clip, cmu_clip):
     bandai = clip("walk_normal_001")
-    assert bandai.skeleton.names[R.travelling_root(bandai.skeleton, [bandai])] == "Hips"
-    assert R.travelling_root(cmu_clip.skeleton, [cmu_clip]) == 0
+    assert bandai.skeleton.names[travelling_root(bandai.skeleton, [bandai])] == "Hips"
+    assert travelling_root(cmu_clip.skeleton, [cmu_clip]) == 0
     layout = R.make_layout(bandai.skeleton, [bandai])
     assert layout.names[:6] == (
         "root.dheading", "root.tilt_x", "root.tilt_z", "root.height", "root.dx_local", "root.dz_local"

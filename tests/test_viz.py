@@ -18,8 +18,8 @@ from PIL import Image
 
 from engine.analogy import analogize
 from engine.kinematics import positions
-from engine.motion import channel_curve
-from engine.represent import to_matrix, travelling_root
+from engine.motion import channel_curve, travelling_root
+from engine.represent import to_matrix
 from viz.curves import CurveInputs, plot_dof
 from viz.preview import HEADER_PX, LABEL_PX, VizError, preview
 from viz.report import CURVE_LEVELS, PlayerClip, encode_clip, encode_curves, warnings_of, write_report

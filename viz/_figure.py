@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.kinematics import body_height, positions
-from engine.motion import GROUND, UP, Motion, Skeleton
-from engine.represent import travelling_root
+from engine.motion import GROUND, UP, Motion, Skeleton, travelling_root
 
 UP_VECTOR = np.eye(3)[UP]
 

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from engine.kinematics import vertical_extent
 from engine.motion import ROTATION_CHANNELS, UP, Motion
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
@@ -153,7 +154,7 @@ def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: floa
     if p.ndim != 3 or p.shape[-1] != 3 or p.shape[0] < 1:
         raise VizError(f"report: positions of {clip.name or 'a clip'} must be (frames, points, 3), not {p.shape}")
     vertical = p[..., UP]
-    height = float(np.mean(vertical.max(axis=1) - vertical.min(axis=1))) or 1.0
+    height = vertical_extent(p) or 1.0
     floor = float(np.median(vertical.min(axis=1)))
     origin = np.array([p[0, clip.root, 0], 0.0, p[0, clip.root, 2]])
     rel = p - origin
@@ -312,7 +313,7 @@ def _encode_source(src: Motion | PlayerClip, max_fps: float, yaw: float | None) 
         return meta, data, clip
     step = _step(src.fps, max_fps)
     cut = step > 1 and not src.has_derived("world")
-    m = Motion(src.skeleton, src.channels[::step], src.frame_time * step, src.name) if cut else src
+    m = src.decimate(step) if cut else src
     clip = PlayerClip.from_motion(m)
     meta, data = encode_clip(clip, "", max_fps, _yaw_of(forward_direction(m)) if yaw is None else yaw)
     if cut:  # encode_clip saw the cut clip: describe the captured one
