@@ -12,7 +12,7 @@ import numpy as np
 
 from . import quat
 from .kinematics import positions, world_transforms
-from .motion import GROUND, UP, Motion
+from .motion import GROUND, UP, Motion, ground_part
 
 
 def pose_features(motion: Motion, root: int) -> np.ndarray:
@@ -27,7 +27,7 @@ def pose_features(motion: Motion, root: int) -> np.ndarray:
     keep[:root] = False
     # End Sites of joints above the root are still; drop them too.
     keep[sk.n_joints :] = sk.end_parents >= root
-    rel = pos[:, keep] - pos[:, root : root + 1] * np.array([1.0, 0.0, 1.0])
+    rel = pos[:, keep] - ground_part(pos[:, root : root + 1])
     xz = quat.rotate_ground(rel[..., GROUND], -psi[:, None])
     return np.stack([xz[..., 0], rel[..., UP], xz[..., 1]], axis=-1)
 

@@ -27,7 +27,7 @@ from . import quat
 from .align import plain_dtw
 from .contacts import Contacts, Feet, FootError, Ground, find_feet
 from .kinematics import local_rotations, positions, world_transforms
-from .motion import GROUND, UP, Motion, Skeleton, travelling_root
+from .motion import GROUND, UP, Motion, Skeleton, ground_part, travelling_root
 from .represent import mean_rotations
 
 
@@ -55,7 +55,7 @@ def score_points(motion: Motion, root: int) -> np.ndarray:
     """
     sk = motion.skeleton
     pos = positions(motion)[:, root : sk.n_joints]
-    rel = pos - pos[:, :1] * np.array([1.0, 0.0, 1.0])
+    rel = pos - ground_part(pos[:, :1])
     legs = _upper_legs(sk)
     if legs is not None and min(legs) >= root:
         across = pos[:, legs[0] - root] - pos[:, legs[1] - root]

@@ -24,6 +24,13 @@ GROUND = np.array([AXIS["X"], AXIS["Z"]])  # an index array: v[..., GROUND] is (
 GROUND.flags.writeable = False
 
 
+def ground_part(v: np.ndarray) -> np.ndarray:
+    """The ground-plane part of vectors (..., 3): the up component zeroed, the others kept."""
+    mask = np.ones(3)
+    mask[UP] = 0.0
+    return v * mask
+
+
 class SkeletonMismatch(EngineError):
     """Two clips do not share a skeleton topology (joint names or parents differ)."""
 

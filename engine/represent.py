@@ -123,23 +123,24 @@ class Layout:
             raise KeyError(f"no DOF named {name!r}") from None
 
 
+def _height_and_step(suffix: str) -> list[tuple[str, bool, bool, bool]]:
+    """The root's height and its horizontal step, the last three root DOFs of either mode."""
+    return [
+        ("root.height", False, False, False),
+        (f"root.dx{suffix}", True, True, False),
+        (f"root.dz{suffix}", True, True, False),
+    ]
+
+
+# The root block of each mode, in column order: (name, delta, path, angular) per DOF.
 _ROOT_DOFS = {
     "local": [
         ("root.dheading", True, True, True),
         ("root.tilt_x", False, False, True),
         ("root.tilt_z", False, False, True),
-        ("root.height", False, False, False),
-        ("root.dx_local", True, True, False),
-        ("root.dz_local", True, True, False),
+        *_height_and_step("_local"),
     ],
-    "world": [
-        ("root.rx", False, True, True),
-        ("root.ry", False, True, True),
-        ("root.rz", False, True, True),
-        ("root.height", False, False, False),
-        ("root.dx", True, True, False),
-        ("root.dz", True, True, False),
-    ],
+    "world": [(f"root.r{a}", False, True, True) for a in "xyz"] + _height_and_step(""),
 }
 
 
