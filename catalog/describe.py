@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.motion import POSITION_CHANNELS, Skeleton
+from engine.motion import POSITION_CHANNELS, UP, Skeleton
 
 # Rates a person writes for a clip: whole numbers, and the NTSC rates (k·1000/1001). A BVH's
 # frame time is a rounded decimal (0.0333333 s), so 1/frame_time is near one of these, not on it.
@@ -20,7 +20,7 @@ NAME_SEP = " -> "  # derived names: "<B's name> -> <recipe>", layered: "<B> -> <
 # Namco set, ~5.64 cm in CMU's), so that is what the attributes say rather than a guess.
 POSITION_UNIT = "file"
 ROTATION_UNIT = "deg"
-UP_AXIS = "Y"
+UP_AXIS = "XYZ"[UP]  # "Y": the engine's up axis, as the catalog records it
 
 
 def nominal_fps(frame_time: float) -> float:
