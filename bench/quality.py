@@ -245,9 +245,7 @@ def style_features(m: Motion) -> np.ndarray:
     """Per-joint rotation-vector means and spreads (joints below the root, relative to a fixed
     reference so that no component sits near |r| = π), radians, then cadence (steps/s)."""
     joints, ref = _reference()
-    rot = local_rotations(m)[:, joints]
-    rel = np.einsum("jba,fjbc->fjac", quat.to_matrix(ref), rot)
-    v = quat.to_rotvec(quat.from_matrix(rel)).reshape(rot.shape[0], -1)
+    v = quat.relative_rotvec(ref, local_rotations(m)[:, joints]).reshape(m.n_frames, -1)
     return np.concatenate([v.mean(axis=0), v.std(axis=0), [cadence(m)]])
 
 

@@ -15,34 +15,6 @@ from . import quat
 from .motion import AXIS, UP, Motion, Skeleton, travelling_root
 
 
-def _axis_rotations(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices about coordinate axes.
-
-    Parameters
-    ----------
-    axis : ndarray of int, (k,)
-        0, 1, 2 for X, Y, Z.
-    angle : ndarray, (frames, k)
-        Radians.
-
-    Returns
-    -------
-    ndarray, (frames, k, 3, 3)
-    """
-    c, s = np.cos(angle), np.sin(angle)
-    out = np.zeros(angle.shape + (3, 3))
-    i = axis
-    j = (axis + 1) % 3
-    k = (axis + 2) % 3
-    cols = np.arange(axis.size)
-    out[:, cols, i, i] = 1.0
-    out[:, cols, j, j] = c
-    out[:, cols, k, k] = c
-    out[:, cols, j, k] = -s
-    out[:, cols, k, j] = s
-    return out
-
-
 def local_rotations(motion: Motion) -> np.ndarray:
     """Each joint's rotation in its parent's frame, (frames, joints, 3, 3), shared: copy before changing.
 
@@ -66,7 +38,7 @@ def _local_rotations(motion: Motion) -> np.ndarray:
         ang = np.deg2rad(motion.channels[:, cols])  # (frames, k, count)
         # Explicit width, not -1: reshape(0, -1) is ambiguous and fails for a zero-frame clip.
         flat = ang.reshape(n, len(joints) * count)
-        mats = _axis_rotations(axes.reshape(-1), flat).reshape(n, len(joints), count, 3, 3)
+        mats = quat.axis_matrices(axes.reshape(-1), flat).reshape(n, len(joints), count, 3, 3)
         r = mats[:, :, 0]
         for m in range(1, count):
             r = r @ mats[:, :, m]

@@ -141,9 +141,7 @@ def penetration_depths(motion: Motion, ground: Ground, feet: Feet) -> np.ndarray
 def _rotvecs(motion: Motion, joints: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Rotation vectors (frames, joints, 3), radians, of the joints' local rotations relative to
     ``reference`` (joints, 4): away from |r| = π, so their components have meaningful ranges."""
-    rot = local_rotations(motion)[:, joints]
-    rel = np.einsum("jba,fjbc->fjac", quat.to_matrix(reference), rot)
-    return quat.to_rotvec(quat.from_matrix(rel))
+    return quat.relative_rotvec(reference, local_rotations(motion)[:, joints])
 
 
 def joint_limit_excursion(motion: Motion, references: list[Motion]) -> dict[str, float]:

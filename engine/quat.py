@@ -1,4 +1,4 @@
-"""Rotations as plain arrays: every helper the engine uses, in one place.
+"""Rotations as plain arrays: the engine's rotation helpers, in one place.
 
 A rotation is a unit quaternion, an ndarray ``(..., 4)`` in (x, y, z, w) order (scipy's), here
 and everywhere in the engine. Every function broadcasts over the leading axes. Rotation vectors
@@ -9,6 +9,10 @@ the products and rotation vectors the DOF conversion depends on keep the exact f
 were computed with (``mul(unit=...)``, ``to_rotvec(method=...)``): a rearrangement of the code
 must give every B' to the last bit, and two formulas that agree mathematically do not agree in
 the last bit.
+
+Elsewhere only what cannot come here: the IK's numba kernels (``ik.py``; numba does not call
+these) and the choice of Euler branches for BVH channels, which belongs to the channels
+(``kinematics.euler_channels``, ``footskate._euler_near``).
 """
 
 from __future__ import annotations
@@ -74,6 +78,14 @@ def to_rotvec(q: np.ndarray, method: Literal["own", "scipy"] = "own") -> np.ndar
     # angle / sin(angle / 2) → 2 as the angle → 0
     scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
     return q[..., :3] * scale
+
+
+def relative_rotvec(reference: np.ndarray, matrices: np.ndarray) -> np.ndarray:
+    """Principal rotation vectors (frames, joints, 3), radians, of ``reference⁻¹ · R`` for
+    reference rotations (joints, 4) and rotation matrices R (frames, joints, 3, 3): a joint's
+    rotation as an offset from its reference (NOTES 16)."""
+    rel = np.einsum("jba,fjbc->fjac", to_matrix(reference), matrices)
+    return to_rotvec(from_matrix(rel))
 
 
 def mul(p: np.ndarray, q: np.ndarray, unit: bool = False) -> np.ndarray:
@@ -156,6 +168,34 @@ def rotate_ground(v: np.ndarray, psi: np.ndarray) -> np.ndarray:
     return np.stack([c * x + s * z, -s * x + c * z], axis=-1)
 
 
+def axis_matrices(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices about coordinate axes (a BVH rotation channel each).
+
+    Parameters
+    ----------
+    axis : ndarray of int, (k,)
+        0, 1, 2 for X, Y, Z.
+    angle : ndarray, (frames, k)
+        Radians.
+
+    Returns
+    -------
+    ndarray, (frames, k, 3, 3)
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.zeros(angle.shape + (3, 3))
+    i = axis
+    j = (axis + 1) % 3
+    k = (axis + 2) % 3
+    cols = np.arange(axis.size)
+    out[:, cols, i, i] = 1.0
+    out[:, cols, j, j] = c
+    out[:, cols, k, k] = c
+    out[:, cols, j, k] = -s
+    out[:, cols, k, j] = s
+    return out
+
+
 def exp_map(r: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of rotation vectors (..., 3) in radians (Rodrigues, in numpy:
     the IK works on matrices, and ``ik._exp_jr`` is its numba twin with the Jacobian)."""
@@ -192,6 +232,7 @@ __all__ = [
     "GROUND",
     "UP",
     "apply",
+    "axis_matrices",
     "continuous_rotvec",
     "exp_map",
     "from_matrix",
@@ -203,6 +244,7 @@ __all__ = [
     "mean",
     "mul",
     "normalise",
+    "relative_rotvec",
     "rotate_ground",
     "to_euler",
     "to_matrix",

@@ -234,9 +234,7 @@ def to_matrix(motion: Motion, layout: Layout) -> np.ndarray:
     delta = layout.delta[layout.root_dofs]
     root_block[0, delta] = root_block[1, delta] if n > 1 else 0.0
 
-    ref = quat.to_matrix(layout.reference[layout.rot_joints])  # (k, 3, 3)
-    rel = np.einsum("kba,fkbc->fkac", ref, rot[:, layout.rot_joints])  # reference⁻¹ · R
-    rv = quat.continuous_rotvec(quat.to_rotvec(quat.from_matrix(rel)))
+    rv = quat.continuous_rotvec(quat.relative_rotvec(layout.reference[layout.rot_joints], rot[:, layout.rot_joints]))
     tr = trans[:, layout.trans_joints]
     return np.concatenate([root_block, rv.reshape(n, -1), tr.reshape(n, -1)], axis=1)
 

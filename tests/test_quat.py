@@ -66,3 +66,14 @@ def test_continuous_rotvec_unwraps_a_turn_past_pi():
     principal = quat.to_rotvec(quat.from_rotvec(angles[:, None] * axis))
     assert np.abs(np.diff(principal, axis=0)).max() > 3.0
     assert np.abs(quat.continuous_rotvec(principal) - angles[:, None] * axis).max() < 1e-9
+
+
+def test_axis_matrices_and_offsets_from_a_reference():
+    angle = np.random.default_rng(1).uniform(-3.0, 3.0, size=(5, 3))  # (frames, axes X, Y, Z)
+    m = quat.axis_matrices(np.array([0, 1, 2]), angle)
+    want = Rotation.from_rotvec((angle[..., None] * np.eye(3)).reshape(-1, 3)).as_matrix().reshape(5, 3, 3, 3)
+    assert np.abs(m - want).max() < 1e-12
+    reference = P.as_quat()[:3]  # (joints, 4)
+    offset = np.random.default_rng(2).uniform(-1.0, 1.0, size=(5, 3, 3))  # (frames, joints, 3), |r| < π
+    rot = quat.to_matrix(quat.mul(reference, quat.from_rotvec(offset), unit=True))
+    assert np.abs(quat.relative_rotvec(reference, rot) - offset).max() < 1e-12
