@@ -12,7 +12,7 @@ import numpy as np
 
 from . import quat
 from .kinematics import positions, world_transforms
-from .motion import GROUND, UP, Motion, ground_part
+from .motion import GROUND, UP, Motion, from_ground, ground_part
 
 
 def pose_features(motion: Motion, root: int) -> np.ndarray:
@@ -29,7 +29,7 @@ def pose_features(motion: Motion, root: int) -> np.ndarray:
     keep[sk.n_joints :] = sk.end_parents >= root
     rel = pos[:, keep] - ground_part(pos[:, root : root + 1])
     xz = quat.rotate_ground(rel[..., GROUND], -psi[:, None])
-    return np.stack([xz[..., 0], rel[..., UP], xz[..., 1]], axis=-1)
+    return from_ground(xz, rel[..., UP])
 
 
 def standardise(features: list[np.ndarray], min_std: float = 1e-6) -> list[np.ndarray]:

@@ -36,7 +36,7 @@ from .contacts import Contacts, Feet, detect_contacts, find_feet, runs
 from .ik import solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
-from .motion import UP, Motion, Skeleton, travelling_root
+from .motion import GROUND, UP, Motion, Skeleton, travelling_root
 
 
 @dataclass(frozen=True)
@@ -288,7 +288,8 @@ def _root_shift(targets: np.ndarray, active: np.ndarray, hip: np.ndarray, reach:
     along the ground (|d_xz| > reach) do not count.
     """
     d = targets - hip
-    s2 = reach**2 - d[..., 0] ** 2 - d[..., 2] ** 2
+    dx, dz = d[..., GROUND[0]], d[..., GROUND[1]]
+    s2 = reach**2 - dx**2 - dz**2
     # A target out of reach along the ground cannot be helped by moving the hip up or down
     # (the nearest it could come is with the hip at the target's height): leave it to the IK.
     use = active & (s2 > 0.0)

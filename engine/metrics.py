@@ -27,7 +27,7 @@ from . import quat
 from .align import plain_dtw
 from .contacts import Contacts, Feet, FootError, Ground, find_feet
 from .kinematics import local_rotations, positions, world_transforms
-from .motion import GROUND, UP, Motion, Skeleton, ground_part, travelling_root
+from .motion import GROUND, UP, Motion, Skeleton, from_ground, ground_part, travelling_root
 from .represent import mean_rotations
 
 
@@ -59,11 +59,12 @@ def score_points(motion: Motion, root: int) -> np.ndarray:
     legs = _upper_legs(sk)
     if legs is not None and min(legs) >= root:
         across = pos[:, legs[0] - root] - pos[:, legs[1] - root]
-        psi = np.arctan2(across[:, 2], across[:, 0])
+        x, z = across[:, GROUND].T
+        psi = np.arctan2(z, x)
     else:
         psi = -quat.heading(quat.from_matrix(world_transforms(motion)[0][:, root]))
     xz = quat.rotate_ground(rel[..., GROUND], psi[:, None])
-    return np.stack([xz[..., 0], rel[..., UP], xz[..., 1]], axis=-1)
+    return from_ground(xz, rel[..., UP])
 
 
 def pose_distance(p: Motion, q: Motion) -> float:

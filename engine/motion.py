@@ -24,6 +24,16 @@ GROUND = np.array([AXIS["X"], AXIS["Z"]])  # an index array: v[..., GROUND] is (
 GROUND.flags.writeable = False
 
 
+def from_ground(xz: np.ndarray, height: np.ndarray | float = 0.0) -> np.ndarray:
+    """Vectors (..., 3) from their ground-plane part (..., 2), (x, z), and their height (...)
+    along ``UP``."""
+    xz = np.asarray(xz, dtype=float)
+    out = np.empty(xz.shape[:-1] + (3,))
+    out[..., GROUND] = xz
+    out[..., UP] = height
+    return out
+
+
 def ground_part(v: np.ndarray) -> np.ndarray:
     """The ground-plane part of vectors (..., 3): the up component zeroed, the others kept."""
     mask = np.ones(3)

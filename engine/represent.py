@@ -28,7 +28,7 @@ import numpy as np
 
 from . import quat
 from .kinematics import local_rotations, local_translations, motion_from_local, world_transforms
-from .motion import GROUND, UP, Motion, Skeleton, travelling_root
+from .motion import GROUND, UP, Motion, Skeleton, from_ground, travelling_root
 
 RootMode = Literal["local", "world"]
 TWO_PI = quat.TWO_PI
@@ -270,9 +270,7 @@ def from_matrix(x: np.ndarray, layout: Layout, template: Motion, frame_time: flo
         world = quat.mul(layout.reference[layout.root], quat.from_rotvec(root[:, _ROOT_ROTATION]), unit=True)
         steps = root[1:, _STEP]
     xz = t_root_pos[0, GROUND] + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
-    world_pos = np.zeros((n, 3))
-    world_pos[:, GROUND] = xz
-    world_pos[:, UP] = root[:, _HEIGHT]
+    world_pos = from_ground(xz, root[:, _HEIGHT])
     p_inv = quat.inv(quat.from_matrix(parent_rot))
     quats[:, layout.root] = quat.mul(p_inv, world, unit=True)
     trans[:, layout.root] = quat.apply(p_inv, world_pos - parent_pos)

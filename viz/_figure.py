@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.kinematics import body_height, positions
-from engine.motion import GROUND, UP, Motion, Skeleton, travelling_root
+from engine.motion import GROUND, UP, Motion, Skeleton, from_ground, travelling_root
 
 UP_VECTOR = np.eye(3)[UP]
 
@@ -184,10 +184,8 @@ def forward_of_points(
                     f = -f
     n = np.hypot(*f)
     if n < 1e-12:
-        return np.array([0.0, 0.0, 1.0])
-    out = np.zeros(3)
-    out[GROUND] = f / n
-    return out
+        return from_ground([0.0, 1.0])  # +Z
+    return from_ground(f / n)
 
 
 @dataclass(frozen=True)

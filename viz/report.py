@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from engine.kinematics import vertical_extent
-from engine.motion import ROTATION_CHANNELS, UP, Motion
+from engine.motion import GROUND, ROTATION_CHANNELS, UP, Motion, from_ground
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
 from ._report_assets import CSS, JS
@@ -156,7 +156,7 @@ def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: floa
     vertical = p[..., UP]
     height = vertical_extent(p) or 1.0
     floor = float(np.median(vertical.min(axis=1)))
-    origin = np.array([p[0, clip.root, 0], 0.0, p[0, clip.root, 2]])
+    origin = from_ground(p[0, clip.root, GROUND])
     rel = p - origin
     quantum = max(height / 1500.0, float(np.abs(rel).max()) / 32000.0)
     q = np.round(rel / quantum).astype(np.int32)
@@ -234,7 +234,8 @@ def encode_curves(motion: Motion, samples: int = CURVE_SAMPLES) -> EncodedCurves
 def _yaw_of(forward: np.ndarray) -> float:
     """The player's camera yaw (radians about +Y) for the previews' three-quarter view."""
     v = Camera.three_quarter(forward).toward_viewer
-    return float(np.arctan2(v[0], v[2]))
+    x, z = v[GROUND]
+    return float(np.arctan2(x, z))
 
 
 def _cell(v: Any) -> Any:
