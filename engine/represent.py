@@ -262,8 +262,7 @@ def from_matrix(x: np.ndarray, layout: Layout, template: Motion, frame_time: flo
     if layout.root_mode == "local":
         psi0 = quat.heading(quat.from_matrix(t_root_rot[0]))
         psi = psi0 + _integrate(root[:, _HEADING])
-        tilt = np.zeros((n, 3))
-        tilt[:, GROUND] = root[:, _TILT]
+        tilt = from_ground(root[:, _TILT])  # a turn about a horizontal axis
         world = quat.mul(quat.from_yaw(psi), quat.from_rotvec(tilt), unit=True)
         steps = quat.rotate_ground(root[1:, _STEP], psi[:-1])
     else:
