@@ -1,14 +1,18 @@
-"""A : A' :: B → B', end to end (paper §3.1–3.6).
+"""A : A' :: B → B', end to end (paper §3.1–3.6), in five stages (``Diagnostics.stage_ms``
+times each under these names).
 
-1. Represent every clip as a DOF matrix (§3.1, ``represent.py``).
-2. Align A' to A and A to B by slope-limited DTW and compose them (§3.2, NOTES 13), so both
-   examples are sampled once per B frame; warp them onto B's timeline (``warp.py``).
-3. Fit a(t), b(t) per DOF (§3.3–3.4, ``model.py``) and transform B (§3.5, Eq. 7).
-4. Analogise the timing curves, refine and invert them, and resample B̃' onto B''s own
-   timeline (§3.6, ``timing.py``).
-5. Clean up footskate (§3.7, ``footskate.py``): B's foot contacts, carried onto B''s timeline,
-   pin B''s feet by leg IK, then again with the contacts a detector finds on the cleaned B'.
-   Foot sliding before and after is reported either way, on both sets of contacts.
+1. ``represent``: every clip as a DOF matrix (§3.1, ``represent.py``).
+2. ``align_warp``: align A' to A and A to B by slope-limited DTW and compose them (§3.2,
+   NOTES 13), so both examples are sampled once per B frame; warp them onto B's timeline
+   (``warp.py``).
+3. ``fit_transform``: judge the example pairs (``pairs.py``), fit a(t), b(t) per DOF
+   (§3.3–3.4, ``model.py``) and transform B (§3.5, Eq. 7).
+4. ``retime``: analogise the timing curves, refine and invert them, and resample B̃' onto
+   B''s own timeline (§3.6, ``timing.py``).
+5. ``cleanup``: clean up footskate (§3.7, ``footskate.py``): B's foot contacts, carried onto
+   B''s timeline, pin B''s feet by leg IK, then again with the contacts a detector finds on
+   the cleaned B'. Foot sliding before and after is reported either way, on both sets of
+   contacts.
 
 Several (A, A') pairs may be given (several takes of one example): each is aligned to B on
 its own and their data terms add up in one fit.
@@ -363,8 +367,8 @@ def analogize(
     AnalogyError
         Mismatched skeletons or frame rates, an unknown alignment channel, a bad range.
 
-    The stages (the module docstring; their wall times are ``diagnostics.stage_ms``):
-    represent, align_warp, fit_transform, retime, cleanup.
+    The stages are those of the module docstring; their wall times are
+    ``diagnostics.stage_ms``.
     """
     config = config or AnalogyConfig()
     timer = StageTimer()
