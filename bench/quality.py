@@ -53,14 +53,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from engine import quat  # noqa: E402
 from engine.analogy import AnalogyConfig, analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
 from engine.contacts import ContactParams, detect_contacts  # noqa: E402
 from engine.kinematics import local_rotations, positions  # noqa: E402
 from engine.metrics import pose_distance  # noqa: E402
 from engine.model import Weights  # noqa: E402
-from engine.motion import Motion  # noqa: E402
-from engine.represent import mean_rotations, quat_to_rotvec, travelling_root  # noqa: E402
+from engine.motion import Motion, travelling_root  # noqa: E402
+from engine.represent import mean_rotations  # noqa: E402
 
 DATA = Path(
     os.environ.get("MANA_QUALITY_DATA", ROOT.parent / "shared" / "data_samples_src" / "bandai_namco_dataset2")
@@ -229,7 +230,7 @@ def cadence(m: Motion) -> float:
     c = detect_contacts(m, params=HEIGHT_ONLY)
     ankles = [k for k, p in enumerate(c.feet.part) if p == "ankle"]
     mask = c.mask[:, ankles]
-    return float((mask[1:] & ~mask[:-1]).sum() / (m.n_frames * m.frame_time))
+    return float((mask[1:] & ~mask[:-1]).sum() / m.duration)
 
 
 @cache
@@ -243,12 +244,8 @@ def _reference():
 def style_features(m: Motion) -> np.ndarray:
     """Per-joint rotation-vector means and spreads (joints below the root, relative to a fixed
     reference so that no component sits near |r| = π), radians, then cadence (steps/s)."""
-    from scipy.spatial.transform import Rotation
-
     joints, ref = _reference()
-    rot = local_rotations(m)[:, joints]
-    rel = np.einsum("jba,fjbc->fjac", ref.as_matrix(), rot)
-    v = quat_to_rotvec(Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_quat()).reshape(rot.shape[0], -1)
+    v = quat.relative_rotvec(ref, local_rotations(m)[:, joints]).reshape(m.n_frames, -1)
     return np.concatenate([v.mean(axis=0), v.std(axis=0), [cadence(m)]])
 
 
@@ -261,7 +258,7 @@ def ground_speed(m: Motion) -> float:
     """Mean horizontal speed of the travelling root, units per second (net travel over duration)."""
     root = travelling_root(m.skeleton, [m])
     p = positions(m)[:, root, [0, 2]]
-    return float(np.linalg.norm(p[-1] - p[0]) / (m.n_frames * m.frame_time))
+    return float(np.linalg.norm(p[-1] - p[0]) / m.duration)
 
 
 def run_case(job: tuple[Case, list[str]]) -> list[dict]:

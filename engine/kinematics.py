@@ -10,37 +10,9 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from .motion import AXIS, Motion, Skeleton
-
-
-def _axis_rotations(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices about coordinate axes.
-
-    Parameters
-    ----------
-    axis : ndarray of int, (k,)
-        0, 1, 2 for X, Y, Z.
-    angle : ndarray, (frames, k)
-        Radians.
-
-    Returns
-    -------
-    ndarray, (frames, k, 3, 3)
-    """
-    c, s = np.cos(angle), np.sin(angle)
-    out = np.zeros(angle.shape + (3, 3))
-    i = axis
-    j = (axis + 1) % 3
-    k = (axis + 2) % 3
-    cols = np.arange(axis.size)
-    out[:, cols, i, i] = 1.0
-    out[:, cols, j, j] = c
-    out[:, cols, k, k] = c
-    out[:, cols, j, k] = -s
-    out[:, cols, k, j] = s
-    return out
+from . import quat
+from .motion import AXIS, UP, Motion, Skeleton, travelling_root
 
 
 def local_rotations(motion: Motion) -> np.ndarray:
@@ -66,7 +38,7 @@ def _local_rotations(motion: Motion) -> np.ndarray:
         ang = np.deg2rad(motion.channels[:, cols])  # (frames, k, count)
         # Explicit width, not -1: reshape(0, -1) is ambiguous and fails for a zero-frame clip.
         flat = ang.reshape(n, len(joints) * count)
-        mats = _axis_rotations(axes.reshape(-1), flat).reshape(n, len(joints), count, 3, 3)
+        mats = quat.axis_matrices(axes.reshape(-1), flat).reshape(n, len(joints), count, 3, 3)
         r = mats[:, :, 0]
         for m in range(1, count):
             r = r @ mats[:, :, m]
@@ -141,19 +113,43 @@ def positions(motion: Motion) -> np.ndarray:
     return np.concatenate([wp, ends], axis=1)
 
 
-def body_height(motion: Motion, up: int = 1) -> float:
-    """Mean vertical extent of the body over the clip (skeleton units): the scale for tolerances."""
-    p = positions(motion)[..., up]
-    return float(np.mean(p.max(axis=1) - p.min(axis=1)))
+def vertical_extent(points: np.ndarray) -> float:
+    """Mean over frames of the height spanned by points (frames, points, 3) along ``UP``
+    (their units): the one measure of a body's size."""
+    y = np.asarray(points)[..., UP]
+    return float(np.mean(y.max(axis=1) - y.min(axis=1)))
 
 
-def euler_channels(order: str, rot: Rotation, k: int = 1, near: np.ndarray | None = None) -> np.ndarray:
+def body_height(motion: Motion, from_root: bool = False) -> float:
+    """Mean vertical extent of the body over the clip (skeleton units): the scale for tolerances.
+
+    Parameters
+    ----------
+    from_root : bool
+        Only the travelling root and what hangs below it (joints and End Sites): a still helper
+        joint above the root (Bandai's ``joint_Root``, at the origin) is not body, and counting
+        it makes the size depend on where the clip stands. The contact thresholds use this;
+        the analogy's tolerances and travel test the whole skeleton (its defaults were tuned so).
+    """
+    p = positions(motion)
+    if from_root:
+        sk = motion.skeleton
+        root = travelling_root(sk, [motion])
+        keep = np.zeros(sk.n_joints + sk.end_parents.size, dtype=bool)
+        keep[root : sk.n_joints] = True
+        keep[sk.n_joints :] = sk.end_parents >= root
+        p = p[:, keep]
+    return vertical_extent(p)
+
+
+def euler_channels(order: str, rot: np.ndarray, k: int = 1, near: np.ndarray | None = None) -> np.ndarray:
     """Euler angles in degrees for rotation channels listed in ``order`` ("ZXY"), in that order.
 
     Parameters
     ----------
-    rot : Rotation, (frames * k,)
-        Frame-major rotations of k joints sharing the order (k = 1 for one joint).
+    rot : ndarray, (frames * k, 4)
+        Frame-major unit quaternions (``quat.py``) of k joints sharing the order (k = 1 for one
+        joint).
     near : ndarray, (k, len(order)), optional
         Degrees the first frame's angles should be nearest to.
 
@@ -169,7 +165,7 @@ def euler_channels(order: str, rot: Rotation, k: int = 1, near: np.ndarray | Non
     full = order + "".join(a for a in "XYZ" if a not in order)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # scipy's gimbal-lock notice
-        ang = rot.as_euler(full, degrees=True)[:, : len(order)]
+        ang = quat.to_euler(rot, full, degrees=True)[:, : len(order)]
     ang = np.unwrap(ang.reshape(-1, k, len(order)), period=360.0, axis=0)
     if near is not None:
         ang -= 360.0 * np.round((ang[0] - near) / 360.0)
@@ -189,7 +185,7 @@ def motion_from_local(
     Parameters
     ----------
     rotations : ndarray, (frames, joints, 4)
-        Local rotations as quaternions (x, y, z, w), scipy's order.
+        Local rotations as quaternions (``quat.py``), normalised here.
     translations : ndarray, (frames, joints, 3)
         Written into each joint's position channels; joints without them keep their OFFSET.
     near : ndarray, (n_channels,), optional
@@ -204,7 +200,7 @@ def motion_from_local(
             by_order.setdefault(order, []).append(j)
     for order, joints in by_order.items():
         k = len(joints)
-        rot = Rotation.from_quat(rotations[:, joints].reshape(-1, 4))
+        rot = quat.normalise(rotations[:, joints].reshape(-1, 4))
         cols = np.stack([skeleton.rotation_columns[j] for j in joints], axis=1)  # (len(order), k)
         ch[:, cols.T.ravel()] = euler_channels(
             order, rot, k, None if near is None else near[cols.T.ravel()].reshape(k, -1)

@@ -17,6 +17,28 @@ from .errors import EngineError
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 AXIS = {"X": 0, "Y": 1, "Z": 2}
+# The up axis, +Y as in BVH practice and in both sample datasets, and the two axes of the
+# ground plane (x, z): the one place the engine and the figures say which way is up.
+UP = AXIS["Y"]
+GROUND = np.array([AXIS["X"], AXIS["Z"]])  # an index array: v[..., GROUND] is (..., 2)
+GROUND.flags.writeable = False
+
+
+def from_ground(xz: np.ndarray, height: np.ndarray | float = 0.0) -> np.ndarray:
+    """Vectors (..., 3) from their ground-plane part (..., 2), (x, z), and their height (...)
+    along ``UP``."""
+    xz = np.asarray(xz, dtype=float)
+    out = np.empty(xz.shape[:-1] + (3,))
+    out[..., GROUND] = xz
+    out[..., UP] = height
+    return out
+
+
+def ground_part(v: np.ndarray) -> np.ndarray:
+    """The ground-plane part of vectors (..., 3): the up component zeroed, the others kept."""
+    mask = np.ones(3)
+    mask[UP] = 0.0
+    return v * mask
 
 
 class SkeletonMismatch(EngineError):
@@ -175,6 +197,27 @@ class Motion:
     def fps(self) -> float:
         return 1.0 / self.frame_time
 
+    @property
+    def duration(self) -> float:
+        """Length of the clip, seconds (frames times frame time)."""
+        return self.n_frames * self.frame_time
+
+    def with_channels(self, channels: np.ndarray, name: str | None = None) -> Motion:
+        """A new Motion on the same skeleton and frame time with other channel values
+        (frames, n_channels), degrees and skeleton units; the same name unless one is given."""
+        return Motion(self.skeleton, channels, self.frame_time, self.name if name is None else name)
+
+    def copy(self) -> Motion:
+        """The same clip as a new Motion, with none of the derived quantities computed yet."""
+        return self.with_channels(self.channels)
+
+    def decimate(self, step: int) -> Motion:
+        """Every ``step``-th frame from the first, as a new Motion at 1/step the frame rate
+        (frame time times ``step``), e.g. a 120 fps capture at 30 fps with ``step=4``."""
+        if step < 1:
+            raise ValueError(f"{self.name or 'motion'}: decimation step must be at least 1, got {step}")
+        return Motion(self.skeleton, self.channels[::step], self.frame_time * step, self.name)
+
     def trim(self, start: int | None = None, end: int | None = None) -> Motion:
         """Frames [start, end) as a new Motion (Python slice semantics, end exclusive)."""
         s = slice(start, end)
@@ -199,3 +242,19 @@ def channel_curve(motion: Motion, spec: str) -> np.ndarray:
         raise ValueError(f"{spec}: joint {joint!r} has channels {' '.join(sk.channels[j]) or 'none'}")
     x = motion.channels[:, sk.channel_start[j] + sk.channels[j].index(channel)]
     return np.unwrap(x, period=360.0) if channel in ROTATION_CHANNELS else x.copy()
+
+
+def travelling_root(skeleton: Skeleton, motions: list[Motion]) -> int:
+    """Topmost joint whose channels move in any of the motions, with only still joints above it.
+
+    Joints above it (``joint_Root`` in the Bandai files) are constant in every clip and are
+    carried over from the template clip on reconstruction.
+    """
+    j = 0
+    while True:
+        start, stop = skeleton.channel_start[j], skeleton.channel_start[j + 1]
+        moves = any(np.ptp(m.channels[:, start:stop], axis=0).max(initial=0.0) > 0 for m in motions)
+        children = np.flatnonzero(skeleton.parents == j)
+        if moves or children.size != 1:
+            return j
+        j = int(children[0])

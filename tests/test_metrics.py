@@ -8,7 +8,6 @@ from scipy.spatial.transform import Rotation
 from test_represent import _turn_and_shift
 
 from engine import kinematics as K
-from engine import score
 from engine.align import plain_dtw
 from engine.contacts import Contacts, detect_contacts, estimate_ground, find_feet
 from engine.metrics import (
@@ -22,8 +21,7 @@ from engine.metrics import (
     pose_distance,
     score_points,
 )
-from engine.motion import Motion
-from engine.represent import travelling_root
+from engine.motion import Motion, travelling_root
 
 
 def _still(m: Motion, frame: int = 0, n: int = 40) -> Motion:
@@ -35,10 +33,6 @@ def _with(m: Motion, column: int, values: np.ndarray) -> Motion:
     ch = m.channels.copy()
     ch[:, column] = values
     return Motion(m.skeleton, ch, m.frame_time, m.name)
-
-
-def test_score_module_is_the_same_implementation():
-    assert score.pose_distance is pose_distance and score.gain is gain
 
 
 def test_pose_distance_is_zero_on_itself_and_counts_offsets(clip):
@@ -194,5 +188,5 @@ def test_length_ratio(clip):
     b = clip("run_normal_001")
     assert length_ratio(b, b) == 1.0
     assert length_ratio(b.trim(0, 34), b) == pytest.approx(34 / 68)
-    half_rate = Motion(b.skeleton, b.channels[::2], b.frame_time * 2, "half rate")
+    half_rate = b.decimate(2)
     assert length_ratio(half_rate, b) == pytest.approx(1.0)

@@ -37,7 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from engine.motion import ROTATION_CHANNELS, Motion
+from engine.kinematics import vertical_extent
+from engine.motion import GROUND, ROTATION_CHANNELS, UP, Motion, from_ground
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
 from ._report_assets import CSS, JS
@@ -152,10 +153,10 @@ def encode_clip(clip: PlayerClip, clip_id: str, max_fps: float = 15.0, yaw: floa
     p = np.asarray(clip.positions, dtype=np.float64)[::step]
     if p.ndim != 3 or p.shape[-1] != 3 or p.shape[0] < 1:
         raise VizError(f"report: positions of {clip.name or 'a clip'} must be (frames, points, 3), not {p.shape}")
-    vertical = p[..., 1]
-    height = float(np.mean(vertical.max(axis=1) - vertical.min(axis=1))) or 1.0
+    vertical = p[..., UP]
+    height = vertical_extent(p) or 1.0
     floor = float(np.median(vertical.min(axis=1)))
-    origin = np.array([p[0, clip.root, 0], 0.0, p[0, clip.root, 2]])
+    origin = from_ground(p[0, clip.root, GROUND])
     rel = p - origin
     quantum = max(height / 1500.0, float(np.abs(rel).max()) / 32000.0)
     q = np.round(rel / quantum).astype(np.int32)
@@ -233,7 +234,8 @@ def encode_curves(motion: Motion, samples: int = CURVE_SAMPLES) -> EncodedCurves
 def _yaw_of(forward: np.ndarray) -> float:
     """The player's camera yaw (radians about +Y) for the previews' three-quarter view."""
     v = Camera.three_quarter(forward).toward_viewer
-    return float(np.arctan2(v[0], v[2]))
+    x, z = v[GROUND]
+    return float(np.arctan2(x, z))
 
 
 def _cell(v: Any) -> Any:
@@ -312,7 +314,7 @@ def _encode_source(src: Motion | PlayerClip, max_fps: float, yaw: float | None) 
         return meta, data, clip
     step = _step(src.fps, max_fps)
     cut = step > 1 and not src.has_derived("world")
-    m = Motion(src.skeleton, src.channels[::step], src.frame_time * step, src.name) if cut else src
+    m = src.decimate(step) if cut else src
     clip = PlayerClip.from_motion(m)
     meta, data = encode_clip(clip, "", max_fps, _yaw_of(forward_direction(m)) if yaw is None else yaw)
     if cut:  # encode_clip saw the cut clip: describe the captured one
