@@ -22,10 +22,11 @@ from typing import Literal
 
 import numpy as np
 
+from . import params
 from .align import Alignment, dtw, required_slope
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
 from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
-from .errors import EngineError
+from .errors import AnalogyError, ConfigError
 from .features import pose_features, standardise
 from .footskate import cleanup_own, own_foot_sliding
 from .kinematics import body_height, positions
@@ -37,62 +38,9 @@ from .represent import Layout, from_matrix, make_layout, to_matrix, travelling_r
 from .timing import Retiming, retime
 from .warp import compose, resample, source_times, warp
 
-
-class AnalogyError(EngineError):
-    """The inputs cannot make an analogy (mismatched skeletons, unknown DOF, bad range …)."""
-
-
-class ConfigError(AnalogyError):
-    """An :class:`AnalogyConfig` field out of its range.
-
-    Attributes
-    ----------
-    field : str
-        The field: ``"slope"``, ``"band"``, … or a weight, ``"w_a"``, ``"w_b"``, ``"mu"``
-        (the names recipes use).
-    what : str
-        What is wrong, one line, starting with "must": ``"must be ... , got nan"``.
-    """
-
-    def __init__(self, field: str, what: str) -> None:
-        self.field = field
-        self.what = what
-        super().__init__(f"{field} {what}")
-
-    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str]]:
-        return type(self), (self.field, self.what)
-
-
-# Ranges of the numeric fields. The weights act on normalised DOFs, where the defaults are ~10
-# (bench/RESULTS.md); past 1e6 the banded solve loses every digit of the data term, and
-# non-finite values poison every frame. The slope limit is a minimum: pairs whose lengths
-# differ more get a wider one on their own (NOTES 19), so below 3 (the paper's value) it means
-# nothing and beyond 10 it only buys memory and compile time (each limit is its own kernel).
-# A band wider than a clip is no band: 100 000 frames is about an hour at 30 fps.
-MAX_WEIGHT = 1e6
-SLOPE_RANGE = (3, 10)
-MAX_BAND = 100_000
 # How far a pair's slope limit is widened for unequal lengths (NOTES 19) before the pair is
 # refused: each limit is its own compiled kernel, whose time and run rows grow with it.
 MAX_WIDENED_SLOPE = 32
-_CHOICES = {
-    "root": ("transfer", "keep", "auto"),
-    "root_mode": ("local", "world"),
-    "model": ("full", "offset"),
-    "cycles": ("off", "auto"),
-}
-
-
-def _check_weight(name: str, value: object) -> None:
-    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
-    if not ok or not (np.isfinite(value) and 0 <= value <= MAX_WEIGHT):
-        raise ConfigError(name, f"must be a finite number in [0, {MAX_WEIGHT:g}], got {value!r}")
-
-
-def _check_int(name: str, value: object, lo: int, hi: int, what: str = "") -> None:
-    ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
-    if not ok or not lo <= value <= hi:
-        raise ConfigError(name, f"must be a whole number{what} in [{lo}, {hi}], got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -167,37 +115,20 @@ class AnalogyConfig:
     cycles_per_pair: int | None = None
 
     def __post_init__(self) -> None:
-        """Check every field once, here, so a bad value fails before any clip is touched
-        (``feet`` is checked against the skeleton, by ``contacts.find_feet``).
+        """Check every field once, here, against ``engine.params.PARAMS``, so a bad value fails
+        before any clip is touched (``feet`` is checked against the skeleton, by
+        ``contacts.find_feet``).
 
         Raises
         ------
         ConfigError
-            Naming the field and its allowed range (see ``MAX_WEIGHT``, ``SLOPE_RANGE``,
-            ``MAX_BAND``).
+            Naming the setting and its allowed range (see ``engine.params``).
         """
-        if not isinstance(self.weights, Weights):
-            raise ConfigError("weights", f"must be a Weights, got {type(self.weights).__name__}")
-        for name in ("w_a", "w_b", "mu"):
-            _check_weight(name, getattr(self.weights, name))
-        _check_int("slope", self.slope, *SLOPE_RANGE)
-        if self.band is not None:
-            _check_int("band", self.band, 0, MAX_BAND, " of frames")
-        if not isinstance(self.align, str) or not self.align:
-            raise ConfigError("align", f"must be 'auto' or JOINT.CHANNEL, got {self.align!r}")
-        for name, allowed in _CHOICES.items():
-            if getattr(self, name) not in allowed:
-                raise ConfigError(name, f"must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        for name in ("retime", "cleanup"):
-            if not isinstance(getattr(self, name), bool | np.bool_):
-                raise ConfigError(name, f"must be true or false, got {getattr(self, name)!r}")
-        shrink = self.shrink
-        if not isinstance(shrink, int | float | np.integer | np.floating) or isinstance(shrink, bool):
-            raise ConfigError("shrink", f"must be a number in [0, 1], got {shrink!r}")
-        if not (np.isfinite(shrink) and 0.0 <= shrink <= 1.0):
-            raise ConfigError("shrink", f"must be a number in [0, 1], got {shrink!r}")
-        if self.cycles_per_pair is not None:
-            _check_int("cycles_per_pair", self.cycles_per_pair, 1, 1000)
+        for name, typ in (("weights", Weights), ("pair_limits", PairLimits)):
+            value = getattr(self, name)
+            if not isinstance(value, typ) and not (name == "pair_limits" and value is None):
+                raise ConfigError(name, f"must be a {typ.__name__}, got {type(value).__name__}")
+        params.check(self)
 
 
 @dataclass

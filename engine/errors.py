@@ -11,3 +11,28 @@ from __future__ import annotations
 
 class EngineError(ValueError):
     """An input the engine cannot use; the message is one line naming it and what is wrong."""
+
+
+class AnalogyError(EngineError):
+    """The inputs cannot make an analogy (mismatched skeletons, unknown DOF, bad range …)."""
+
+
+class ConfigError(AnalogyError):
+    """An :class:`~engine.analogy.AnalogyConfig` setting out of its range (see ``engine.params``).
+
+    Attributes
+    ----------
+    field : str
+        The setting's name (``engine.params.Param.name``): ``"slope"``, ``"band"``, … or a
+        weight, ``"w_a"``, ``"w_b"``, ``"mu"`` (the names recipes use).
+    what : str
+        What is wrong, one line, starting with "must": ``"must be ... , got nan"``.
+    """
+
+    def __init__(self, field: str, what: str) -> None:
+        self.field = field
+        self.what = what
+        super().__init__(f"{field} {what}")
+
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str]]:
+        return type(self), (self.field, self.what)
