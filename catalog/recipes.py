@@ -20,7 +20,7 @@ kind = "captured"                      # default: captured clips only
 [output]
 set_tags = ["style:elderly"]           # replace B's tag with the same key
 
-[engine]                               # AnalogyConfig fields (all optional)
+[engine]                               # AnalogyConfig settings (all optional; engine/params.py)
 align = "auto"
 w_a = 8.0
 w_b = 8.0
@@ -33,10 +33,18 @@ retime = true
 slope = 3                              # DTW slope limit, 3..10
 band = 40                              # DTW band half-width in frames, 0..100000 (default: none)
 cycles = "off"                         # or "auto": align locomotion step to step (engine/cycles.py)
+cycles_per_pair = 4                    # with cycles: at most this many A cycles (default: all)
+cleanup = true                         # §3.7 footskate cleanup (false: B' as the analogy makes it)
+feet = [["LeftAnkle", "LeftToe"], ["RightAnkle", "RightToe"]]  # default: found by name
+max_length_ratio = 5.0                 # example pairs beyond these are left out (engine/pairs.py)
+max_align_cost = 450.0
+max_fit_residual = 1.0                 # default: no limit
 ```
 
 Weights are finite numbers in [0, 1e6]; the engine's ranges are checked when the recipe is
-read (``AnalogyConfig``), so a bad value fails the recipe at once, not each target.
+read (``AnalogyConfig``), so a bad value fails the recipe at once, not each target. Foot joint
+names are checked against each target's skeleton (``engine.contacts.find_feet``): a target
+without them fails, named.
 """
 
 from __future__ import annotations
@@ -49,8 +57,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from engine import ENGINE_VERSION
-from engine.analogy import AnalogyConfig, ConfigError
-from engine.model import Weights
+from engine import params as engine_params
+from engine.analogy import AnalogyConfig
+from engine.errors import ConfigError
 
 from .query import select
 from .store import Catalog, CatalogError
@@ -59,20 +68,9 @@ _TOP = {"name", "description", "examples", "targets", "output", "engine"}
 _EXAMPLES = {"a", "a_prime", "pair_by", "pairs"}
 _TARGETS = {"tags", "any_tags", "exclude", "kind"}
 _OUTPUT = {"set_tags"}
-_ENGINE = {
-    "align": str,
-    "w_a": float,
-    "w_b": float,
-    "mu": float,
-    "root": str,
-    "root_mode": str,
-    "model": str,
-    "shrink": float,
-    "retime": bool,
-    "slope": int,
-    "band": int,
-    "cycles": str,
-}
+# The [engine] table: AnalogyConfig's settings by name, each of the TOML type its Param says
+# (a whole number is a float too), ranges checked by AnalogyConfig itself.
+_ENGINE = {p.name: p for p in engine_params.PARAMS}
 
 
 # Recipe names become file names (CAT/reports/<name>-<run>.html) and tags (recipe:<name>), so
@@ -107,28 +105,12 @@ class Recipe:
     source: str = "<recipe>"
 
     def config(self) -> AnalogyConfig:
-        e = dict(self.engine)
-        d = Weights()
-        w = Weights(w_a=float(e.pop("w_a", d.w_a)), w_b=float(e.pop("w_b", d.w_b)), mu=float(e.pop("mu", d.mu)))
-        return AnalogyConfig(weights=w, **e)
+        return engine_params.make_config(self.engine)
 
     def params(self) -> dict:
-        """The engine parameters in full (defaults filled in): part of every cache key."""
-        c = self.config()
-        return {
-            "align": c.align,
-            "w_a": c.weights.w_a,
-            "w_b": c.weights.w_b,
-            "mu": c.weights.mu,
-            "root": c.root,
-            "root_mode": c.root_mode,
-            "model": c.model,
-            "shrink": c.shrink,
-            "retime": c.retime,
-            "slope": c.slope,
-            "band": c.band,
-            "cycles": c.cycles,
-        }
+        """The engine settings in full (defaults filled in), by name: what the run records,
+        provenance and reports show."""
+        return engine_params.values(self.config())
 
 
 def _fail(source: str, where: str, what: str) -> RecipeError:
@@ -212,12 +194,7 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
         raise _fail(source, "engine", "must be a table")
     _unknown(source, "engine.", eng, set(_ENGINE))
     for k, v in eng.items():
-        typ = _ENGINE[k]
-        ok = isinstance(v, typ) and not (typ is int and isinstance(v, bool))
-        if typ is float and isinstance(v, int) and not isinstance(v, bool):
-            ok = True
-        if not ok:
-            raise _fail(source, f"engine.{k}", f"must be {typ.__name__}, not {v!r}")
+        _check_type(source, _ENGINE[k], v)
     recipe = Recipe(
         name=name,
         description=str(data.get("description", "")),
@@ -238,6 +215,21 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
     except ConfigError as e:
         raise _fail(source, f"engine.{e.field}", e.what) from None
     return recipe
+
+
+def _check_type(source: str, p: engine_params.Param, v: object) -> None:
+    """A TOML value of the type ``p`` takes (its range is the engine's to check)."""
+    if p.kind == "feet":
+        legs = isinstance(v, list) and v and all(isinstance(leg, list) and 1 <= len(leg) <= 2 for leg in v)
+        if not (legs and all(isinstance(n, str) and n for leg in v for n in leg)):
+            raise _fail(source, f"engine.{p.name}", f"must be {p.rule}, not {v!r}")
+        return
+    typ = p.type
+    ok = isinstance(v, typ) and not (typ is int and isinstance(v, bool))
+    if typ is float and isinstance(v, int) and not isinstance(v, bool):
+        ok = True
+    if not ok:
+        raise _fail(source, f"engine.{p.name}", f"must be {typ.__name__}, not {v!r}")
 
 
 def load_recipe(path: str | Path) -> Recipe:
@@ -264,11 +256,12 @@ class Resolved:
         return [[a["digest"], ap["digest"]] for a, ap in self.pairs]
 
     def derivation_key(self, target: dict) -> str:
-        """Content key of one B': recipe name, engine parameters and version, example and
-        target digests. Same inputs → same key, whatever the files are called."""
+        """Content key of one B': recipe name, engine settings (every one of
+        ``engine.params``, see ``key_values``) and version, example and target digests. Same
+        inputs → same key, whatever the files are called."""
         payload = {
             "recipe": self.recipe.name,
-            "params": self.recipe.params(),
+            "params": engine_params.key_values(self.recipe.config()),
             "engine_version": ENGINE_VERSION,
             "examples": self.example_digests,
             "target": target["digest"],

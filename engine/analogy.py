@@ -322,7 +322,7 @@ def analogize(
         feet: Feet | None = find_feet(b.skeleton, config.feet)
     except FootError as e:
         if config.feet is not None:
-            raise AnalogyError(str(e)) from None
+            raise AnalogyError(f"{b.name}: {e}") from None
         feet = None  # a skeleton without recognisable feet: no cleanup, said in the diagnostics
 
     layout = make_layout(b.skeleton, [*a_list, *ap_list, b], reference_motions=a_list, root_mode=config.root_mode)

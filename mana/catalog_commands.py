@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 from . import tables
-from .cli import UsageError, catalog_option, whole_number
+from .errors import UsageError
+from .options import catalog_option, whole_number
 
 
 def _selection_args(p: argparse.ArgumentParser) -> None:

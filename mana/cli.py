@@ -10,15 +10,17 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
-from . import __version__
+from engine.errors import EngineError
 
+from . import __version__, catalog_commands, pipeline_commands, viz_commands
+from .engine_options import add_engine_options, engine_config, engine_settings
+from .errors import UsageError
+from .options import CATALOG_ENV, catalog_option, whole_number
 
-class UsageError(Exception):
-    """A user error: reported as one line, exit status 1, no traceback."""
+__all__ = ["CATALOG_ENV", "UsageError", "catalog_option", "main", "whole_number"]
 
 
 def _range(text: str) -> tuple[int | None, int | None]:
@@ -30,50 +32,6 @@ def _range(text: str) -> tuple[int | None, int | None]:
         return (int(start) if start else None, int(end) if end else None)
     except ValueError:
         raise argparse.ArgumentTypeError(f"range {text!r} is not START:END with whole frame numbers") from None
-
-
-def _weights(text: str) -> tuple[float, float]:
-    # Only the form is checked here; the values' range is the engine's (AnalogyConfig).
-    try:
-        wa, wb = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"weights {text!r} are not WA,WB (two numbers)") from None
-    return wa, wb
-
-
-def whole_number(lo: int, hi: int) -> Callable[[str], int]:
-    """An argparse type: a whole number in [lo, hi] (counts of workers, batch sizes …)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"{value} is outside [{lo}, {hi}]")
-        return value
-
-    parse.__name__ = "whole number"  # argparse names the type in its messages
-    return parse
-
-
-CATALOG_ENV = "MANA_CATALOG"
-
-
-def catalog_option(p: argparse.ArgumentParser, required: bool = True, positional: bool = False) -> None:
-    """``--catalog/-c CAT``, the one spelling of a command's catalog; ``$MANA_CATALOG`` when not
-    given. ``required``: without either, a one-line usage error. ``positional``: also accept the
-    old ``mana init CAT`` form (deprecated)."""
-    p.add_argument(
-        "--catalog",
-        "-c",
-        metavar="CAT",
-        type=Path,
-        help=f"catalog directory (default: ${CATALOG_ENV})",
-    )
-    if positional:
-        p.add_argument("catalog_positional", metavar="CAT", nargs="?", type=Path, help="deprecated: use --catalog")
-    p.set_defaults(catalog_parser=p, catalog_required=required)
 
 
 def _resolve_catalog(args: argparse.Namespace) -> None:
@@ -101,10 +59,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
 
 
-# Which option sets each AnalogyConfig field, for naming it in an error.
-_FLAG_OF = {"w_a": "--weights", "w_b": "--weights", "mu": "--prior", "root_mode": "--root-frame"}
-
-
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mana", description="Motion analogies: A : A' :: B : B'.")
     p.add_argument("--version", action="version", version=f"mana {__version__}")
@@ -129,58 +83,13 @@ def _parser() -> argparse.ArgumentParser:
         type=Path,
         help="another example pair (another take); repeatable, fitted together with A, A'",
     )
-    an.add_argument(
-        "--align",
-        default="auto",
-        metavar="auto|JOINT.CHANNEL",
-        help="align on z-normalised joint positions (auto, default) or on one channel, e.g. Hips.Xrotation",
-    )
     an.add_argument("--range-a", type=_range, metavar="S:E", help="use frames S..E-1 of A")
     an.add_argument("--range-a-prime", type=_range, metavar="S:E", help="use frames S..E-1 of A'")
     an.add_argument("--range-b", type=_range, metavar="S:E", help="use frames S..E-1 of B")
-    an.add_argument("--weights", type=_weights, metavar="WA,WB", help="smoothness weights of a(t) and b(t)")
-    an.add_argument("--prior", type=float, metavar="MU", help="pull of a(t) toward 1 (NOTES 4)")
-    an.add_argument(
-        "--root",
-        choices=("transfer", "keep", "auto"),
-        help="transfer the root path from the examples, keep B's path, or transfer it only when B travels"
-        " (auto; default: AnalogyConfig's)",
-    )
-    an.add_argument(
-        "--root-frame",
-        choices=("local", "world"),
-        default="local",
-        help="root DOFs in the character's own frame (default) or the paper's world deltas",
-    )
-    an.add_argument("--model", choices=("full", "offset"), default="full", help="a(t)·x+b(t) or a constant offset")
-    an.add_argument(
-        "--cycles",
-        choices=("off", "auto"),
-        default="off",
-        help="auto: align locomotion foot strike to foot strike against every cycle of A (else DTW)",
-    )
-    an.add_argument(
-        "--shrink", type=float, metavar="S", help="pull the full model toward the offset, 0..1 (default: the engine's)"
-    )
-    an.add_argument(
-        "--retime", action=argparse.BooleanOptionalAction, help="§3.6: give B' its own timing (--no-retime: B's)"
-    )
-    an.add_argument(
-        "--cleanup",
-        action=argparse.BooleanOptionalAction,
-        help="§3.7 footskate cleanup (--no-cleanup skips it; foot sliding is still reported)",
-    )
-    an.add_argument(
-        "--feet",
-        action="append",
-        metavar="ANKLE[,TOE]",
-        help="a leg's foot joints, for skeletons whose names are not recognised (repeat per leg)",
-    )
+    add_engine_options(an)
     an.add_argument("--report", metavar="REPORT.json", type=Path, help="write diagnostics as JSON")
     an.add_argument("--format", choices=("text", "json"), default="text", help="what to print")
     an.set_defaults(func=_analogize)
-
-    from . import catalog_commands, pipeline_commands, viz_commands
 
     catalog_commands.add_commands(sub)
     pipeline_commands.add_commands(sub)
@@ -196,38 +105,17 @@ def _read(path: Path):
     return read_bvh(path)
 
 
-def engine_config(**fields):
-    """An AnalogyConfig from command-line values; a value out of range is a UsageError naming
-    its option (the engine checks the ranges, once, for the CLI and recipes alike)."""
-    from engine.analogy import AnalogyConfig, ConfigError
-
-    try:
-        return AnalogyConfig(**fields)
-    except ConfigError as e:
-        flag = _FLAG_OF.get(e.field, "--" + e.field.replace("_", "-"))
-        raise UsageError(f"{flag}: {e}") from None
+# The settings `mana analogize --format json` shows in its own layout; the others follow by name.
+_SHOWN = {"align", "w_a", "w_b", "mu", "root", "root_mode", "model", "shrink", "retime", "cycles", "cleanup", "feet"}
 
 
 def _analogize(args: argparse.Namespace) -> int:
     from engine.analogy import analogize
     from engine.bvh import write_bvh
-    from engine.model import Weights
+    from engine.params import values
 
-    w = Weights()
-    if args.weights:
-        w = Weights(w_a=args.weights[0], w_b=args.weights[1], mu=w.mu)
-    if args.prior is not None:
-        w = Weights(w_a=w.w_a, w_b=w.w_b, mu=args.prior)
-    given = {"root": args.root, "shrink": args.shrink, "retime": args.retime, "cleanup": args.cleanup}
-    config = engine_config(
-        align=args.align,
-        weights=w,
-        root_mode=args.root_frame,
-        model=args.model,
-        cycles=args.cycles,
-        **{k: v for k, v in given.items() if v is not None},
-        feet=None if not args.feet else tuple(tuple(n.strip() for n in leg.split(",")) for leg in args.feet),
-    )
+    config = engine_config(engine_settings(args))
+    w = config.weights
     a = [_read(args.a)] + [_read(p) for p, _ in args.pair]
     ap = [_read(args.a_prime)] + [_read(q) for _, q in args.pair]
     b = _read(args.b)
@@ -263,6 +151,7 @@ def _analogize(args: argparse.Namespace) -> int:
             "cycles": config.cycles,
             "cleanup": config.cleanup,
             "feet": [list(leg) for leg in config.feet] if config.feet else None,
+            **{k: v for k, v in values(config).items() if k not in _SHOWN},
         },
         "frames": {"b": b.n_frames if args.range_b is None else d.frames["b"], "b_prime": result.motion.n_frames},
         "verdict": d.verdict,
@@ -324,13 +213,9 @@ def _analogize(args: argparse.Namespace) -> int:
 
 
 def _user_errors() -> tuple[type[Exception], ...]:
-    """The engine's errors that describe bad input in one line naming the file or clip."""
-    from engine.align import AlignmentError
-    from engine.analogy import AnalogyError
-    from engine.bvh import BvhError
-    from engine.motion import SkeletonMismatch
-
-    errors: tuple[type[Exception], ...] = (AlignmentError, AnalogyError, BvhError, SkeletonMismatch)
+    """The errors that describe bad input in one line naming the file, clip or recipe: the
+    engine's and, once it is loaded, the catalog's."""
+    errors: tuple[type[Exception], ...] = (EngineError,)
     if "catalog" in sys.modules:
         from catalog import CatalogError
 
@@ -363,8 +248,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # Run as `python -m mana.cli`, this file is `__main__`, a second copy of the module: the
-    # commands raise `mana.cli.UsageError`, so `mana.cli`'s main must be the one that catches it.
-    from mana.cli import main as _main
-
-    sys.exit(_main())
+    sys.exit(main())

@@ -22,7 +22,9 @@ from pathlib import Path
 from flows.runners import RUNNERS, api_for_workers, task_runner
 
 from . import tables
-from .cli import catalog_option, whole_number
+from .engine_options import add_engine_options, engine_table, given
+from .errors import UsageError
+from .options import catalog_option, whole_number
 
 ROOT = Path(__file__).resolve().parents[1]
 # Bounds of the counts users give: more workers than this only thrashes one machine (a cluster
@@ -93,8 +95,6 @@ def _check_answers(url: str, profile: str | None) -> None:
     except urllib.error.HTTPError:
         return
     except (OSError, ValueError) as e:
-        from .cli import UsageError
-
         why = getattr(e, "reason", None) or e
         raise UsageError(
             f"prefect: server {url} (profile {profile}) does not answer ({why}); start it, or unset "
@@ -158,6 +158,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target-tag", action="append", default=[], metavar="TAG", help="targets must have these")
     p.add_argument("--exclude-tag", action="append", default=[], metavar="TAG", help="targets must not have these")
     p.add_argument("--set-tag", action="append", default=[], metavar="KEY:VALUE", help="output tags")
+    add_engine_options(p.add_argument_group("engine settings of the ad-hoc recipe (its [engine] table)"))
     _runner_args(p)
     p.add_argument(
         "--batch-size",
@@ -255,24 +256,31 @@ def _runner(args: argparse.Namespace, todo: int | None = None, check_only: bool 
             return check_runner(args.runner, args.address)
         return task_runner(args.runner, args.address, args.workers, todo)
     except RunnerError as e:
-        from .cli import UsageError
-
         raise UsageError(str(e)) from None
 
 
 def _adhoc_recipe(args: argparse.Namespace) -> dict:
-    from .cli import UsageError
-
     if not args.name:
         raise UsageError("give --recipe R.toml, or --name with --a/--a-prime/--target-tag for an ad-hoc recipe")
     if not args.a or len(args.a) != len(args.a_prime):
         raise UsageError("--a and --a-prime must be given the same number of times (one pair each)")
-    return {
+    recipe = {
         "name": args.name,
         "examples": {"pairs": [[a, ap] for a, ap in zip(args.a, args.a_prime, strict=True)]},
         "targets": {"tags": args.target_tag, "exclude": args.exclude_tag},
         "output": {"set_tags": args.set_tag},
     }
+    settings = engine_table(args)
+    if settings:  # as a recipe file would give them: checked, and named, as its [engine] table
+        recipe["engine"] = settings
+    return recipe
+
+
+def _recipe_of(args: argparse.Namespace) -> str | dict:
+    """The recipe file, or the ad-hoc recipe of the options."""
+    if args.recipe and given(args):
+        raise UsageError("engine options are for the ad-hoc form: with --recipe, set them in its [engine] table")
+    return str(args.recipe) if args.recipe else _adhoc_recipe(args)
 
 
 def _silence_shutdown_noise() -> None:
@@ -359,7 +367,7 @@ def _enrich(args: argparse.Namespace) -> int:
     from catalog.enrich import plan, summary_of
     from catalog.recipes import load_recipe, parse_recipe
 
-    recipe = str(args.recipe) if args.recipe else _adhoc_recipe(args)
+    recipe = _recipe_of(args)
     # Planned here first, before Prefect starts: a broken recipe fails at once, `local` picks
     # its pool by the job's size, and a dry run or a run with nothing to compute is answered
     # from the plan without starting Prefect's temporary API (~7 s here, ~16 s on a new
@@ -562,8 +570,6 @@ def _serve(args: argparse.Namespace) -> int:
     supervise()  # the server, the deployment's flow runs and their workers end with this process
     recipes = sorted(args.recipes.glob("*.toml"))
     if not recipes:
-        from .cli import UsageError
-
         raise UsageError(f"{args.recipes}: no *.toml recipes")
     for r in recipes:
         load_recipe(r)
@@ -573,8 +579,6 @@ def _serve(args: argparse.Namespace) -> int:
         _check_answers(url, profile)
     else:
         if not _free_port(args.port):
-            from .cli import UsageError
-
             raise UsageError(f"port {args.port} is busy; set PREFECT_API_URL to that server or pick --port")
         home = args.catalog.resolve() / ".prefect-server"
         print(f"starting prefect server on 127.0.0.1:{args.port} (state in {home})", flush=True)
@@ -624,8 +628,6 @@ def _refuse_a_deployment_of_a_pool(name: str) -> None:
         except ObjectNotFound:
             return
     if d.work_pool_name:
-        from .cli import UsageError
-
         raise UsageError(
             f"deployment nightly/{name} exists on work pool {d.work_pool_name} (prefect deploy); "
             f"serving it would pause its schedule when serve stops: give serve another --name"
@@ -642,8 +644,6 @@ def replace_demo_catalog(path: Path) -> None:
     """Make ``path`` an empty folder for a new demo catalog: create it, or empty it if it is
     empty already or a catalog an earlier demo made; refuse anything else (a UsageError,
     nothing deleted). The mark goes last, so a demo killed while deleting is still replaced."""
-    from .cli import UsageError
-
     mark = path / DEMO_MARK
     if path.is_symlink() or (path.exists() and not path.is_dir()):
         raise UsageError(f"{path}: not a folder; give --catalog a new or empty folder")

@@ -13,7 +13,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from .cli import catalog_option
+from .engine_options import add_engine_options, engine_config, engine_settings
+from .options import catalog_option
 
 ROLES = ("A", "A'", "B", "B'")
 
@@ -87,16 +88,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_report)
 
 
+# Figures show the paper's analogy: the examples' path transferred and B retimed (§3.6).
+_FIGURE_DEFAULTS = {"root": "transfer", "retime": True}
+
+
 def _analogy_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--align", default="auto", metavar="auto|JOINT.CHANNEL", help="as for `mana analogize`")
-    p.add_argument("--root", choices=("transfer", "keep"), default="transfer", help="as for `mana analogize`")
-    p.add_argument("--no-retime", action="store_true", help="keep B's timeline (skip §3.6)")
+    add_engine_options(p, defaults=_FIGURE_DEFAULTS, brief="as for `mana analogize`")
 
 
 def _config(args: argparse.Namespace):
-    from .cli import engine_config
-
-    return engine_config(align=args.align, root=args.root, retime=not args.no_retime)
+    return engine_config(engine_settings(args))
 
 
 def _one_line(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
