@@ -100,7 +100,7 @@ def required_slope(n: int, m: int) -> int:
         If exactly one clip has a single frame: no slope limit aligns it.
     """
     if n < 1 or m < 1:
-        raise ValueError(f"lengths must be >= 1, got {n} and {m}")
+        raise AlignmentError(f"lengths must be >= 1, got {n} and {m}")
     if n == 1 and m == 1:
         return 3
     short, long_ = sorted((n - 1, m - 1))
@@ -209,7 +209,7 @@ def dtw_kernel(max_run: int) -> Callable[..., float]:
     length m + 1 (index = column + 1: column -1 is an inf sentinel) instead of an (n, W) array.
     """
     if max_run < 0:
-        raise ValueError(f"max_run must be >= 0, got {max_run}")
+        raise AlignmentError(f"max_run must be >= 0, got {max_run}")
     K = max_run  # a compile-time constant inside the kernel
     KB = max(K, 1)  # rows B_0..B_{K-1}; one (unused) row when K = 0
     code_t = np.int8 if 2 * K <= np.iinfo(np.int8).max else np.int16
@@ -331,9 +331,9 @@ def _as_features(a: np.ndarray, name: str) -> np.ndarray:
     if arr.ndim == 1:
         arr = arr[:, None]
     if arr.ndim != 2 or arr.shape[0] < 1:
-        raise ValueError(f"{name} must be (frames,) or (frames, features), got shape {np.shape(a)}")
+        raise AlignmentError(f"{name} must be (frames,) or (frames, features), got shape {np.shape(a)}")
     if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains NaN or inf")
+        raise AlignmentError(f"{name} contains NaN or inf")
     return np.ascontiguousarray(arr)
 
 
@@ -376,16 +376,16 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
     shorter vertical runs, so the result is deterministic.
     """
     if isinstance(slope, bool) or not isinstance(slope, int | np.integer) or slope < 1:
-        raise ValueError(f"slope must be an int >= 1, got {slope!r}")
+        raise AlignmentError(f"slope must be an int >= 1, got {slope!r}")
     slope = int(slope)
     if band is not None:
         if isinstance(band, bool) or not isinstance(band, int | np.integer) or band < 0:
-            raise ValueError(f"band must be None or an int >= 0, got {band!r}")
+            raise AlignmentError(f"band must be None or an int >= 0, got {band!r}")
         band = int(band)
     xf = _as_features(x, "x")
     yf = _as_features(y, "y")
     if xf.shape[1] != yf.shape[1]:
-        raise ValueError(f"x has {xf.shape[1]} features and y has {yf.shape[1]}")
+        raise AlignmentError(f"x has {xf.shape[1]} features and y has {yf.shape[1]}")
     n, m = xf.shape[0], yf.shape[0]
     if (n == 1) != (m == 1) or (n > 1 and (n - 1 > slope * (m - 1) or m - 1 > slope * (n - 1))):
         try:
@@ -415,7 +415,9 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
     cost = dtw_kernel(max_run)(xf, np.ascontiguousarray(yf.T), lo, hi, back)
     if not np.isfinite(cost):
         if band is None:  # the parallelogram always holds a path, so the sums overflowed
-            raise ValueError(f"accumulated cost overflows float64 aligning lengths {n} and {m}; rescale the features")
+            raise AlignmentError(
+                f"accumulated cost overflows float64 aligning lengths {n} and {m}; rescale the features"
+            )
         raise AlignmentError(
             f"no alignment of lengths {n} and {m} under slope limit {slope} within band={band}; widen the band"
         )
@@ -503,10 +505,10 @@ def plain_dtw(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, flo
     xf = _as_features(x, "x")
     yf = _as_features(y, "y")
     if xf.shape[1] != yf.shape[1]:
-        raise ValueError(f"x has {xf.shape[1]} features and y has {yf.shape[1]}")
+        raise AlignmentError(f"x has {xf.shape[1]} features and y has {yf.shape[1]}")
     back = np.empty((xf.shape[0], yf.shape[0]), dtype=np.int8)
     cost = _plain_kernel(xf, np.ascontiguousarray(yf.T), back)
     if not np.isfinite(cost):
-        raise ValueError(f"accumulated cost overflows float64 aligning lengths {len(xf)} and {len(yf)}")
+        raise AlignmentError(f"accumulated cost overflows float64 aligning lengths {len(xf)} and {len(yf)}")
     px, py = _plain_traceback(back)
     return px, py, float(cost)

@@ -73,6 +73,11 @@ MAX_HIERARCHY_TOKENS = 200_000
 MAX_HIERARCHY_LINE = 100_000
 
 
+class BvhWriteError(EngineError):
+    """A motion that cannot be written as BVH (a name, a channel or a value a reader would
+    refuse); the message is one line naming the motion."""
+
+
 class BvhError(EngineError):
     """A BVH file that cannot be read.
 
@@ -579,24 +584,24 @@ def _check_writable(motion: Motion) -> None:
     what = motion.name or "motion"
     roots = np.flatnonzero(sk.parents < 0)
     if roots.size != 1:
-        raise ValueError(f"{what}: BVH needs exactly one root joint, the skeleton has {roots.size}")
+        raise BvhWriteError(f"{what}: BVH needs exactly one root joint, the skeleton has {roots.size}")
     for name in sk.names:
         # The reader takes a name as the rest of its line, joined by single spaces.
         if not name or " ".join(name.split()) != name or name.endswith("{"):
-            raise ValueError(f"{what}: joint name {name!r} cannot be written to BVH")
+            raise BvhWriteError(f"{what}: joint name {name!r} cannot be written to BVH")
     for name, ch in zip(sk.names, sk.channels, strict=True):
         if len(set(ch)) != len(ch) or any(c not in _CHANNEL_NAMES.values() for c in ch):
-            raise ValueError(f"{what}: joint {name!r} has invalid channels {ch}")
+            raise BvhWriteError(f"{what}: joint {name!r} has invalid channels {ch}")
     if not np.isfinite(sk.offsets).all() or not np.isfinite(sk.end_offsets).all():
-        raise ValueError(f"{what}: non-finite OFFSET")
+        raise BvhWriteError(f"{what}: non-finite OFFSET")
     if not np.isfinite(motion.channels).all():
-        raise ValueError(f"{what}: non-finite channel values cannot be written to BVH")
+        raise BvhWriteError(f"{what}: non-finite channel values cannot be written to BVH")
     # What is written must read back: the reader's bounds apply.
     if not (np.abs(motion.channels) <= MAX_VALUE).all() or not (np.abs(sk.offsets) <= MAX_VALUE).all():
-        raise ValueError(f"{what}: values beyond ±{MAX_VALUE:g} cannot be written to BVH")
+        raise BvhWriteError(f"{what}: values beyond ±{MAX_VALUE:g} cannot be written to BVH")
     lo, hi = FRAME_TIME_RANGE
     if not (np.isfinite(motion.frame_time) and lo <= motion.frame_time <= hi):
-        raise ValueError(f"{what}: frame time {motion.frame_time} is outside {lo:g}..{hi:g} s")
+        raise BvhWriteError(f"{what}: frame time {motion.frame_time} is outside {lo:g}..{hi:g} s")
 
 
 def format_bvh(motion: Motion) -> str:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .align import AlignmentError
 from .contacts import Feet, detect_contacts
 from .motion import Motion
 from .warp import interpolate
@@ -132,9 +133,9 @@ def cycle_map(b: Strikes, n_b: int, a: Strikes, cycle: int, n_a: int) -> tuple[n
         A frames per B frame (d times / dt within the step), > 0.
     """
     if b.n_steps < 1:
-        raise ValueError("B needs at least one step (two strikes) for a cycle map")
+        raise AlignmentError("B needs at least one step (two strikes) for a cycle map")
     if not 0 <= cycle <= a.frames.size - 3:
-        raise ValueError(f"A cycle {cycle} needs strikes {cycle}..{cycle + 2}; A has {a.frames.size}")
+        raise AlignmentError(f"A cycle {cycle} needs strikes {cycle}..{cycle + 2}; A has {a.frames.size}")
     t = np.arange(n_b, dtype=float)
     k = np.clip(np.searchsorted(b.frames, t, side="right") - 1, 0, b.n_steps - 1)  # B step of each frame
     b0, b1 = b.frames[k].astype(float), b.frames[k + 1].astype(float)

@@ -32,7 +32,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 from scipy.spatial.transform import Rotation
 
-from .contacts import UP, Contacts, Feet, detect_contacts, find_feet, runs
+from .contacts import UP, Contacts, Feet, FootError, detect_contacts, find_feet, runs
 from .ik import exp_map, solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
@@ -388,7 +388,7 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     feet = contacts.feet
     n = motion.n_frames
     if contacts.mask.shape != (n, feet.n_points):
-        raise ValueError(f"{motion.name}: contacts cover {contacts.mask.shape}, the clip {n} frames")
+        raise FootError(f"{motion.name}: contacts cover {contacts.mask.shape}, the clip {n} frames")
     wr, wp = world_transforms(motion)
     lrot, ltr = local_rotations(motion), local_translations(motion)
     pos = wp[:, feet.joints]

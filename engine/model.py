@@ -31,6 +31,8 @@ import numba
 import numpy as np
 from scipy import sparse
 
+from .errors import AnalogyError, ConfigError
+
 BAND = 4  # half-bandwidth of the interleaved system: S^T S couples t with t ± 2, i.e. ±4 unknowns
 # With mu = 0 the system is singular for a DOF that A never moves (NOTES 4), and for every DOF
 # when a smoothness weight is 0. There, and only there, this much prior keeps it solvable; it
@@ -162,7 +164,7 @@ def fit(
     LinearModel
     """
     if len(a_list) != len(a_prime_list) or not a_list:
-        raise ValueError("need the same number (≥ 1) of A and A' examples")
+        raise AnalogyError("need the same number (≥ 1) of A and A' examples")
     centre, scale = normalisation(a_list, floor)
     an = np.stack([(x - centre) / scale for x in a_list])  # (pairs, frames, dofs)
     apn = np.stack([(x - centre) / scale for x in a_prime_list])
@@ -172,7 +174,7 @@ def fit(
         bn = np.broadcast_to((apn - an).mean(axis=(0, 1)), (n, d)).copy()
     else:
         if not 0.0 <= shrink <= 1.0:
-            raise ValueError(f"shrink must be in [0, 1], got {shrink!r}")
+            raise ConfigError("shrink", f"must be in [0, 1], got {shrink!r}")
         a, bn = _fit_normalised(an, apn, weights)
         if shrink > 0.0:
             a = (1.0 - shrink) * a + shrink

@@ -19,6 +19,11 @@ POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 AXIS = {"X": 0, "Y": 1, "Z": 2}
 
 
+class MotionError(EngineError):
+    """A skeleton or motion that is not well formed, or a part of one that is not there (a
+    frame range, a joint's channel); one line naming the clip."""
+
+
 class SkeletonMismatch(EngineError):
     """Two clips do not share a skeleton topology (joint names or parents differ)."""
 
@@ -59,7 +64,7 @@ class Skeleton:
         )
         for j, p in enumerate(self.parents):
             if p >= j:
-                raise ValueError(f"joint {self.names[j]!r}: parent must precede it")
+                raise MotionError(f"joint {self.names[j]!r}: parent must precede it")
 
     @property
     def n_joints(self) -> int:
@@ -148,7 +153,7 @@ class Motion:
         self.channels = np.array(self.channels, dtype=np.float64)
         self.channels.flags.writeable = False
         if self.channels.ndim != 2 or self.channels.shape[1] != self.skeleton.n_channels:
-            raise ValueError(
+            raise MotionError(
                 f"{self.name or 'motion'}: channel data {self.channels.shape} does not fit "
                 f"{self.skeleton.n_channels} channels"
             )
@@ -180,7 +185,7 @@ class Motion:
         s = slice(start, end)
         sub = self.channels[s]
         if sub.shape[0] < 2:
-            raise ValueError(f"{self.name}: range {start}:{end} leaves {sub.shape[0]} frame(s) of {self.n_frames}")
+            raise MotionError(f"{self.name}: range {start}:{end} leaves {sub.shape[0]} frame(s) of {self.n_frames}")
         return Motion(self.skeleton, sub.copy(), self.frame_time, self.name)
 
 
@@ -193,9 +198,9 @@ def channel_curve(motion: Motion, spec: str) -> np.ndarray:
     joint, _, channel = spec.rpartition(".")
     sk = motion.skeleton
     if joint not in sk.names:
-        raise ValueError(f"{spec}: no joint {joint!r} in {motion.name or 'the clip'}")
+        raise MotionError(f"{spec}: no joint {joint!r} in {motion.name or 'the clip'}")
     j = sk.names.index(joint)
     if channel not in sk.channels[j]:
-        raise ValueError(f"{spec}: joint {joint!r} has channels {' '.join(sk.channels[j]) or 'none'}")
+        raise MotionError(f"{spec}: joint {joint!r} has channels {' '.join(sk.channels[j]) or 'none'}")
     x = motion.channels[:, sk.channel_start[j] + sk.channels[j].index(channel)]
     return np.unwrap(x, period=360.0) if channel in ROTATION_CHANNELS else x.copy()

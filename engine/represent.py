@@ -26,6 +26,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .errors import ConfigError
 from .kinematics import local_rotations, local_translations, motion_from_local, world_transforms
 from .motion import Motion, Skeleton
 
@@ -225,7 +226,7 @@ def make_layout(
     its world rotation.
     """
     if root_mode not in _ROOT_DOFS:
-        raise ValueError(f"root mode must be 'local' or 'world', not {root_mode!r}")
+        raise ConfigError("root_mode", f"must be one of local, world, got {root_mode!r}")
     refs = reference_motions or motions
     root = travelling_root(skeleton, motions)
     below = np.zeros(skeleton.n_joints, dtype=bool)

@@ -17,6 +17,7 @@ import numpy as np
 from scipy import sparse
 from scipy.interpolate import make_interp_spline
 
+from .align import AlignmentError
 from .represent import differentiate_deltas, integrate_deltas
 
 Pairs = tuple[np.ndarray, np.ndarray]
@@ -58,7 +59,7 @@ def source_times(src: np.ndarray, dst: np.ndarray, n_src: int, n_dst: int) -> tu
     """
     count = np.bincount(dst, minlength=n_dst)
     if (count == 0).any():
-        raise ValueError("alignment does not cover every destination frame")
+        raise AlignmentError("alignment does not cover every destination frame")
     times = np.bincount(dst, weights=src, minlength=n_dst) / count
     many = count > 1
     single = np.flatnonzero(~many)
