@@ -176,8 +176,9 @@ def _plot_dof(args: argparse.Namespace) -> int:
 
 
 def _report_files(args: argparse.Namespace) -> int:
-    from engine.align import AlignmentError
-    from engine.analogy import AnalogyError, analogize
+    from engine.analogy import analogize
+    from engine.errors import EngineError
+    from engine.params import values
     from viz.report import write_report
 
     a, ap = _load([args.a, args.a_prime], None)
@@ -189,7 +190,7 @@ def _report_files(args: argparse.Namespace) -> int:
         row: dict = {"target": path.stem, "B' id": f"{path.stem}'", "status": "ok", "B frames": b.n_frames}
         try:
             result = analogize(a, ap, b, config)
-        except (AnalogyError, AlignmentError) as e:
+        except EngineError as e:  # this target cannot be analogised: listed as failed, the rest go on
             row.update(status=f"failed: {str(e).splitlines()[0]}", frames=None, fit_residual=None, length_ratio=None)
             row.update(b=b, b_prime=None)
         else:
@@ -200,14 +201,7 @@ def _report_files(args: argparse.Namespace) -> int:
             row.update(b=b, b_prime=result.motion)
         row["ms"] = round((time.perf_counter() - t0) * 1e3, 1)
         targets.append(row)
-    recipe = {
-        "a": str(args.a),
-        "a_prime": str(args.a_prime),
-        "align": config.align,
-        "root": config.root,
-        "retime": config.retime,
-        "weights": {"w_a": config.weights.w_a, "w_b": config.weights.w_b, "mu": config.weights.mu},
-    }
+    recipe = {"a": str(args.a), "a_prime": str(args.a_prime), **values(config)}
     title = args.title or f"{args.a.stem} : {args.a_prime.stem}"
     write_report(args.output, title, recipe, [(args.a.stem, args.a_prime.stem)], targets, example_clips=[(a, ap)])
     failed = sum(1 for t in targets if t["status"] != "ok")

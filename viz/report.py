@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from engine.motion import ROTATION_CHANNELS, Motion
+from engine.params import BY_NAME
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
 from ._report_assets import CSS, JS
@@ -253,10 +254,13 @@ def _script_json(obj: Any) -> str:
 
 
 def _kv_rows(d: dict) -> str:
+    """Table rows of a recipe: each engine setting (``engine.params``) with its help on hover."""
     out = []
     for k, v in d.items():
         text = v if isinstance(v, str) else json.dumps(v, default=str)
-        out.append(f"<tr><td>{html.escape(str(k))}</td><td><code>{html.escape(text)}</code></td></tr>")
+        p = BY_NAME.get(k)
+        hint = f' title="{html.escape(p.help)}"' if p is not None else ""
+        out.append(f"<tr><td{hint}>{html.escape(str(k))}</td><td><code>{html.escape(text)}</code></td></tr>")
     return "\n".join(out)
 
 
