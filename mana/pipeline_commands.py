@@ -22,7 +22,7 @@ from pathlib import Path
 from flows.runners import RUNNERS, api_for_workers, task_runner
 
 from . import tables
-from .engine_options import add_engine_options, engine_table, given
+from .engine_options import add_engine_options, engine_config, engine_settings, engine_table, given
 from .errors import UsageError
 from .options import catalog_option, whole_number
 
@@ -270,8 +270,9 @@ def _adhoc_recipe(args: argparse.Namespace) -> dict:
         "targets": {"tags": args.target_tag, "exclude": args.exclude_tag},
         "output": {"set_tags": args.set_tag},
     }
+    engine_config(engine_settings(args))  # a value out of range is said with its option
     settings = engine_table(args)
-    if settings:  # as a recipe file would give them: checked, and named, as its [engine] table
+    if settings:  # as a recipe file would give them
         recipe["engine"] = settings
     return recipe
 

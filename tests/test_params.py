@@ -206,3 +206,17 @@ def test_analogize_takes_the_settings_and_names_bad_feet(tmp_path):
     assert r.returncode == 1 and r.stderr.strip() == (
         "mana analogize: error: --slope: slope must be a whole number in [3, 10], got 11"
     )
+
+
+def test_enrich_takes_the_settings_in_its_ad_hoc_form_only(tmp_path):
+    adhoc = ["enrich", "--catalog", str(tmp_path / "none"), "--name", "n", "--a", "x", "--a-prime", "y"]
+    r = _mana(*adhoc, "--target-tag", "k:v", "--slope", "11", cwd=tmp_path)
+    assert r.returncode == 1 and r.stderr.strip() == (
+        "mana enrich: error: --slope: slope must be a whole number in [3, 10], got 11"
+    )
+    r = _mana(*adhoc, "--target-tag", "k:v", "--feet", "A,B,C", cwd=tmp_path)
+    assert r.returncode == 1 and r.stderr.strip().startswith("mana enrich: error: --feet: feet must be a list of legs")
+    recipe = tmp_path / "r.toml"
+    recipe.write_text('name = "r"\n')
+    r = _mana("enrich", "--catalog", str(tmp_path), "--recipe", str(recipe), "--no-cleanup", cwd=tmp_path)
+    assert r.returncode == 1 and "with --recipe, set them in its [engine] table" in r.stderr

@@ -305,3 +305,14 @@ def test_a_fragment_take_is_left_out_and_said_so(tmp_path):
         scores = json.loads(row["pair_scores"])
         assert [p["excluded"] for p in scores] == [False, True] and scores[1]["frames_a"] == 31
         assert {p["role"]: p["pair"] for p in row["parents"] if p["clip_id"] == frag} == {"a": 1}
+
+
+def test_feet_a_skeleton_lacks_fail_each_target_by_name(tmp_path):
+    cat = _catalog(tmp_path, ["walk_normal_001", "walk_elderly_001", "run_normal_001"])
+    recipe = {**RECIPE, "engine": {"feet": [["Heel_L", "Toes_L"], ["Foot_R", "Toes_R"]], "cleanup": True}}
+    s = enrich(str(cat.root), recipe)
+    assert (s["computed"], s["failed"]) == (0, 1)
+    (failure,) = s["failures"]
+    assert failure["target"] == _id(cat, "run_normal_001")
+    assert "run_normal_001" in failure["reason"] and "no joint named 'Heel_L'" in failure["reason"]
+    assert "\n" not in failure["reason"]
