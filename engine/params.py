@@ -64,7 +64,8 @@ class Param:
         Its command-line option. Settings sharing a flag are given together, comma-separated
         (``--weights WA,WB``).
     rule : str
-        What is allowed, where the type alone does not say it ("'auto' or JOINT.CHANNEL").
+        What is allowed, where the type alone does not say it ("'auto' or JOINT.CHANNEL"); for
+        a whole number, its unit (" of frames").
     keyed : object
         ``ALWAYS``, or the value every derivation key made before the setting was part of keys
         stood for: at that value it is left out of the key, so a catalog enriched before does
