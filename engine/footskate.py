@@ -32,7 +32,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from . import quat
-from .contacts import Contacts, Feet, detect_contacts, find_feet, runs
+from .contacts import Contacts, Feet, FootError, detect_contacts, find_feet, runs
 from .ik import solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
@@ -393,7 +393,7 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     feet = contacts.feet
     n = motion.n_frames
     if contacts.mask.shape != (n, feet.n_points):
-        raise ValueError(f"{motion.name}: contacts cover {contacts.mask.shape}, the clip {n} frames")
+        raise FootError(f"{motion.name}: contacts cover {contacts.mask.shape}, the clip {n} frames")
     wp = world_transforms(motion)[1]
     ease = int(round(params.ease / motion.frame_time))
     size = contacts.ground.scale

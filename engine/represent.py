@@ -27,6 +27,7 @@ from typing import Literal
 import numpy as np
 
 from . import quat
+from .errors import ConfigError
 from .kinematics import local_rotations, local_translations, motion_from_local, world_transforms
 from .motion import GROUND, UP, Motion, Skeleton, from_ground, travelling_root
 
@@ -163,7 +164,7 @@ def make_layout(
     its world rotation.
     """
     if root_mode not in _ROOT_DOFS:
-        raise ValueError(f"root mode must be 'local' or 'world', not {root_mode!r}")
+        raise ConfigError("root_mode", f"must be one of local, world, got {root_mode!r}")
     refs = reference_motions or motions
     root = travelling_root(skeleton, motions)
     below = np.zeros(skeleton.n_joints, dtype=bool)

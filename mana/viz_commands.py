@@ -13,7 +13,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from .cli import catalog_option
+from .engine_options import add_engine_options, engine_config, engine_settings
+from .options import catalog_option
 
 ROLES = ("A", "A'", "B", "B'")
 
@@ -87,16 +88,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_report)
 
 
+# Figures show the paper's analogy: the examples' path transferred and B retimed (§3.6).
+_FIGURE_DEFAULTS = {"root": "transfer", "retime": True}
+
+
 def _analogy_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--align", default="auto", metavar="auto|JOINT.CHANNEL", help="as for `mana analogize`")
-    p.add_argument("--root", choices=("transfer", "keep"), default="transfer", help="as for `mana analogize`")
-    p.add_argument("--no-retime", action="store_true", help="keep B's timeline (skip §3.6)")
+    add_engine_options(p, defaults=_FIGURE_DEFAULTS, brief="as for `mana analogize`")
 
 
 def _config(args: argparse.Namespace):
-    from .cli import engine_config
-
-    return engine_config(align=args.align, root=args.root, retime=not args.no_retime)
+    return engine_config(engine_settings(args))
 
 
 def _one_line(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
@@ -175,8 +176,9 @@ def _plot_dof(args: argparse.Namespace) -> int:
 
 
 def _report_files(args: argparse.Namespace) -> int:
-    from engine.align import AlignmentError
-    from engine.analogy import AnalogyError, analogize
+    from engine.analogy import analogize
+    from engine.errors import EngineError
+    from engine.params import values
     from viz.report import write_report
 
     a, ap = _load([args.a, args.a_prime], None)
@@ -188,7 +190,7 @@ def _report_files(args: argparse.Namespace) -> int:
         row: dict = {"target": path.stem, "B' id": f"{path.stem}'", "status": "ok", "B frames": b.n_frames}
         try:
             result = analogize(a, ap, b, config)
-        except (AnalogyError, AlignmentError) as e:
+        except EngineError as e:  # this target cannot be analogised: listed as failed, the rest go on
             row.update(status=f"failed: {str(e).splitlines()[0]}", frames=None, fit_residual=None, length_ratio=None)
             row.update(b=b, b_prime=None)
         else:
@@ -199,14 +201,7 @@ def _report_files(args: argparse.Namespace) -> int:
             row.update(b=b, b_prime=result.motion)
         row["ms"] = round((time.perf_counter() - t0) * 1e3, 1)
         targets.append(row)
-    recipe = {
-        "a": str(args.a),
-        "a_prime": str(args.a_prime),
-        "align": config.align,
-        "root": config.root,
-        "retime": config.retime,
-        "weights": {"w_a": config.weights.w_a, "w_b": config.weights.w_b, "mu": config.weights.mu},
-    }
+    recipe = {"a": str(args.a), "a_prime": str(args.a_prime), **values(config)}
     title = args.title or f"{args.a.stem} : {args.a_prime.stem}"
     write_report(args.output, title, recipe, [(args.a.stem, args.a_prime.stem)], targets, example_clips=[(a, ap)])
     failed = sum(1 for t in targets if t["status"] != "ok")
