@@ -113,6 +113,9 @@ VARIANTS["new-noretime"] = {**_NEW, "retime": False}
 VARIANTS["new-nocleanup"] = {**_NEW, "cleanup": False}
 VARIANTS["new-noretime-nocleanup"] = {**_NEW, "retime": False, "cleanup": False}
 VARIANTS["new-transfer"] = {**_NEW, "root": "transfer"}
+# Cleanup whose root path follows the planted feet (engine/glide.py), share of the slide.
+for _g in (0.5, 1.0):
+    VARIANTS[f"glide{_g:g}"] = {"cleanup_glide": _g}
 VARIANTS["old-defaults"] = {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "root": "transfer", "retime": True,
                             "cleanup": True}
 

@@ -27,7 +27,7 @@ from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_fe
 from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
 from .errors import EngineError
 from .features import pose_features, standardise
-from .footskate import cleanup_own, own_foot_sliding
+from .footskate import CleanupParams, cleanup_own, own_foot_sliding
 from .kinematics import body_height, positions
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
@@ -89,6 +89,12 @@ def _check_weight(name: str, value: object) -> None:
         raise ConfigError(name, f"must be a finite number in [0, {MAX_WEIGHT:g}], got {value!r}")
 
 
+def _check_share(name: str, value: object) -> None:
+    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+    if not ok or not (np.isfinite(value) and 0.0 <= value <= 1.0):
+        raise ConfigError(name, f"must be a number in [0, 1], got {value!r}")
+
+
 def _check_int(name: str, value: object, lo: int, hi: int, what: str = "") -> None:
     ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
     if not ok or not lo <= value <= hi:
@@ -135,6 +141,9 @@ class AnalogyConfig:
         ``"auto"``: align locomotion step to step against every A cycle away from A's ends
         (``cycles.py``, NOTES 20) when B and every A show enough alternating foot strikes,
         else the DTW; ``"off"``: always the DTW of §3.2.
+    cleanup_glide : float in [0, 1]
+        Share of the planted feet's sliding the cleanup gives to the root's ground path
+        before pinning the feet by leg IK (``glide.py``); 0: only the legs move.
     cycles_per_pair : int or None
         With cycles, use at most this many A cycles per pair (those nearest A's middle); None:
         every cycle away from A's ends.
@@ -165,6 +174,7 @@ class AnalogyConfig:
     pair_limits: PairLimits | None = field(default_factory=PairLimits)
     cycles: Literal["off", "auto"] = "off"
     cycles_per_pair: int | None = None
+    cleanup_glide: float = 0.0
 
     def __post_init__(self) -> None:
         """Check every field once, here, so a bad value fails before any clip is touched
@@ -198,6 +208,7 @@ class AnalogyConfig:
             raise ConfigError("shrink", f"must be a number in [0, 1], got {shrink!r}")
         if self.cycles_per_pair is not None:
             _check_int("cycles_per_pair", self.cycles_per_pair, 1, 1000)
+        _check_share("cleanup_glide", self.cleanup_glide)
 
 
 @dataclass
@@ -605,7 +616,7 @@ def _footskate(
         return b_prime
     # Cleaned on B's contacts and then also on those a detector finds on the cleaned B'
     # (footskate.cleanup_own): the second is how a captured clip's sliding is judged.
-    result = cleanup_own(b_prime, contacts)
+    result = cleanup_own(b_prime, contacts, CleanupParams(glide=float(config.cleanup_glide)))
     own = own_foot_sliding(result.motion, feet)
     diag.contacts_own = own.contacts
     diag.foot_slide_own_after = own.per_frame

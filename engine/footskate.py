@@ -33,6 +33,7 @@ from scipy.ndimage import maximum_filter1d, uniform_filter1d
 from scipy.spatial.transform import Rotation
 
 from .contacts import UP, Contacts, Feet, detect_contacts, find_feet, runs
+from .glide import glide_root
 from .ik import exp_map, solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
@@ -90,6 +91,11 @@ class CleanupParams:
         Move the root vertically where a target is out of reach.
     lift : bool
         Also raise foot joints that dip below their rest height outside contacts.
+    glide : float in [0, 1]
+        Share of the planted feet's ground motion the root's path takes over before the feet
+        are pinned (``glide.py``); 0: the path is left alone and only the legs move.
+    glide_smooth : float
+        Half-width, seconds, of the moving average of the root's correction.
     """
 
     ease: float = 0.2
@@ -107,6 +113,8 @@ class CleanupParams:
     max_root_shift: float = 0.1
     root: bool = True
     lift: bool = True
+    glide: float = 0.0
+    glide_smooth: float = 0.05
 
 
 @dataclass(eq=False)
@@ -389,6 +397,8 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     n = motion.n_frames
     if contacts.mask.shape != (n, feet.n_points):
         raise ValueError(f"{motion.name}: contacts cover {contacts.mask.shape}, the clip {n} frames")
+    if params.glide > 0.0:  # the path follows the planted feet first (glide.py)
+        motion = glide_root(motion, contacts, params.glide, int(round(params.glide_smooth / motion.frame_time)))[0]
     wr, wp = world_transforms(motion)
     lrot, ltr = local_rotations(motion), local_translations(motion)
     pos = wp[:, feet.joints]
