@@ -27,7 +27,7 @@ from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_fe
 from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
 from .errors import EngineError
 from .features import pose_features, standardise
-from .footskate import CleanupParams, cleanup_own, own_foot_sliding
+from .footskate import CleanupParams, OwnSliding, cleanup_own, own_foot_sliding
 from .kinematics import body_height, positions
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
@@ -234,7 +234,8 @@ class Diagnostics:
     measured the other way, on contacts detected on B' itself (height and speed, its own
     floor: the detector and measure a captured clip is judged by,
     ``footskate.own_foot_sliding``), before and after cleanup (after: detected again on the
-    cleaned clip). A B' that slides fast before cleanup may show no contacts of its own.
+    cleaned clip). A B' that slides fast before cleanup may show no contacts of its own: then the
+    value is None ("not measured"), never 0.
 
     ``alignment``: "dtw" (§3.2) or "cycles" (``cycles.py``); ``steps``: alternating steps found
     on each A and on B (and ``a_cycles``, the A cycles each pair contributed), when looked for.
@@ -266,8 +267,8 @@ class Diagnostics:
     cleanup_max_root_shift: float = 0.0
     cleanup_note: str = ""
     contacts_own: int = 0
-    foot_slide_own_before: float = 0.0
-    foot_slide_own_after: float = 0.0
+    foot_slide_own_before: float | None = None
+    foot_slide_own_after: float | None = None
     alignment: str = "dtw"
     steps: dict = field(default_factory=dict)
     pair_scores: list[dict] = field(default_factory=list)
@@ -593,6 +594,12 @@ def _judge_pairs(
     return keep
 
 
+def _measured(own: OwnSliding) -> float | None:
+    """Own-contact sliding per contact frame, or None when the detector found no contact: a
+    B' that slides fast has none of its own, and 0 would read as "no sliding at all"."""
+    return own.per_frame if own.contacts else None
+
+
 def _footskate(
     b: Motion, b_prime: Motion, retiming: Retiming, feet: Feet | None, config: AnalogyConfig, diag: Diagnostics
 ) -> Motion:
@@ -611,7 +618,7 @@ def _footskate(
     diag.penetration_before = diag.penetration_after = penetration(b_prime, ground, feet)
     own = own_foot_sliding(b_prime, feet)
     diag.contacts_own = own.contacts
-    diag.foot_slide_own_before = diag.foot_slide_own_after = own.per_frame
+    diag.foot_slide_own_before = diag.foot_slide_own_after = _measured(own)
     if not config.cleanup:
         return b_prime
     # Cleaned on B's contacts and then also on those a detector finds on the cleaned B'
@@ -619,7 +626,7 @@ def _footskate(
     result = cleanup_own(b_prime, contacts, CleanupParams(glide=float(config.cleanup_glide)))
     own = own_foot_sliding(result.motion, feet)
     diag.contacts_own = own.contacts
-    diag.foot_slide_own_after = own.per_frame
+    diag.foot_slide_own_after = _measured(own)
     after = foot_sliding(result.motion, contacts)
     diag.foot_slide_after = after.per_frame
     diag.foot_slide_total_after = after.total

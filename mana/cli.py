@@ -208,6 +208,11 @@ def engine_config(**fields):
         raise UsageError(f"{flag}: {e}") from None
 
 
+def _own_slide(value: float | None) -> str:
+    """An own-contact sliding value, or why there is none (no contacts detected on B')."""
+    return "not measured (no contacts)" if value is None else f"{value:.3f} cm per contact frame"
+
+
 def _analogize(args: argparse.Namespace) -> int:
     from engine.analogy import analogize
     from engine.bvh import write_bvh
@@ -310,7 +315,7 @@ def _analogize(args: argparse.Namespace) -> int:
         )
         print(
             f"foot slide on B''s own contacts ({d.contacts_own} found on the final B' by height and speed): "
-            f"{d.foot_slide_own_before:.3f} -> {d.foot_slide_own_after:.3f} cm per contact frame"
+            f"{_own_slide(d.foot_slide_own_before)} -> {_own_slide(d.foot_slide_own_after)}"
         )
         if config.cleanup:
             print(

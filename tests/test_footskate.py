@@ -261,6 +261,9 @@ def test_cli_no_cleanup_and_slide_report(tmp_path):
     assert on.returncode == 0 and off.returncode == 0, on.stderr + off.stderr
     assert "foot slide" in on.stdout and "cm per contact frame" in on.stdout and "cleanup changed" in on.stdout
     assert "no cleanup (--no-cleanup)" in off.stdout and "cleanup changed" not in off.stdout
+    # Without §3.6 the raw B' of this run slides too fast for a contact of its own: said, not 0.
+    assert "own contacts (0 found" in off.stdout
+    assert "not measured (no contacts) -> not measured (no contacts)\n" in off.stdout
 
 
 def test_ik_reaches_a_pose_the_leg_can_take(clip):
@@ -315,3 +318,24 @@ def test_sliding_on_b_primes_own_contacts_is_reported_and_at_the_captured_level(
     raw = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b, AnalogyConfig(retime=True, cleanup=False))
     raw = raw.diagnostics
     assert raw.foot_slide_own_after == raw.foot_slide_own_before == d.foot_slide_own_before
+
+
+def test_own_contact_sliding_is_not_measured_when_b_prime_has_no_contacts_of_its_own(clip):
+    """With §3.6 off the elderly walk's path outruns the run's legs and B''s own detector finds
+    no contact before cleanup (bench/RESULTS.md, "Foot sliding on a clip's own contacts"): the
+    measure is None there, never a 0 that reads as "no sliding"."""
+    from engine.footskate import own_foot_sliding
+
+    b = clip("run_normal_001")
+    raw = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b, AnalogyConfig(cleanup=False))
+    assert own_foot_sliding(raw.motion).contacts == 0
+    d = raw.diagnostics
+    assert d.contacts_own == 0
+    assert d.foot_slide_own_before is None and d.foot_slide_own_after is None
+    assert d.to_dict()["foot_slide_own_after"] is None
+    # Where contacts are found the value is a number again (the cleaned B' has some).
+    cleaned = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b)
+    own = own_foot_sliding(cleaned.motion)
+    assert cleaned.diagnostics.foot_slide_own_before is None
+    assert cleaned.diagnostics.contacts_own == own.contacts
+    assert cleaned.diagnostics.foot_slide_own_after == (pytest.approx(own.per_frame) if own.contacts else None)
