@@ -116,6 +116,8 @@ VARIANTS["new-transfer"] = {**_NEW, "root": "transfer"}
 # Cleanup whose root path follows the planted feet (engine/glide.py), share of the slide.
 for _g in (0.5, 1.0):
     VARIANTS[f"glide{_g:g}"] = {"cleanup_glide": _g}
+    VARIANTS[f"glide{_g:g}-noroot"] = {"cleanup_glide": _g, "cleanup_root_height": False}
+VARIANTS["noroot"] = {"cleanup_root_height": False}
 VARIANTS["old-defaults"] = {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "root": "transfer", "retime": True,
                             "cleanup": True}
 
@@ -201,7 +203,7 @@ def config_of(kw: dict) -> AnalogyConfig:
 
 
 # Bump when what run_one measures changes: cached results carry it in their key.
-MEASURES = "2"
+MEASURES = "3"
 
 
 @cache
@@ -285,13 +287,15 @@ def run_case(job: tuple[Case, list[str]]) -> list[dict]:
         spec = VARIANTS[variant]
         t0 = time.perf_counter()
         error = ""
+        diag = None
         if spec is None:
             motion = b
         elif spec == "truth":
             motion = truth
         else:
             try:
-                motion = analogize(clip(case.a), clip(case.a_prime), b, config_of(spec)).motion
+                result = analogize(clip(case.a), clip(case.a_prime), b, config_of(spec))
+                motion, diag = result.motion, result.diagnostics
             except Exception as e:  # noqa: BLE001 - a failed case is a result to report, not a crash
                 motion, error = b, f"{type(e).__name__}: {e}"
         seconds = time.perf_counter() - t0 if isinstance(spec, dict) else 0.0
@@ -300,6 +304,11 @@ def run_case(job: tuple[Case, list[str]]) -> list[dict]:
             "case": case.id, "variant": variant, "d_b": d_b, "d": d, "gain": d_b / d if d > 0 else float("inf"),
             "seconds": seconds, "cadence": cadence(motion), "speed": ground_speed(motion), **shared,
             "features": style_features(motion).tolist(), "error": error,
+            # Foot sliding after cleanup (cm per contact frame) on B's carried contacts and on B''s
+            # own (None: no contact of its own found), and the cleanup's largest joint change.
+            "slide": diag.foot_slide_after if diag else None,
+            "slide_own": diag.foot_slide_own_after if diag else None,
+            "joint_change": diag.cleanup_max_joint_change if diag else None,
         }
         path = cache_path(case, variant)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -376,25 +385,33 @@ def summarise(recs: dict[tuple[str, str], dict], subset: list[Case], variants: l
                 clf.predict(x["features"], c.b.rsplit("_", 2)[0], int(c.b.rsplit("_", 2)[2])) == c.target
                 for c, x in zip(cs, r, strict=True)
             ]
+            slide = [x["slide"] for x in r if x.get("slide") is not None]
+            own = [x["slide_own"] for x in r if x.get("slide_own") is not None]
             rows.append({
                 "variant": v, "group": group, "n": len(cs), "median_d": float(np.median([x["d"] for x in r])),
                 "median_gain": float(np.median(g)), "improved": float(np.mean(g > 1.0)),
                 "beats_offset": float(np.mean(g >= off)), "worst": float(g.min()),
                 "ms": float(np.median([x["seconds"] for x in r]) * 1e3), "cadence_err": float(cad),
                 "style": float(np.mean(hits)), "errors": sum(bool(x["error"]) for x in r),
+                "slide": float(np.median(slide)) if slide else float("nan"),
+                "slide_own": float(np.median(own)) if own else float("nan"),
+                "own_missing": sum(x.get("slide_own") is None for x in r) if slide else 0,
             })
     return rows
 
 
 def table(rows: list[dict]) -> str:
     head = ("| variant | group | n | median d (cm) | median gain | improved | ≥ offset | worst | ms/analogy "
-            "| \\|cadence err\\| (steps/s) | style recognised |\n|---|---|---|---|---|---|---|---|---|---|---|")
+            "| \\|cadence err\\| (steps/s) | style recognised | slide carried / own (cm/frame) |"
+            "\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         lines.append(
             f"| {r['variant']} | {r['group']} | {r['n']} | {r['median_d']:.2f} | {r['median_gain']:.3f} | "
             f"{r['improved']:.0%} | {r['beats_offset']:.0%} | {r['worst']:.3f} | {r['ms']:.0f} | "
-            f"{r['cadence_err']:.3f} | {r['style']:.0%} |" + (f" {r['errors']} failed" if r["errors"] else "")
+            f"{r['cadence_err']:.3f} | {r['style']:.0%} | {r['slide']:.3f} / {r['slide_own']:.3f}"
+            + (f" ({r['own_missing']} without own contacts)" if r["own_missing"] else "") + " |"
+            + (f" {r['errors']} failed" if r["errors"] else "")
         )
     return "\n".join(lines)
 

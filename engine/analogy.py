@@ -143,7 +143,11 @@ class AnalogyConfig:
         else the DTW; ``"off"``: always the DTW of §3.2.
     cleanup_glide : float in [0, 1]
         Share of the planted feet's sliding the cleanup gives to the root's ground path
-        before pinning the feet by leg IK (``glide.py``); 0: only the legs move.
+        before pinning the feet by leg IK (``glide.py``), where the path was transferred
+        (``root``); 0: only the legs move.
+    cleanup_root_height : bool
+        Let the cleanup lower or raise the root where a planted foot is out of reach (§3.7);
+        off, only the legs move.
     cycles_per_pair : int or None
         With cycles, use at most this many A cycles per pair (those nearest A's middle); None:
         every cycle away from A's ends.
@@ -175,6 +179,7 @@ class AnalogyConfig:
     cycles: Literal["off", "auto"] = "off"
     cycles_per_pair: int | None = None
     cleanup_glide: float = 0.0
+    cleanup_root_height: bool = True
 
     def __post_init__(self) -> None:
         """Check every field once, here, so a bad value fails before any clip is touched
@@ -198,7 +203,7 @@ class AnalogyConfig:
         for name, allowed in _CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(name, f"must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        for name in ("retime", "cleanup"):
+        for name in ("retime", "cleanup", "cleanup_root_height"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ConfigError(name, f"must be true or false, got {getattr(self, name)!r}")
         shrink = self.shrink
@@ -623,7 +628,11 @@ def _footskate(
         return b_prime
     # Cleaned on B's contacts and then also on those a detector finds on the cleaned B'
     # (footskate.cleanup_own): the second is how a captured clip's sliding is judged.
-    result = cleanup_own(b_prime, contacts, CleanupParams(glide=float(config.cleanup_glide)))
+    # The path follows the feet only where it was transferred: a kept path is B's own, which
+    # B's legs already agree with (bench/RESULTS.md, "Cleanup that keeps the poses").
+    glide = float(config.cleanup_glide) if diag.root == "transfer" else 0.0
+    params = CleanupParams(glide=glide, root=bool(config.cleanup_root_height))
+    result = cleanup_own(b_prime, contacts, params)
     own = own_foot_sliding(result.motion, feet)
     diag.contacts_own = own.contacts
     diag.foot_slide_own_after = _measured(own)
