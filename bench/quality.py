@@ -118,6 +118,9 @@ for _g in (0.5, 1.0):
     VARIANTS[f"glide{_g:g}"] = {"cleanup_glide": _g}
     VARIANTS[f"glide{_g:g}-noroot"] = {"cleanup_glide": _g, "cleanup_root_height": False}
 VARIANTS["noroot"] = {"cleanup_root_height": False}
+# Per-joint share of the change by how alike B and A move the joint (engine/gate.py).
+for _s in (1.0, 2.0, 4.0):
+    VARIANTS[f"glide1-noroot-gate{_s:g}"] = {"cleanup_glide": 1.0, "cleanup_root_height": False, "gate": _s}
 VARIANTS["old-defaults"] = {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "root": "transfer", "retime": True,
                             "cleanup": True}
 
@@ -309,6 +312,7 @@ def run_case(job: tuple[Case, list[str]]) -> list[dict]:
             "slide": diag.foot_slide_after if diag else None,
             "slide_own": diag.foot_slide_own_after if diag else None,
             "joint_change": diag.cleanup_max_joint_change if diag else None,
+            "penetration": diag.penetration_after if diag else None,
         }
         path = cache_path(case, variant)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -396,6 +400,10 @@ def summarise(recs: dict[tuple[str, str], dict], subset: list[Case], variants: l
                 "slide": float(np.median(slide)) if slide else float("nan"),
                 "slide_own": float(np.median(own)) if own else float("nan"),
                 "own_missing": sum(x.get("slide_own") is None for x in r) if slide else 0,
+                "joint_change": float(np.median([x["joint_change"] for x in r if x.get("joint_change") is not None]
+                                                or [np.nan])),
+                "penetration_max": float(max([x["penetration"] for x in r if x.get("penetration") is not None]
+                                             or [np.nan])),
             })
     return rows
 

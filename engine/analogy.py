@@ -28,6 +28,7 @@ from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cycli
 from .errors import EngineError
 from .features import pose_features, standardise
 from .footskate import CleanupParams, OwnSliding, cleanup_own, own_foot_sliding
+from .gate import shares
 from .kinematics import body_height, positions
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
@@ -145,6 +146,10 @@ class AnalogyConfig:
         Share of the planted feet's sliding the cleanup gives to the root's ground path
         before pinning the feet by leg IK (``glide.py``), where the path was transferred
         (``root``); 0: only the legs move.
+    gate : float or None
+        σ of the per-joint share of the change (``gate.py``): a joint B moves much more or less
+        than A takes less of it, B̃' = B + k·(a·B + b − B), k = exp(−z²/2σ²); None: every
+        joint takes all of it (the paper). In (0, 1000].
     cleanup_root_height : bool
         Let the cleanup lower or raise the root where a planted foot is out of reach (§3.7);
         off, only the legs move.
@@ -180,6 +185,7 @@ class AnalogyConfig:
     cycles_per_pair: int | None = None
     cleanup_glide: float = 0.0
     cleanup_root_height: bool = True
+    gate: float | None = None
 
     def __post_init__(self) -> None:
         """Check every field once, here, so a bad value fails before any clip is touched
@@ -214,6 +220,11 @@ class AnalogyConfig:
         if self.cycles_per_pair is not None:
             _check_int("cycles_per_pair", self.cycles_per_pair, 1, 1000)
         _check_share("cleanup_glide", self.cleanup_glide)
+        if self.gate is not None:
+            g = self.gate
+            ok = isinstance(g, int | float | np.integer | np.floating) and not isinstance(g, bool)
+            if not ok or not (np.isfinite(g) and 0.0 < g <= 1000.0):
+                raise ConfigError("gate", f"must be a number in (0, 1000] or none, got {g!r}")
 
 
 @dataclass
@@ -473,6 +484,8 @@ def analogize(
     wa, wap, sa, sap = ([x for per_pair in lst for x in per_pair] for lst in (wa, wap, sa, sap))  # all pairs kept
     model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)
     bt = model.apply(xb)
+    if config.gate is not None:  # each joint takes the share of the change its likeness to A earns
+        bt = xb + shares(xa, xb, layout, float(config.gate)) * (bt - xb)
     diag.root = config.root
     if diag.root == "auto":
         diag.root = "transfer" if travel_speed(b) >= TRAVELS * height else "keep"
