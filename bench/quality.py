@@ -118,6 +118,8 @@ for _g in (0.5, 1.0):
     VARIANTS[f"glide{_g:g}"] = {"cleanup_glide": _g}
     VARIANTS[f"glide{_g:g}-noroot"] = {"cleanup_glide": _g, "cleanup_root_height": False}
 VARIANTS["noroot"] = {"cleanup_root_height": False}
+# The cleanup before the glide (the defaults until ENGINE_VERSION 3), spelled out.
+VARIANTS["pin-cleanup"] = {"cleanup_glide": 0.0, "cleanup_root_height": True}
 # Per-joint share of the change by how alike B and A move the joint (engine/gate.py).
 for _s in (1.0, 2.0, 4.0):
     VARIANTS[f"glide1-noroot-gate{_s:g}"] = {"cleanup_glide": 1.0, "cleanup_root_height": False, "gate": _s}

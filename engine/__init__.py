@@ -4,8 +4,10 @@ from .errors import EngineError
 
 # Part of every derivation key: bumped whenever the same inputs and parameters can give another
 # B' (2: the quality benchmark's defaults, unfit example pairs left out, cleanup on B''s own
-# contacts — bench/RESULTS.md), so no cached result or derived row of the old engine is reused.
-ENGINE_VERSION = "2"
+# contacts — bench/RESULTS.md; 3: the cleanup moves the root's path with the planted feet and
+# leaves its height, "Cleanup that keeps the poses"), so no cached result or derived row of the
+# old engine is reused.
+ENGINE_VERSION = "3"
 
 __all__ = ["ENGINE_VERSION", "AnalogyConfig", "AnalogyError", "AnalogyResult", "EngineError", "Weights", "analogize"]
 

@@ -183,8 +183,14 @@ class AnalogyConfig:
     pair_limits: PairLimits | None = field(default_factory=PairLimits)
     cycles: Literal["off", "auto"] = "off"
     cycles_per_pair: int | None = None
-    cleanup_glide: float = 0.0
-    cleanup_root_height: bool = True
+    # The root's path follows the planted feet before they are pinned, and the cleanup leaves
+    # the root's height alone: pinning feet where the transferred path slid them, with the root
+    # lowered to reach, cost the turning walks their gain; on the tuning half median gain 1.063
+    # -> 1.106 (turning walks 1.120 -> 1.342, without cleanup 1.351), sliding after 0.081 ->
+    # 0.076 cm per contact frame on B's contacts, 0.076 -> 0.074 on B''s own (bench/RESULTS.md,
+    # "Cleanup that keeps the poses").
+    cleanup_glide: float = 1.0
+    cleanup_root_height: bool = False
     gate: float | None = None
 
     def __post_init__(self) -> None:
