@@ -122,6 +122,7 @@ VARIANTS["noroot"] = {"cleanup_root_height": False}
 VARIANTS["pin-cleanup"] = {"cleanup_glide": 0.0, "cleanup_root_height": True}
 # Per-joint share of the change by how alike B and A move the joint (engine/gate.py).
 for _s in (1.0, 2.0, 4.0):
+    VARIANTS[f"gate{_s:g}"] = {"gate": _s}
     VARIANTS[f"glide1-noroot-gate{_s:g}"] = {"cleanup_glide": 1.0, "cleanup_root_height": False, "gate": _s}
 VARIANTS["old-defaults"] = {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "root": "transfer", "retime": True,
                             "cleanup": True}
