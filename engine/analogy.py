@@ -7,7 +7,8 @@
 4. Analogise the timing curves, refine and invert them, and resample B̃' onto B''s own
    timeline (§3.6, ``timing.py``).
 5. Clean up footskate (§3.7, ``footskate.py``): B's foot contacts, carried onto B''s timeline,
-   pin B''s feet by leg IK, then again with the contacts a detector finds on the cleaned B'.
+   pin B''s feet by leg IK, then again with the contacts a detector finds on the cleaned B';
+   where B''s path was transferred, the path first follows the planted feet (``glide.py``).
    Foot sliding before and after is reported either way, on both sets of contacts.
 
 Several (A, A') pairs may be given (several takes of one example): each is aligned to B on

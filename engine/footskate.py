@@ -15,12 +15,17 @@ al.'s analytic solver because it handles other skeletons:
   from the previous frame, at most a fixed small number of iterations (a numba loop over
   frames: the 9 × 9 systems are too small for batched numpy calls to pay their overhead);
 * where a target is out of the leg's reach the root is lowered (or raised) first, by the least
-  amount that brings every planted joint within reach, smoothed over time.
+  amount that brings every planted joint within reach, smoothed over time (``root``);
+* optionally, before all this, the root's ground path follows the planted feet (``glide``,
+  ``glide.py``): ``analogize`` does so where it transferred B''s path, whose pace the legs do
+  not follow, and leaves the root's height alone (bench/RESULTS.md, "Cleanup that keeps the
+  poses").
 
 Bone lengths are untouched: only the legs' rotation channels and the root's height change, so
 the result is a plain BVH on the same skeleton (the paper's point against Kovar's stretching
 bones). Frames on which no target is imposed and the root is not shifted are returned bit for
-bit unchanged.
+bit unchanged (with ``glide`` on, the root's ground channels may differ on every frame after a
+contact).
 """
 
 from __future__ import annotations
