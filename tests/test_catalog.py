@@ -151,6 +151,35 @@ def test_queries_all_any_kind_recipe_and_sql(sample_catalog):
         sql(cat, "SELECT nope FROM clips")
 
 
+def test_own_contact_sliding_not_measured_is_null_in_the_catalog(tmp_path):
+    """A raw walk->run B' without §3.6 has no contact of its own: its own-contact sliding is
+    stored as null (not measured), never 0, and found by IS NULL."""
+    from catalog.schema import QUALITY
+
+    src = tmp_path / "src"
+    src.mkdir()
+    labels = ("walk_normal_001", "walk_elderly_001", "run_normal_001")
+    for lbl in labels:
+        shutil.copy(SAMPLES / "bandai" / f"dataset-2_{lbl}.bvh", src)
+    cat = Catalog.create(tmp_path / "cat")
+    assert ingest(cat, [src], workers=1).ok
+    ids = {lbl: _id_of(cat, lbl) for lbl in labels}
+    a, ap, b = (cat.read_motion(ids[x]) for x in labels)
+    r = analogize(a, ap, b, AnalogyConfig(cleanup=False))
+    d = r.diagnostics.to_dict()
+    assert d["foot_slide_own_after"] is None and d["contacts_own"] == 0
+    roles = zip(("a", "a_prime", "b"), labels, strict=True)
+    parents = [Parent(role, ids[x], cat.row(ids[x])["digest"]) for role, x in roles]
+    item = DerivedClip(motion=r.motion, parents=parents, recipe="raw", params={}, b_tags=[], set_tags=[],
+                       metrics={k: d.get(k) for k in QUALITY}, run={})
+    (row,) = add_derived(cat, [item])
+    got = cat.row(row["clip_id"])
+    assert got["foot_slide_own_after"] is None and got["foot_slide_own_before"] is None
+    assert got["foot_slide_after"] == pytest.approx(d["foot_slide_after"]) and got["foot_slide_after"] > 0
+    assert list(query(cat, kind="derived", where="foot_slide_own_after IS NULL")["clip_id"]) == [row["clip_id"]]
+    assert len(query(cat, kind="derived", where="foot_slide_own_after = 0")) == 0
+
+
 def test_derived_clips_provenance_and_two_layer_lineage(tmp_path):
     cat = Catalog.create(tmp_path / "cat")
     ingest(cat, [SAMPLES / "bandai"], workers=1)
