@@ -12,8 +12,11 @@ more or less B moves the joint than A. Adding the difference of means (a posture
 that A does not) gated too much: it lowered the median gain on locomotion (tuning half,
 1.136 -> 1.099 at σ = 2), while the spread alone raised it on every group. The joint takes the share
 ``exp(−z² / (2 σ²))`` of the change: B̃' = B + k·(a·B + b − B). The travelling root's DOFs
-count as one joint. σ was chosen on the benchmark's tuning half (bench/RESULTS.md,
-"Cleanup that keeps the poses", in-place targets).
+count as one joint. Off by default (``AnalogyConfig.gate = None``): on the benchmark's tuning
+half σ = 2 raised the median gain (1.106 -> 1.118) and the share at least as good as the
+offset (66% -> 79%) but B' was recognised as the target style less often (74% -> 64%), and
+no σ or restriction to some joints kept the style (bench/RESULTS.md, "Cleanup that keeps
+the poses").
 """
 
 from __future__ import annotations
