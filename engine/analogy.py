@@ -11,7 +11,8 @@ times each under these names).
    B''s own timeline (§3.6, ``timing.py``).
 5. ``cleanup``: clean up footskate (§3.7, ``footskate.py``): B's foot contacts, carried onto
    B''s timeline, pin B''s feet by leg IK, then again with the contacts a detector finds on
-   the cleaned B'. Foot sliding before and after is reported either way, on both sets of
+   the cleaned B'; where B''s path was transferred, the path first follows the planted feet
+   (``glide.py``). Foot sliding before and after is reported either way, on both sets of
    contacts.
 
 Several (A, A') pairs may be given (several takes of one example): each is aligned to B on
@@ -31,7 +32,8 @@ from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_fe
 from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
 from .errors import AnalogyError, ConfigError
 from .features import pose_features, standardise
-from .footskate import cleanup_own, own_foot_sliding
+from .footskate import CleanupParams, OwnSliding, cleanup_own, own_foot_sliding
+from .gate import shares
 from .kinematics import body_height, positions
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
@@ -87,6 +89,17 @@ class AnalogyConfig:
         ``"auto"``: align locomotion step to step against every A cycle away from A's ends
         (``cycles.py``, NOTES 20) when B and every A show enough alternating foot strikes,
         else the DTW; ``"off"``: always the DTW of §3.2.
+    cleanup_glide : float in [0, 1]
+        Share of the planted feet's sliding the cleanup gives to the root's ground path
+        before pinning the feet by leg IK (``glide.py``), where the path was transferred
+        (``root``); 0: only the legs move.
+    gate : float or None
+        σ of the per-joint share of the change (``gate.py``): a joint B moves much more or less
+        than A takes less of it, B̃' = B + k·(a·B + b − B), k = exp(−z²/2σ²); None: every
+        joint takes all of it (the paper). In (0, 1000].
+    cleanup_root_height : bool
+        Let the cleanup lower or raise the root where a planted foot is out of reach (§3.7);
+        off, only the legs move.
     cycles_per_pair : int or None
         With cycles, use at most this many A cycles per pair (those nearest A's middle); None:
         every cycle away from A's ends.
@@ -117,6 +130,15 @@ class AnalogyConfig:
     pair_limits: PairLimits | None = field(default_factory=PairLimits)
     cycles: Literal["off", "auto"] = "off"
     cycles_per_pair: int | None = None
+    # The root's path follows the planted feet before they are pinned, and the cleanup leaves
+    # the root's height alone: pinning feet where the transferred path slid them, with the root
+    # lowered to reach, cost the turning walks their gain; on the tuning half median gain 1.063
+    # -> 1.106 (turning walks 1.120 -> 1.342, without cleanup 1.351), sliding after 0.081 ->
+    # 0.076 cm per contact frame on B's contacts, 0.076 -> 0.074 on B''s own (bench/RESULTS.md,
+    # "Cleanup that keeps the poses").
+    cleanup_glide: float = 1.0
+    cleanup_root_height: bool = False
+    gate: float | None = None
 
     def __post_init__(self) -> None:
         """Check every field once, here, against ``engine.params.PARAMS``, so a bad value fails
@@ -158,7 +180,8 @@ class Diagnostics:
     measured the other way, on contacts detected on B' itself (height and speed, its own
     floor: the detector and measure a captured clip is judged by,
     ``footskate.own_foot_sliding``), before and after cleanup (after: detected again on the
-    cleaned clip). A B' that slides fast before cleanup may show no contacts of its own.
+    cleaned clip). A B' that slides fast before cleanup may show no contacts of its own: then the
+    value is None ("not measured"), never 0.
 
     ``alignment``: "dtw" (§3.2) or "cycles" (``cycles.py``); ``steps``: alternating steps found
     on each A and on B (and ``a_cycles``, the A cycles each pair contributed), when looked for.
@@ -190,8 +213,8 @@ class Diagnostics:
     cleanup_max_root_shift: float = 0.0
     cleanup_note: str = ""
     contacts_own: int = 0
-    foot_slide_own_before: float = 0.0
-    foot_slide_own_after: float = 0.0
+    foot_slide_own_before: float | None = None
+    foot_slide_own_after: float | None = None
     alignment: str = "dtw"
     steps: dict = field(default_factory=dict)
     pair_scores: list[dict] = field(default_factory=list)
@@ -332,7 +355,7 @@ def analogize(
         # in the reference rotations of the layout or the normalisation of the fit.
         return _without_excluded(a_list, ap_list, b, keep, config, diag, timer)
     with timer("fit_transform"):
-        model, bt = _transform(on_b, xb, b, layout, floor, height, config, diag)
+        model, bt = _transform(on_b, xa, xb, b, layout, floor, height, config, diag)
 
     with timer("retime"):
         retiming, xbp = _retime(on_b, bt, b.n_frames, layout, config)
@@ -455,6 +478,7 @@ def _examples_on_b(
 
 def _transform(
     on_b: _OnB,
+    xa: list[np.ndarray],
     xb: np.ndarray,
     b: Motion,
     layout: Layout,
@@ -464,10 +488,13 @@ def _transform(
     diag: Diagnostics,
 ) -> tuple[LinearModel, np.ndarray]:
     """§3.3–3.5: fit a(t), b(t) on every kept pair and transform B (Eq. 7); B's own path where
-    the root is kept. Returns the model and B̃, (frames of B, dofs)."""
+    the root is kept. ``xa``: the A clips' own DOF matrices (for ``config.gate``). Returns the
+    model and B̃, (frames of B, dofs)."""
     wa, wap = ([x for per_pair in lst for x in per_pair] for lst in (on_b.wa, on_b.wap))
     model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)
     bt = model.apply(xb)
+    if config.gate is not None:  # each joint takes the share of the change its likeness to A earns
+        bt = xb + shares(xa, xb, layout, float(config.gate)) * (bt - xb)
     diag.root = config.root
     if diag.root == "auto":
         diag.root = "transfer" if travel_speed(b) >= TRAVELS * height else "keep"
@@ -587,6 +614,12 @@ def _judge_pairs(
     return keep
 
 
+def _measured(own: OwnSliding) -> float | None:
+    """Own-contact sliding per contact frame, or None when the detector found no contact: a
+    B' that slides fast has none of its own, and 0 would read as "no sliding at all"."""
+    return own.per_frame if own.contacts else None
+
+
 def _footskate(
     b: Motion, b_prime: Motion, retiming: Retiming, feet: Feet | None, config: AnalogyConfig, diag: Diagnostics
 ) -> Motion:
@@ -605,15 +638,19 @@ def _footskate(
     diag.penetration_before = diag.penetration_after = penetration(b_prime, ground, feet)
     own = own_foot_sliding(b_prime, feet)
     diag.contacts_own = own.contacts
-    diag.foot_slide_own_before = diag.foot_slide_own_after = own.per_frame
+    diag.foot_slide_own_before = diag.foot_slide_own_after = _measured(own)
     if not config.cleanup:
         return b_prime
     # Cleaned on B's contacts and then also on those a detector finds on the cleaned B'
     # (footskate.cleanup_own): the second is how a captured clip's sliding is judged.
-    result = cleanup_own(b_prime, contacts)
+    # The path follows the feet only where it was transferred: a kept path is B's own, which
+    # B's legs already agree with (bench/RESULTS.md, "Cleanup that keeps the poses").
+    glide = float(config.cleanup_glide) if diag.root == "transfer" else 0.0
+    params = CleanupParams(glide=glide, root=bool(config.cleanup_root_height))
+    result = cleanup_own(b_prime, contacts, params)
     own = own_foot_sliding(result.motion, feet)
     diag.contacts_own = own.contacts
-    diag.foot_slide_own_after = own.per_frame
+    diag.foot_slide_own_after = _measured(own)
     after = foot_sliding(result.motion, contacts)
     diag.foot_slide_after = after.per_frame
     diag.foot_slide_total_after = after.total

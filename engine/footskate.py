@@ -15,12 +15,17 @@ al.'s analytic solver because it handles other skeletons:
   from the previous frame, at most a fixed small number of iterations (a numba loop over
   frames: the 9 × 9 systems are too small for batched numpy calls to pay their overhead);
 * where a target is out of the leg's reach the root is lowered (or raised) first, by the least
-  amount that brings every planted joint within reach, smoothed over time.
+  amount that brings every planted joint within reach, smoothed over time (``root``);
+* optionally, before all this, the root's ground path follows the planted feet (``glide``,
+  ``glide.py``): ``analogize`` does so where it transferred B''s path, whose pace the legs do
+  not follow, and leaves the root's height alone (bench/RESULTS.md, "Cleanup that keeps the
+  poses").
 
 Bone lengths are untouched: only the legs' rotation channels and the root's height change, so
 the result is a plain BVH on the same skeleton (the paper's point against Kovar's stretching
 bones). Frames on which no target is imposed and the root is not shifted are returned bit for
-bit unchanged.
+bit unchanged (with ``glide`` on, the root's ground channels may differ on every frame after a
+contact).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from . import quat
 from .contacts import Contacts, Feet, FootError, detect_contacts, find_feet, runs
+from .glide import glide_root
 from .ik import solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
@@ -89,6 +95,11 @@ class CleanupParams:
         Move the root vertically where a target is out of reach.
     lift : bool
         Also raise foot joints that dip below their rest height outside contacts.
+    glide : float in [0, 1]
+        Share of the planted feet's ground motion the root's path takes over before the feet
+        are pinned (``glide.py``); 0: the path is left alone and only the legs move.
+    glide_smooth : float
+        Half-width, seconds, of the moving average of the root's correction.
     """
 
     ease: float = 0.2
@@ -106,6 +117,8 @@ class CleanupParams:
     max_root_shift: float = 0.1
     root: bool = True
     lift: bool = True
+    glide: float = 0.0
+    glide_smooth: float = 0.05
 
 
 @dataclass(eq=False)
@@ -394,6 +407,8 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     n = motion.n_frames
     if contacts.mask.shape != (n, feet.n_points):
         raise FootError(f"{motion.name}: contacts cover {contacts.mask.shape}, the clip {n} frames")
+    if params.glide > 0.0:  # the path follows the planted feet first (glide.py)
+        motion = glide_root(motion, contacts, params.glide, int(round(params.glide_smooth / motion.frame_time)))[0]
     wp = world_transforms(motion)[1]
     ease = int(round(params.ease / motion.frame_time))
     size = contacts.ground.scale

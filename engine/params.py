@@ -35,7 +35,10 @@ MAX_BAND = 100_000
 MAX_LIMIT = 1e6
 
 
-# ``Param.keyed`` of the settings that were part of derivation keys from the start.
+# ``Param.keyed`` of the settings that were part of derivation keys from the start. The cleanup's
+# glide and root height and the gate came with ENGINE_VERSION 3, at their defaults: left out of
+# the key there, like the settings that joined it later, so the key of a recipe that sets none
+# of them reads as before.
 ALWAYS = "always"
 
 
@@ -218,6 +221,37 @@ PARAMS: tuple[Param, ...] = (
         flag="--feet",
         metavar="ANKLE[,TOE]",
         rule="a list of legs, each [ankle] or [ankle, toe] joint names",
+        keyed=None,
+    ),
+    Param(
+        "cleanup_glide",
+        "cleanup_glide",
+        float,
+        "how far B''s transferred path follows its planted feet before they are pinned, 0..1",
+        lo=0,
+        hi=1,
+        flag="--cleanup-glide",
+        metavar="G",
+        keyed=1.0,
+    ),
+    Param(
+        "cleanup_root_height",
+        "cleanup_root_height",
+        bool,
+        "let the cleanup lower or raise the root for a foot out of reach (default: no)",
+        flag="--cleanup-root-height",
+        keyed=False,
+    ),
+    Param(
+        "gate",
+        "gate",
+        float,
+        "σ of each joint's share of the change by its likeness to A's range of motion (default: off)",
+        lo=1e-3,
+        hi=1000,
+        optional=True,
+        flag="--gate",
+        metavar="SIGMA",
         keyed=None,
     ),
     Param(
