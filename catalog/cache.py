@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .store import FRAME_TIME_RANGE, MAX_ABS_VALUE
+# The bounds a commit accepts (catalog/store.py): what engine/bvh.py can write back out.
+from engine.bvh import FRAME_TIME_RANGE
+from engine.bvh import MAX_VALUE as MAX_ABS_VALUE
 
 # What reading an absent or damaged entry raises: either is a miss.
 _UNREADABLE = (OSError, KeyError, ValueError, EOFError, TypeError, zipfile.BadZipFile)

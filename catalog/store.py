@@ -35,6 +35,7 @@ import pyarrow.parquet as pq
 from engine.bvh import FRAME_TIME_RANGE, MAX_VALUE
 from engine.motion import Motion, Skeleton
 
+from .cache import ResultCache
 from .describe import channel_attrs, end_offset_attrs, offset_attrs
 from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION, conform, schema_mismatch
 
@@ -282,6 +283,35 @@ class Catalog:
     @property
     def cache_dir(self) -> Path:
         return self.root / "cache"
+
+    @property
+    def runs_dir(self) -> Path:
+        """``CAT/runs/``: one JSON record per enrich run (``catalog/runs.py``)."""
+        return self.root / "runs"
+
+    @property
+    def reports_dir(self) -> Path:
+        """``CAT/reports/``: the runs' HTML reports."""
+        return self.root / "reports"
+
+    def results(self) -> ResultCache:
+        """The result cache (``CAT/cache/results/``): every computed B' and engine failure, by
+        derivation key."""
+        return ResultCache(self.cache_dir / "results")
+
+    def run_record_paths(self) -> list[Path]:
+        """The committed run records (never a writer's temporary file), by file name."""
+        return sorted(p for p in self.runs_dir.glob("*.json") if not p.name.startswith("."))
+
+    def write_run_record(self, run_id: str, text: str) -> Path:
+        """Write (or replace) ``CAT/runs/<run_id>.json`` atomically; ``run_id`` is checked to be
+        a file name of letters, digits and ``-`` (a record is named by it)."""
+        if not (run_id and run_id.isascii() and run_id.replace("-", "").isalnum()):
+            raise CatalogError(f"run id {run_id!r}: a run id is ASCII letters, digits and '-'")
+        self.runs_dir.mkdir(exist_ok=True)
+        path = self.runs_dir / f"{run_id}.json"
+        _atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+        return path
 
     @classmethod
     def create(cls, root: str | os.PathLike[str]) -> Catalog:
@@ -580,8 +610,11 @@ class Catalog:
             raise CatalogError(f"{self.skeleton_dir / (sid + '.json')}: damaged skeleton file ({what})") from None
 
     @staticmethod
-    def _motion_from_group(skeleton: Skeleton, g: h5py.Group) -> Motion:
-        return Motion(skeleton, g["channels"][()], float(g.attrs["frame_time"]), str(g.attrs.get("name", "")))
+    def _motion_from_group(skeleton: Skeleton, g: h5py.Group, channels: bool = True) -> Motion:
+        name = str(g.attrs.get("name", ""))
+        if not channels:  # the skeleton and name only: no frames read
+            return Motion(skeleton, np.zeros((0, skeleton.n_channels)), float(g.attrs["frame_time"]), name)
+        return Motion(skeleton, g["channels"][()], float(g.attrs["frame_time"]), name)
 
     def clip_skeleton(self, sid: str, g: h5py.Group) -> Skeleton:
         return self.skeleton(sid, g["offsets"][()], g["end_offsets"][()])
@@ -591,13 +624,14 @@ class Catalog:
         row = self.row(clip_id)
         return self.read_at(row["clip_id"], row["shard"], row["skeleton_id"])
 
-    def read_at(self, clip_id: str, shard: str, skeleton_id: str) -> Motion:
+    def read_at(self, clip_id: str, shard: str, skeleton_id: str, channels: bool = True) -> Motion:
         """A clip read straight from the shard its index row names (rows and shards are never
-        rewritten, so a row read once stays true)."""
+        rewritten, so a row read once stays true). With ``channels=False`` only its skeleton
+        (with its OFFSETs), frame time and name: the Motion has no frames."""
         try:
             with h5py.File(self.shards / shard, "r") as f:
                 g = f["clips"][clip_id]
-                return self._motion_from_group(self.clip_skeleton(skeleton_id, g), g)
+                return self._motion_from_group(self.clip_skeleton(skeleton_id, g), g, channels)
         except CatalogError:
             raise
         except SHARD_ERRORS as e:
@@ -731,11 +765,11 @@ class Catalog:
 
     def temp_files(self) -> list[Path]:
         """Every temporary file mana's writers can leave in this catalog, by their own names."""
-        atomic = (self.root, self.shards, self.index_dir, self.skeleton_dir, self.cache_dir, self.root / "runs")
+        atomic = (self.root, self.shards, self.index_dir, self.skeleton_dir, self.cache_dir, self.runs_dir)
         found = [p for d in atomic for p in _listdir(d) if _ATOMIC_TMP.fullmatch(p.name)]
         results = self.cache_dir / "results"
         found += [p for d in [results, *_listdir(results)] for p in _listdir(d) if _CACHE_TMP.fullmatch(p.name)]
-        found += [p for p in _listdir(self.root / "reports") if _REPORT_TMP.fullmatch(p.name)]
+        found += [p for p in _listdir(self.reports_dir) if _REPORT_TMP.fullmatch(p.name)]
         return [p for p in found if p.is_file() and not p.is_symlink()]
 
 
