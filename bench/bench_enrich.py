@@ -324,12 +324,12 @@ def child_loop(a: dict) -> dict:
     from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
     from multiprocessing import get_context
 
-    from catalog.enrich import plan
+    from catalog.enrich import prepare
     from catalog.recipes import load_recipe
     from catalog.store import Catalog
 
     recipe = load_recipe(a["recipe"])
-    the_plan = plan(Catalog(a["catalog"]), recipe)
+    the_plan = prepare(Catalog(a["catalog"]), recipe)
     targets = [(j.target, j.shard, j.skeleton_id) for j in the_plan.todo]
     pairs = the_plan.pair_ids()
     config = recipe.config()

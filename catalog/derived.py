@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import functools
 import json
-import os
-import subprocess
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from engine import ENGINE_VERSION
 from engine.motion import Motion
-from mana import __version__ as MANA_VERSION
 
 from .describe import derived_name, nominal_fps
 from .schema import QUALITY
@@ -31,7 +26,9 @@ class DerivedClip:
     """A B' to add: the motion, where it came from, and how good it is.
 
     ``set_tags`` are the recipe's output tags (``style:elderly``): each replaces B's tag with
-    the same key. ``run`` carries the Prefect flow run id/name and deployment name when known.
+    the same key. ``run`` carries what made it, as the caller knows it: the Prefect flow run
+    id/name and deployment name, and the mana version and git commit
+    (``flow_run_id``, ``flow_run_name``, ``deployment_name``, ``mana_version``, ``git_commit``).
     """
 
     motion: Motion
@@ -53,19 +50,7 @@ def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[st
     return sorted(set(kept) | set(override.values()))
 
 
-@functools.cache
-def git_commit() -> str | None:
-    """The checkout's commit, when mana runs from a git checkout (asked once per process: the
-    code a process runs is the code it imported)."""
-    here = Path(__file__).resolve().parents[1]
-    try:
-        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
-
-
-def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
+def stage_derived(item: DerivedClip) -> StagedClip:
     digest = motion_digest(item.motion)
     now = _now()
     m = item.motion
@@ -87,8 +72,8 @@ def stage_derived(item: DerivedClip, commit: str | None = None) -> StagedClip:
         "parents": [{"role": p.role, "pair": p.pair, "clip_id": p.clip_id, "digest": p.digest} for p in item.parents],
         "params": json.dumps(item.params, sort_keys=True),
         "engine_version": ENGINE_VERSION,
-        "mana_version": MANA_VERSION,
-        "git_commit": commit,
+        "mana_version": item.run.get("mana_version"),
+        "git_commit": item.run.get("git_commit"),
         "flow_run_id": item.run.get("flow_run_id"),
         "flow_run_name": item.run.get("flow_run_name"),
         "deployment_name": item.run.get("deployment_name"),
@@ -111,8 +96,7 @@ def _b_id(item: DerivedClip) -> str:
 def stage_all(items: list[DerivedClip]) -> list[StagedClip]:
     """The clips' index rows and provenance, ready for ``Catalog.commit`` (``row["clip_id"]``
     is each B''s id, whether the commit adds it or finds it there)."""
-    commit = os.environ.get("MANA_GIT_COMMIT") or git_commit()
-    return [stage_derived(i, commit) for i in items]
+    return [stage_derived(i) for i in items]
 
 
 def add_derived(catalog: Catalog, items: list[DerivedClip]) -> list[dict]:

@@ -1,6 +1,9 @@
-"""Enrichment logic, free of orchestration: plan a recipe, compute batches of targets, commit.
+"""Enrichment logic, free of orchestration: prepare a recipe's plan, compute batches of targets,
+commit.
 
-The Prefect tasks in ``tasks/`` wrap these three functions one to one; everything here is
+The plan is made once per run (``prepare``) and everything after it works from it: the flow,
+a dry run, the run's summary (``catalog/runs.py``). The Prefect tasks in ``tasks/`` wrap these
+functions one to one; everything here is
 testable without Prefect. A batch is computed from the catalog path (each worker opens the
 catalog itself: no HDF5 handles cross task boundaries) and returns plain data.
 """
@@ -12,13 +15,14 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
-import h5py
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
 from engine.analogy import analogize
+from engine.errors import EngineError
 from engine.motion import Motion, Skeleton
 
 from .cache import CachedResult, ResultCache
@@ -26,7 +30,7 @@ from .derived import DerivedClip, Parent, stage_all
 from .describe import captured_name
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
-from .store import SHARD_ERRORS, Catalog, CatalogError, CatalogLocked, check_motion, lock_timeout
+from .store import Catalog, CatalogError, CatalogLocked, check_motion, lock_timeout
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,15 @@ class Plan:
     def recipe(self) -> Recipe:
         return self.resolved.recipe
 
+    @cached_property
+    def _names(self) -> dict[str, str]:
+        return {t["clip_id"]: _clip_name(t) for t in self.resolved.targets}
+
+    def name_of(self, target: str) -> str:
+        """A target's readable name: its row's own, else the stem of the file it was ingested
+        from, else its clip id."""
+        return self._names.get(target, target)
+
     def pair_ids(self) -> list[tuple[str, str]]:
         return [(a["clip_id"], ap["clip_id"]) for a, ap in self.resolved.pairs]
 
@@ -76,9 +89,17 @@ class Outcome:
     name: str = ""
 
 
-def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
+def _clip_name(row: dict) -> str:
+    if row.get("name"):
+        return str(row["name"])
+    return captured_name(row["source"]) if row.get("source") else row["clip_id"]
+
+
+def prepare(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
     """Resolve the recipe and split its targets into those already derived, those the engine
-    already failed on with the same derivation key (unless ``retry_failed``), and those to do."""
+    already failed on with the same derivation key (unless ``retry_failed``), and those to do.
+
+    Made once per run: a dry run and a real run of the same recipe work from the same Plan."""
     resolved = resolve(catalog, recipe)
     table = catalog.table()
     existing = {}
@@ -86,7 +107,7 @@ def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
         for row in table.select(["clip_id", "kind", "derivation_key"]).to_pylist():
             if row["kind"] == "derived" and row["derivation_key"]:
                 existing[row["derivation_key"]] = row["clip_id"]
-    cache = ResultCache(catalog.cache_dir / "results")
+    cache = catalog.results()
     todo, done, failures = [], {}, {}
     for t in resolved.targets:
         key = resolved.derivation_key(t)
@@ -109,76 +130,14 @@ def plan(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
     return Plan(resolved=resolved, todo=todo, done=done, known_failures=failures)
 
 
-def summary_of(the_plan: Plan, run_id: str, run_name: str | None = None) -> dict:
-    """A run's summary before any work: what the plan found done, failed before and to do.
-    The enrich flow adds each batch's outcomes to it; it is also the whole answer for a run
-    with nothing to compute. Keys: see ``mana enrich --format json``."""
-    recipe = the_plan.recipe
-    failed = the_plan.known_failures
-    return {
-        "recipe": recipe.name,
-        "run_id": run_id,
-        "run_name": run_name,
-        "recipe_params": {
-            "name": recipe.name,
-            "description": recipe.description,
-            "set_tags": list(recipe.set_tags),
-            **recipe.params(),
-        },
-        "examples": [list(p) for p in the_plan.pair_ids()],
-        "targets": len(the_plan.resolved.targets),
-        "task_runner": None,
-        "computed": 0,
-        "cached": 0,
-        "skipped": len(the_plan.done),
-        "failed": len(failed),
-        "failures": [{"target": t, "reason": r, "known": True} for t, r in failed.items()],
-        "clips": [],
-        "excluded_pairs": [],
-        "rows": [{"target": t, "b_prime": c, "status": "already derived"} for t, c in the_plan.done.items()]
-        + [{"target": t, "status": "failed before", "reason": r} for t, r in failed.items()],
-    }
-
-
-def note_excluded_pairs(summary: dict, the_plan: Plan, outcome: Outcome) -> None:
-    """Count, in a run's summary, the targets for which each example pair was left out of the
-    fit (``engine/pairs.py``): a pair that ``pair_by`` matched but is unfit (a fragment of a
-    take) must show in the summary, not only in each B''s row. ``summary["excluded_pairs"]``
-    holds one entry per such pair: its index, clip ids, how many targets and the first verdict."""
-    pairs = the_plan.pair_ids()
-    for p in outcome.diagnostics.get("excluded_pairs") or []:
-        entry = next((e for e in summary["excluded_pairs"] if e["pair"] == p), None)
-        if entry is None:
-            a, ap = pairs[p] if 0 <= p < len(pairs) else (None, None)
-            entry = {"pair": p, "a": a, "a_prime": ap, "targets": 0, "verdict": outcome.diagnostics.get("verdict")}
-            summary["excluded_pairs"].append(entry)
-        entry["targets"] += 1
-
-
 def _summary(diag: dict) -> dict:
     keep = (*QUALITY, "stage_ms", "widened", "cleanup_note")  # QUALITY has the pair scores and verdict
     return {k: diag[k] for k in keep if k in diag}
 
 
-def _in_shard(catalog: Catalog, clip_id: str, shard: str, skeleton_id: str, channels: bool = True):
-    """A clip read straight from its shard (committed rows and shards are never rewritten):
-    the Motion, or with ``channels=False`` only its (skeleton with OFFSETs, name)."""
-    try:
-        with h5py.File(catalog.shards / shard, "r") as f:
-            g = f["clips"][clip_id]
-            sk = catalog.clip_skeleton(skeleton_id, g)
-            if not channels:
-                return sk, str(g.attrs.get("name", ""))
-            return Catalog._motion_from_group(sk, g)
-    except CatalogError:
-        raise
-    except SHARD_ERRORS as e:
-        raise CatalogError(f"{clip_id}: cannot read from shard {shard} ({_reason(e)})") from None
-
-
 def _read_target(catalog: Catalog, job: Job) -> Motion:
     if job.shard and job.skeleton_id:
-        return _in_shard(catalog, job.target, job.shard, job.skeleton_id)
+        return catalog.read_at(job.target, job.shard, job.skeleton_id)
     return catalog.read_motion(job.target)
 
 
@@ -204,7 +163,7 @@ def _examples(catalog: Catalog, pairs: list[tuple[str, str]]) -> tuple[list[Moti
         found = {r["clip_id"]: r for r in rows.select(["clip_id", "shard", "skeleton_id"]).to_pylist()}
         for c in missing:
             r = found.get(c) or catalog.row(c)  # row(): the catalog's own error for an unknown id
-            got[c] = _in_shard(catalog, r["clip_id"], r["shard"], r["skeleton_id"])
+            got[c] = catalog.read_at(r["clip_id"], r["shard"], r["skeleton_id"])
         with _EXAMPLES_LOCK:
             for c in missing:
                 if len(_EXAMPLES) >= _EXAMPLES_MAX:
@@ -228,11 +187,11 @@ def compute_batch(
     Motions that already hold their kinematics.
 
     Every computed result goes into the cache at once. A target that fails (bad shard,
-    mismatched skeleton, alignment impossible) is reported and the batch goes on; the engine's
-    failures are cached as such (a reading error is not: the shard may be repaired).
+    mismatched skeleton, alignment impossible) is reported and the batch goes on; only the
+    engine's verdicts on its inputs are cached as failures (``failure_is_permanent``).
     """
     catalog = Catalog(catalog_root)
-    cache = ResultCache(catalog.cache_dir / "results")
+    cache = catalog.results()
     config = recipe.config()
     out = []
     for job in jobs:
@@ -275,18 +234,25 @@ def _compute_one(
         return Outcome(job, "failed", error=_reason(e)), None, None
     try:
         r = analogize(ex[0], ex[1], b, config)
-    except ValueError as e:
-        cache.put_failure(job.key, _reason(e))
-        return Outcome(job, "failed", error=_reason(e)), b, None
-    try:
         check_motion(r.motion, f"B' of {job.target}")  # what the commit would refuse is a failure now
-    except CatalogError as e:
-        cache.put_failure(job.key, _reason(e))
+    except Exception as e:  # any failure fails this target only; the batch goes on
+        if failure_is_permanent(e):
+            cache.put_failure(job.key, _reason(e))
         return Outcome(job, "failed", error=_reason(e)), b, None
     diag = _summary(r.diagnostics.to_dict())
     cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag))
     o = Outcome(job, "computed", frame_time=r.motion.frame_time, diagnostics=diag, skeleton=b.skeleton, name=b.name)
     return o, b, r.motion
+
+
+def failure_is_permanent(e: Exception) -> bool:
+    """Whether a target's failure is remembered under its derivation key (reported as "failed
+    before" by later runs, without engine work, until ``--retry-failed``): only the engine's
+    verdict on these inputs (``EngineError``: mismatched skeletons, an alignment it cannot
+    make), or a B' the catalog refuses (``check_motion``: non-finite or out-of-bounds values),
+    which the same inputs would make again. Anything else — a bug, a worker out of memory — may
+    not happen next time, and fails the target for this run only."""
+    return isinstance(e, EngineError | CatalogError)  # in that try, a CatalogError is check_motion's
 
 
 def _width(catalog: Catalog, job: Job) -> int | None:
@@ -311,7 +277,7 @@ def commit_outcomes(
     """
     resolved = the_plan.resolved
     recipe = resolved.recipe
-    cache = ResultCache(catalog.cache_dir / "results")
+    cache = catalog.results()
     motions: dict[int, Motion] = {}
     for i, o in enumerate(outcomes):
         if o.status == "failed":
@@ -389,7 +355,7 @@ def commit_patiently(
             if time.monotonic() >= deadline:
                 raise CommitAbandoned(
                     f"{e}, and still after {patience:g} s of retries; "
-                    f"the computed results are kept in {catalog.cache_dir / 'results'}: "
+                    f"the computed results are kept in {catalog.results().root}: "
                     "rerun to commit them without recomputing"
                 ) from None
             if on_wait is not None:
@@ -398,9 +364,11 @@ def commit_patiently(
 
 def _skeleton_of(catalog: Catalog, job: Job) -> tuple[Skeleton, str]:
     """B's skeleton (with its OFFSETs) and name, for its B': no need to read B's frames."""
-    if job.shard and job.skeleton_id:
-        return _in_shard(catalog, job.target, job.shard, job.skeleton_id, channels=False)
-    b = catalog.read_motion(job.target)
+    b = (
+        catalog.read_at(job.target, job.shard, job.skeleton_id, channels=False)
+        if job.shard and job.skeleton_id
+        else catalog.read_motion(job.target)
+    )
     return b.skeleton, b.name
 
 

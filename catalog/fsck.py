@@ -16,6 +16,7 @@ import pyarrow.compute as pc
 
 from engine.motion import Motion
 
+from .runs import RunSummary
 from .schema import INDEX_SCHEMA
 from .store import SHARD_ERRORS, Catalog, CatalogError, _first_line, motion_digest
 
@@ -163,29 +164,28 @@ def _check_runs(catalog: Catalog, report: FsckReport, rel) -> list[str]:
     """Run records: unreadable ones are problems; one left "running" is a note (the run was
     killed, or is still going). Returns the ids of the runs still alive on this machine."""
     live = []
-    for path in sorted(p for p in (catalog.root / "runs").glob("*.json") if not p.name.startswith(".")):
+    for path in catalog.run_record_paths():
         try:
-            run = json.loads(path.read_text(encoding="utf-8"))
-            status = run.get("status", "completed")
-        except (OSError, ValueError, AttributeError) as e:
+            run = RunSummary.from_dict(json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, ValueError) as e:
             report.problem(rel(path), f"unreadable run record ({_first_line(e)})")
             continue
-        if status != "running":
+        if run.status != "running":  # an old record without a status is of a completed run
             continue
         if _alive(run):
             live.append(path.stem)
-            report.notes.append(f"{rel(path)}: run of {run.get('recipe')} is still running (pid {run.get('pid')})")
+            report.notes.append(f"{rel(path)}: run of {run.recipe} is still running (pid {run.pid})")
         else:
             report.notes.append(
-                f"{rel(path)}: run of {run.get('recipe')} started {run.get('started_at')} never finished "
+                f"{rel(path)}: run of {run.recipe} started {run.started_at} never finished "
                 f"(killed?); what it committed is in the index, `mana report --run {path.stem[:8]}` shows it"
             )
     return live
 
 
-def _alive(run: dict) -> bool:
-    pid = run.get("pid")
-    if not isinstance(pid, int) or run.get("host") != socket.gethostname():
+def _alive(run: RunSummary) -> bool:
+    pid = run.pid
+    if not isinstance(pid, int) or run.host != socket.gethostname():
         return False
     try:
         os.kill(pid, 0)
@@ -202,7 +202,7 @@ def _written_under_lock(catalog: Catalog, p: Path) -> bool:
     return p.parent in (catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.root) and p.name != "lock"
 
 
-def run_alive(run: dict) -> bool:
+def run_alive(run: RunSummary) -> bool:
     """Whether the process of a run record is alive on this machine (a record left "running"
     by a process that is gone is a killed run)."""
     return _alive(run)

@@ -1,20 +1,24 @@
 """The enrich and nightly flows: orchestration only (logic in catalog.enrich, tasks in tasks/).
 
-enrich: plan the recipe (skip targets already derived with the same derivation key), map
-coarse batches of targets onto the task runner, and commit each batch as it completes — the
-flow process is the catalog's single writer. Per-target failures are recorded, not raised.
+enrich: take the recipe's plan (made once: by the caller, or here), map coarse batches of
+targets onto the task runner, commit each batch as it completes — the flow process is the
+catalog's single writer — and publish the run's summary (``catalog.runs.RunSummary``).
+Per-target failures are recorded, not raised.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import os
 import queue
 import socket
+import subprocess
 import uuid
 from collections.abc import Callable, Iterator
-from datetime import UTC, datetime
+from datetime import datetime
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from prefect import flow, get_run_logger, runtime, tags
@@ -28,10 +32,10 @@ from prefect.artifacts import (
 from prefect.context import FlowRunContext
 
 from catalog import Catalog
-from catalog.enrich import CommitAbandoned, batches, commit_patiently, note_excluded_pairs, summary_of
-from catalog.recipes import Recipe, load_recipe, parse_recipe
-from catalog.store import _atomic_write
-from flows.runners import task_runner
+from catalog.enrich import Plan, batches, commit_patiently
+from catalog.recipes import Recipe, RecipeError, load_recipe, parse_recipe
+from catalog.runs import FAILED_BEFORE, RunSummary, save_run
+from flows.runners import api_for_workers, task_runner
 from tasks.enrich import analogize_batch, plan_recipe
 from viz.runs import add_target, run_writer
 
@@ -78,7 +82,10 @@ def _local_time() -> str:
 
 def _enrich_run_name() -> str:
     """`style-elderly 2026-12-15 02:00`: the recipe and the local time the run started."""
-    recipe = runtime.flow_run.parameters.get("recipe")
+    params = runtime.flow_run.parameters
+    if isinstance(params.get("plan"), Plan):
+        return f"{params['plan'].recipe.name} {_local_time()}"
+    recipe = params.get("recipe")
     try:
         name = _recipe(recipe).name
     except (ValueError, OSError, TypeError, AttributeError):  # the flow itself reports a broken recipe
@@ -88,13 +95,6 @@ def _enrich_run_name() -> str:
 
 def _nightly_run_name() -> str:
     return f"nightly {Path(runtime.flow_run.parameters.get('recipes', '.')).name} {_local_time()}"
-
-
-def _clip_name(row: dict) -> str:
-    """A clip's readable name: its own, else the stem of the file it was ingested from, else its id."""
-    if row.get("name"):
-        return str(row["name"])
-    return Path(row["source"]).stem if row.get("source") else row["clip_id"]
 
 
 def _prefect_used() -> dict:
@@ -112,11 +112,36 @@ def _prefect_used() -> dict:
     return {"api": get_current_settings().api.url, "profile": ctx.profile.name if ctx else None}
 
 
+@functools.cache
+def git_commit() -> str | None:
+    """The checkout's commit, when mana runs from a git checkout (``MANA_GIT_COMMIT`` says it
+    for an installed copy; asked once per process: the code a process runs is the code it
+    imported)."""
+    if os.environ.get("MANA_GIT_COMMIT"):
+        return os.environ["MANA_GIT_COMMIT"]
+    here = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def _mana_version() -> str | None:
+    try:
+        return version("mana")
+    except PackageNotFoundError:
+        return None
+
+
 def _run_info() -> dict:
+    """What made this run's B' (each derived row keeps it): the flow run, mana, its commit."""
     return {
         "flow_run_id": str(runtime.flow_run.id) if runtime.flow_run.id else None,
         "flow_run_name": runtime.flow_run.name,
         "deployment_name": runtime.deployment.name,
+        "mana_version": _mana_version(),
+        "git_commit": git_commit(),
     }
 
 
@@ -129,133 +154,104 @@ def enrich(
     report: bool = True,
     workers: int = 2,
     retry_failed: bool = False,
-) -> dict:
+    plan: Plan | None = None,
+) -> RunSummary:
     """Enrich a catalog with one recipe (a TOML path or the recipe as a dict).
 
+    ``plan``: the recipe's plan (``catalog.enrich.prepare``) when the caller made it already
+    (the CLI does, to answer a dry run and to choose the runner); else it is made here, once.
     Targets the engine already failed on with the same derivation key are reported as failed
     again without engine work, unless ``retry_failed``. With ``report``, a run that computes
     anything writes its HTML report to ``CAT/reports/``, streamed batch by batch with the
     player data the workers encoded, and links it from a markdown artifact.
     """
     log = get_run_logger()
-    the_recipe = _recipe(recipe)
-    the_plan = plan_recipe(catalog, the_recipe, retry_failed)
-    n = len(the_plan.todo)
+    the_plan = plan or plan_recipe(catalog, _recipe(recipe), retry_failed)
     info = _run_info()
-    summary = summary_of(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
-    summary["task_runner"] = type(FlowRunContext.get().task_runner).__name__
-    summary["prefect"] = _prefect_used()
+    summary = RunSummary.planned(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
+    summary.task_runner = type(FlowRunContext.get().task_runner).__name__
+    summary.prefect = _prefect_used()
     if dry_run:
-        summary["would_compute"] = [j.target for j in the_plan.todo]
+        summary.would_compute = [j.target for j in the_plan.todo]
         return summary
+    n = len(the_plan.todo)
     log.info(
         "recipe %s: %d targets, %d already derived, %d failed before, %d to do",
-        the_recipe.name,
-        summary["targets"],
-        len(the_plan.done),
-        len(the_plan.known_failures),
-        n,
-    )
+        summary.recipe, summary.targets, len(the_plan.done), len(the_plan.known_failures), n,
+    )  # fmt: skip
     cat = Catalog(catalog)
-    summary |= {"status": "running", "started_at": _now(), "finished_at": None, "pid": os.getpid()}
-    summary["host"] = socket.gethostname()
-    _write_record(cat, summary)
-    progress_id = create_progress_artifact(progress=0.0, description=f"enrich {the_recipe.name}")
-    _progress(0, n, the_recipe.name)
-    pairs = the_plan.pair_ids()
-    work = list(enumerate(batches(the_plan.todo, batch_size or batch_size_for(n, workers)), 1))
-    names = {t["clip_id"]: _clip_name(t) for t in the_plan.resolved.targets}
-
-    def submit(numbered):
-        i, jobs = numbered
-        # Named for the server's task list: which batch of how many, and its size.
-        name = f"analogize batch {i}/{len(work)} ({len(jobs)} target{'s' if len(jobs) != 1 else ''})"
-        task = analogize_batch.with_options(task_run_name=name)
-        return task.submit(catalog, the_recipe, pairs, jobs, writer is not None)
-
+    summary.start(os.getpid(), socket.gethostname())
+    save_run(cat, summary)
+    progress = _Progress(summary.recipe, n)
     # The report streams: each batch's targets go to it as the batch is committed, with the
     # player data its worker encoded (so memory stays one batch's, and no clip is read twice).
     writer = run_writer(cat, summary) if report and n else None
-    summary["report"] = None
-    done = 0
+    work = _batches(catalog, the_plan, batch_size or batch_size_for(n, workers), players=writer is not None)
     try:
-        for row in summary["rows"]:
-            if writer is not None and row["status"] == "failed before":
-                add_target(writer, the_recipe.name, row, {})
-        for fut in _in_flight(work, workers, submit):
+        for row in summary.rows:
+            if writer is not None and row.status == FAILED_BEFORE:
+                add_target(writer, summary.recipe, row, {})
+        for fut in _in_flight(work, workers):
             outcomes = fut.result()
-            ids = commit_patiently(
-                cat, the_plan, outcomes, info, on_wait=lambda why: log.warning("%s; trying again", why)
-            )
+            ids = commit_patiently(cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w))
             for o in outcomes:
-                if o.status == "failed":
-                    summary["failed"] += 1
-                    summary["failures"].append({"target": o.job.target, "reason": o.error})
-                else:
-                    summary[o.status] += 1
-                    summary["clips"].append(ids[o.job.target])
-                row = {
-                    "target": o.job.target,
-                    "b_prime": ids.get(o.job.target),
-                    "status": o.status,
-                    "tags": list(o.job.tags),
-                    **{
-                        k: o.diagnostics.get(k)
-                        for k in (
-                            "fit_residual",
-                            "length_ratio",
-                            "foot_slide_after",
-                            "cleanup_max_joint_change",
-                            "excluded_pairs",
-                            "verdict",
-                        )
-                    },
-                    "reason": o.error,
-                }
-                summary["rows"].append(row)
-                note_excluded_pairs(summary, the_plan, o)
+                row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
                 if writer is not None:
-                    add_target(writer, the_recipe.name, row, o.extra or {})
-            done += len(outcomes)
-            _write_record(cat, summary)  # what is committed is on record, whatever happens next
+                    add_target(writer, summary.recipe, row, o.extra or {})
+            save_run(cat, summary)  # what is committed is on record, whatever happens next
             _release(fut, outcomes)
-            update_progress_artifact(artifact_id=progress_id, progress=100.0 * done / max(n, 1))
-            _progress(done, n, the_recipe.name)
+            progress.advance(len(outcomes))
     except BaseException as e:
-        if writer is not None:
-            writer.abort()
-        summary |= {"status": "failed", "finished_at": _now(), "error": _first_line(e)}
-        try:
-            _write_record(cat, summary)
-        except OSError:
-            pass  # the record stays "running": fsck lists it
+        _abandon(cat, summary, writer, e)
         raise
-    update_progress_artifact(artifact_id=progress_id, progress=100.0)
-    if writer is not None:
-        summary["report"] = str(writer.close())
-    summary |= {"status": "completed", "finished_at": _now()}
-    _publish(cat, summary, names)
+    summary.finish(report=str(writer.close()) if writer is not None else None)
+    progress.advance(0, final=True)
+    _publish(cat, summary)
     return summary
 
 
-def _now() -> str:
-    return datetime.now(UTC).isoformat()
+class _Progress:
+    """The run's progress: a Prefect progress artifact and the in-process listeners."""
+
+    def __init__(self, recipe: str, total: int):
+        self.recipe, self.total, self.done = recipe, total, 0
+        self.id = create_progress_artifact(progress=0.0, description=f"enrich {recipe}")
+        _progress(0, total, recipe)
+
+    def advance(self, n: int, final: bool = False) -> None:
+        self.done += n
+        share = 100.0 if final else 100.0 * self.done / max(self.total, 1)
+        update_progress_artifact(artifact_id=self.id, progress=share)
+        if not final:
+            _progress(self.done, self.total, self.recipe)
 
 
-def _first_line(e: BaseException) -> str:
-    return str(e).splitlines()[0] if str(e) else type(e).__name__
+def _batches(catalog: str, the_plan: Plan, size: int, players: bool) -> list[Callable]:
+    """The plan's targets as batches, each a callable that submits it as a task named for the
+    server's task list (which batch of how many, and its size)."""
+    work = batches(the_plan.todo, size)
+    pairs = the_plan.pair_ids()
+
+    def submitter(i: int, jobs: list):
+        name = f"analogize batch {i}/{len(work)} ({len(jobs)} target{'s' if len(jobs) != 1 else ''})"
+        task = analogize_batch.with_options(task_run_name=name)
+        return lambda: task.submit(catalog, the_plan.recipe, pairs, jobs, players)
+
+    return [submitter(i, jobs) for i, jobs in enumerate(work, 1)]
 
 
-def _write_record(cat: Catalog, summary: dict) -> Path:
-    """The run's record in CAT/runs/ (the report is made from it), written atomically."""
-    runs = cat.root / "runs"
-    runs.mkdir(exist_ok=True)
-    path = runs / f"{summary['run_id']}.json"
-    _atomic_write(path, lambda p: p.write_text(json.dumps(summary, indent=2, default=str) + "\n"))
-    return path
+def _abandon(cat: Catalog, summary: RunSummary, writer, e: BaseException) -> None:
+    """A run that stops on an error: its report is not written, its record says it failed."""
+    if writer is not None:
+        writer.abort()
+    summary.fail(e)
+    try:
+        save_run(cat, summary)
+    except OSError:
+        pass  # the record stays "running": fsck lists it
 
 
-def _in_flight(work: list, workers: int, submit: Callable) -> Iterator:
+def _in_flight(work: list[Callable], workers: int) -> Iterator:
     """Submit the batches a few at a time (two per worker) and yield each future as it
     completes. Not all at once: a finished future keeps its result (for a process pool, the
     pickled batch) for as long as anything holds it, so a flow that mapped every batch up
@@ -267,8 +263,8 @@ def _in_flight(work: list, workers: int, submit: Callable) -> Iterator:
     todo = iter(work)
     running = 0
 
-    def start(batch) -> None:
-        submit(batch).add_done_callback(done.put)
+    def start(submit: Callable) -> None:
+        submit().add_done_callback(done.put)
 
     for batch in itertools.islice(todo, 2 * max(workers, 1)):
         start(batch)
@@ -294,31 +290,45 @@ def _release(fut, outcomes) -> None:
         release()
 
 
-def _publish(cat: Catalog, summary: dict, names: dict[str, str]) -> None:
+def _publish(cat: Catalog, summary: RunSummary) -> None:
     """Artifacts for the Prefect UI (a table of targets by name, the summary, a link to the
     report), and the run's record in CAT/runs/ (for reports)."""
-    table = [
-        {"name": names.get(r["target"], ""), **{k: ("" if v is None else v) for k, v in r.items()}}
-        for r in summary["rows"]
-    ]
-    key = "enrich-" + "".join(c if c.isalnum() else "-" for c in summary["recipe"].lower())
-    create_table_artifact(table=table, key=key, description=f"enrich {summary['recipe']}: targets by name")
-    path = _write_record(cat, summary)
-    if summary.get("report"):
+    table = []
+    for r in summary.to_dict()["rows"]:
+        name = r.pop("name")
+        table.append({"name": name, **{k: ("" if v is None else v) for k, v in r.items()}})
+    key = "enrich-" + "".join(c if c.isalnum() else "-" for c in summary.recipe.lower())
+    create_table_artifact(table=table, key=key, description=f"enrich {summary.recipe}: targets by name")
+    path = save_run(cat, summary)
+    if summary.report:
         create_link_artifact(
-            link=Path(summary["report"]).resolve().as_uri(),
-            link_text=f"report of {summary['recipe']} ({Path(summary['report']).name})",
+            link=Path(summary.report).resolve().as_uri(),
+            link_text=f"report of {summary.recipe} ({Path(summary.report).name})",
             key=key + "-report",
             description="the run's HTML report (one offline file, on the machine that ran it)",
         )
     create_markdown_artifact(
         markdown=(
-            f"**{summary['recipe']}**: {summary['computed']} computed, {summary['cached']} cached, "
-            f"{summary['skipped']} already derived, {summary['failed']} failed.\n\nRun record: `{path}`"
-            + (f"\n\nReport: `{summary['report']}`" if summary.get("report") else "")
+            f"**{summary.recipe}**: {summary.computed} computed, {summary.cached} cached, "
+            f"{summary.skipped} already derived, {summary.failed} failed.\n\nRun record: `{path}`"
+            + (f"\n\nReport: `{summary.report}`" if summary.report else "")
         ),
         key=key + "-summary",
     )
+
+
+def run_enrich(catalog: Path, recipe: str | dict, runner, plan: Plan | None = None, **params) -> RunSummary:
+    """The enrich flow on ``runner`` (``flows.runners.task_runner``), from a command line:
+    its Prefect API and the runner's workers end with this process (``catalog.lifeline``), the
+    run is tagged ``enrich``. ``plan``, ``params``: the flow's other parameters."""
+    from catalog.lifeline import supervise
+
+    # Prefect's state lives in the catalog too: on a read-only one its API would not start.
+    Catalog(catalog).check_writable()
+    supervise()  # Prefect's temporary API and the runner's workers end with this process
+    name = plan.recipe.name if plan is not None else _recipe(recipe).name
+    with api_for_workers(runner), tags(*run_tags(name, catalog, "enrich")):
+        return enrich.with_options(task_runner=runner)(str(catalog), recipe, plan=plan, **params)
 
 
 # A deployment (``mana serve``, prefect.yaml) runs the flow as decorated: on processes, which
@@ -327,14 +337,17 @@ def _publish(cat: Catalog, summary: dict, names: dict[str, str]) -> None:
 def nightly(
     catalog: str, recipes: str, batch_size: int | None = None, workers: int = 2, retry_failed: bool = False
 ) -> dict:
-    """Every ``*.toml`` recipe in a folder, one after the other, then a summary.
+    """Every ``*.toml`` recipe in a folder, one after the other, then a summary: ``recipes``
+    (a ``RunSummary`` each), ``broken`` (the recipes that could not be read: path and reason),
+    and the counts over all of them.
 
     Each recipe's enrich subflow runs on a copy of this flow's task runner (a subflow would
     otherwise use its own decorator's default, whatever runner the nightly run was given).
     """
     folder = Path(recipes)
     paths = sorted(folder.glob("*.toml"))
-    results, broken = [], []
+    results: list[RunSummary] = []
+    broken = []
     runner = FlowRunContext.get().task_runner
     for p in paths:
         try:
@@ -342,13 +355,11 @@ def nightly(
             one = enrich.with_options(task_runner=runner.duplicate())
             with tags(*run_tags(name, catalog, "nightly")):
                 results.append(one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed))
-        except CommitAbandoned:
-            raise  # the catalog stayed locked: the next recipe could not commit either
-        except ValueError as e:  # a broken recipe stops only itself
+        except RecipeError as e:  # a broken recipe stops only itself
             broken.append({"recipe": str(p), "reason": str(e).splitlines()[0]})
-    total = {k: sum(r[k] for r in results) for k in ("computed", "cached", "skipped", "failed")}
+    total = {k: sum(getattr(r, k) for r in results) for k in ("computed", "cached", "skipped", "failed")}
     create_table_artifact(
-        table=[{"recipe": r["recipe"], **{k: r[k] for k in total}} for r in results]
+        table=[{"recipe": r.recipe, **{k: getattr(r, k) for k in total}} for r in results]
         + [{"recipe": b["recipe"], "computed": 0, "cached": 0, "skipped": 0, "failed": b["reason"]} for b in broken],
         key="nightly-summary",
     )

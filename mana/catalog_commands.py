@@ -371,32 +371,33 @@ def _export(args: argparse.Namespace) -> int:
 
 def _runs(args: argparse.Namespace) -> int:
     from catalog.fsck import run_alive
-    from viz.runs import all_runs
+    from catalog.runs import all_runs
 
     runs, problems = all_runs(_open(args.catalog))
-    for r in runs:  # a record left "running" by a process that is gone: the run was killed
-        r["alive"] = run_alive(r) if r.get("status") == "running" else None
+    # A record left "running" by a process that is gone: the run was killed.
+    alive = [run_alive(r) if r.status == "running" else None for r in runs]
     for problem in problems:
         print(f"mana runs: {problem}", file=sys.stderr)
     fields = ("run_id", "run_name", "recipe", "status", "started_at", "finished_at", "targets", "computed")
-    fields += ("cached", "skipped", "failed", "task_runner", "report", "alive")
+    fields += ("cached", "skipped", "failed", "task_runner", "report")
     if args.format == "json":
-        print(json.dumps([{k: r.get(k) for k in fields} for r in runs], indent=2, default=str))
+        out = [{**{k: getattr(r, k) for k in fields}, "alive": a} for r, a in zip(runs, alive, strict=True)]
+        print(json.dumps(out, indent=2, default=str))
         return 1 if problems else 0
     t = tables.Table(
         "run", "recipe", "status", "started (UTC)", "finished", "computed", "done before", "failed", "report"
     )
-    for r in runs:
+    for r, a in zip(runs, alive, strict=True):
         t.add_row(
-            r.get("run_id"),
-            r.get("recipe"),
-            "never finished" if r["alive"] is False else r.get("status", "completed"),
-            _when(r.get("started_at")),
-            _when(r.get("finished_at")),
-            r.get("computed", 0),
-            (r.get("skipped") or 0) + (r.get("cached") or 0),
-            r.get("failed", 0),
-            r.get("report") or "",
+            r.run_id,
+            r.recipe,
+            "never finished" if a is False else r.status or "completed",
+            _when(r.started_at),
+            _when(r.finished_at),
+            r.computed,
+            r.skipped + r.cached,
+            r.failed,
+            r.report or "",
         )
     tables.show(t)
     print(f"{len(runs)} run(s)")

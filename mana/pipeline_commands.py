@@ -292,29 +292,6 @@ def _skip_catalog_errors(record) -> bool:
     return not (record.exc_info and isinstance(record.exc_info[1], CatalogError))
 
 
-def run_enrich(catalog: Path, recipe, runner, progress: bool, **params) -> dict:
-    """The enrich flow on ``runner``, with its progress on stderr if ``progress`` (see
-    ``progress_display``); ``params`` are the flow's other parameters."""
-    from catalog import Catalog  # checks the catalog before Prefect starts
-    from catalog.lifeline import supervise
-
-    # Prefect's state lives in the catalog too: on a read-only one its API would not start.
-    Catalog(catalog).check_writable()
-    supervise()  # Prefect's temporary API and the runner's workers end with this process
-    from prefect import tags
-
-    from catalog.recipes import load_recipe
-    from flows.enrich import add_progress_listener, enrich, run_tags
-
-    name = recipe["name"] if isinstance(recipe, dict) else load_recipe(recipe).name
-    with (
-        progress_display(progress, add_progress_listener),
-        api_for_workers(runner),
-        tags(*run_tags(name, catalog, "enrich")),
-    ):
-        return enrich.with_options(task_runner=runner)(str(catalog), recipe, **params)
-
-
 def _prefect_label() -> str:
     """What a run waits for before its first batch: Prefect's temporary API starting, or the
     configured server."""
@@ -356,103 +333,101 @@ def progress_display(show: bool, add_listener):
 
 def _enrich(args: argparse.Namespace) -> int:
     from catalog import Catalog
-    from catalog.enrich import plan, summary_of
+    from catalog.enrich import prepare
     from catalog.recipes import load_recipe, parse_recipe
+    from catalog.runs import RunSummary
 
     recipe = str(args.recipe) if args.recipe else _adhoc_recipe(args)
-    # Planned here first, before Prefect starts: a broken recipe fails at once, `local` picks
+    # Planned here, once, before Prefect starts: a broken recipe fails at once, `local` picks
     # its pool by the job's size, and a dry run or a run with nothing to compute is answered
     # from the plan without starting Prefect's temporary API (~7 s here, ~16 s on a new
-    # catalog) for a flow that would do nothing.
+    # catalog) for a flow that would do nothing. The flow runs this same plan.
     the_recipe = load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe["name"])
     cat = Catalog(args.catalog)
-    the_plan = plan(cat, the_recipe, args.retry_failed)
+    the_plan = prepare(cat, the_recipe, args.retry_failed)
     if args.dry_run or not the_plan.todo:
-        summary = summary_of(the_plan, run_id=None)
-        summary["would_compute"] = [j.target for j in the_plan.todo]
+        summary = RunSummary.planned(the_plan, run_id=None)
+        summary.would_compute = [j.target for j in the_plan.todo]
         _print_summary(summary, args.format, args.dry_run)
-        return 1 if summary["failed"] and not args.dry_run else 0
+        return 1 if summary.failed and not args.dry_run else 0
     cat.check_writable()  # before anything imports Prefect, which may make its home in the catalog
     _runner(args, check_only=True)  # a runner that cannot be made is said before Prefect is set up
     prefect_environment(args.catalog, args.verbose)
     runner = _runner(args, len(the_plan.todo))
     _silence_shutdown_noise()
-    summary = run_enrich(
-        args.catalog,
-        recipe,
-        runner,
-        args.format == "table",
-        batch_size=args.batch_size,
-        workers=args.workers,
-        retry_failed=args.retry_failed,
-    )
+    from flows.enrich import add_progress_listener, run_enrich
+
+    with progress_display(args.format == "table", add_progress_listener):
+        summary = run_enrich(
+            args.catalog,
+            recipe,
+            runner,
+            the_plan,
+            batch_size=args.batch_size,
+            workers=args.workers,
+            retry_failed=args.retry_failed,
+        )
     _print_summary(summary, args.format)
-    return 1 if summary["failed"] else 0
+    return 1 if summary.failed else 0
 
 
-def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
-    already = summary["skipped"] + summary["cached"]
+def _print_summary(summary, fmt: str, dry_run: bool = False) -> None:
+    """A ``catalog.runs.RunSummary`` as ``mana enrich`` prints it: a table of targets and the
+    counts, or with ``fmt="json"`` the counts, failures and new clips."""
+    already = summary.skipped + summary.cached
     if fmt == "json":
         out = {
-            "recipe": summary["recipe"],
-            "run_id": summary["run_id"],
-            "computed": summary["computed"],
+            "recipe": summary.recipe,
+            "run_id": summary.run_id,
+            "computed": summary.computed,
             "skipped": already,
-            "failed": summary["failed"],
-            "failures": summary["failures"],
-            "clips": summary["clips"],
-            "cached": summary["cached"],
-            "already_derived": summary["skipped"],
-            "task_runner": summary.get("task_runner"),
-            "excluded_pairs": summary.get("excluded_pairs", []),
-            "prefect": summary.get("prefect"),
+            "failed": summary.failed,
+            "failures": summary.failures,
+            "clips": summary.clips,
+            "cached": summary.cached,
+            "already_derived": summary.skipped,
+            "task_runner": summary.task_runner,
+            "excluded_pairs": summary.to_dict()["excluded_pairs"],
+            "prefect": summary.prefect,
         }
         if dry_run:
-            out["would_compute"] = summary["would_compute"]
+            out["would_compute"] = summary.would_compute
         print(json.dumps(out, indent=2))
         return
     con = tables.console()
     if dry_run:
         con.print(
-            f"recipe {summary['recipe']}: {len(summary['would_compute'])} to compute, "
-            f"{summary['skipped']} already derived, {len(summary['failures'])} failed before"
+            f"recipe {summary.recipe}: {len(summary.would_compute)} to compute, "
+            f"{summary.skipped} already derived, {len(summary.failures)} failed before"
         )
-        for t in summary["would_compute"]:
+        for t in summary.would_compute:
             con.print(f"  would compute {t}")
         return
     t = tables.Table(
-        "target", "B'", "status", "fit residual", "length ratio", "foot slide", title=f"recipe {summary['recipe']}"
+        "target", "B'", "status", "fit residual", "length ratio", "foot slide", title=f"recipe {summary.recipe}"
     )
-    for r in summary["rows"]:
 
-        def num(v):
-            return "" if v is None else f"{v:.3g}"
+    def num(v):
+        return "" if v is None else f"{v:.3g}"
 
+    for r in summary.rows:
         t.add_row(
-            r["target"],
-            r.get("b_prime") or "",
-            r["status"],
-            num(r.get("fit_residual")),
-            num(r.get("length_ratio")),
-            num(r.get("foot_slide_after")),
+            r.target, r.b_prime or "", r.status, num(r.fit_residual), num(r.length_ratio), num(r.foot_slide_after)
         )
     tables.show(t)
     con.print(
-        f"computed {summary['computed']}, already done {already} "
-        f"({summary['skipped']} derived before, {summary['cached']} from cache), failed {summary['failed']}"
-        + (f" · ran on {summary['task_runner']}" if summary.get("computed") or summary.get("cached") else "")
+        f"computed {summary.computed}, already done {already} "
+        f"({summary.skipped} derived before, {summary.cached} from cache), failed {summary.failed}"
+        + (f" · ran on {summary.task_runner}" if summary.computed or summary.cached else "")
     )
-    for f in summary["failures"]:
+    for f in summary.failures:
         con.print(
             f"  failed {f['target']}: {f['reason']}" + (" (failed before; --retry-failed)" if f.get("known") else "")
         )
-    for e in summary.get("excluded_pairs", []):
-        con.print(
-            f"  example pair {e['pair']} ({e['a']}, {e['a_prime']}) left out for {e['targets']} "
-            f"target(s): {e['verdict']}"
-        )
-    if summary["clips"]:
-        con.print("new clips: " + " ".join(summary["clips"]))
+    for e in summary.excluded_pairs:
+        con.print(f"  example pair {e.pair} ({e.a}, {e.a_prime}) left out for {e.targets} target(s): {e.verdict}")
+    if summary.clips:
+        con.print("new clips: " + " ".join(summary.clips))
 
 
 # What a nightly run lists target by target: what changed, failed or was left out; the targets
@@ -460,24 +435,22 @@ def _print_summary(summary: dict, fmt: str, dry_run: bool = False) -> None:
 _QUIET_STATUSES = {"already derived"}
 
 
-def _print_recipe_line(summary: dict) -> None:
-    """One recipe of a nightly run: a line of counts, then one line per target that changed,
-    failed or was excluded."""
+def _print_recipe_line(summary) -> None:
+    """One recipe (a ``catalog.runs.RunSummary``) of a nightly run: a line of counts, then one
+    line per target that changed or failed."""
     counts = (
-        f"recipe {summary['recipe']}: {summary['computed']} computed, {summary['cached']} from cache, "
-        f"{summary['skipped']} already derived, {summary['failed']} failed"
+        f"recipe {summary.recipe}: {summary.computed} computed, {summary.cached} from cache, "
+        f"{summary.skipped} already derived, {summary.failed} failed"
     )
-    if isinstance(summary.get("excluded"), int):  # targets or example pairs the run left out
-        counts += f", {summary['excluded']} excluded"
-    print(counts + (f" · report {summary['report']}" if summary.get("report") else ""))
-    for r in summary["rows"]:
-        if r["status"] in _QUIET_STATUSES:
+    print(counts + (f" · report {summary.report}" if summary.report else ""))
+    for r in summary.rows:
+        if r.status in _QUIET_STATUSES:
             continue
-        line = f"  {r['status']} {r['target']}"
-        if r.get("b_prime"):
-            line += f" -> {r['b_prime']}"
-        if r.get("reason"):
-            line += f": {r['reason']}"
+        line = f"  {r.status} {r.target}"
+        if r.b_prime:
+            line += f" -> {r.b_prime}"
+        if r.reason:
+            line += f": {r.reason}"
         print(line)
 
 
@@ -504,7 +477,8 @@ def _nightly(args: argparse.Namespace) -> int:
             str(args.catalog), str(args.recipes), workers=args.workers, retry_failed=args.retry_failed
         )
     if args.format == "json":
-        print(json.dumps({k: v for k, v in result.items() if k != "pid"}, indent=2, default=str))
+        out = {k: v for k, v in result.items() if k != "pid"}
+        print(json.dumps(out | {"recipes": [s.to_dict() for s in result["recipes"]]}, indent=2, default=str))
     else:
         for s in result["recipes"]:
             _print_recipe_line(s)
@@ -677,7 +651,7 @@ def _demo(args: argparse.Namespace) -> int:
     cat = Catalog.create(args.catalog)
     (args.catalog / DEMO_MARK).write_text(_DEMO_MARK_TEXT)
     prefect_environment(args.catalog)
-    from catalog.enrich import plan
+    from catalog.enrich import prepare
     from catalog.export import export
     from catalog.ingest import ingest
     from catalog.query import query
@@ -688,17 +662,20 @@ def _demo(args: argparse.Namespace) -> int:
     recipe = load_recipe(args.recipe)
     _silence_shutdown_noise()
     workers = os.cpu_count() or 2
-    todo = len(plan(cat, recipe).todo)
-    runner = task_runner("local", None, workers, todo)
-    summary = run_enrich(args.catalog, str(args.recipe), runner, True, workers=workers)
+    the_plan = prepare(cat, recipe)
+    runner = task_runner("local", None, workers, len(the_plan.todo))
+    from flows.enrich import add_progress_listener, run_enrich
+
+    with progress_display(True, add_progress_listener):
+        summary = run_enrich(args.catalog, str(args.recipe), runner, the_plan, workers=workers)
     _print_summary(summary, "table")
     tags = " ".join(f"--tag {t}" for t in recipe.set_tags)
     print(f"\nfind the results:  mana query --catalog {args.catalog} --kind derived --recipe {recipe.name} {tags}")
     derived = query(cat, kind="derived", recipe=recipe.name)
     for path in export(cat, list(derived["clip_id"][:3]), args.export):
         print(f"exported {path}")
-    if summary.get("report"):
-        print(f"report (open in a browser): {summary['report']}")
+    if summary.report:
+        print(f"report (open in a browser): {summary.report}")
     if len(derived):
         from viz.preview import preview
 
@@ -708,4 +685,4 @@ def _demo(args: argparse.Namespace) -> int:
         png = args.export.parent / "preview.png"
         preview(clips, ["A", "A'", "B", "B'"], png)
         print(f"preview (A, A', B, B'): {png}")
-    return 1 if summary["failed"] else 0
+    return 1 if summary.failed else 0

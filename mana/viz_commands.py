@@ -216,9 +216,10 @@ def _report_files(args: argparse.Namespace) -> int:
 
 def _run_report(args: argparse.Namespace) -> int:
     from catalog import Catalog
-    from viz.runs import run_record, write_run_report
+    from catalog.runs import find_run
+    from viz.runs import write_run_report
 
     cat = Catalog(args.catalog)
-    path = write_run_report(cat, run_record(cat, args.run), args.output)
+    path = write_run_report(cat, find_run(cat, args.run), args.output)
     print(path)
     return 0

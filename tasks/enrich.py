@@ -11,7 +11,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from catalog import Catalog
-from catalog.enrich import Job, Outcome, Plan, compute_batch, plan
+from catalog.enrich import Job, Outcome, Plan, compute_batch, prepare
 from catalog.recipes import Recipe
 from engine.motion import Motion
 from viz.report import EncodedClip, encode_target
@@ -19,7 +19,7 @@ from viz.report import EncodedClip, encode_target
 
 @task(name="plan-recipe", cache_policy=NO_CACHE)
 def plan_recipe(catalog_root: str, recipe: Recipe, retry_failed: bool = False) -> Plan:
-    return plan(Catalog(catalog_root), recipe, retry_failed)
+    return prepare(Catalog(catalog_root), recipe, retry_failed)
 
 
 @task(name="analogize-batch", cache_policy=NO_CACHE)

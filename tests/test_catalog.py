@@ -173,7 +173,8 @@ def test_derived_clips_provenance_and_two_layer_lineage(tmp_path):
             b_tags=list(cat.row(target_id)["tags"]),
             set_tags=["style:elderly"],
             metrics={"fit_residual": r.diagnostics.fit_residual, "length_ratio": r.diagnostics.length_ratio},
-            run={"flow_run_id": "run-123", "flow_run_name": "brave-otter", "deployment_name": None},
+            run={"flow_run_id": "run-123", "flow_run_name": "brave-otter", "deployment_name": None}
+            | {"mana_version": "0.1.0", "git_commit": None},
         )
         rows = add_derived(cat, [item])
         assert len(rows) == 1
@@ -186,7 +187,7 @@ def test_derived_clips_provenance_and_two_layer_lineage(tmp_path):
     assert set(row["tags"]) == {"content:run", "style:elderly", "take:001", "kind:derived", "recipe:elderly"}
     assert row["fit_residual"] == pytest.approx(r1.diagnostics.fit_residual)
     assert row["length_ratio"] == pytest.approx(r1.motion.n_frames / b.n_frames)
-    assert row["flow_run_name"] == "brave-otter" and row["mana_version"] and row["engine_version"]
+    assert row["flow_run_name"] == "brave-otter" and row["mana_version"] == "0.1.0" and row["engine_version"]
     assert [p["role"] for p in row["parents"]] == ["a", "a_prime", "b"]
     prov = cat.provenance(one)
     assert prov["parents"] == row["parents"] and prov["params"] == {"w_a": 8.0} and prov["recipe"] == "elderly"

@@ -22,7 +22,7 @@ import pytest
 
 from catalog import Catalog, CatalogError
 from catalog.cache import ResultCache, _digest
-from catalog.enrich import commit_outcomes, compute_batch, plan
+from catalog.enrich import commit_outcomes, compute_batch, prepare
 from catalog.fsck import fsck
 from catalog.ingest import ingest, stage
 from catalog.query import query
@@ -254,7 +254,7 @@ def _forge(cache: ResultCache, key: str, channels: np.ndarray, frame_time: float
 
 @pytest.mark.parametrize("damage", ["shape", "nan"])
 def test_a_bad_cache_entry_is_a_logged_miss_and_never_committed(cat, damage, caplog):
-    the_plan = plan(cat, RECIPE)
+    the_plan = prepare(cat, RECIPE)
     assert len(the_plan.todo) == 2
     first = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), the_plan.todo)
     assert [o.status for o in first] == ["computed"] * 2
@@ -273,7 +273,7 @@ def test_a_bad_cache_entry_is_a_logged_miss_and_never_committed(cat, damage, cap
     assert list(ids) == [first[1].job.target]
     assert any(str(cache._path(first[0].job.key)) in r.message for r in caplog.records)
     # The next batch recomputes it (the entry is a miss) and commits a finite B'.
-    again = plan(Catalog(cat.root), RECIPE)
+    again = prepare(Catalog(cat.root), RECIPE)
     assert [j.target for j in again.todo] == [first[0].job.target]
     redo = compute_batch(cat.root, RECIPE, again.pair_ids(), again.todo)
     assert redo[0].status == "computed"
@@ -290,7 +290,7 @@ def test_a_bad_cache_entry_is_a_logged_miss_and_never_committed(cat, damage, cap
 
 
 def test_a_cache_entry_whose_payload_changed_is_a_miss(cat):
-    the_plan = plan(cat, RECIPE)
+    the_plan = prepare(cat, RECIPE)
     job = the_plan.todo[0]
     compute_batch(cat.root, RECIPE, the_plan.pair_ids(), [job])
     cache = ResultCache(cat.cache_dir / "results")
@@ -402,7 +402,7 @@ def test_a_run_killed_after_its_last_commit_keeps_its_record(cat, tmp_path):
     run = json.loads(record.read_text())
     assert run["status"] == "running" and run["computed"] == 1 and len(run["clips"]) == 1
     assert Catalog(cat.root).table().num_rows == 5  # its B' committed
-    assert plan(Catalog(cat.root), parse_recipe(recipe, "t")).todo == []  # the next run finds it done
+    assert prepare(Catalog(cat.root), parse_recipe(recipe, "t")).todo == []  # the next run finds it done
     f = _mana("fsck", "--catalog", cat.root)
     notes = _lines(f.stdout, "note: ")
     assert len(notes) == 1 and notes[0].startswith(f"note: runs/{record.name}: run of elderly started ")

@@ -11,7 +11,7 @@ import pytest
 
 from catalog import Catalog
 from catalog.cache import ResultCache
-from catalog.enrich import commit_outcomes, compute_batch, plan
+from catalog.enrich import commit_outcomes, compute_batch, prepare
 from catalog.ingest import ingest
 from catalog.query import query
 from catalog.recipes import parse_recipe
@@ -41,7 +41,7 @@ def cat(tmp_path: Path) -> Catalog:
 
 
 def test_batch_results_travel_through_the_cache(cat):
-    the_plan = plan(cat, RECIPE)
+    the_plan = prepare(cat, RECIPE)
     assert len(the_plan.todo) == 5
     outcomes = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), the_plan.todo)
     assert [o.status for o in outcomes] == ["computed"] * 5
@@ -56,7 +56,7 @@ def test_batch_results_travel_through_the_cache(cat):
 
 
 def test_a_result_lost_before_the_commit_fails_alone(cat):
-    the_plan = plan(cat, RECIPE)
+    the_plan = prepare(cat, RECIPE)
     outcomes = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), the_plan.todo)
     lost = outcomes[2]
     cache = ResultCache(cat.cache_dir / "results")
@@ -66,13 +66,13 @@ def test_a_result_lost_before_the_commit_fails_alone(cat):
     assert lost.status == "failed" and "left the cache" in lost.error
     assert len(query(Catalog(cat.root), kind="derived")) == 4
     # The rerun plans the lost one again, and only it.
-    again = plan(Catalog(cat.root), RECIPE)
+    again = prepare(Catalog(cat.root), RECIPE)
     assert [j.target for j in again.todo] == [lost.job.target]
     assert cache.get(lost.job.key) is None
 
 
 def test_a_damaged_cache_entry_is_a_miss(cat):
-    the_plan = plan(cat, RECIPE)
+    the_plan = prepare(cat, RECIPE)
     job = the_plan.todo[0]
     first = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), [job])
     assert first[0].status == "computed"

@@ -241,18 +241,15 @@ def test_shipped_and_ordinary_names_pass():
 
 
 def test_a_report_path_is_built_from_a_checked_name_only(mixed):
+    from catalog.runs import RunSummary
     from viz.runs import report_path
 
     cat, _, _ = mixed
-    good = report_path(cat, {"recipe": "style-elderly", "run_id": "0123abcd-ef"})
+    good = report_path(cat, RunSummary(recipe="style-elderly", run_id="0123abcd-ef"))
     assert good == cat.root / "reports" / "style-elderly-0123abcd.html"
-    for run in (
-        {"recipe": "../../escaped", "run_id": "0123abcd"},
-        {"recipe": "ok", "run_id": "../../x"},
-        {"recipe": "ok", "run_id": "ü1"},
-    ):
+    for recipe, run_id in (("../../escaped", "0123abcd"), ("ok", "../../x"), ("ok", "ü1")):
         with pytest.raises(CatalogError):
-            report_path(cat, run)
+            report_path(cat, RunSummary(recipe=recipe, run_id=run_id))
 
 
 # ---------------------------------------------------------------- mana demo deletes only what it made

@@ -30,7 +30,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from catalog.enrich import CommitAbandoned, commit_patiently, compute_batch, plan
+from catalog.enrich import CommitAbandoned, commit_patiently, compute_batch, prepare
 from catalog.fsck import fsck
 from catalog.ingest import ingest
 from catalog.recipes import load_recipe, parse_recipe
@@ -224,7 +224,7 @@ def base_catalog(tmp_path_factory) -> Path:
     cat = base / "catalog"
     report = ingest(Catalog.create(cat), [src], workers=1)
     assert report.failed == [] and len(report.added) == 22 + COPIES * len(TARGET_CLIPS)
-    assert len(plan(Catalog(cat), load_recipe(RECIPE)).todo) == (COPIES + 1) * len(TARGET_CLIPS)
+    assert len(prepare(Catalog(cat), load_recipe(RECIPE)).todo) == (COPIES + 1) * len(TARGET_CLIPS)
     return cat
 
 
@@ -506,7 +506,7 @@ def test_commit_that_gives_up_keeps_its_results_for_the_rerun(base_catalog, proc
     cat_path = _copy(base_catalog, tmp_path / "cat")
     cat = Catalog(cat_path)
     recipe = parse_recipe(_one_target_recipe(cat_path), "one-run")
-    the_plan = plan(cat, recipe)
+    the_plan = prepare(cat, recipe)
     (job,) = the_plan.todo
     outcomes = compute_batch(cat_path, recipe, the_plan.pair_ids(), the_plan.todo)
     assert [o.status for o in outcomes] == ["computed"]
@@ -525,10 +525,10 @@ def test_commit_that_gives_up_keeps_its_results_for_the_rerun(base_catalog, proc
 
     release.touch()
     assert holder.wait(timeout=WAIT_S) == 0
-    rerun = plan(Catalog(cat_path), recipe)
+    rerun = prepare(Catalog(cat_path), recipe)
     assert [j.target for j in rerun.todo] == [job.target]
     again = compute_batch(cat_path, recipe, rerun.pair_ids(), rerun.todo)
     assert [o.status for o in again] == ["cached"]  # not computed again
     ids = commit_patiently(Catalog(cat_path), rerun, again)
     assert list(ids) == [job.target]
-    assert plan(Catalog(cat_path), recipe).todo == []
+    assert prepare(Catalog(cat_path), recipe).todo == []

@@ -60,27 +60,27 @@ def _perturbed(src: Path, dst: Path, delta: float) -> None:
 def test_enrich_end_to_end_with_provenance(tmp_path):
     cat = _catalog(tmp_path)
     s = enrich(str(cat.root), RECIPE)
-    assert s["targets"] == 5 and s["computed"] == 5 and s["failed"] == 0 and s["skipped"] == 0
+    assert s.targets == 5 and s.computed == 5 and s.failed == 0 and s.skipped == 0
     out = query(cat, tags_all=["style:elderly", "recipe:elderly"], kind="derived")
-    assert sorted(out["clip_id"]) == sorted(s["clips"])
-    b_rows = {r["target"]: r for r in s["rows"]}
+    assert sorted(out["clip_id"]) == sorted(s.clips)
+    b_rows = {r.target: r for r in s.rows}
     for _, row in out.iterrows():
         parents = {p["role"]: p for p in row["parents"]}
         assert set(parents) == {"a", "a_prime", "b"}
         b = cat.row(parents["b"]["clip_id"])
         assert row["length_ratio"] == pytest.approx(row["frames"] / b["frames"])
-        assert row["fit_residual"] == pytest.approx(b_rows[b["clip_id"]]["fit_residual"])
-        assert row["flow_run_id"] == s["run_id"] and row["flow_run_name"]
+        assert row["fit_residual"] == pytest.approx(b_rows[b["clip_id"]].fit_residual)
+        assert row["flow_run_id"] == s.run_id and row["flow_run_name"]
         assert json.loads(row["params"])["w_a"] == 8.0 and row["engine_version"] and row["derivation_key"]
         assert "style:normal" not in row["tags"] and "kind:captured" not in row["tags"]
         assert row["name"] == f"{b['name']} -> elderly" and b["name"] == Path(b["source"]).stem
         assert row["fps"] == 30 and row["frame_time"] == b["frame_time"] == 0.0333333
         with h5py.File(cat.shards / row["shard"], "r") as f:
             assert f["clips"][row["clip_id"]].attrs["name"] == row["name"]
-    run = json.loads((cat.root / "runs" / f"{s['run_id']}.json").read_text())
+    run = json.loads((cat.root / "runs" / f"{s.run_id}.json").read_text())
     assert run["computed"] == 5 and len(run["rows"]) == 5
-    html = Path(s["report"]).read_text()
-    assert Path(s["report"]).parent == cat.root / "reports"
+    html = Path(s.report).read_text()
+    assert Path(s.report).parent == cat.root / "reports"
     assert all(t in html for t in b_rows) and "http://" not in html.replace("http://www.w3.org", "")
     again = subprocess.run(
         [
@@ -91,7 +91,7 @@ def test_enrich_end_to_end_with_provenance(tmp_path):
             "--catalog",
             str(cat.root),
             "--run",
-            s["run_id"][:8],
+            s.run_id[:8],
             "-o",
             str(tmp_path / "r.html"),
         ],
@@ -117,9 +117,9 @@ def test_enrich_end_to_end_with_provenance(tmp_path):
 def test_reruns_compute_only_what_is_new(tmp_path):
     cat = _catalog(tmp_path)
     first = enrich(str(cat.root), RECIPE)
-    assert first["computed"] == 5
+    assert first.computed == 5
     again = enrich(str(cat.root), RECIPE)
-    assert (again["computed"], again["cached"], again["skipped"]) == (0, 0, 5)
+    assert (again.computed, again.cached, again.skipped) == (0, 0, 5)
     # three new targets
     new = tmp_path / "new"
     new.mkdir()
@@ -127,17 +127,17 @@ def test_reruns_compute_only_what_is_new(tmp_path):
         _perturbed(BANDAI / f"dataset-2_{lbl}.bvh", new / f"dataset-2_{lbl.rsplit('_', 1)[0]}_00{k + 7}.bvh", 0.01)
     assert len(ingest(cat, [new], workers=1).added) == 3
     more = enrich(str(cat.root), RECIPE)
-    assert (more["computed"], more["skipped"]) == (3, 5)
+    assert (more.computed, more.skipped) == (3, 5)
     # a changed parameter recomputes everything
     changed = {**RECIPE, "engine": {"w_a": 4.0}}
-    assert enrich(str(cat.root), changed)["computed"] == 8
+    assert enrich(str(cat.root), changed).computed == 8
     # a changed example clip changes every derivation key of the recipe
     ex = tmp_path / "ex"
     ex.mkdir()
     _perturbed(BANDAI / "dataset-2_walk_elderly_001.bvh", ex / "dataset-2_walk_elderly_009.bvh", 0.01)
     ingest(cat, [ex], workers=1)
     pinned = {**RECIPE, "examples": {"pairs": [[_id(cat, "walk_normal_001"), _id(cat, "walk_elderly_009")]]}}
-    assert enrich(str(cat.root), pinned)["computed"] == 8
+    assert enrich(str(cat.root), pinned).computed == 8
 
 
 def _id(cat: Catalog, label: str) -> str:
@@ -154,8 +154,8 @@ def test_failing_targets_fail_alone(tmp_path):
         del f["clips"][wave]["channels"]  # a corrupt shard
     recipe = {**RECIPE, "targets": {"tags": ["style:normal"], "exclude": ["content:walk"], "kind": "captured"}}
     s = enrich(str(cat.root), recipe)
-    assert s["computed"] == 1 and s["failed"] == 2
-    reasons = {f["target"]: f["reason"] for f in s["failures"]}
+    assert s.computed == 1 and s.failed == 2
+    reasons = {f["target"]: f["reason"] for f in s.failures}
     assert wave in reasons and "shard" in reasons[wave]
     cmu = [t for t in reasons if t != wave][0]
     assert "skeletons do not match" in reasons[cmu]
@@ -163,18 +163,18 @@ def test_failing_targets_fail_alone(tmp_path):
     # A rerun reports the engine's failure from the cache (no batch runs for it); the reading
     # error is tried again, as the shard may have been repaired since.
     again = enrich(str(cat.root), recipe)
-    known = {f["target"]: f.get("known", False) for f in again["failures"]}
-    assert (again["computed"], again["skipped"], again["failed"]) == (0, 1, 2)
+    known = {f["target"]: f.get("known", False) for f in again.failures}
+    assert (again.computed, again.skipped, again.failed) == (0, 1, 2)
     assert known == {cmu: True, wave: False}
-    assert {f["target"]: f["reason"] for f in again["failures"]}[cmu] == reasons[cmu]
+    assert {f["target"]: f["reason"] for f in again.failures}[cmu] == reasons[cmu]
     retried = enrich(str(cat.root), recipe, retry_failed=True)
-    assert [f.get("known", False) for f in retried["failures"]] == [False, False] and retried["failed"] == 2
+    assert [f.get("known", False) for f in retried.failures] == [False, False] and retried.failed == 2
 
 
 def test_dry_run_lists_without_computing(tmp_path):
     cat = _catalog(tmp_path)
     s = enrich(str(cat.root), RECIPE, dry_run=True)
-    assert len(s["would_compute"]) == 5 and s["computed"] == 0 and len(query(cat, kind="derived")) == 0
+    assert len(s.would_compute) == 5 and s.computed == 0 and len(query(cat, kind="derived")) == 0
 
 
 def test_nightly_runs_every_recipe_and_reports_broken_ones(tmp_path):
@@ -188,7 +188,7 @@ def test_nightly_runs_every_recipe_and_reports_broken_ones(tmp_path):
     huge = (ROOT / "recipes" / "style-elderly.toml").read_text().replace("[engine]", "[engine]\nslope = 1000000000000")
     (recipes / "a-huge-slope.toml").write_text(huge.replace('name = "style-elderly"', 'name = "huge"'))
     r = nightly(str(cat.root), str(recipes))
-    assert [x["recipe"] for x in r["recipes"]] == ["rhythm-exhausted", "style-elderly"]
+    assert [x.recipe for x in r["recipes"]] == ["rhythm-exhausted", "style-elderly"]
     assert r["computed"] == 5 + 3
     reasons = sorted(b["reason"] for b in r["broken"])
     assert len(reasons) == 2 and "a-huge-slope.toml: engine.slope: must be" in reasons[0]
@@ -258,8 +258,8 @@ def test_cached_results_are_reused_by_content(tmp_path):
             part.unlink()
     assert len(query(Catalog(cat.root), kind="derived")) == 0
     again = enrich(str(cat.root), RECIPE)
-    assert (again["computed"], again["cached"]) == (0, 5)
-    assert sorted(again["clips"]) == sorted(s["clips"]) == sorted(derived["clip_id"])
+    assert (again.computed, again.cached) == (0, 5)
+    assert sorted(again.clips) == sorted(s.clips) == sorted(derived["clip_id"])
     assert np.isfinite(query(Catalog(cat.root), kind="derived")["fit_residual"]).all()
 
 
@@ -289,15 +289,15 @@ def test_a_fragment_take_is_left_out_and_said_so(tmp_path):
     assert len(ingest(cat, [extra], workers=1).added) == 2
     recipe = {**RECIPE, "targets": {"tags": ["style:normal"], "exclude": ["content:walk"]}}
     s = enrich(str(cat.root), recipe)
-    assert s["computed"] == 2 and s["failed"] == 0
+    assert s.computed == 2 and s.failed == 0
     frag = _id(cat, "walk_normal_003")
-    verdict = s["rows"][0]["verdict"]
-    assert s["excluded_pairs"] == [
+    verdict = s.rows[0].verdict
+    assert s.to_dict()["excluded_pairs"] == [
         {"pair": 1, "a": frag, "a_prime": _id(cat, "walk_elderly_003"), "targets": 2, "verdict": verdict}
     ]
     assert verdict == "pair 1 excluded: A/A' lengths 31/414 frames 13.4 > 5"
-    assert all(r["excluded_pairs"] == [1] and r["verdict"] == verdict for r in s["rows"])
-    assert "&#9888; 2 target(s): pair 1 excluded: A/A&#x27; lengths 31/414" in Path(s["report"]).read_text()
+    assert all(r.excluded_pairs == [1] and r.verdict == verdict for r in s.rows)
+    assert "&#9888; 2 target(s): pair 1 excluded: A/A&#x27; lengths 31/414" in Path(s.report).read_text()
     out = query(cat, kind="derived")
     assert len(out) == 2
     for _, row in out.iterrows():

@@ -31,7 +31,7 @@ import numpy as np
 import psutil
 import pytest
 
-from catalog.enrich import plan
+from catalog.enrich import prepare
 from catalog.fsck import fsck
 from catalog.ingest import ingest
 from catalog.recipes import load_recipe
@@ -179,7 +179,7 @@ def base_catalog(tmp_path_factory) -> Path:
     cat = base / "catalog"
     report = ingest(Catalog.create(cat), [src], workers=1)
     assert report.failed == [] and len(report.added) == 22 + COPIES * len(TARGET_CLIPS)
-    the_plan = plan(Catalog(cat), load_recipe(RECIPE))
+    the_plan = prepare(Catalog(cat), load_recipe(RECIPE))
     assert len(the_plan.todo) == N_TARGETS and not the_plan.done
     return cat
 
@@ -260,7 +260,7 @@ def _cache_keys(cat: Path) -> set[str]:
 
 def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_server, procs, tmp_path):
     cat = _copy(base_catalog, tmp_path / "killed")
-    keys = {j.key: j.target for j in plan(Catalog(cat), load_recipe(RECIPE)).todo}
+    keys = {j.key: j.target for j in prepare(Catalog(cat), load_recipe(RECIPE)).todo}
     assert len(keys) == N_TARGETS
     ingest_parts = _parts(cat)
     # Embedded Prefect (no PREFECT_API_URL), state in CAT/.prefect: the command as a user runs it.
@@ -485,7 +485,7 @@ def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tm
     recipes = tmp_path / "recipes"
     recipes.mkdir()
     shutil.copy(RECIPE, recipes / RECIPE.name)
-    targets = len(plan(Catalog(cat), load_recipe(RECIPE)).todo)
+    targets = len(prepare(Catalog(cat), load_recipe(RECIPE)).todo)
     assert targets == len(TARGET_CLIPS)
     name = f"ops-{uuid.uuid4().hex[:8]}"
     env = _env(

@@ -1,0 +1,290 @@
+"""What one enrich run did: its ``RunSummary``, as ``CAT/runs/<run_id>.json`` stores it.
+
+One typed record, written by the enrich flow as it goes (planned, then after each committed
+batch, then finished) and read by the CLI, the run report, the Prefect artifacts, ``mana runs``
+and fsck. The JSON keeps every key the untyped records before it had (``computed``,
+``failures``, ``rows``, …) and adds ``schema_version``; a record without one is version 1 and
+reads the same (counts, failures and new clips are derived from its rows either way).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .store import Catalog, CatalogError
+
+if TYPE_CHECKING:
+    from .enrich import Outcome, Plan
+
+SCHEMA_VERSION = 2  # 1: the records before this module, which had no "schema_version"
+
+# A row's status: the engine ran, the result came from the cache, it failed in this run; or,
+# from the plan, B' was derived by an earlier run, or the engine failed on it before.
+COMPUTED, CACHED, FAILED = "computed", "cached", "failed"
+ALREADY_DERIVED, FAILED_BEFORE = "already derived", "failed before"
+
+# The diagnostics of a B' its row keeps (engine/metrics.py, engine/pairs.py).
+ROW_METRICS = (
+    "fit_residual",
+    "length_ratio",
+    "foot_slide_after",
+    "cleanup_max_joint_change",
+    "excluded_pairs",
+    "verdict",
+)
+
+
+@dataclass
+class RunRow:
+    """One target of a run: its clip id and readable name, its B' (clip id), what happened and
+    its quality metrics (fit residual, dimensionless; length ratio; foot slide after cleanup,
+    file units per frame; largest joint change of the cleanup, degrees)."""
+
+    target: str
+    status: str
+    name: str = ""
+    b_prime: str | None = None
+    tags: list[str] = field(default_factory=list)
+    fit_residual: float | None = None
+    length_ratio: float | None = None
+    foot_slide_after: float | None = None
+    cleanup_max_joint_change: float | None = None
+    excluded_pairs: list[int] | None = None
+    verdict: str | None = None
+    reason: str | None = None
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RunRow:
+        if not isinstance(d, dict) or not isinstance(d.get("target"), str) or not isinstance(d.get("status"), str):
+            raise ValueError("a row without a target and status")
+        row = cls(**{f.name: d[f.name] for f in fields(cls) if f.name in d})
+        row.tags = list(row.tags or [])
+        row.name = row.name or ""
+        return row
+
+
+@dataclass
+class ExcludedPair:
+    """An example pair left out of the fit (``engine/pairs.py``) for ``targets`` targets."""
+
+    pair: int
+    a: str | None
+    a_prime: str | None
+    targets: int
+    verdict: str | None
+
+
+@dataclass
+class RunSummary:
+    """An enrich run: its recipe and examples, where it ran, and a row per target."""
+
+    recipe: str
+    run_id: str | None
+    run_name: str | None = None
+    recipe_params: dict = field(default_factory=dict)
+    examples: list[list[str]] = field(default_factory=list)  # the example pairs' clip ids [a, a']
+    targets: int = 0  # how many the recipe selected
+    task_runner: str | None = None
+    rows: list[RunRow] = field(default_factory=list)
+    excluded_pairs: list[ExcludedPair] = field(default_factory=list)
+    would_compute: list[str] = field(default_factory=list)  # a dry run's targets to compute
+    prefect: dict | None = None  # which Prefect API the run reported to
+    status: str | None = None  # "running", "completed" or "failed"; None before the run starts
+    started_at: str | None = None
+    finished_at: str | None = None
+    pid: int | None = None
+    host: str | None = None
+    report: str | None = None
+    error: str | None = None
+    schema_version: int = SCHEMA_VERSION
+
+    # -- made from a plan, filled by outcomes ------------------------------------------------
+
+    @classmethod
+    def planned(cls, plan: Plan, run_id: str | None, run_name: str | None = None) -> RunSummary:
+        """A run's summary before any work: the targets the plan found derived or failed
+        before; it is the whole answer for a run with nothing to compute."""
+        recipe = plan.recipe
+        rows = [RunRow(t, ALREADY_DERIVED, plan.name_of(t), b_prime=c) for t, c in plan.done.items()]
+        rows += [RunRow(t, FAILED_BEFORE, plan.name_of(t), reason=r) for t, r in plan.known_failures.items()]
+        return cls(
+            recipe=recipe.name,
+            run_id=run_id,
+            run_name=run_name,
+            recipe_params={
+                "name": recipe.name,
+                "description": recipe.description,
+                "set_tags": list(recipe.set_tags),
+                **recipe.params(),
+            },
+            examples=[list(p) for p in plan.pair_ids()],
+            targets=len(plan.resolved.targets),
+            rows=rows,
+        )
+
+    def add(self, outcome: Outcome, b_prime: str | None, name: str = "") -> RunRow:
+        """Record one target's outcome (after its batch's commit: ``b_prime`` is the id the
+        commit gave its B', None for a failure) and count the example pairs left out for it."""
+        o = outcome
+        row = RunRow(
+            target=o.job.target,
+            status=o.status,
+            name=name,
+            b_prime=b_prime,
+            tags=list(o.job.tags),
+            reason=o.error,
+            **{k: o.diagnostics.get(k) for k in ROW_METRICS},
+        )
+        self.rows.append(row)
+        for p in o.diagnostics.get("excluded_pairs") or []:
+            entry = next((e for e in self.excluded_pairs if e.pair == p), None)
+            if entry is None:
+                a, ap = self.examples[p] if 0 <= p < len(self.examples) else (None, None)
+                entry = ExcludedPair(p, a, ap, 0, o.diagnostics.get("verdict"))
+                self.excluded_pairs.append(entry)
+            entry.targets += 1
+        return row
+
+    def start(self, pid: int, host: str) -> None:
+        self.status, self.started_at, self.finished_at, self.pid, self.host = "running", _now(), None, pid, host
+
+    def finish(self, report: str | None = None) -> None:
+        self.status, self.finished_at, self.report = "completed", _now(), report
+
+    def fail(self, error: BaseException) -> None:
+        text = str(error).splitlines()[0] if str(error) else type(error).__name__
+        self.status, self.finished_at, self.error = "failed", _now(), text
+
+    # -- what the rows say -------------------------------------------------------------------
+
+    def _count(self, *statuses: str) -> int:
+        return sum(r.status in statuses for r in self.rows)
+
+    @property
+    def computed(self) -> int:
+        return self._count(COMPUTED)
+
+    @property
+    def cached(self) -> int:
+        return self._count(CACHED)
+
+    @property
+    def skipped(self) -> int:
+        """Targets derived by earlier runs (same derivation key)."""
+        return self._count(ALREADY_DERIVED)
+
+    @property
+    def failed(self) -> int:
+        return self._count(FAILED, FAILED_BEFORE)
+
+    @property
+    def failures(self) -> list[dict]:
+        """``{"target", "reason"}`` per failed target, with ``"known": True`` for a failure
+        remembered from an earlier run (``--retry-failed`` tries it again)."""
+        out = []
+        for r in self.rows:
+            if r.status == FAILED_BEFORE:
+                out.append({"target": r.target, "reason": r.reason, "known": True})
+            elif r.status == FAILED:
+                out.append({"target": r.target, "reason": r.reason})
+        return out
+
+    @property
+    def clips(self) -> list[str]:
+        """The B' this run committed (computed or taken from the cache), in target order."""
+        return [r.b_prime for r in self.rows if r.status in (COMPUTED, CACHED) and r.b_prime]
+
+    # -- as JSON -----------------------------------------------------------------------------
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        rows, excluded = d.pop("rows"), d.pop("excluded_pairs")
+        counts = {k: getattr(self, k) for k in ("computed", "cached", "skipped", "failed")}
+        return {
+            **d,
+            **counts,
+            "failures": self.failures,
+            "clips": self.clips,
+            "excluded_pairs": excluded,
+            "rows": rows,
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, default=str) + "\n"
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RunSummary:
+        """A summary from its JSON form, of this schema version or the version 1 before it
+        (no ``schema_version``); raises ValueError when it is not a run record."""
+        if not isinstance(d, dict) or not isinstance(d.get("recipe"), str) or "run_id" not in d:
+            raise ValueError("not a run record")
+        version = d.get("schema_version", 1)
+        if not isinstance(version, int) or not 1 <= version <= SCHEMA_VERSION:
+            raise ValueError(f"run record schema version {version!r} (this mana reads 1 to {SCHEMA_VERSION})")
+        rows, excluded = d.get("rows") or [], d.get("excluded_pairs") or []
+        if not isinstance(rows, list) or not isinstance(excluded, list):
+            raise ValueError("its rows are not a list")
+        simple = {f.name: d[f.name] for f in fields(cls) if f.name in d and f.name not in ("rows", "excluded_pairs")}
+        try:
+            return cls(
+                **{**simple, "schema_version": SCHEMA_VERSION},
+                rows=[RunRow.from_dict(r) for r in rows],
+                excluded_pairs=[ExcludedPair(**e) for e in excluded],
+            )
+        except TypeError as e:
+            raise ValueError(str(e)) from None
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat()
+
+
+def save_run(catalog: Catalog, summary: RunSummary) -> Path:
+    """The run's record in ``CAT/runs/`` (its report is made from it), written atomically."""
+    return catalog.write_run_record(str(summary.run_id), summary.to_json())
+
+
+def load_run(path: Path) -> RunSummary:
+    """A run record; a CatalogError naming the file when it cannot be read as one."""
+    try:
+        return RunSummary.from_dict(json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError) as e:
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        if why == "not a run record":
+            raise CatalogError(f"{path}: not a run record") from None
+        raise CatalogError(f"{path}: unreadable run record ({why})") from None
+
+
+def find_run(catalog: Catalog, run_id: str) -> RunSummary:
+    """The run's record; ``run_id`` may be a unique prefix (or "latest"). A record left
+    "running" by a killed run holds every batch it committed."""
+    paths = sorted(catalog.run_record_paths(), key=lambda p: p.stat().st_mtime)
+    if run_id == "latest" and paths:
+        return load_run(paths[-1])
+    hits = [p for p in paths if p.stem.startswith(run_id)]
+    if len(hits) != 1:
+        what = "no run" if not hits else f"{len(hits)} runs"
+        raise CatalogError(f"{run_id}: {what} with that id in {catalog.runs_dir}")
+    return load_run(hits[0])
+
+
+def all_runs(catalog: Catalog) -> tuple[list[RunSummary], list[str]]:
+    """Every run record in ``CAT/runs/``, newest first (by ``started_at``, else the file's
+    time), and a one-line problem for each record that cannot be read."""
+    runs, problems = [], []
+    for path in catalog.run_record_paths():
+        try:
+            run = load_run(path)
+        except CatalogError as e:
+            problems.append(str(e))
+            continue
+        started = run.started_at
+        if not isinstance(started, str):
+            started = datetime.fromtimestamp(path.stat().st_mtime, UTC).isoformat()
+        runs.append((started, run))
+    runs.sort(key=lambda sr: sr[0], reverse=True)
+    return [r for _, r in runs], sorted(problems)
