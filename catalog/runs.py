@@ -201,17 +201,14 @@ class RunSummary:
     # -- as JSON -----------------------------------------------------------------------------
 
     def to_dict(self) -> dict:
+        """The JSON form: the fields, with the counts, failures and new clips the rows make,
+        in the order the records had before they were typed."""
         d = asdict(self)
-        rows, excluded = d.pop("rows"), d.pop("excluded_pairs")
+        head = {k: d.pop(k) for k in ("recipe", "run_id", "run_name", "recipe_params", "examples", "targets")}
+        head["task_runner"] = d.pop("task_runner")
         counts = {k: getattr(self, k) for k in ("computed", "cached", "skipped", "failed")}
-        return {
-            **d,
-            **counts,
-            "failures": self.failures,
-            "clips": self.clips,
-            "excluded_pairs": excluded,
-            "rows": rows,
-        }
+        derived = {"failures": self.failures, "clips": self.clips}
+        return head | counts | derived | {"excluded_pairs": d.pop("excluded_pairs"), "rows": d.pop("rows")} | d
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, default=str) + "\n"
