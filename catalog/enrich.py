@@ -3,9 +3,9 @@ commit.
 
 The plan is made once per run (``prepare``) and everything after it works from it: the flow,
 a dry run, the run's summary (``catalog/runs.py``). The Prefect tasks in ``tasks/`` wrap these
-functions one to one; everything here is
-testable without Prefect. A batch is computed from the catalog path (each worker opens the
-catalog itself: no HDF5 handles cross task boundaries) and returns plain data.
+functions one to one; everything here is testable without Prefect. A batch is computed from
+the catalog path (each worker opens the catalog itself: no HDF5 handles cross task boundaries)
+and returns plain data.
 """
 
 from __future__ import annotations
@@ -230,7 +230,7 @@ def _compute_one(
     try:
         ex = _examples(catalog, pairs)  # read once per process, then from its memo
         b = _read_target(catalog, job)
-    except (ValueError, OSError) as e:
+    except Exception as e:  # never cached: a shard may be repaired, memory freed
         return Outcome(job, "failed", error=_reason(e)), None, None
     try:
         r = analogize(ex[0], ex[1], b, config)
@@ -268,6 +268,8 @@ def commit_outcomes(
     catalog: Catalog, the_plan: Plan, outcomes: list[Outcome], run: dict | None = None
 ) -> dict[str, str]:
     """Write the successful outcomes as derived clips in one commit; target id → B' clip id.
+    ``run``: what made them, kept in each B''s row (``DerivedClip.run``: the flow run, and the
+    mana version and git commit the caller gives).
 
     An outcome without channels (as ``compute_batch`` returns them) has its B' read from the
     result cache, checked as every cache read is; one whose entry is gone, damaged or
