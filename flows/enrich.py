@@ -6,8 +6,9 @@ catalog's single writer — and publish the run's summary (``catalog.runs.RunSum
 Per-target failures are recorded, not raised.
 """
 
-from __future__ import annotations
-
+# No ``from __future__ import annotations``: Prefect validates a flow's parameters against its
+# annotations, and a deployment's runner loads this file as a script, where a string annotation
+# (``Plan``) can no longer be resolved in the module's namespace.
 import functools
 import itertools
 import json
