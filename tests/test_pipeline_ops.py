@@ -45,7 +45,7 @@ from subprocs import (
     signal_group,
 )
 
-from catalog.enrich import plan
+from catalog.enrich import prepare
 from catalog.fsck import fsck
 from catalog.ingest import ingest
 from catalog.recipes import load_recipe
@@ -74,7 +74,7 @@ def _enrich_args(cat: Path, *extra) -> list:
 def base_catalog(tmp_path_factory) -> Path:
     """The sample clips plus perturbed copies of the five the recipe targets."""
     cat = crowded_catalog(tmp_path_factory.mktemp("pipeline"))
-    the_plan = plan(Catalog(cat), load_recipe(RECIPE))
+    the_plan = prepare(Catalog(cat), load_recipe(RECIPE))
     assert len(the_plan.todo) == N_TARGETS and not the_plan.done
     return cat
 
@@ -150,7 +150,7 @@ def _cache_keys(cat: Path) -> set[str]:
 
 def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_server, procs, tmp_path):
     cat = copy_catalog(base_catalog, tmp_path / "killed")
-    keys = {j.key: j.target for j in plan(Catalog(cat), load_recipe(RECIPE)).todo}
+    keys = {j.key: j.target for j in prepare(Catalog(cat), load_recipe(RECIPE)).todo}
     assert len(keys) == N_TARGETS
     ingest_parts = _parts(cat)
     # Embedded Prefect (no PREFECT_API_URL), state in CAT/.prefect: the command as a user runs it.
@@ -377,7 +377,7 @@ def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tm
     recipes = tmp_path / "recipes"
     recipes.mkdir()
     shutil.copy(RECIPE, recipes / RECIPE.name)
-    targets = len(plan(Catalog(cat), load_recipe(RECIPE)).todo)
+    targets = len(prepare(Catalog(cat), load_recipe(RECIPE)).todo)
     assert targets == len(TARGET_CLIPS)
     name = f"ops-{uuid.uuid4().hex[:8]}"
     env = child_env(
