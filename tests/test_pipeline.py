@@ -311,8 +311,8 @@ def test_feet_a_skeleton_lacks_fail_each_target_by_name(tmp_path):
     cat = _catalog(tmp_path, ["walk_normal_001", "walk_elderly_001", "run_normal_001"])
     recipe = {**RECIPE, "engine": {"feet": [["Heel_L", "Toes_L"], ["Foot_R", "Toes_R"]], "cleanup": True}}
     s = enrich(str(cat.root), recipe)
-    assert (s["computed"], s["failed"]) == (0, 1)
-    (failure,) = s["failures"]
+    assert (s.computed, s.failed) == (0, 1)
+    (failure,) = s.failures
     assert failure["target"] == _id(cat, "run_normal_001")
     assert "run_normal_001" in failure["reason"] and "no joint named 'Heel_L'" in failure["reason"]
     assert "\n" not in failure["reason"]
