@@ -8,7 +8,7 @@ Per-target failures are recorded, not raised.
 
 # No ``from __future__ import annotations``: Prefect validates a flow's parameters against its
 # annotations, and a deployment's runner loads this file as a script, where a string annotation
-# (``Plan``) can no longer be resolved in the module's namespace.
+# may no longer resolve in the module's namespace.
 import functools
 import itertools
 import json
@@ -84,8 +84,8 @@ def _local_time() -> str:
 def _enrich_run_name() -> str:
     """`style-elderly 2026-12-15 02:00`: the recipe and the local time the run started."""
     params = runtime.flow_run.parameters
-    if isinstance(params.get("plan"), Plan):
-        return f"{params['plan'].recipe.name} {_local_time()}"
+    if (given := _PLANS.get(params.get("plan_id") or "")) is not None:
+        return f"{given.recipe.name} {_local_time()}"
     recipe = params.get("recipe")
     try:
         name = _recipe(recipe).name
@@ -155,19 +155,21 @@ def enrich(
     report: bool = True,
     workers: int = 2,
     retry_failed: bool = False,
-    plan: Plan | None = None,
+    plan_id: str | None = None,
 ) -> RunSummary:
     """Enrich a catalog with one recipe (a TOML path or the recipe as a dict).
 
-    ``plan``: the recipe's plan (``catalog.enrich.prepare``) when the caller made it already
-    (the CLI does, to answer a dry run and to choose the runner); else it is made here, once.
+    ``plan_id``: the id under which ``run_enrich`` holds the recipe's plan
+    (``catalog.enrich.prepare``) when the caller made it already (the CLI does, to answer a dry
+    run and to choose the runner); else, or when this process holds no such plan, it is made
+    here, once.
     Targets the engine already failed on with the same derivation key are reported as failed
     again without engine work, unless ``retry_failed``. With ``report``, a run that computes
     anything writes its HTML report to ``CAT/reports/``, streamed batch by batch with the
     player data the workers encoded, and links it from a markdown artifact.
     """
     log = get_run_logger()
-    the_plan = plan or plan_recipe(catalog, _recipe(recipe), retry_failed)
+    the_plan = _PLANS.get(plan_id or "") or plan_recipe(catalog, _recipe(recipe), retry_failed)
     info = _run_info()
     summary = RunSummary.planned(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
     summary.task_runner = type(FlowRunContext.get().task_runner).__name__
@@ -318,18 +320,33 @@ def _publish(cat: Catalog, summary: RunSummary) -> None:
     )
 
 
+# Plans made by the caller of ``run_enrich``, by id, for the flow it runs in this process. A Plan
+# holds a row per target (~1.5 KB each) and flow parameters are posted to and stored by the
+# Prefect API, so a run of thousands of targets would send megabytes; the API sees only the id.
+# A flow run that finds no plan under its id (a retry started from the UI) plans again.
+_PLANS: dict[str, Plan] = {}
+
+
 def run_enrich(catalog: Path, recipe: str | dict, runner, plan: Plan | None = None, **params) -> RunSummary:
     """The enrich flow on ``runner`` (``flows.runners.task_runner``), from a command line:
     its Prefect API and the runner's workers end with this process (``catalog.lifeline``), the
-    run is tagged ``enrich``. ``plan``, ``params``: the flow's other parameters."""
+    run is tagged ``enrich``. ``plan``: the recipe's plan, made already (the flow uses it as it
+    is); ``params``: the flow's other parameters."""
     from catalog.lifeline import supervise
 
     # Prefect's state lives in the catalog too: on a read-only one its API would not start.
     Catalog(catalog).check_writable()
     supervise()  # Prefect's temporary API and the runner's workers end with this process
     name = plan.recipe.name if plan is not None else _recipe(recipe).name
-    with api_for_workers(runner), tags(*run_tags(name, catalog, "enrich")):
-        return enrich.with_options(task_runner=runner)(str(catalog), recipe, plan=plan, **params)
+    plan_id = None
+    if plan is not None:
+        plan_id = uuid.uuid4().hex
+        _PLANS[plan_id] = plan
+    try:
+        with api_for_workers(runner), tags(*run_tags(name, catalog, "enrich")):
+            return enrich.with_options(task_runner=runner)(str(catalog), recipe, plan_id=plan_id, **params)
+    finally:
+        _PLANS.pop(plan_id or "", None)
 
 
 # A deployment (``mana serve``, prefect.yaml) runs the flow as decorated: on processes, which

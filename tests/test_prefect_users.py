@@ -104,6 +104,10 @@ def test_enrich_reports_to_the_server_of_the_users_profile(served_run, prefect_s
     assert re.fullmatch(r"tiny-elderly \d{4}-\d\d-\d\d \d\d:\d\d", run["name"]), run["name"]
     assert run["name"] == record["run_name"]
     assert {"recipe:tiny-elderly", "catalog:catalog", "enrich"} <= set(run["tags"])
+    # The plan `mana enrich` made is handed to the flow in the process; the API stores its id
+    # only, not a row per target.
+    assert set(run["parameters"]) >= {"catalog", "recipe", "plan_id"} and "plan" not in run["parameters"]
+    assert re.fullmatch(r"[0-9a-f]{32}", run["parameters"]["plan_id"]) and len(json.dumps(run["parameters"])) < 1000
     by_run = {"flow_runs": {"id": {"any_": [summary["run_id"]]}}}
     names = sorted(t["name"] for t in _api(prefect_server, "/task_runs/filter", by_run))
     batches = [n for n in names if "batch" in n]
