@@ -1,6 +1,5 @@
 """Real `mana` processes for the tests that start them: a clean environment, a log per
-process, bounded waits, a teardown that ends every process and descendant started, and the
-catalog of many targets they run on.
+process, bounded waits, and a teardown that ends every process and descendant started.
 
 The ``procs`` fixture (conftest.py) gives each test its own :class:`Procs`.
 """
@@ -18,22 +17,10 @@ from pathlib import Path
 import psutil
 import pytest
 
-from catalog.ingest import ingest
-from catalog.store import Catalog
-from engine.bvh import read_bvh, write_bvh
-from engine.motion import Motion
-
 ROOT = Path(__file__).resolve().parents[1]
-BANDAI = ROOT / "data_samples" / "bandai"
 BIN = Path(sys.executable).parent
 MANA = shutil.which("mana", path=str(BIN)) or "mana"
 WAIT_S = 120.0  # no single wait is longer (a cold embedded Prefect start: ~30 s here)
-RECIPE = ROOT / "recipes" / "style-elderly.toml"  # targets style:normal clips that are not walks
-TARGET_CLIPS = ["run_normal", "wave-right-hand_normal", "raise-up-left-hand_normal",
-                "raise-up-right-hand_normal", "walk-turn-left_normal"]  # fmt: skip
-COPIES = 6  # perturbed copies of each: with the originals, 35 targets of RECIPE
-N_TARGETS = len(TARGET_CLIPS) * (COPIES + 1)
-N_SAMPLES = 22  # BVH files in data_samples/bandai
 
 
 def child_env(**extra: str) -> dict[str, str]:
@@ -44,37 +31,6 @@ def child_env(**extra: str) -> dict[str, str]:
     env |= {"PYTHONPATH": str(ROOT), "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PYTHONUNBUFFERED": "1"}
     env["PREFECT_PROFILES_PATH"] = os.devnull
     return env | extra
-
-
-def perturbed(label: str, k: int) -> Motion:
-    """The sample clip ``label`` made distinct (its digest differs) by a small change ``k``."""
-    m = read_bvh(BANDAI / f"dataset-2_{label}.bvh")
-    ch = m.channels.copy()
-    ch[0, 0] += (k + 1) * 1e-3  # root X of frame 0
-    ch[:, -1] += (k + 1) * 0.05  # the last rotation channel, every frame
-    return Motion(m.skeleton, ch, m.frame_time, m.name)
-
-
-def crowded_catalog(base: Path) -> Path:
-    """``base/catalog``: the sample clips plus COPIES perturbed copies (takes 101..) of each of
-    TARGET_CLIPS. File names follow the Bandai scheme, so ingest tags the copies too."""
-    src = base / "src"
-    shutil.copytree(BANDAI, src / "bandai")
-    for k in range(COPIES):
-        sub = src / f"k{k:02d}"
-        sub.mkdir()
-        for label in TARGET_CLIPS:
-            write_bvh(perturbed(f"{label}_001", k), sub / f"dataset-2_{label}_{101 + k}.bvh")
-    cat = base / "catalog"
-    report = ingest(Catalog.create(cat), [src], workers=1)
-    assert report.failed == [] and len(report.added) == N_SAMPLES + COPIES * len(TARGET_CLIPS)
-    return cat
-
-
-def copy_catalog(base: Path, dest: Path) -> Path:
-    """A copy of catalog ``base`` at ``dest``, without Prefect's state or the lock."""
-    shutil.copytree(base, dest, ignore=shutil.ignore_patterns(".prefect*", "lock"))
-    return dest
 
 
 def signal_group(p: subprocess.Popen, sig: int) -> None:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from catalogs import ELDERLY
 
 from catalog import Catalog
 from catalog.enrich import compute_batch, failure_is_permanent, prepare
@@ -27,12 +28,7 @@ from engine.motion import Motion, SkeletonMismatch
 
 ROOT = Path(__file__).resolve().parents[1]
 BANDAI = ROOT / "data_samples" / "bandai"
-RECIPE_DICT = {
-    "name": "elderly",
-    "examples": {"a": ["content:walk", "style:normal"], "a_prime": ["content:walk", "style:elderly"]},
-    "targets": {"tags": ["style:normal"], "exclude": ["content:walk"]},
-    "output": {"set_tags": ["style:elderly"]},
-}
+RECIPE_DICT = ELDERLY
 RECIPE = parse_recipe(RECIPE_DICT, "test")
 LONG_COPIES = 60  # the 68-frame run, 60 times over: 4,080 frames, a few tens of MiB of engine work
 

@@ -20,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from catalogs import sample_catalog
 
 from catalog import Catalog
-from catalog.ingest import ingest, parse_in_processes
+from catalog.ingest import parse_in_processes
 from catalog.recipes import RecipeError, parse_recipe
 from engine import kinematics as K
 from engine.align import AlignmentError, dtw
@@ -169,14 +170,8 @@ def test_lengths_too_far_apart_or_too_long_are_refused_not_run_out_of_memory(cli
 
 @pytest.fixture(scope="module")
 def small_catalog(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("hostile")
-    src = root / "src"
-    src.mkdir()
-    for label in ("walk_normal_001", "walk_elderly_001", "run_normal_001", "wave-right-hand_normal_001"):
-        shutil.copy(_s(label), src)
-    cat = Catalog.create(root / "cat")
-    assert len(ingest(cat, [src], workers=1).added) == 4
-    return root / "cat"
+    labels = ("walk_normal_001", "walk_elderly_001", "run_normal_001", "wave-right-hand_normal_001")
+    return sample_catalog(tmp_path_factory.mktemp("hostile"), labels).root
 
 
 RECIPE = """name = "elderly"

@@ -29,21 +29,18 @@ from pathlib import Path
 
 import psutil
 import pytest
-from subprocs import (
+from catalogs import (
     BANDAI,
     COPIES,
-    MANA,
     N_SAMPLES,
     N_TARGETS,
     RECIPE,
     TARGET_CLIPS,
-    WAIT_S,
-    Procs,
-    child_env,
     copy_catalog,
     crowded_catalog,
     perturbed,
 )
+from subprocs import MANA, WAIT_S, Procs, child_env
 
 from catalog.enrich import CommitAbandoned, commit_patiently, compute_batch, prepare
 from catalog.fsck import fsck

@@ -13,6 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from catalogs import ELDERLY
 from prefect.testing.utilities import prefect_test_harness
 
 from catalog import Catalog
@@ -25,12 +26,7 @@ from flows.enrich import enrich, nightly
 
 ROOT = Path(__file__).resolve().parents[1]
 BANDAI = ROOT / "data_samples" / "bandai"
-RECIPE = {
-    "name": "elderly",
-    "examples": {"a": ["content:walk", "style:normal"], "a_prime": ["content:walk", "style:elderly"]},
-    "targets": {"tags": ["style:normal"], "exclude": ["content:walk"]},
-    "output": {"set_tags": ["style:elderly"]},
-}
+RECIPE = ELDERLY
 
 
 @pytest.fixture(scope="module", autouse=True)

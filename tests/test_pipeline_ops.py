@@ -29,21 +29,8 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
-from subprocs import (
-    BANDAI,
-    BIN,
-    COPIES,
-    MANA,
-    N_SAMPLES,
-    N_TARGETS,
-    RECIPE,
-    TARGET_CLIPS,
-    WAIT_S,
-    child_env,
-    copy_catalog,
-    crowded_catalog,
-    signal_group,
-)
+from catalogs import BANDAI, COPIES, N_SAMPLES, N_TARGETS, RECIPE, TARGET_CLIPS, copy_catalog, crowded_catalog
+from subprocs import BIN, MANA, WAIT_S, child_env, signal_group
 
 from catalog.enrich import prepare
 from catalog.fsck import fsck

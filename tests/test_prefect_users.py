@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 
 import pytest
-from subprocs import BANDAI, MANA, ROOT, WAIT_S, Procs, child_env
+from catalogs import BANDAI
+from subprocs import MANA, ROOT, WAIT_S, Procs, child_env
 from test_pipeline_ops import _api, prefect_server  # noqa: F401 (a fixture)
 
 from catalog.ingest import ingest

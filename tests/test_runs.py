@@ -5,16 +5,15 @@ still reads the same in ``mana report``, ``mana runs`` and fsck."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from catalogs import sample_catalog
 
 from catalog import Catalog, CatalogError
 from catalog.fsck import fsck
-from catalog.ingest import ingest
 from catalog.runs import SCHEMA_VERSION, ExcludedPair, RunRow, RunSummary, find_run, load_run, save_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,13 +22,8 @@ BANDAI = ROOT / "data_samples" / "bandai"
 
 @pytest.fixture(scope="module")
 def cat(tmp_path_factory) -> Catalog:
-    tmp = tmp_path_factory.mktemp("runs")
-    src = tmp / "src"
-    src.mkdir()
-    for n in ("walk_normal_001", "walk_elderly_001", "run_normal_001", "wave-right-hand_normal_001"):
-        shutil.copy(BANDAI / f"dataset-2_{n}.bvh", src / f"dataset-2_{n}.bvh")
-    c = Catalog.create(tmp / "cat")
-    assert ingest(c, [src], workers=1).ok
+    labels = ("walk_normal_001", "walk_elderly_001", "run_normal_001", "wave-right-hand_normal_001")
+    c = sample_catalog(tmp_path_factory.mktemp("runs"), labels)
     return c
 
 
