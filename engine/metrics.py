@@ -13,8 +13,9 @@ files, ~5.64 cm per unit for the CMU ones), angles in degrees, time in seconds.
     Per joint, how far a clip's rotations leave the range seen in reference clips, degrees.
 ``jerk``
     Mean magnitude of the third time derivative of joint positions, units/s³ (jitter).
-``length_ratio``
-    Duration of B' over that of B.
+
+
+B''s length over B's is the retiming's (``timing.Retiming.length_ratio``).
 """
 
 from __future__ import annotations
@@ -196,6 +197,3 @@ def jerk(motion: Motion) -> float:
     return float(np.linalg.norm(d3, axis=-1).mean())
 
 
-def length_ratio(b_prime: Motion, b: Motion) -> float:
-    """Duration of B' over that of B (frames times frame time)."""
-    return b_prime.duration / b.duration

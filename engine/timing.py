@@ -40,6 +40,7 @@ class Retiming:
 
     @property
     def length_ratio(self) -> float:
+        """B''s length over B's, in frames (they share a frame time): the one B'/B ratio."""
         return self.b_of_b_prime.size / self.b_prime_of_b.size
 
 

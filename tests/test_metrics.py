@@ -15,7 +15,6 @@ from engine.metrics import (
     gain,
     jerk,
     joint_limit_excursion,
-    length_ratio,
     penetration,
     penetration_depths,
     pose_distance,
@@ -184,9 +183,3 @@ def test_jerk_sees_capture_jitter(clip):
     assert jerk(noisy) > 2.0 * jerk(m)
 
 
-def test_length_ratio(clip):
-    b = clip("run_normal_001")
-    assert length_ratio(b, b) == 1.0
-    assert length_ratio(b.trim(0, 34), b) == pytest.approx(34 / 68)
-    half_rate = b.decimate(2)
-    assert length_ratio(half_rate, b) == pytest.approx(1.0)
