@@ -221,7 +221,7 @@ def _compute_one(
         o = Outcome(job, "cached", frame_time=hit.frame_time, diagnostics=hit.diagnostics)
         try:
             b = _read_target(catalog, job) if motions else None
-        except (ValueError, OSError):
+        except (CatalogError, OSError):  # then only the report goes without B's player
             b = None
         if b is None:
             return o, None, None
@@ -292,7 +292,7 @@ def commit_outcomes(
                     raise CatalogError("its result left the cache (or was damaged) before the commit; rerun to redo it")
             motion = Motion(skeleton, o.channels, o.frame_time, name)
             check_motion(motion, f"B' of {o.job.target}")
-        except ValueError as e:  # CatalogError, or a B' that does not fit B's skeleton
+        except (CatalogError, EngineError) as e:  # the catalog's refusal, or a B' that does not fit B's skeleton
             o.status, o.error = "failed", _reason(e)
             continue
         motions[i] = motion

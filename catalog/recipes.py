@@ -39,6 +39,9 @@ feet = [["LeftAnkle", "LeftToe"], ["RightAnkle", "RightToe"]]  # default: found 
 max_length_ratio = 5.0                 # example pairs beyond these are left out (engine/pairs.py)
 max_align_cost = 450.0
 max_fit_residual = 1.0                 # default: no limit
+cleanup_glide = 1.0                    # the transferred path follows the planted feet, 0..1
+cleanup_root_height = false            # let the cleanup lower the root to reach a foot
+gate = 4.0                             # per-joint share of the change (engine/gate.py; default: off)
 ```
 
 Weights are finite numbers in [0, 1e6]; the engine's ranges are checked when the recipe is

@@ -294,6 +294,17 @@ class Catalog:
         """``CAT/reports/``: the runs' HTML reports."""
         return self.root / "reports"
 
+    @property
+    def prefect_home(self) -> Path:
+        """``CAT/.prefect/``: the state of Prefect's temporary local API, when no server is
+        configured (README.md, "The pipeline")."""
+        return self.root.resolve() / ".prefect"
+
+    @property
+    def prefect_server_home(self) -> Path:
+        """``CAT/.prefect-server/``: the state of the server ``mana serve`` starts itself."""
+        return self.root.resolve() / ".prefect-server"
+
     def results(self) -> ResultCache:
         """The result cache (``CAT/cache/results/``): every computed B' and engine failure, by
         derivation key."""

@@ -236,7 +236,7 @@ def channel_curve(motion: Motion, spec: str) -> np.ndarray:
     """The values of BVH channel ``JOINT.CHANNEL`` over frames, (frames,): rotations in
     degrees unwrapped (no 360° jumps), positions in skeleton units. A new array.
 
-    Raises ValueError naming the joint or the channels it has.
+    Raises MotionError naming the joint or the channels it has.
     """
     joint, _, channel = spec.rpartition(".")
     sk = motion.skeleton

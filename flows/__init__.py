@@ -1,1 +1,1 @@
-"""Prefect flows (the pipeline issue)."""
+"""Prefect flows: ingest, enrich and nightly (orchestration only; see README.md, "The pipeline")."""

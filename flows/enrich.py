@@ -89,7 +89,7 @@ def _enrich_run_name() -> str:
     recipe = params.get("recipe")
     try:
         name = _recipe(recipe).name
-    except (ValueError, OSError, TypeError, AttributeError):  # the flow itself reports a broken recipe
+    except RecipeError:  # the flow itself reports a broken recipe
         name = Path(recipe).stem if isinstance(recipe, str) else "enrich"
     return f"{name} {_local_time()}"
 

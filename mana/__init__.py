@@ -1,3 +1,10 @@
 """mana — motion analogies for motion-capture libraries."""
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    # The installed distribution's version (pyproject.toml), the one the flows record in each
+    # derived row: one number, whichever says it.
+    __version__ = version("mana")
+except PackageNotFoundError:  # run from a checkout that was never installed
+    __version__ = "unknown"

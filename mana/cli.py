@@ -20,7 +20,7 @@ from .engine_options import add_engine_options, engine_config, engine_settings
 from .errors import UsageError
 from .options import CATALOG_ENV, catalog_option, whole_number
 
-__all__ = ["CATALOG_ENV", "UsageError", "catalog_option", "main", "whole_number"]
+__all__ = ["CATALOG_ENV", "catalog_option", "main", "whole_number"]
 
 
 def _range(text: str) -> tuple[int | None, int | None]:

@@ -55,6 +55,8 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
     temporary local API, with its state (PREFECT_HOME) in the catalog and quiet unless
     ``verbose``. Returns what was chosen: {"api": URL or "temporary", "profile", "home"}
     (the run record keeps it)."""
+    from catalog import Catalog
+
     url, profile, prefect_home = configured_api()
     if url:
         _check_answers(url, profile)
@@ -62,7 +64,7 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
         env = {} if verbose else {"PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL": "WARNING"}
         print(f"prefect: server {url} (profile {profile})", file=sys.stderr, flush=True)
     else:
-        home = os.environ.get("PREFECT_HOME") or str(catalog.resolve() / ".prefect")
+        home = os.environ.get("PREFECT_HOME") or str(Catalog(catalog).prefect_home)
         used = {"api": "temporary", "profile": None, "home": home}
         env = {
             "PREFECT_HOME": home,
@@ -555,7 +557,7 @@ def _serve(args: argparse.Namespace) -> int:
     else:
         if not _free_port(args.port):
             raise UsageError(f"port {args.port} is busy; set PREFECT_API_URL to that server or pick --port")
-        home = args.catalog.resolve() / ".prefect-server"
+        home = Catalog(args.catalog).prefect_server_home
         print(f"starting prefect server on 127.0.0.1:{args.port} (state in {home})", flush=True)
         server = start_server(args.port, home)
         url = os.environ["PREFECT_API_URL"] = f"http://127.0.0.1:{args.port}/api"

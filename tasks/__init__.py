@@ -1,1 +1,1 @@
-"""Thin Prefect tasks over engine/ and catalog/ (the pipeline issue)."""
+"""Thin Prefect tasks over engine/ and catalog/: the logic is there, tested without Prefect."""

@@ -13,8 +13,9 @@ from prefect.cache_policies import NO_CACHE
 from catalog import Catalog
 from catalog.enrich import Job, Outcome, Plan, compute_batch, prepare
 from catalog.recipes import Recipe
+from engine.errors import EngineError
 from engine.motion import Motion
-from viz.report import EncodedClip, encode_target
+from viz.report import EncodedClip, VizError, encode_target
 
 
 @task(name="plan-recipe", cache_policy=NO_CACHE)
@@ -34,5 +35,5 @@ def analogize_batch(
 def _players(b: Motion | None, b_prime: Motion | None) -> dict[str, EncodedClip | None]:
     try:
         return encode_target(b, b_prime)
-    except ValueError:  # a clip the player cannot show: the report lists the target without it
+    except (VizError, EngineError):  # a clip the player cannot show: the report lists the target without it
         return {}

@@ -272,7 +272,7 @@ def test_demo_refuses_a_folder_it_did_not_make(mixed, tmp_path):
 
 
 def test_demo_replaces_its_own_catalog_and_empty_folders(tmp_path):
-    from mana.cli import UsageError
+    from mana.errors import UsageError
     from mana.pipeline_commands import _DEMO_MARK_TEXT, DEMO_MARK, replace_demo_catalog
 
     demo = tmp_path / "demo"

@@ -22,8 +22,9 @@ if not quality.DATA.is_dir():
 
 # Reached by the defaults on this sample (measured 2026-12-15): median 1.05, worst 0.52, at least
 # the offset's gain on 44% (8 of 18); with the cleanup's root glide (ENGINE_VERSION 3) median
-# 1.04, worst 0.49, at least the offset's on 61% (11 of 18). The issue's targets (1.25, 0.9, 80%)
-# are not reached: see bench/RESULTS.md, "Quality benchmark" and "Cleanup that keeps the poses".
+# 1.04, worst 0.49, at least the offset's on 61% (11 of 18). The held-out targets
+# (1.25, 0.9, 80%) are not reached: bench/RESULTS.md, "Quality benchmark", "Cleanup that keeps
+# the poses".
 MEDIAN_AT_LEAST = 1.0
 WORST_AT_LEAST = 0.45
 OFFSET_SHARE_AT_LEAST = 0.5

@@ -24,6 +24,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from engine.analogy import AnalogyConfig, AnalogyResult, analogize
+from engine.errors import EngineError
 from engine.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, channel_curve
 from engine.represent import Layout, to_matrix
 
@@ -117,7 +118,7 @@ def channel_values(motion: Motion, spec: str) -> np.ndarray:
     """Raw values of BVH channel ``JOINT.CHANNEL`` over frames; rotations unwrapped (degrees)."""
     try:
         return channel_curve(motion, spec)
-    except ValueError as e:
+    except EngineError as e:
         raise VizError(str(e)) from None
 
 
