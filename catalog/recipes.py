@@ -235,6 +235,14 @@ def _check_type(source: str, p: engine_params.Param, v: object) -> None:
         raise _fail(source, f"engine.{p.name}", f"must be {typ.__name__}, not {v!r}")
 
 
+def recipe_of(recipe: str | dict) -> Recipe:
+    """A recipe from its TOML file's path, or from the recipe as a dict (an ad-hoc one, named
+    by its ``name``)."""
+    if isinstance(recipe, str):
+        return load_recipe(recipe)
+    return parse_recipe(recipe, str(recipe.get("name") or "<ad hoc>") if isinstance(recipe, dict) else "<recipe>")
+
+
 def load_recipe(path: str | Path) -> Recipe:
     path = Path(path)
     try:

@@ -91,7 +91,7 @@ class RunSummary:
     task_runner: str | None = None
     rows: list[RunRow] = field(default_factory=list)
     excluded_pairs: list[ExcludedPair] = field(default_factory=list)
-    would_compute: list[str] = field(default_factory=list)  # a dry run's targets to compute
+    would_compute: list[str] = field(default_factory=list)  # the targets the plan had to compute
     prefect: dict | None = None  # which Prefect API the run reported to
     status: str | None = None  # "running", "completed" or "failed"; None before the run starts
     started_at: str | None = None
@@ -107,7 +107,8 @@ class RunSummary:
     @classmethod
     def planned(cls, plan: Plan, run_id: str | None, run_name: str | None = None) -> RunSummary:
         """A run's summary before any work: the targets the plan found derived or failed
-        before; it is the whole answer for a run with nothing to compute."""
+        before, and those it would compute; it is the whole answer for a dry run or a run
+        with nothing to compute."""
         recipe = plan.recipe
         rows = [RunRow(t, ALREADY_DERIVED, plan.name_of(t), b_prime=c) for t, c in plan.done.items()]
         rows += [RunRow(t, FAILED_BEFORE, plan.name_of(t), reason=r) for t, r in plan.known_failures.items()]
@@ -124,6 +125,7 @@ class RunSummary:
             examples=[list(p) for p in plan.pair_ids()],
             targets=len(plan.resolved.targets),
             rows=rows,
+            would_compute=[j.target for j in plan.todo],
         )
 
     def add(self, outcome: Outcome, b_prime: str | None, name: str = "") -> RunRow:

@@ -34,7 +34,7 @@ from prefect.context import FlowRunContext
 
 from catalog import Catalog
 from catalog.enrich import Plan, batches, commit_patiently
-from catalog.recipes import Recipe, RecipeError, load_recipe, parse_recipe
+from catalog.recipes import RecipeError, load_recipe, recipe_of
 from catalog.runs import FAILED_BEFORE, RunSummary, save_run
 from flows.runners import api_for_workers, task_runner
 from tasks.enrich import analogize_batch, plan_recipe
@@ -67,10 +67,6 @@ def _progress(done: int, total: int, recipe: str) -> None:
         fn(done, total, recipe)
 
 
-def _recipe(recipe: str | dict) -> Recipe:
-    return load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe.get("name", "<ad hoc>"))
-
-
 def run_tags(recipe: str, catalog: str | Path, kind: str) -> tuple[str, ...]:
     """Tags of a run on the Prefect server: the recipe, the catalog's folder name, and the kind
     of run ("enrich" from the command line, "nightly" in a nightly run)."""
@@ -88,7 +84,7 @@ def _enrich_run_name() -> str:
         return f"{given.recipe.name} {_local_time()}"
     recipe = params.get("recipe")
     try:
-        name = _recipe(recipe).name
+        name = recipe_of(recipe).name
     except RecipeError:  # the flow itself reports a broken recipe
         name = Path(recipe).stem if isinstance(recipe, str) else "enrich"
     return f"{name} {_local_time()}"
@@ -169,13 +165,12 @@ def enrich(
     player data the workers encoded, and links it from a markdown artifact.
     """
     log = get_run_logger()
-    the_plan = _PLANS.get(plan_id or "") or plan_recipe(catalog, _recipe(recipe), retry_failed)
+    the_plan = _PLANS.get(plan_id or "") or plan_recipe(catalog, recipe_of(recipe), retry_failed)
     info = _run_info()
     summary = RunSummary.planned(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
     summary.task_runner = type(FlowRunContext.get().task_runner).__name__
     summary.prefect = _prefect_used()
     if dry_run:
-        summary.would_compute = [j.target for j in the_plan.todo]
         return summary
     n = len(the_plan.todo)
     log.info(
@@ -337,7 +332,7 @@ def run_enrich(catalog: Path, recipe: str | dict, runner, plan: Plan | None = No
     # Prefect's state lives in the catalog too: on a read-only one its API would not start.
     Catalog(catalog).check_writable()
     supervise()  # Prefect's temporary API and the runner's workers end with this process
-    name = plan.recipe.name if plan is not None else _recipe(recipe).name
+    name = plan.recipe.name if plan is not None else recipe_of(recipe).name
     plan_id = None
     if plan is not None:
         plan_id = uuid.uuid4().hex

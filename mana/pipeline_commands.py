@@ -345,7 +345,7 @@ def progress_display(show: bool, add_listener):
 def _enrich(args: argparse.Namespace) -> int:
     from catalog import Catalog
     from catalog.enrich import prepare
-    from catalog.recipes import load_recipe, parse_recipe
+    from catalog.recipes import recipe_of
     from catalog.runs import RunSummary
 
     recipe = _recipe_of(args)
@@ -353,12 +353,11 @@ def _enrich(args: argparse.Namespace) -> int:
     # its pool by the job's size, and a dry run or a run with nothing to compute is answered
     # from the plan without starting Prefect's temporary API (~7 s here, ~16 s on a new
     # catalog) for a flow that would do nothing. The flow runs this same plan.
-    the_recipe = load_recipe(recipe) if isinstance(recipe, str) else parse_recipe(recipe, recipe["name"])
+    the_recipe = recipe_of(recipe)
     cat = Catalog(args.catalog)
     the_plan = prepare(cat, the_recipe, args.retry_failed)
     if args.dry_run or not the_plan.todo:
         summary = RunSummary.planned(the_plan, run_id=None)
-        summary.would_compute = [j.target for j in the_plan.todo]
         _print_summary(summary, args.format, args.dry_run)
         return 1 if summary.failed and not args.dry_run else 0
     cat.check_writable()  # before anything imports Prefect, which may make its home in the catalog

@@ -9,6 +9,7 @@ import json
 import re
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import pytest
@@ -66,6 +67,16 @@ def test_every_config_field_is_one_setting():
     for p in PARAMS:
         p.check(get(AnalogyConfig(), p))  # the defaults are in range
         assert p.help and p.flag.startswith("--") and "\n" not in p.help
+
+
+def test_the_config_annotations_say_the_same_choices():
+    """A field's ``Literal[...]`` (what a type checker sees) and its Param's choices (what is
+    checked) are one list."""
+    hints = typing.get_type_hints(AnalogyConfig)
+    for p in PARAMS:
+        if p.choices:
+            assert typing.get_origin(hints[p.attr]) is typing.Literal, p.name
+            assert typing.get_args(hints[p.attr]) == p.choices, p.name
 
 
 @pytest.mark.parametrize("field", [f.name for f in dataclasses.fields(AnalogyConfig)])
