@@ -94,4 +94,4 @@ def glide_root(motion: Motion, contacts: Contacts, share: float = 1.0, smooth: i
     ch = motion.channels.copy()
     have = cols >= 0
     ch[:, cols[have]] += local[:, have]
-    return Motion(sk, ch, motion.frame_time, motion.name), off
+    return motion.with_channels(ch), off
