@@ -125,6 +125,11 @@ VARIANTS["pin-cleanup"] = {"cleanup_glide": 0.0, "cleanup_root_height": True}
 for _s in (1.0, 2.0, 4.0):
     VARIANTS[f"gate{_s:g}"] = {"gate": _s}
     VARIANTS[f"glide1-noroot-gate{_s:g}"] = {"cleanup_glide": 1.0, "cleanup_root_height": False, "gate": _s}
+# The fit again under the current cleanup (the grid above was chosen without it).
+for _w in (8.0, 32.0, 128.0):
+    for _mu in (0.1, 1.0):
+        for _s in (0.3, 0.5, 0.7):
+            VARIANTS[f"now-w{_w:g}-mu{_mu:g}-s{_s:g}"] = {"weights": (_w, _w, _mu), "shrink": _s}
 VARIANTS["old-defaults"] = {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "root": "transfer", "retime": True,
                             "cleanup": True}
 
