@@ -140,6 +140,8 @@ def _unknown(source: str, where: str, table: dict, allowed: set) -> None:
 
 def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
     """Validate a recipe's contents (the parsed TOML) and build a Recipe."""
+    if not isinstance(data, dict):
+        raise RecipeError(f"recipe {source}: must be a table of settings, not {type(data).__name__}")
     _unknown(source, "", data, _TOP)
     name = data.get("name")
     if name is None:

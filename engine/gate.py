@@ -45,12 +45,10 @@ def mismatch(xa: list[np.ndarray], xb: np.ndarray, layout: Layout) -> np.ndarray
     sd_a = np.maximum(a.std(axis=0), floor)
     sd_b = np.maximum(xb.std(axis=0), floor)
     z = np.abs(np.log(sd_b / sd_a))
-    joint = np.array([n.rsplit(".", 1)[0] for n in layout.names])
-    out = np.empty_like(z)
-    for j in np.unique(joint):
-        m = joint == j
-        out[m] = z[m].max()
-    return out
+    _, joint = np.unique([n.rsplit(".", 1)[0] for n in layout.names], return_inverse=True)
+    worst = np.zeros(joint.max() + 1)
+    np.maximum.at(worst, joint, z)  # z >= 0
+    return worst[joint]
 
 
 def shares(xa: list[np.ndarray], xb: np.ndarray, layout: Layout, sigma: float) -> np.ndarray:

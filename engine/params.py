@@ -103,23 +103,31 @@ class Param:
         if kind == "float":
             ok = _is_number(value) and math.isfinite(value) and self.lo <= value <= self.hi
             if not ok:
-                raise ConfigError(self.name, f"must be a finite number in [{self.lo:g}, {self.hi:g}], got {value!r}")
+                raise ConfigError(
+                    self.name, f"must be a finite number in [{self.lo:g}, {self.hi:g}], got {_shown(value)}"
+                )
         elif kind == "int":
             if not (_is_whole(value) and self.lo <= value <= self.hi):
                 raise ConfigError(
-                    self.name, f"must be a whole number{self.rule} in [{self.lo}, {self.hi}], got {value!r}"
+                    self.name, f"must be a whole number{self.rule} in [{self.lo}, {self.hi}], got {_shown(value)}"
                 )
         elif kind == "choice":
             if not (isinstance(value, str) and value in self.choices):
-                raise ConfigError(self.name, f"must be one of {', '.join(self.choices)}, got {value!r}")
+                raise ConfigError(self.name, f"must be one of {', '.join(self.choices)}, got {_shown(value)}")
         elif kind == "bool":
             if not _is_bool(value):
-                raise ConfigError(self.name, f"must be true or false, got {value!r}")
+                raise ConfigError(self.name, f"must be true or false, got {_shown(value)}")
         elif kind == "str":
             if not isinstance(value, str) or not value:
-                raise ConfigError(self.name, f"must be {self.rule}, got {value!r}")
+                raise ConfigError(self.name, f"must be {self.rule}, got {_shown(value)}")
         elif not _is_feet(value):
-            raise ConfigError(self.name, f"must be {self.rule}, got {value!r}")
+            raise ConfigError(self.name, f"must be {self.rule}, got {_shown(value)}")
+
+
+def _shown(value: object, limit: int = 80) -> str:
+    """``repr(value)`` for a one-line error, cut short: a recipe may hold a huge value."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _is_bool(value: object) -> bool:
@@ -135,12 +143,20 @@ def _is_whole(value: object) -> bool:
     return isinstance(value, numbers.Integral) and not _is_bool(value)
 
 
+# A skeleton has a few legs; a name longer than this is no joint's (the BVH reader's joints have
+# short names), and a recipe or flag holding thousands of either is refused where it enters.
+MAX_LEGS = 16
+MAX_JOINT_NAME = 256
+
+
 def _is_feet(value: object) -> bool:
     return (
         isinstance(value, tuple)
-        and len(value) > 0
+        and 0 < len(value) <= MAX_LEGS
         and all(
-            isinstance(leg, tuple) and 1 <= len(leg) <= 2 and all(isinstance(n, str) and n for n in leg)
+            isinstance(leg, tuple)
+            and 1 <= len(leg) <= 2
+            and all(isinstance(n, str) and 0 < len(n) <= MAX_JOINT_NAME for n in leg)
             for leg in value
         )
     )
@@ -220,7 +236,7 @@ PARAMS: tuple[Param, ...] = (
         optional=True,
         flag="--feet",
         metavar="ANKLE[,TOE]",
-        rule="a list of legs, each [ankle] or [ankle, toe] joint names",
+        rule=f"a list of legs (1 to {MAX_LEGS}), each [ankle] or [ankle, toe] joint names",
         keyed=None,
     ),
     Param(

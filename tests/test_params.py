@@ -153,6 +153,17 @@ def test_cleanup_and_feet_in_a_recipe():
         parse_recipe({**BASE, "engine": {"feet": [["A", "B", "C"]]}}, "feet.toml")
 
 
+def test_huge_settings_are_refused_in_one_short_line():
+    """A recipe may hold anything TOML can: thousands of legs, a name of megabytes, not a table."""
+    for feet in ([["LeftAnkle"]] * 100_000, [["L" * 100_000]]):
+        with pytest.raises(RecipeError, match=r"^recipe big.toml: engine.feet: must be a list of legs") as err:
+            parse_recipe({**BASE, "engine": {"feet": feet}}, "big.toml")
+        assert len(str(err.value)) < 300 and "\n" not in str(err.value)
+    for data in (5, [BASE], None):
+        with pytest.raises(RecipeError, match="must be a table of settings"):
+            parse_recipe(data, "odd.toml")
+
+
 def _flags(p: Param, value: object) -> list[str]:
     """Command-line options that set ``p`` to ``value`` (the others of its flag at defaults)."""
     if p.kind == "bool":
