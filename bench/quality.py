@@ -130,6 +130,15 @@ for _w in (8.0, 32.0, 128.0):
     for _mu in (0.1, 1.0):
         for _s in (0.3, 0.5, 0.7):
             VARIANTS[f"now-w{_w:g}-mu{_mu:g}-s{_s:g}"] = {"weights": (_w, _w, _mu), "shrink": _s}
+# Which examples: "oracle" fits B -> truth itself (A = B, A' = the truth: a ceiling for each
+# model, not a method); "all-takes" gives every walk take of the case's half as example pairs.
+VARIANTS["oracle-offset"] = {"model": "offset", "retime": False, "cleanup": False, "examples": "oracle"}
+VARIANTS["oracle-offset+cleanup"] = {"model": "offset", "retime": False, "examples": "oracle"}
+VARIANTS["all-takes"] = {"examples": "all-takes"}
+VARIANTS["all-takes-nocleanup"] = {"cleanup": False, "examples": "all-takes"}
+VARIANTS["offset-all-takes"] = {"model": "offset", "retime": False, "cleanup": False, "examples": "all-takes"}
+for _s in (0.3, 0.7):
+    VARIANTS[f"all-takes-s{_s:g}"] = {"shrink": _s, "examples": "all-takes"}
 VARIANTS["old-defaults"] = {"weights": (8.0, 8.0, 0.1), "shrink": 0.0, "root": "transfer", "retime": True,
                             "cleanup": True}
 
@@ -150,6 +159,7 @@ class Case:
         return f"{self.a}+{self.a_prime}+{self.b}+{self.truth}"
 
 
+@cache
 def _labels() -> dict[tuple[str, str], list[int]]:
     takes: dict[tuple[str, str], list[int]] = defaultdict(list)
     for p in sorted(DATA.glob("dataset-2_*.bvh")):
@@ -209,9 +219,23 @@ def clip(name: str) -> Motion:
 
 def config_of(kw: dict) -> AnalogyConfig:
     kw = dict(kw)
+    kw.pop("examples", None)
     if "weights" in kw:
         kw["weights"] = Weights(*kw["weights"])
     return AnalogyConfig(**kw)
+
+
+def examples_of(case: Case, which: str | None) -> tuple[Motion | list[Motion], Motion | list[Motion]]:
+    """A and A' of a case: its own pair, every walk take of its half (same two styles), or the
+    oracle pair (B, truth)."""
+    if which is None:
+        return clip(case.a), clip(case.a_prime)
+    if which == "oracle":
+        return clip(case.b), clip(case.truth)
+    takes = _labels()[("walk", "normal")]
+    walks = [t for t in takes if half_of("walk", t, len(takes)) == case.half]
+    s1, s2 = case.a.split("_")[1], case.a_prime.split("_")[1]
+    return [clip(label("walk", s1, t)) for t in walks], [clip(label("walk", s2, t)) for t in walks]
 
 
 # Bump when what run_one measures changes: cached results carry it in their key.
@@ -302,7 +326,8 @@ def run_case(job: tuple[Case, list[str]]) -> list[dict]:
             motion = truth
         else:
             try:
-                result = analogize(clip(case.a), clip(case.a_prime), b, config_of(spec))
+                a, a_prime = examples_of(case, spec.get("examples"))
+                result = analogize(a, a_prime, b, config_of(spec))
                 motion, diag = result.motion, result.diagnostics
             except Exception as e:  # noqa: BLE001 - a failed case is a result to report, not a crash
                 motion, error = b, f"{type(e).__name__}: {e}"
@@ -413,6 +438,41 @@ def summarise(recs: dict[tuple[str, str], dict], subset: list[Case], variants: l
     return rows
 
 
+def agreement(subset: list[Case]) -> list[dict]:
+    """How far the examples' change points where the target's does, per group.
+
+    Per case, the change of the per-joint mean rotations (the classifier's mean features,
+    radians) from A to A' (``da``) and from B to the truth (``db``), and their cosine. Moving B's
+    means by any multiple k of ``da`` leaves at best |db|·sqrt(1 − cos²) of the way, so
+    1 / sqrt(1 − cos²) (1 when cos ≤ 0) bounds what scaling the examples' constant change can
+    gain in that space: a ceiling for the offset, not for a model that varies in time.
+    """
+    k = len(_reference()[0]) * 3
+    rows = []
+    for group in ("all", "direction", "locomotion", "in-place"):
+        cos = []
+        for c in subset:
+            if group in ("all", c.group):
+                da = clip_features(c.a_prime)[:k] - clip_features(c.a)[:k]
+                db = clip_features(c.truth)[:k] - clip_features(c.b)[:k]
+                cos.append(float(da @ db / (np.linalg.norm(da) * np.linalg.norm(db))))
+        if cos:
+            x = np.array(cos)
+            bound = 1 / np.sqrt(1 - np.clip(x, 0, None) ** 2)
+            rows.append({"group": group, "n": len(x), "cos": float(np.median(x)),
+                         "cos_p10": float(np.quantile(x, 0.1)), "opposed": float(np.mean(x < 0)),
+                         "bound": float(np.median(bound)), "bound_125": float(np.mean(bound >= 1.25))})
+    return rows
+
+
+def agreement_table(rows: list[dict]) -> str:
+    lines = ["| group | n | median cos(A→A', B→truth) | 10th percentile | cos < 0 | median bound | bound ≥ 1.25 |",
+             "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['group']} | {r['n']} | {r['cos']:.2f} | {r['cos_p10']:.2f} | {r['opposed']:.0%} | {r['bound']:.3f}"
+              f" | {r['bound_125']:.0%} |" for r in rows]
+    return "\n".join(lines)
+
+
 def table(rows: list[dict]) -> str:
     head = ("| variant | group | n | median d (cm) | median gain | improved | ≥ offset | worst | ms/analogy "
             "| \\|cadence err\\| (steps/s) | style recognised | slide carried / own (cm/frame) |"
@@ -460,6 +520,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--groups", default="direction,locomotion,in-place", help="comma-separated case groups to run")
     p.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md and the plot alone")
     p.add_argument("--json", type=Path, help="also write the summary rows here")
+    p.add_argument("--agreement", action="store_true",
+                   help="only print how far the examples' change agrees with the truth's (no analogies run)")
     args = p.parse_args(argv)
     if not DATA.is_dir():
         print(f"no data at {DATA} (set MANA_QUALITY_DATA)", file=sys.stderr)
@@ -476,6 +538,12 @@ def main(argv: list[str] | None = None) -> int:
     halves = ["tune", "held"] if args.half == "both" else [args.half]
     groups = set(args.groups.split(","))
     chosen = [c for c in every if c.half in halves and args.kind in ("both", c.kind) and c.group in groups]
+    if args.agreement:
+        for half in halves:
+            rows = agreement([c for c in chosen if c.half == half])
+            print(f"### {half} half: the examples' change against the truth's ({rows[0]['n']} cases)\n\n"
+                  f"{agreement_table(rows)}\n")
+        return 0
     jobs = [(c, variants) for c in chosen]
     t0 = time.perf_counter()
     recs: dict[tuple[str, str], dict] = {}

@@ -72,3 +72,21 @@ def test_defaults_are_not_worse_than_the_offset(gains):
     share = np.mean(gains["defaults"] >= gains["offset"] - 1e-9)
     print(f"\ndefaults >= offset on {share:.0%}; offset median {np.median(gains['offset']):.3f}")
     assert share >= OFFSET_SHARE_AT_LEAST
+
+
+def test_the_examples_change_points_where_a_turning_walks_does_not_where_a_waves_does():
+    rows = {r["group"]: r for r in quality.agreement(HELD)}
+    print("\n" + quality.agreement_table(list(rows.values())))
+    assert rows["direction"]["cos"] > 0.9
+    assert rows["in-place"]["cos"] < 0.5
+    assert 0 < rows["in-place"]["opposed"] < 0.5
+
+
+def test_every_walk_take_of_the_half_is_given_as_examples():
+    case = next(c for c in HELD if c.kind == "style")
+    a, a_prime = quality.examples_of(case, "all-takes")
+    s1, s2 = case.a.split("_")[1], case.a_prime.split("_")[1]
+    assert [m.name for m in a] == [f"dataset-2_walk_{s1}_{t:03d}.bvh" for t in (2, 4)]
+    assert [m.name for m in a_prime] == [f"dataset-2_walk_{s2}_{t:03d}.bvh" for t in (2, 4)]
+    b, truth = quality.examples_of(case, "oracle")
+    assert (b.name, truth.name) == (f"dataset-2_{case.b}.bvh", f"dataset-2_{case.truth}.bvh")
