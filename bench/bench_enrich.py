@@ -212,24 +212,22 @@ def child_flow(a: dict) -> dict:
 
     cat = Path(a["catalog"])
     prefect_environment(cat)
-    from prefect.client.orchestration import get_client
-
     from flows.enrich import enrich
-    from flows.runners import api_for_workers, task_runner
+    from flows.local_api import local_api
+    from flows.runners import task_runner
     from mana.pipeline_commands import _silence_shutdown_noise
 
     _silence_shutdown_noise()
     prof = _instrument()
     t0 = time.perf_counter()
-    with get_client(sync_client=True) as c:  # starts the temporary API before the clock starts
-        c.api_healthcheck()
+    api = local_api()  # the temporary API starts before the clock of the phases starts
+    api.__enter__()
     api_start = time.perf_counter() - t0
     results = {"api_start": api_start}
 
     def run():
         runner = task_runner(a["runner"], None, CORES)
-        with api_for_workers(runner):
-            return enrich.with_options(task_runner=runner)(str(cat), a["recipe"], a["batch"], report=a["report"])
+        return enrich.with_options(task_runner=runner)(str(cat), a["recipe"], a["batch"], report=a["report"])
 
     if a.get("memory"):  # the memory mode: Python's heap traced in the flow's process
         import tracemalloc
@@ -243,6 +241,7 @@ def child_flow(a: dict) -> dict:
     if a.get("memory"):
         results["heap_after"], results["heap_peak"] = tracemalloc.get_traced_memory()
     results["maxrss_self"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    api.__exit__(None, None, None)
     return results
 
 

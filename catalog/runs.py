@@ -158,7 +158,10 @@ class RunSummary:
         self.status, self.finished_at, self.report = "completed", _now(), report
 
     def fail(self, error: BaseException) -> None:
-        text = str(error).splitlines()[0] if str(error) else type(error).__name__
+        if isinstance(error, KeyboardInterrupt):
+            text = "interrupted (Ctrl-C)"
+        else:
+            text = str(error).splitlines()[0] if str(error) else type(error).__name__
         self.status, self.finished_at, self.error = "failed", _now(), text
 
     # -- what the rows say -------------------------------------------------------------------

@@ -16,8 +16,6 @@ compute starts none. Its workers end when the process that made the runner does
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
 RUNNERS = ("local", "processes", "threads", "dask")
 PROCESSES_FROM = 250  # targets to compute: where the two cross on 2 cores (bench/RESULTS.md)
 
@@ -62,8 +60,6 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
         return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True})
     from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
-    from catalog.lifeline import watch_parent
-
     if runner == "local":
         runner = "threads" if todo is not None and todo < PROCESSES_FROM else "processes"
     if runner == "threads":
@@ -71,32 +67,16 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
     # Prefect submits from threads of its own, so a worker watches its parent process rather
     # than relying on PR_SET_PDEATHSIG (catalog/lifeline.py). No pid is fixed here: a served
     # deployment pickles this runner into the process that runs the flow, whose workers these are.
-    return ProcessPoolTaskRunner(max_workers=workers, initializer=watch_parent)
+    return ProcessPoolTaskRunner(max_workers=workers, initializer=start_worker)
 
 
-@contextmanager
-def api_for_workers(runner):
-    """Embedded mode with worker processes (a process pool or dask): start the temporary Prefect
-    API here, in the flow's process, and put its URL in the flow's settings. The settings travel
-    with every task, so worker processes report to this API instead of each starting a temporary server of
-    its own on the same database (slow, and past Prefect's 20 s startup limit on a busy
-    machine the task fails). Only for a local cluster or one on this host: the temporary API
-    listens on 127.0.0.1; workers on other hosts need a real server (PREFECT_API_URL)."""
-    from urllib.parse import urlsplit
+def start_worker() -> None:
+    """Process pool initializer: end with the parent process (``catalog.lifeline.watch_parent``),
+    and leave a Ctrl-C in the terminal to the command, which ends the run and the pool (a worker
+    that took it would die mid-batch with a traceback of its own)."""
+    import signal
 
-    from prefect.settings import PREFECT_API_URL, get_current_settings, temporary_settings
-    from prefect.task_runners import ThreadPoolTaskRunner
+    from catalog.lifeline import watch_parent
 
-    address = getattr(runner, "address", None)
-    host = address and urlsplit(address if "://" in address else "tcp://" + address).hostname
-    local = address is None or host in ("127.0.0.1", "localhost", "::1")
-    in_process = isinstance(runner, ThreadPoolTaskRunner)
-    if get_current_settings().api.url or in_process or not local:
-        yield
-        return
-    from prefect.server.api.server import SubprocessASGIServer
-
-    server = SubprocessASGIServer()  # the instance get_client() would start; stopped at exit
-    server.start()
-    with temporary_settings(updates={PREFECT_API_URL: server.api_url}):
-        yield
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    watch_parent()

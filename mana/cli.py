@@ -244,6 +244,14 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as e:
         print(f"mana {args.command}: error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        # Every write to the catalog is atomic (catalog/store.py): a run stopped here keeps what
+        # it committed, and its record says it was interrupted.
+        again = ""
+        if args.command in ("enrich", "nightly"):
+            again = "; what was committed stays, the same command does the rest"
+        print(f"mana {args.command}: interrupted{again}", file=sys.stderr)
+        return 130
     except Exception as e:
         if not isinstance(e, (OSError, *_user_errors())):
             raise

@@ -19,7 +19,8 @@ import time
 from contextlib import nullcontext
 from pathlib import Path
 
-from flows.runners import RUNNERS, api_for_workers, task_runner
+from flows.local_api import local_api
+from flows.runners import RUNNERS, task_runner
 
 from . import tables
 from .engine_options import add_engine_options, engine_config, engine_settings, engine_table, given
@@ -480,7 +481,7 @@ def _nightly(args: argparse.Namespace) -> int:
     runner = _runner(args)
     with (
         progress_display(args.format == "table", add_progress_listener),
-        api_for_workers(runner),
+        local_api(runner),
         tags(f"catalog:{args.catalog.resolve().name}", "nightly"),
     ):
         result = nightly.with_options(task_runner=runner)(

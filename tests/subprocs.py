@@ -40,6 +40,10 @@ def signal_group(p: subprocess.Popen, sig: int) -> None:
         pass
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Procs:
     """Subprocesses of one test, each in its own session, and every descendant seen; teardown
     ends whatever is left (psutil will not signal a pid that now names another process)."""
@@ -49,11 +53,19 @@ class Procs:
         self.started: list[tuple[subprocess.Popen, str]] = []
         self.family: dict[int, psutil.Process] = {}
 
-    def start(self, name: str, args: list, env: dict, cwd: Path = ROOT) -> subprocess.Popen:
-        """Start ``args`` with stdout and stderr in ``LOGS/name.out`` and ``.err``."""
+    def start(self, name: str, args: list, env: dict, cwd: Path = ROOT, ctrl_c: bool = False) -> subprocess.Popen:
+        """Start ``args`` with stdout and stderr in ``LOGS/name.out`` and ``.err``. ``ctrl_c``: with
+        SIGINT's default action, as a shell starts a foreground job (a test run in the background
+        of a script inherits SIGINT ignored, and would pass that on)."""
         with open(self.logs / f"{name}.out", "w") as out, open(self.logs / f"{name}.err", "w") as err:
             p = subprocess.Popen(
-                [str(a) for a in args], cwd=cwd, env=env, stdout=out, stderr=err, start_new_session=True
+                [str(a) for a in args],
+                cwd=cwd,
+                env=env,
+                stdout=out,
+                stderr=err,
+                start_new_session=True,
+                preexec_fn=_default_sigint if ctrl_c else None,
             )
         self.started.append((p, name))
         return p

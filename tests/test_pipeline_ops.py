@@ -135,6 +135,43 @@ def _cache_keys(cat: Path) -> set[str]:
     return {p.stem for p in (cat / "cache" / "results").rglob("*.npz") if not p.name.startswith(".tmp-")}
 
 
+@pytest.mark.parametrize("runner", ["local", "processes"])
+def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, procs, tmp_path, runner):
+    """A Ctrl-C in the terminal (SIGINT to the command's process group): the command ends with one
+    line and status 130, not tracebacks of a temporary Prefect API that the same Ctrl-C stopped;
+    its record says so; nothing of its family is left; the catalog is whole; a rerun does the rest."""
+    cat = copy_catalog(base_catalog, tmp_path / runner)
+    ingest_parts = _parts(cat)
+    args = _enrich_args(cat, "--batch-size", "2", "--runner", runner)
+    p = procs.start("interrupted", args, child_env(), ctrl_c=True)
+    deadline = time.monotonic() + WAIT_S
+    while not _parts(cat) - ingest_parts:  # workers are up and mid-run
+        assert p.poll() is None, f"enrich ended before its first commit:\n{procs.output('interrupted')[1][-3000:]}"
+        assert time.monotonic() < deadline, "no derived commit within the time limit"
+        time.sleep(0.01)
+    family = procs.descendants(p)
+    assert any("flows.local_api" in " ".join(c.cmdline()) for c in family)  # the API's keeper
+    signal_group(p, signal.SIGINT)
+    rc, out, err = procs.wait(p, "interrupted")
+    assert rc == 130, err[-3000:]
+    assert "Traceback" not in err, err[-3000:]
+    assert err.strip().splitlines()[-1] == (
+        "mana enrich: interrupted; what was committed stays, the same command does the rest"
+    )
+    _, alive = psutil.wait_procs(family, timeout=WAIT_S)
+    assert alive == [], [" ".join(c.cmdline()) for c in alive]
+    (record,) = [r for r in (cat / "runs").glob("*.json") if not r.name.startswith(".")]
+    stopped = json.loads(record.read_text())
+    assert stopped["status"] == "failed" and stopped["error"] == "interrupted (Ctrl-C)"
+    assert set(stopped["clips"]) <= set(_derived(cat))
+    done = _derived(cat)
+    assert 1 <= len(done) < N_TARGETS
+    assert fsck(Catalog(cat)).problems == []
+    rerun = procs.json(procs.start("rerun", _enrich_args(cat), child_env()), "rerun")
+    assert rerun["already_derived"] == len(done) and rerun["failed"] == 0
+    assert rerun["computed"] + rerun["cached"] == N_TARGETS - len(done)
+
+
 def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_server, procs, tmp_path):
     cat = copy_catalog(base_catalog, tmp_path / "killed")
     keys = {j.key: j.target for j in prepare(Catalog(cat), load_recipe(RECIPE)).todo}
