@@ -359,7 +359,7 @@ def _enrich(args: argparse.Namespace) -> int:
     the_plan = prepare(cat, the_recipe, args.retry_failed)
     if args.dry_run or not the_plan.todo:
         summary = RunSummary.planned(the_plan, run_id=None)
-        _print_summary(summary, args.format, args.dry_run)
+        _print_summary(summary, args.format, args.dry_run, the_plan.name_of)
         return 1 if summary.failed and not args.dry_run else 0
     cat.check_writable()  # before anything imports Prefect, which may make its home in the catalog
     _runner(args, check_only=True)  # a runner that cannot be made is said before Prefect is set up
@@ -382,9 +382,10 @@ def _enrich(args: argparse.Namespace) -> int:
     return 1 if summary.failed else 0
 
 
-def _print_summary(summary, fmt: str, dry_run: bool = False) -> None:
+def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> None:
     """A ``catalog.runs.RunSummary`` as ``mana enrich`` prints it: a table of targets and the
-    counts, or with ``fmt="json"`` the counts, failures and new clips."""
+    counts, or with ``fmt="json"`` the counts, failures and new clips. ``name_of``: a target's
+    readable name (``catalog.enrich.Plan.name_of``) for the targets a dry run would compute."""
     already = summary.skipped + summary.cached
     if fmt == "json":
         out = {
@@ -412,33 +413,42 @@ def _print_summary(summary, fmt: str, dry_run: bool = False) -> None:
             f"{summary.skipped} already derived, {len(summary.failures)} failed before"
         )
         for t in summary.would_compute:
-            con.print(f"  would compute {t}")
+            con.print(f"  would compute {_named(t, name_of(t) if name_of else None)}")
         return
     t = tables.Table(
-        "target", "B'", "status", "fit residual", "length ratio", "foot slide", title=f"recipe {summary.recipe}"
-    )
+        "target", "clip", "B'", "status", "fit residual", "length ratio", "foot slide", "verdict",
+        title=f"recipe {summary.recipe}",
+    )  # fmt: skip
 
     def num(v):
         return "" if v is None else f"{v:.3g}"
 
     for r in summary.rows:
         t.add_row(
-            r.target, r.b_prime or "", r.status, num(r.fit_residual), num(r.length_ratio), num(r.foot_slide_after)
-        )
+            r.name or r.target, r.target, r.b_prime or "", r.status, num(r.fit_residual), num(r.length_ratio),
+            num(r.foot_slide_after), r.verdict or "",
+        )  # fmt: skip
     tables.show(t)
     con.print(
         f"computed {summary.computed}, already done {already} "
         f"({summary.skipped} derived before, {summary.cached} from cache), failed {summary.failed}"
         + (f" · ran on {summary.task_runner}" if summary.computed or summary.cached else "")
     )
+    names = {r.target: r.name for r in summary.rows}
     for f in summary.failures:
         con.print(
-            f"  failed {f['target']}: {f['reason']}" + (" (failed before; --retry-failed)" if f.get("known") else "")
+            f"  failed {_named(f['target'], names.get(f['target']))}: {f['reason']}"
+            + (" (failed before; --retry-failed)" if f.get("known") else "")
         )
     for e in summary.excluded_pairs:
         con.print(f"  example pair {e.pair} ({e.a}, {e.a_prime}) left out for {e.targets} target(s): {e.verdict}")
     if summary.clips:
         con.print("new clips: " + " ".join(summary.clips))
+
+
+def _named(clip: str, name: str | None) -> str:
+    """A target as a curator reads it: the name it was ingested under, with its clip id."""
+    return f"{name} ({clip})" if name and name != clip else clip
 
 
 # What a nightly run lists target by target: what changed, failed or was left out; the targets
@@ -457,7 +467,7 @@ def _print_recipe_line(summary) -> None:
     for r in summary.rows:
         if r.status in _QUIET_STATUSES:
             continue
-        line = f"  {r.status} {r.target}"
+        line = f"  {r.status} {_named(r.target, r.name)}"
         if r.b_prime:
             line += f" -> {r.b_prime}"
         if r.reason:

@@ -180,8 +180,8 @@ def test_pipes_get_full_width_plain_tables(cat):
     # the enrich summary printed to a pipe: plain, B' id whole
     _, out, _ = cat["runs"]["habits-tty"]
     _plain(out)
-    [row] = [ln for ln in out.splitlines() if ln.startswith(clip)]
-    assert row.split()[:3] == [clip, b_prime, "computed"]
+    [row] = [ln for ln in out.splitlines() if ln.startswith(b_name + " ")]
+    assert row.split()[:4] == [b_name, clip, b_prime, "computed"]
 
 
 def test_a_terminal_gets_a_drawn_table_without_colour_under_no_color(cat):
@@ -353,3 +353,16 @@ def test_progress_says_what_it_waits_for(cat):
     assert lines[0].startswith("prefect: temporary local API (state in ")
     assert lines[1:3] == ["enrich habits-pipe 0/1", "enrich habits-pipe 1/1"]
     assert "\x1b" not in log
+
+
+def test_enrich_tables_name_each_target_by_the_file_it_came_from(cat):
+    _, out, _ = cat["runs"]["habits-pipe"]
+    _plain(out)
+    lines = out.splitlines()
+    head = lines.index(next(ln for ln in lines if ln.startswith("target ")))
+    assert lines[head].split() == ["target", "clip", "B'", "status", "fit", "residual", "length", "ratio", "foot",
+                                   "slide", "verdict"]  # fmt: skip
+    [target] = _ids(cat["root"], "--tag", "content:raise-up-left-hand", "--kind", "captured")
+    name, clip, b_prime, status = lines[head + 1].split()[:4]
+    assert (name, clip, status) == ("dataset-2_raise-up-left-hand_normal_001", target, "computed")
+    assert b_prime == _ids(cat["root"], "--recipe", "habits-pipe")[0]
