@@ -213,15 +213,14 @@ def child_flow(a: dict) -> dict:
     cat = Path(a["catalog"])
     prefect_environment(cat)
     from flows.enrich import enrich
-    from flows.local_api import local_api
+    from flows.local_api import use_local_api
     from flows.runners import task_runner
     from mana.pipeline_commands import _silence_shutdown_noise
 
     _silence_shutdown_noise()
     prof = _instrument()
     t0 = time.perf_counter()
-    api = local_api()  # the temporary API starts before the clock of the phases starts
-    api.__enter__()
+    use_local_api()  # the temporary API starts before the clock of the phases starts
     api_start = time.perf_counter() - t0
     results = {"api_start": api_start}
 
@@ -241,7 +240,6 @@ def child_flow(a: dict) -> dict:
     if a.get("memory"):
         results["heap_after"], results["heap_peak"] = tracemalloc.get_traced_memory()
     results["maxrss_self"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    api.__exit__(None, None, None)
     return results
 
 

@@ -36,7 +36,7 @@ from catalog import Catalog
 from catalog.enrich import Plan, batches, commit_patiently
 from catalog.recipes import RecipeError, load_recipe, recipe_of
 from catalog.runs import FAILED_BEFORE, RunSummary, save_run
-from flows.local_api import local_api
+from flows.local_api import use_local_api
 from flows.runners import task_runner
 from tasks.enrich import analogize_batch, plan_recipe
 from viz.runs import add_target, run_writer
@@ -339,7 +339,8 @@ def run_enrich(catalog: Path, recipe: str | dict, runner, plan: Plan | None = No
         plan_id = uuid.uuid4().hex
         _PLANS[plan_id] = plan
     try:
-        with local_api(runner), tags(*run_tags(name, catalog, "enrich")):
+        use_local_api(runner)
+        with tags(*run_tags(name, catalog, "enrich")):
             return enrich.with_options(task_runner=runner)(str(catalog), recipe, plan_id=plan_id, **params)
     finally:
         _PLANS.pop(plan_id or "", None)

@@ -6,18 +6,21 @@ the terminal goes to that whole group, so it stopped the API at the very moment 
 interrupted, wanted to tell the API it crashed: the command then spent over a minute retrying
 a dead server and printed several tracebacks (measured: 71 s with worker processes, 86 s with
 threads). So the API runs under a small keeper process in a session of its own, which Ctrl-C
-does not reach: the interrupted flow records its end, the command exits at once, and the
-keeper stops the API when the command closes its pipe, or when the command is gone (the pipe
-reads end-of-file however the command ends; ``catalog.lifeline`` ends it too).
+does not reach: the interrupted flow records its end and the command exits.
+
+Like Prefect's own temporary API, it is started once per process and stopped when the process
+exits (after Prefect's last log and event flushes, which run at exit too): the keeper stops it
+when its pipe from this process closes, however this process ends (``catalog.lifeline`` ends
+it too).
 """
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import subprocess
 import sys
-from contextlib import contextmanager
 from urllib.parse import urlsplit
 
 STOP_S = 15.0  # for the keeper to stop the API once told to
@@ -45,10 +48,9 @@ def keep() -> None:
         server.stop()
 
 
-@contextmanager
-def local_api(runner=None):
-    """Run what is inside against Prefect's temporary API, in a session of its own, when no
-    Prefect API is configured (a user's own server, profile or PREFECT_API_URL, always wins).
+def use_local_api(runner=None) -> str | None:
+    """Point this process at Prefect's temporary API, in a session of its own, when no Prefect API
+    is configured (a user's own server, profile or PREFECT_API_URL always wins).
 
     Parameters
     ----------
@@ -56,24 +58,26 @@ def local_api(runner=None):
         A dask runner on another host needs a real server (the temporary API listens on
         127.0.0.1): nothing is started for it, and Prefect says so as it would.
 
-    Yields
-    ------
+    Returns
+    -------
     str or None
-        The temporary API's URL, or None when none was started.
+        The temporary API's URL when this call started it, else None.
 
-    The URL goes into the current Prefect settings, which travel with every task: worker
-    processes report to this API rather than each starting a temporary server of its own on
-    the same database (slow, and past Prefect's startup limit on a busy machine a task fails).
+    The URL goes into the environment and Prefect's global settings, not only a settings
+    context: the settings travel with every task, so worker processes report to this API
+    rather than each starting a temporary server of its own on the same database, and threads
+    Prefect starts without the context (its event loop, the process pool's message
+    forwarding) would otherwise start one in the command's process group.
     """
-    from prefect.settings import PREFECT_API_URL, get_current_settings, temporary_settings
+    from prefect.context import refresh_global_settings_context
+    from prefect.settings import get_current_settings
 
     address = getattr(runner, "address", None)
     host = address and urlsplit(address if "://" in address else "tcp://" + address).hostname
     local = address is None or host in ("127.0.0.1", "localhost", "::1")
     settings = get_current_settings()
     if settings.api.url or not local:
-        yield None
-        return
+        return None
     env = {**os.environ, **settings.to_environment_variables(exclude_unset=True)}
     keeper = subprocess.Popen(
         [sys.executable, "-c", "from flows.local_api import keep; keep()"],
@@ -84,17 +88,24 @@ def local_api(runner=None):
     )
     try:
         line = keeper.stdout.readline().decode(errors="replace").strip()
-        if not line.startswith("http"):
-            keeper.wait()
-            why = line.removeprefix("error: ") or f"its keeper exited with status {keeper.returncode}"
-            raise LocalApiError(f"prefect: the temporary local API did not start: {why}")
-        with temporary_settings(updates={PREFECT_API_URL: line}):
-            yield line
-    finally:
-        keeper.stdin.close()
-        try:
-            keeper.wait(timeout=STOP_S)
-        except subprocess.TimeoutExpired:
-            keeper.kill()
-            keeper.wait()
-        keeper.stdout.close()
+    except BaseException:
+        _stop(keeper)
+        raise
+    if not line.startswith("http"):
+        _stop(keeper)
+        why = line.removeprefix("error: ") or f"its keeper exited with status {keeper.returncode}"
+        raise LocalApiError(f"prefect: the temporary local API did not start: {why}")
+    atexit.register(_stop, keeper)
+    os.environ["PREFECT_API_URL"] = line
+    refresh_global_settings_context()
+    return line
+
+
+def _stop(keeper: subprocess.Popen) -> None:
+    keeper.stdin.close()
+    try:
+        keeper.wait(timeout=STOP_S)
+    except subprocess.TimeoutExpired:
+        keeper.kill()
+        keeper.wait()
+    keeper.stdout.close()

@@ -19,7 +19,7 @@ import time
 from contextlib import nullcontext
 from pathlib import Path
 
-from flows.local_api import local_api
+from flows.local_api import use_local_api
 from flows.runners import RUNNERS, task_runner
 
 from . import tables
@@ -489,9 +489,9 @@ def _nightly(args: argparse.Namespace) -> int:
 
     _silence_shutdown_noise()
     runner = _runner(args)
+    use_local_api(runner)
     with (
         progress_display(args.format == "table", add_progress_listener),
-        local_api(runner),
         tags(f"catalog:{args.catalog.resolve().name}", "nightly"),
     ):
         result = nightly.with_options(task_runner=runner)(
