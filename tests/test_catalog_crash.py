@@ -57,7 +57,23 @@ if a.get("go"):
         if time.monotonic() > deadline:
             sys.exit(3)
         time.sleep(0.002)
-r = ingest(cat, a["folders"], tags=a.get("tags", []), workers=1, batch=a["batch"])
+def lockstep(done, total):
+    # After each batch this writer committed (file done - 1 ended it), wait for the other
+    # writer's batch of the same number, so that their commits interleave however the machine
+    # schedules the two processes (or until the other has finished).
+    n, end = divmod(done - 1, a["batch"])
+    if end or not n:
+        return
+    Path(f"{a['me']}.{n}").touch()
+    deadline = time.monotonic() + 30
+    while not (Path(f"{a['other']}.{n}").exists() or Path(f"{a['other']}.done").exists()):
+        if time.monotonic() > deadline:
+            return
+        time.sleep(0.002)
+step = lockstep if a.get("me") else None
+r = ingest(cat, a["folders"], tags=a.get("tags", []), workers=1, batch=a["batch"], progress=step)
+if a.get("me"):
+    Path(f"{a['me']}.done").touch()
 Path(a["out"]).write_text(json.dumps({"added": r.added, "already_present": r.already_present, "failed": r.failed}))
 """
 
@@ -124,9 +140,12 @@ def work(tmp_path_factory):
 # -- helpers --------------------------------------------------------------------------------
 
 
-def _start(script: Path, cat: Path, folders, out: Path, batch: int = BATCH, tags=(), go=None, ready=None):
+def _start(
+    script: Path, cat: Path, folders, out: Path, batch: int = BATCH, tags=(), go=None, ready=None, me=None, other=None
+):
     args = {"catalog": str(cat), "folders": [str(f) for f in folders], "batch": batch, "tags": list(tags)}
     args |= {"out": str(out), "go": go and str(go), "ready": ready and str(ready)}
+    args |= {"me": me and str(me), "other": other and str(other)}
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen([sys.executable, str(script), json.dumps(args)], cwd=ROOT, env=env)
 
@@ -412,11 +431,13 @@ def test_concurrent_ingests_lose_and_duplicate_nothing(work, procs):
         "b": [src / f"k{k:02d}" for k in (0, 1, 2, 5, 6, 7)],
     }
     go = cat.parent / "concurrent.go"
+    turn = {w: cat.parent / f"concurrent-{w}.turn" for w in folders}  # batch by batch, in lockstep
     outs = {}
     for w, fs in folders.items():
         outs[w] = cat.parent / f"concurrent-{w}.json"
         ready = cat.parent / f"concurrent-{w}.ready"
-        procs.append(_start(work["script"], cat, fs, outs[w], batch=16, go=go, ready=ready))
+        other = turn["b" if w == "a" else "a"]
+        procs.append(_start(work["script"], cat, fs, outs[w], batch=16, go=go, ready=ready, me=turn[w], other=other))
     deadline = time.monotonic() + TIMEOUT_S
     while not all((cat.parent / f"concurrent-{w}.ready").exists() for w in folders):
         assert time.monotonic() < deadline and all(p.poll() is None for p in procs[-2:])
