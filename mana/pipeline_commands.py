@@ -489,11 +489,11 @@ def _nightly(args: argparse.Namespace) -> int:
 
     _silence_shutdown_noise()
     runner = _runner(args)
-    use_local_api(runner)
     with (
-        progress_display(args.format == "table", add_progress_listener),
+        progress_display(args.format == "table", add_progress_listener),  # its label: before the API starts
         tags(f"catalog:{args.catalog.resolve().name}", "nightly"),
     ):
+        use_local_api(runner)
         result = nightly.with_options(task_runner=runner)(
             str(args.catalog), str(args.recipes), workers=args.workers, retry_failed=args.retry_failed
         )
