@@ -26,8 +26,9 @@ from urllib.parse import urlsplit
 STOP_S = 15.0  # for the keeper to stop the API once told to
 
 
-class LocalApiError(RuntimeError):
-    """Prefect's temporary API did not start."""
+class LocalApiError(OSError):
+    """Prefect's temporary API did not start: a failure of the machine (a port, the disk, its
+    database), said in one line as the CLI says OSErrors."""
 
 
 def keep() -> None:
