@@ -5,6 +5,7 @@ Run by hand (results into bench/RESULTS.md, a plot into bench/quality.png):
     .venv/bin/python bench/quality.py                 # every variant, both halves, write RESULTS
     .venv/bin/python bench/quality.py --half tune     # the tuning half only (choose defaults)
     .venv/bin/python bench/quality.py --variants defaults,offset --no-write
+    .venv/bin/python bench/quality.py --agreement     # how far the examples point at the truth
 
 Cases (``../shared/data_samples_src/bandai_namco_dataset2``, 168 files, SOURCES.md):
 
