@@ -25,6 +25,8 @@ from urllib.parse import urlsplit
 
 STOP_S = 15.0  # for the keeper to stop the API once told to
 
+_pending: subprocess.Popen | None = None  # a keeper started, its URL not read yet
+
 
 class LocalApiError(OSError):
     """Prefect's temporary API did not start: a failure of the machine (a port, the disk, its
@@ -49,6 +51,33 @@ def keep() -> None:
         server.stop()
 
 
+def start_local_api(address: str | None = None) -> None:
+    """Start the keeper of Prefect's temporary API now, without waiting for it, when
+    ``use_local_api`` will want it: a command calls this as soon as its Prefect settings are
+    chosen, so that the API starts while the command imports and plans (about 1 s here).
+
+    Parameters
+    ----------
+    address : str, optional
+        The dask scheduler the run will use (none for the local runners).
+    """
+    global _pending
+    from prefect.settings import get_current_settings
+
+    settings = get_current_settings()
+    if _pending is not None or settings.api.url or not _on_this_host(address):
+        return
+    env = {**os.environ, **settings.to_environment_variables(exclude_unset=True)}
+    _pending = subprocess.Popen(
+        [sys.executable, "-c", "from flows.local_api import keep; keep()"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        env=env,
+        start_new_session=True,
+    )
+    atexit.register(_stop, _pending)
+
+
 def use_local_api(runner=None) -> str | None:
     """Point this process at Prefect's temporary API, in a session of its own, when no Prefect API
     is configured (a user's own server, profile or PREFECT_API_URL always wins).
@@ -70,39 +99,32 @@ def use_local_api(runner=None) -> str | None:
     Prefect starts without the context (its event loop, the process pool's message
     forwarding) would otherwise start one in the command's process group.
     """
+    global _pending
     from prefect.context import refresh_global_settings_context
     from prefect.settings import get_current_settings
 
-    address = getattr(runner, "address", None)
-    host = address and urlsplit(address if "://" in address else "tcp://" + address).hostname
-    local = address is None or host in ("127.0.0.1", "localhost", "::1")
-    settings = get_current_settings()
-    if settings.api.url or not local:
+    if get_current_settings().api.url or not _on_this_host(getattr(runner, "address", None)):
         return None
-    env = {**os.environ, **settings.to_environment_variables(exclude_unset=True)}
-    keeper = subprocess.Popen(
-        [sys.executable, "-c", "from flows.local_api import keep; keep()"],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        env=env,
-        start_new_session=True,
-    )
-    try:
-        line = keeper.stdout.readline().decode(errors="replace").strip()
-    except BaseException:
-        _stop(keeper)
-        raise
+    start_local_api()
+    keeper, _pending = _pending, None
+    line = keeper.stdout.readline().decode(errors="replace").strip()
     if not line.startswith("http"):
         _stop(keeper)
         why = line.removeprefix("error: ") or f"its keeper exited with status {keeper.returncode}"
         raise LocalApiError(f"prefect: the temporary local API did not start: {why}")
-    atexit.register(_stop, keeper)
     os.environ["PREFECT_API_URL"] = line
     refresh_global_settings_context()
     return line
 
 
+def _on_this_host(address: str | None) -> bool:
+    host = address and urlsplit(address if "://" in address else "tcp://" + address).hostname
+    return address is None or host in ("127.0.0.1", "localhost", "::1")
+
+
 def _stop(keeper: subprocess.Popen) -> None:
+    if keeper.stdin.closed:
+        return
     keeper.stdin.close()
     try:
         keeper.wait(timeout=STOP_S)

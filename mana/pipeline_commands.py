@@ -19,7 +19,7 @@ import time
 from contextlib import nullcontext
 from pathlib import Path
 
-from flows.local_api import use_local_api
+from flows.local_api import start_local_api, use_local_api
 from flows.runners import RUNNERS, task_runner
 
 from . import tables
@@ -346,6 +346,7 @@ def progress_display(show: bool, add_listener):
 def _enrich(args: argparse.Namespace) -> int:
     from catalog import Catalog
     from catalog.enrich import prepare
+    from catalog.lifeline import supervise
     from catalog.recipes import recipe_of
     from catalog.runs import RunSummary
 
@@ -364,6 +365,8 @@ def _enrich(args: argparse.Namespace) -> int:
     cat.check_writable()  # before anything imports Prefect, which may make its home in the catalog
     _runner(args, check_only=True)  # a runner that cannot be made is said before Prefect is set up
     prefect_environment(args.catalog, args.verbose)
+    supervise()  # before anything starts a process: all of them end with this one
+    start_local_api(args.address)  # it starts while the flow's modules load
     runner = _runner(args, len(the_plan.todo))
     _silence_shutdown_noise()
     from flows.enrich import add_progress_listener, run_enrich
@@ -483,6 +486,7 @@ def _nightly(args: argparse.Namespace) -> int:
     _runner(args, check_only=True)
     prefect_environment(args.catalog, args.verbose)
     supervise()
+    start_local_api(args.address)  # it starts while the flow's modules load
     from prefect import tags
 
     from flows.enrich import add_progress_listener, nightly
