@@ -21,7 +21,6 @@ import os
 import signal
 import subprocess
 import sys
-from urllib.parse import urlsplit
 
 STOP_S = 15.0  # for the keeper to stop the API once told to
 
@@ -118,8 +117,9 @@ def use_local_api(runner=None) -> str | None:
 
 
 def _on_this_host(address: str | None) -> bool:
-    host = address and urlsplit(address if "://" in address else "tcp://" + address).hostname
-    return address is None or host in ("127.0.0.1", "localhost", "::1")
+    from flows.runners import address_host
+
+    return address is None or address_host(address) in ("127.0.0.1", "localhost", "::1")
 
 
 def _stop(keeper: subprocess.Popen) -> None:

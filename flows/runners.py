@@ -36,6 +36,24 @@ def check_runner(runner: str, address: str | None) -> None:
         raise RunnerError("--runner dask needs prefect-dask: pip install 'mana[dask]'")
     if runner != "dask" and address:
         raise RunnerError("--address needs --runner dask")
+    if address is not None:
+        address_host(address)
+
+
+def address_host(address: str) -> str:
+    """The host of a dask scheduler address (``tcp://HOST:PORT``, or ``HOST:PORT``); a
+    RunnerError naming the address if it is not one."""
+    from urllib.parse import urlsplit
+
+    shown = address if len(address) <= 80 else address[:77] + "..."
+    try:
+        parts = urlsplit(address if "://" in address else "tcp://" + address)
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host = port = None
+    if not host or port is None or not address.isprintable():
+        raise RunnerError(f"--address {shown!r} is not a scheduler address (tcp://HOST:PORT)")
+    return host
 
 
 def task_runner(runner: str, address: str | None, workers: int, todo: int | None = None):

@@ -369,6 +369,16 @@ def test_local_runner_picks_by_the_job_size():
         task_runner("gpu", None, 2)
 
 
+@pytest.mark.parametrize("address", ["tcp://[x", "tcp://host:99999", "nohost", "tcp://a\x1b:1", "tcp://" + "h" * 5000])
+def test_a_scheduler_address_that_is_not_one_is_said_in_one_line(address):
+    from flows.runners import RunnerError, address_host, check_runner
+
+    with pytest.raises(RunnerError, match="is not a scheduler address") as e:
+        check_runner("dask", address)
+    assert len(str(e.value)) < 200 and "\n" not in str(e.value)
+    assert address_host("tcp://10.0.0.5:8786") == "10.0.0.5" and address_host("localhost:8786") == "localhost"
+
+
 # -- deployment and schedule ----------------------------------------------------------------
 
 
