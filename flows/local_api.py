@@ -38,13 +38,18 @@ def keep() -> None:
     from prefect.server.api.server import SubprocessASGIServer
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # so that `finally` stops the API
+    # The pipe to the command carries the one line; the server inherits standard output, and
+    # what it writes there goes where the command's errors go, not into a pipe nobody reads
+    # (a full pipe would stall the server).
+    to_command = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)
     server = SubprocessASGIServer()
     try:
         server.start()
-        print(server.api_url, flush=True)
+        print(server.api_url, file=to_command, flush=True)
         sys.stdin.buffer.read()
     except Exception as e:  # noqa: BLE001 - said to the command, which raises it as one line
-        print("error: " + " ".join(str(e).split())[:500], flush=True)
+        print("error: " + " ".join(str(e).split())[:500], file=to_command, flush=True)
         sys.exit(1)
     finally:
         server.stop()
