@@ -15,6 +15,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from engine.errors import shown
+
 from .store import Catalog, CatalogError
 
 if TYPE_CHECKING:
@@ -270,7 +272,7 @@ def find_run(catalog: Catalog, run_id: str) -> RunSummary:
     hits = [p for p in paths if p.stem.startswith(run_id)]
     if len(hits) != 1:
         what = "no run" if not hits else f"{len(hits)} runs"
-        raise CatalogError(f"{run_id}: {what} with that id in {catalog.runs_dir}")
+        raise CatalogError(f"{shown(run_id)}: {what} with that id in {catalog.runs_dir}")
     return load_run(hits[0])
 
 

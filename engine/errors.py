@@ -9,6 +9,13 @@ engine refuses is a value it was given.
 from __future__ import annotations
 
 
+def shown(value: object, limit: int = 80) -> str:
+    """``repr(value)`` for a one-line error, cut short: a recipe, a flag or a file may hold a
+    huge value."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 class EngineError(ValueError):
     """An input the engine cannot use; the message is one line naming it and what is wrong."""
 

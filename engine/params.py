@@ -19,7 +19,7 @@ import numbers
 from dataclasses import dataclass
 from typing import Any
 
-from .errors import ConfigError
+from .errors import ConfigError, shown
 
 # Ranges of the numeric settings. The weights act on normalised DOFs, where the defaults are ~10
 # (bench/RESULTS.md); past 1e6 the banded solve loses every digit of the data term, and
@@ -104,30 +104,24 @@ class Param:
             ok = _is_number(value) and math.isfinite(value) and self.lo <= value <= self.hi
             if not ok:
                 raise ConfigError(
-                    self.name, f"must be a finite number in [{self.lo:g}, {self.hi:g}], got {_shown(value)}"
+                    self.name, f"must be a finite number in [{self.lo:g}, {self.hi:g}], got {shown(value)}"
                 )
         elif kind == "int":
             if not (_is_whole(value) and self.lo <= value <= self.hi):
                 raise ConfigError(
-                    self.name, f"must be a whole number{self.rule} in [{self.lo}, {self.hi}], got {_shown(value)}"
+                    self.name, f"must be a whole number{self.rule} in [{self.lo}, {self.hi}], got {shown(value)}"
                 )
         elif kind == "choice":
             if not (isinstance(value, str) and value in self.choices):
-                raise ConfigError(self.name, f"must be one of {', '.join(self.choices)}, got {_shown(value)}")
+                raise ConfigError(self.name, f"must be one of {', '.join(self.choices)}, got {shown(value)}")
         elif kind == "bool":
             if not _is_bool(value):
-                raise ConfigError(self.name, f"must be true or false, got {_shown(value)}")
+                raise ConfigError(self.name, f"must be true or false, got {shown(value)}")
         elif kind == "str":
             if not isinstance(value, str) or not value:
-                raise ConfigError(self.name, f"must be {self.rule}, got {_shown(value)}")
+                raise ConfigError(self.name, f"must be {self.rule}, got {shown(value)}")
         elif not _is_feet(value):
-            raise ConfigError(self.name, f"must be {self.rule}, got {_shown(value)}")
-
-
-def _shown(value: object, limit: int = 80) -> str:
-    """``repr(value)`` for a one-line error, cut short: a recipe may hold a huge value."""
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 1] + "…"
+            raise ConfigError(self.name, f"must be {self.rule}, got {shown(value)}")
 
 
 def _is_bool(value: object) -> bool:

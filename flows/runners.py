@@ -45,14 +45,15 @@ def address_host(address: str) -> str:
     RunnerError naming the address if it is not one."""
     from urllib.parse import urlsplit
 
-    shown = address if len(address) <= 80 else address[:77] + "..."
+    from engine.errors import shown
+
     try:
         parts = urlsplit(address if "://" in address else "tcp://" + address)
         host, port = parts.hostname, parts.port
     except ValueError:
         host = port = None
     if not host or port is None or not address.isprintable():
-        raise RunnerError(f"--address {shown!r} is not a scheduler address (tcp://HOST:PORT)")
+        raise RunnerError(f"--address {shown(address)} is not a scheduler address (tcp://HOST:PORT)")
     return host
 
 
