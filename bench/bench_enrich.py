@@ -277,7 +277,7 @@ def _instrument() -> dict:
     table = Catalog.table
 
     def counted(self):
-        key = tuple(p.name for p in self._parts())
+        key = tuple(p.name for p in self.records.parts())
         if self._index_cache is None or self._index_cache[0] != key:
             prof["index_reads"] = prof.get("index_reads", 0) + 1
             prof["index_parts_read"] = prof.get("index_parts_read", 0) + len(key)

@@ -1,5 +1,5 @@
 """What checking the index costs a reader (run by hand): the merged snapshot of 100,000 rows
-loaded with its SHA-256 check (``Catalog._read_snapshot``) against the same file memory-mapped
+loaded with its SHA-256 check (``IndexSnapshots.read``) against the same file memory-mapped
 unchecked and against decoding the rows from 10 Parquet parts; and ``Catalog.check_part`` (one
 read for rows and digest, plus the shard's commit record) against a plain ``pq.read_table``.
 
@@ -48,9 +48,9 @@ def main() -> None:
         big = rows.take(pa.array(np.arange(n) % rows.num_rows))
         big = big.set_column(0, big.schema.field(0), pa.array([f"c{i:016x}" for i in range(n)]))
         key = ("part-synthetic.parquet",)
-        cat._write_snapshot(key, big)
+        cat.snapshots.write(key, big)
         (snap,) = cat.cache_dir.glob("index-*.arrow")
-        assert cat._read_snapshot(key).num_rows == n
+        assert cat.snapshots.read(key).num_rows == n
 
         def unchecked() -> pa.Table:
             with pa.memory_map(str(snap)) as source:
@@ -58,7 +58,7 @@ def main() -> None:
 
         for i in range(10):
             pq.write_table(big.slice(i * n // 10, n // 10), tmp / f"p{i}.parquet")
-        checked = median_ms(lambda: cat._read_snapshot(key), args.repeats)
+        checked = median_ms(lambda: cat.snapshots.read(key), args.repeats)
         raw = median_ms(unchecked, args.repeats)
         paths = [tmp / f"p{i}.parquet" for i in range(10)]
         parts = median_ms(lambda: pa.concat_tables([pq.read_table(p) for p in paths]), args.repeats)

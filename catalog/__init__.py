@@ -1,5 +1,6 @@
 """The motion catalog: HDF5 shards of clips, a Parquet index, queries (see catalog/README.md)."""
 
-from .store import Catalog, CatalogError, CatalogLocked, UnknownClip
+from .errors import CatalogError, CatalogLocked, UnknownClip
+from .store import Catalog
 
 __all__ = ["Catalog", "CatalogError", "CatalogLocked", "UnknownClip"]

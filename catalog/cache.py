@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-# The bounds a commit accepts (catalog/store.py): what engine/bvh.py can write back out.
+# The bounds a commit accepts (catalog/identity.py): what engine/bvh.py can write back out.
 from engine.bvh import FRAME_TIME_RANGE
 from engine.bvh import MAX_VALUE as MAX_ABS_VALUE
 

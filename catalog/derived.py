@@ -9,8 +9,9 @@ from engine import ENGINE_VERSION
 from engine.motion import Motion
 
 from .describe import derived_name, nominal_fps
+from .identity import StagedClip, clip_id_of, motion_digest, skeleton_id
 from .schema import QUALITY
-from .store import Catalog, StagedClip, _now, clip_id_of, motion_digest, skeleton_id
+from .store import Catalog, utc_now
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[st
 
 def stage_derived(item: DerivedClip) -> StagedClip:
     digest = motion_digest(item.motion)
-    now = _now()
+    now = utc_now()
     m = item.motion
     row = {
         "clip_id": clip_id_of(digest),

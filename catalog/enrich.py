@@ -28,9 +28,12 @@ from engine.motion import Motion, Skeleton
 from .cache import CachedResult, ResultCache
 from .derived import DerivedClip, Parent, stage_all
 from .describe import captured_name
+from .errors import CatalogError, CatalogLocked
+from .identity import check_motion
+from .lock import lock_timeout
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
-from .store import Catalog, CatalogError, CatalogLocked, check_motion, lock_timeout
+from .store import Catalog
 
 
 @dataclass(frozen=True)

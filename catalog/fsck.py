@@ -16,9 +16,13 @@ import pyarrow.compute as pc
 
 from engine.motion import Motion
 
+from .errors import SHARD_ERRORS, CatalogError, first_line
+from .identity import motion_digest
+from .integrity import cleanup_candidates
+from .runfolders import RunFolders
 from .runs import RunSummary
 from .schema import INDEX_SCHEMA
-from .store import SHARD_ERRORS, Catalog, CatalogError, _first_line, motion_digest
+from .store import Catalog
 
 
 @dataclass
@@ -55,19 +59,19 @@ def fsck(catalog: Catalog, repair: bool = False) -> FsckReport:
     report = FsckReport()
     rel = lambda p: str(Path(p).relative_to(catalog.root))  # noqa: E731
     good = []
-    parts = catalog._parts()
+    parts = catalog.records.parts()
     report.parts = len(parts)
-    recording = catalog._recording()
+    recording = catalog.records.recording()
     for part in parts:
         rows, why = catalog.check_part(part)
         # What fsck found is what the catalog's own reads use (no second check, no warnings).
         if rows is None:
-            catalog.skipped[part.name] = why
+            catalog.skip_part(part.name, why)
             report.problem(rel(part), why)
             if why.startswith("its commit record is in shards/"):
                 report.problem_files.append(why.split()[5].rstrip(","))  # the damaged shard too
             continue
-        catalog._part_tables[part.name] = rows
+        catalog.accept_part(part.name, rows)
         good.append(rows)
         if not recording:
             report.notes.append(
@@ -85,13 +89,13 @@ def fsck(catalog: Catalog, repair: bool = False) -> FsckReport:
     for shard, rows in sorted(by_shard.items()):
         _check_shard(catalog, shard, [r for r in rows if r["skeleton_id"] not in bad_skeletons], report)
     live = _check_runs(catalog, report, rel)
-    orphans, temps = catalog.cleanup_candidates()
+    orphans, temps = cleanup_candidates(catalog)
     report.orphans = [rel(p) for p in [*orphans, *temps]]
     if repair:
         if report.orphans:
             with catalog.writer():
                 # Re-list under the lock: a writer may have committed meanwhile.
-                orphans, temps = catalog.cleanup_candidates()
+                orphans, temps = cleanup_candidates(catalog)
                 for p in [*orphans, *temps]:
                     if live and not _written_under_lock(catalog, p):
                         report.kept.append(f"{rel(p)} (run {live[0]} is still running)")
@@ -123,7 +127,7 @@ def _check_shard(catalog: Catalog, shard: str, rows: list[dict], report: FsckRep
     try:
         f = h5py.File(catalog.shards / shard, "r")
     except SHARD_ERRORS as e:
-        report.problem(path, f"unreadable ({_first_line(e)}); {len(rows)} clip(s) lost: {_ids(rows)}")
+        report.problem(path, f"unreadable ({first_line(e)}); {len(rows)} clip(s) lost: {_ids(rows)}")
         return
     with f:
         for r in rows:
@@ -133,7 +137,7 @@ def _check_shard(catalog: Catalog, shard: str, rows: list[dict], report: FsckRep
             except CatalogError as e:
                 what = str(e)
             except SHARD_ERRORS as e:
-                what = f"damaged in shard {shard} ({_first_line(e)})"
+                what = f"damaged in shard {shard} ({first_line(e)})"
             if what:
                 report.problem(path, what, f"{cid}: {what}")
 
@@ -164,11 +168,11 @@ def _check_runs(catalog: Catalog, report: FsckReport, rel) -> list[str]:
     """Run records: unreadable ones are problems; one left "running" is a note (the run was
     killed, or is still going). Returns the ids of the runs still alive on this machine."""
     live = []
-    for path in catalog.run_record_paths():
+    for path in RunFolders(catalog.root).run_record_paths():
         try:
             run = RunSummary.from_dict(json.loads(path.read_text(encoding="utf-8")))
         except (OSError, ValueError) as e:
-            report.problem(rel(path), f"unreadable run record ({_first_line(e)})")
+            report.problem(rel(path), f"unreadable run record ({first_line(e)})")
             continue
         if run.status != "running":  # an old record without a status is of a completed run
             continue

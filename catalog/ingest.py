@@ -18,8 +18,10 @@ from engine.bvh import BvhError, read_bvh
 from engine.motion import Motion
 
 from .describe import captured_name, nominal_fps
+from .errors import CatalogError
+from .identity import StagedClip, check_motion, clip_id_of, motion_digest, skeleton_id
 from .lifeline import exit_with_parent
-from .store import Catalog, CatalogError, StagedClip, _now, check_motion, clip_id_of, motion_digest, skeleton_id
+from .store import Catalog, utc_now
 
 # dataset-2_walk-turn-left_elderly_001 → content:walk-turn-left, style:elderly, take:001
 BANDAI_PATTERN = r"dataset-\d+_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)"
@@ -182,7 +184,7 @@ def stage(path: Path, motion: Motion, tags: list[str], previous: dict[str, str])
     digest = motion_digest(motion)
     cid = clip_id_of(digest)
     sk = motion.skeleton
-    now = _now()
+    now = utc_now()
     all_tags = sorted(set(["kind:captured", *tags]))
     prior = previous.get(str(path))
     row = {

@@ -17,7 +17,9 @@ from typing import TYPE_CHECKING
 
 from engine.errors import shown
 
-from .store import Catalog, CatalogError
+from .errors import CatalogError
+from .runfolders import RunFolders
+from .store import Catalog
 
 if TYPE_CHECKING:
     from .enrich import Outcome, Plan
@@ -249,7 +251,7 @@ def _now() -> str:
 
 def save_run(catalog: Catalog, summary: RunSummary) -> Path:
     """The run's record in ``CAT/runs/`` (its report is made from it), written atomically."""
-    return catalog.write_run_record(str(summary.run_id), summary.to_json())
+    return RunFolders(catalog.root).write_run_record(str(summary.run_id), summary.to_json())
 
 
 def load_run(path: Path) -> RunSummary:
@@ -266,13 +268,13 @@ def load_run(path: Path) -> RunSummary:
 def find_run(catalog: Catalog, run_id: str) -> RunSummary:
     """The run's record; ``run_id`` may be a unique prefix (or "latest"). A record left
     "running" by a killed run holds every batch it committed."""
-    paths = sorted(catalog.run_record_paths(), key=lambda p: p.stat().st_mtime)
+    paths = sorted(RunFolders(catalog.root).run_record_paths(), key=lambda p: p.stat().st_mtime)
     if run_id == "latest" and paths:
         return load_run(paths[-1])
     hits = [p for p in paths if p.stem.startswith(run_id)]
     if len(hits) != 1:
         what = "no run" if not hits else f"{len(hits)} runs"
-        raise CatalogError(f"{shown(run_id)}: {what} with that id in {catalog.runs_dir}")
+        raise CatalogError(f"{shown(run_id)}: {what} with that id in {RunFolders(catalog.root).runs_dir}")
     return load_run(hits[0])
 
 
@@ -280,7 +282,7 @@ def all_runs(catalog: Catalog) -> tuple[list[RunSummary], list[str]]:
     """Every run record in ``CAT/runs/``, newest first (by ``started_at``, else the file's
     time), and a one-line problem for each record that cannot be read."""
     runs, problems = [], []
-    for path in catalog.run_record_paths():
+    for path in RunFolders(catalog.root).run_record_paths():
         try:
             run = load_run(path)
         except CatalogError as e:

@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mana {args.command}: error: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        # Every write to the catalog is atomic (catalog/store.py): a run stopped here keeps what
+        # Every write to the catalog is atomic (catalog/atomic.py): a run stopped here keeps what
         # it committed, and its record says it was interrupted.
         again = ""
         if args.command in ("enrich", "nightly"):

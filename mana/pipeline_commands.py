@@ -57,6 +57,7 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
     ``verbose``. Returns what was chosen: {"api": URL or "temporary", "profile", "home"}
     (the run record keeps it)."""
     from catalog import Catalog
+    from catalog.runfolders import RunFolders
 
     url, profile, prefect_home = configured_api()
     if url:
@@ -65,7 +66,7 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
         env = {} if verbose else {"PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL": "WARNING"}
         print(f"prefect: server {url} (profile {profile})", file=sys.stderr, flush=True)
     else:
-        home = os.environ.get("PREFECT_HOME") or str(Catalog(catalog).prefect_home)
+        home = os.environ.get("PREFECT_HOME") or str(RunFolders(Catalog(catalog).root).prefect_home)
         used = {"api": "temporary", "profile": None, "home": home}
         env = {
             "PREFECT_HOME": home,
@@ -556,6 +557,7 @@ def _serve(args: argparse.Namespace) -> int:
     from catalog import Catalog
     from catalog.lifeline import supervise
     from catalog.recipes import load_recipe
+    from catalog.runfolders import RunFolders
 
     Catalog(args.catalog).check_writable()
     supervise()  # the server, the deployment's flow runs and their workers end with this process
@@ -571,7 +573,7 @@ def _serve(args: argparse.Namespace) -> int:
     else:
         if not _free_port(args.port):
             raise UsageError(f"port {args.port} is busy; set PREFECT_API_URL to that server or pick --port")
-        home = Catalog(args.catalog).prefect_server_home
+        home = RunFolders(Catalog(args.catalog).root).prefect_server_home
         print(f"starting prefect server on 127.0.0.1:{args.port} (state in {home})", flush=True)
         server = start_server(args.port, home)
         url = os.environ["PREFECT_API_URL"] = f"http://127.0.0.1:{args.port}/api"

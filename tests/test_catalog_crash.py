@@ -29,10 +29,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from catalog.errors import CatalogLocked
 from catalog.fsck import fsck
+from catalog.identity import motion_digest
 from catalog.ingest import ingest, stage
 from catalog.schema import INDEX_SCHEMA
-from catalog.store import Catalog, CatalogLocked, motion_digest
+from catalog.store import Catalog
 from engine.bvh import read_bvh, write_bvh
 from engine.motion import Motion
 

@@ -22,13 +22,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from catalog.atomic import file_sha256
 from catalog.derived import DerivedClip, Parent, add_derived
 from catalog.describe import nominal_fps
 from catalog.export import export, safe_stem
 from catalog.fsck import fsck
 from catalog.ingest import stage
+from catalog.integrity import PART_DIGEST_ATTR
 from catalog.schema import INDEX_SCHEMA
-from catalog.store import PART_DIGEST_ATTR, Catalog, file_sha256
+from catalog.store import Catalog
 from engine.motion import Motion, Skeleton
 
 ROOT = Path(__file__).resolve().parents[1]

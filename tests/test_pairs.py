@@ -110,8 +110,8 @@ def test_index_parts_written_before_the_pair_columns_still_read(tmp_path):
 
     from catalog import Catalog
     from catalog.ingest import ingest
+    from catalog.integrity import LEGACY_RECORDS, RECORDS
     from catalog.schema import INDEX_SCHEMA
-    from catalog.store import LEGACY_RECORDS, RECORDS
 
     src = tmp_path / "src"
     src.mkdir()

@@ -34,9 +34,10 @@ from subprocs import BIN, MANA, WAIT_S, child_env, signal_group
 
 from catalog.enrich import prepare
 from catalog.fsck import fsck
+from catalog.identity import motion_digest
 from catalog.ingest import ingest
 from catalog.recipes import load_recipe
-from catalog.store import Catalog, motion_digest
+from catalog.store import Catalog
 
 DASK = shutil.which("dask", path=str(BIN)) or "dask"
 

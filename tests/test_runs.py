@@ -14,6 +14,7 @@ from catalogs import sample_catalog
 
 from catalog import Catalog, CatalogError
 from catalog.fsck import fsck
+from catalog.runfolders import RunFolders
 from catalog.runs import SCHEMA_VERSION, ExcludedPair, RunRow, RunSummary, find_run, load_run, save_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +49,7 @@ def test_a_summary_round_trips_through_its_record(cat):
     s.start(pid=123, host="elsewhere")
     s.finish()
     path = save_run(cat, s)
-    assert path.parent == cat.runs_dir and path.name == f"{s.run_id}.json"
+    assert path.parent == RunFolders(cat.root).runs_dir and path.name == f"{s.run_id}.json"
     record = json.loads(path.read_text())
     assert record["schema_version"] == SCHEMA_VERSION
     assert (record["computed"], record["cached"], record["skipped"], record["failed"]) == (1, 0, 0, 1)
@@ -105,8 +106,8 @@ def test_a_record_without_a_schema_version_still_reads(cat, tmp_path):
         "host": "elsewhere",
         "report": None,
     }
-    cat.runs_dir.mkdir(exist_ok=True)
-    (cat.runs_dir / f"{run_id}.json").write_text(json.dumps(old))
+    RunFolders(cat.root).runs_dir.mkdir(exist_ok=True)
+    (RunFolders(cat.root).runs_dir / f"{run_id}.json").write_text(json.dumps(old))
     try:
         run = find_run(cat, run_id[:8])
         assert (run.computed, run.failed, run.targets) == (0, 2, 2) and run.failures == old["failures"]
@@ -123,12 +124,12 @@ def test_a_record_without_a_schema_version_still_reads(cat, tmp_path):
         assert (listed["failed"], listed["status"], listed["alive"]) == (2, "completed", None)
         assert fsck(Catalog(cat.root)).problems == []
     finally:
-        (cat.runs_dir / f"{run_id}.json").unlink()
+        (RunFolders(cat.root).runs_dir / f"{run_id}.json").unlink()
 
 
 def test_a_record_of_a_newer_schema_is_named_not_misread(cat):
-    path = cat.runs_dir / ("ab" * 16 + ".json")
-    cat.runs_dir.mkdir(exist_ok=True)
+    path = RunFolders(cat.root).runs_dir / ("ab" * 16 + ".json")
+    RunFolders(cat.root).runs_dir.mkdir(exist_ok=True)
     path.write_text(json.dumps({"recipe": "elderly", "run_id": "ab" * 16, "schema_version": SCHEMA_VERSION + 1}))
     try:
         with pytest.raises(CatalogError, match=r"unreadable run record \(run record schema version 3"):

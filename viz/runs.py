@@ -6,6 +6,7 @@ from pathlib import Path
 
 from catalog import Catalog, CatalogError
 from catalog.recipes import NAME_RULE, is_name
+from catalog.runfolders import RunFolders
 from catalog.runs import ALREADY_DERIVED, RunRow, RunSummary
 from engine.motion import Motion
 
@@ -20,7 +21,7 @@ def report_path(catalog: Catalog, run: RunSummary) -> Path:
         raise CatalogError(f"run {run_id}: recipe {recipe!r} is not a recipe name: {NAME_RULE}")
     if not (run_id.isascii() and run_id.isalnum()):
         raise CatalogError(f"run {run_id!r}: a run id is ASCII letters and digits")
-    return catalog.reports_dir / f"{recipe}-{run_id}.html"
+    return RunFolders(catalog.root).reports_dir / f"{recipe}-{run_id}.html"
 
 
 def run_writer(catalog: Catalog, run: RunSummary, out: str | Path | None = None) -> ReportWriter:
