@@ -10,9 +10,11 @@ names without the suffix are what a mana from before wrote, still listed so repa
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import re
+import stat
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -65,3 +67,19 @@ def listdir(d: Path) -> list[Path]:
         return list(d.iterdir()) if d.is_dir() and not d.is_symlink() else []
     except OSError:
         return []
+
+
+def open_nofollow(path: Path, flags: int = os.O_RDONLY, mode: int = 0o644) -> int:
+    """A file descriptor for ``path`` that is a regular file, never through a symbolic link
+    (``O_NOFOLLOW``, checked with ``fstat``): what mana opens inside a catalog. Raises
+    ``OSError`` (``ELOOP`` for a link, ``EISDIR``/``ENXIO``-like for anything not a file)."""
+    fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, mode)
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise OSError(errno.EINVAL, "not a regular file", str(path))
+        os.set_blocking(fd, True)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd

@@ -24,8 +24,9 @@ import pyarrow.compute as pc
 from engine.analogy import analogize
 from engine.errors import EngineError
 from engine.motion import Motion, Skeleton
+from engine.pairs import PairLimits
 
-from .cache import CachedResult, ResultCache
+from .cache import RATIO_MARGIN, CachedResult, ResultCache, Target, b_prime_problem
 from .derived import DerivedClip, Parent, stage_all
 from .describe import captured_name
 from .errors import CatalogError, CatalogLocked
@@ -49,6 +50,8 @@ class Job:
     shard: str | None = None
     skeleton_id: str | None = None
     name: str | None = None  # the target's readable name (its row's ``name``), for B''s
+    frames: int | None = None  # the target's frame count and frame time (s), as its row says:
+    frame_time: float | None = None  # what its B' is checked against (``cache.Target``)
 
 
 @dataclass
@@ -116,7 +119,7 @@ def prepare(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Pla
         key = resolved.derivation_key(t)
         if key in existing:
             done[t["clip_id"]] = existing[key]
-        elif not retry_failed and (reason := cache.failure(key)):
+        elif not retry_failed and (reason := cache.failure(key, t["digest"])):
             failures[t["clip_id"]] = reason
         else:
             todo.append(
@@ -128,6 +131,8 @@ def prepare(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Pla
                     shard=t["shard"],
                     skeleton_id=t["skeleton_id"],
                     name=t.get("name") or (captured_name(t["source"]) if t.get("source") else None),
+                    frames=t["frames"],
+                    frame_time=1.0 / t["fps"] if t["fps"] else None,
                 )
             )
     return Plan(resolved=resolved, todo=todo, done=done, known_failures=failures)
@@ -219,7 +224,7 @@ def _compute_one(
         width = _width(catalog, job)
     except CatalogError as e:
         return Outcome(job, "failed", error=_reason(e)), None, None
-    hit = cache.get(job.key, width)
+    hit = cache.get(job.key, _target(job, width, config))
     if hit is not None:
         o = Outcome(job, "cached", frame_time=hit.frame_time, diagnostics=hit.diagnostics)
         try:
@@ -238,13 +243,18 @@ def _compute_one(
     try:
         r = analogize(ex[0], ex[1], b, config)
         check_motion(r.motion, f"B' of {job.target}")  # what the commit would refuse is a failure now
+        why = b_prime_problem(r.motion.channels, r.motion.frame_time, _target(job, width, config))
+        if why:
+            raise CatalogError(f"B' of {job.target}: {why}")
     except Exception as e:  # any failure fails this target only; the batch goes on
         if failure_is_permanent(e):
-            cache.put_failure(job.key, _reason(e))
+            cache.put_failure(job.key, _reason(e), job.digest)
         return Outcome(job, "failed", error=_reason(e)), b, None
     diag = _summary(r.diagnostics.to_dict())
-    cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag))
+    kept = cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag), job.digest)
     o = Outcome(job, "computed", frame_time=r.motion.frame_time, diagnostics=diag, skeleton=b.skeleton, name=b.name)
+    if not kept:  # then B' goes to the commit with the outcome (catalog/cache.py, ``put``)
+        o.channels = r.motion.channels
     return o, b, r.motion
 
 
@@ -256,6 +266,13 @@ def failure_is_permanent(e: Exception) -> bool:
     which the same inputs would make again. Anything else — a bug, a worker out of memory — may
     not happen next time, and fails the target for this run only."""
     return isinstance(e, EngineError | CatalogError)  # in that try, a CatalogError is check_motion's
+
+
+def _target(job: Job, width: int | None, config) -> Target:
+    """What the job's B' must fit (``cache.Target``): its target as the index row says."""
+    limits = config.pair_limits
+    ratio = limits.length_ratio if limits is not None else PairLimits().length_ratio
+    return Target(job.digest, width, job.frames, job.frame_time, max(ratio, 1.0) * RATIO_MARGIN)
 
 
 def _width(catalog: Catalog, job: Job) -> int | None:
@@ -283,6 +300,7 @@ def commit_outcomes(
     resolved = the_plan.resolved
     recipe = resolved.recipe
     cache = catalog.results()
+    config = recipe.config()
     motions: dict[int, Motion] = {}
     for i, o in enumerate(outcomes):
         if o.status == "failed":
@@ -290,11 +308,14 @@ def commit_outcomes(
         try:
             skeleton, name = (o.skeleton, o.name) if o.skeleton is not None else _skeleton_of(catalog, o.job)
             if o.channels is None:
-                o.channels = cache.channels(o.job.key, skeleton.n_channels)
+                o.channels = cache.channels(o.job.key, _target(o.job, skeleton.n_channels, config))
                 if o.channels is None:  # removed or damaged since its worker wrote it
                     raise CatalogError("its result left the cache (or was damaged) before the commit; rerun to redo it")
             motion = Motion(skeleton, o.channels, o.frame_time, name)
             check_motion(motion, f"B' of {o.job.target}")
+            why = b_prime_problem(motion.channels, motion.frame_time, _target(o.job, skeleton.n_channels, config))
+            if why:  # a B' that does not fit its target is never committed (catalog/cache.py)
+                raise CatalogError(f"B' of {o.job.target}: {why}")
         except (CatalogError, EngineError) as e:  # the catalog's refusal, or a B' that does not fit B's skeleton
             o.status, o.error = "failed", _reason(e)
             continue

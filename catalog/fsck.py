@@ -4,7 +4,6 @@ against its shard, the skeleton files and run records; list what nothing uses.""
 from __future__ import annotations
 
 import json
-import os
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +19,7 @@ from .errors import SHARD_ERRORS, CatalogError, first_line
 from .identity import motion_digest
 from .integrity import cleanup_candidates
 from .runfolders import RunFolders
-from .runs import RunSummary
+from .runs import RunSummary, process_started
 from .schema import INDEX_SCHEMA
 from .store import Catalog
 
@@ -188,16 +187,15 @@ def _check_runs(catalog: Catalog, report: FsckReport, rel) -> list[str]:
 
 
 def _alive(run: RunSummary) -> bool:
-    pid = run.pid
-    if not isinstance(pid, int) or run.host != socket.gethostname():
+    """Whether the run's own process is alive here: its pid *and* its start time (a record
+    without one, or a pid that another process has now, is of a run that is gone)."""
+    if not isinstance(run.pid, int) or run.host != socket.gethostname():
         return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+    started = run.pid_started
+    if not isinstance(started, int | float) or isinstance(started, bool):
         return False
-    except PermissionError:
-        return True
-    return True
+    now = process_started(run.pid)
+    return now is not None and abs(now - started) < 1.0
 
 
 def _written_under_lock(catalog: Catalog, p: Path) -> bool:

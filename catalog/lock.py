@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from .atomic import open_nofollow
 from .errors import CatalogError, CatalogLocked, CatalogReadOnly
 
 LOCK_TIMEOUT_S = 60.0  # default wait for the write lock; MANA_LOCK_TIMEOUT_S overrides it
@@ -44,10 +45,16 @@ def write_lock(root: Path, timeout: float | None = None) -> Iterator[None]:
     timeout = lock_timeout() if timeout is None else timeout
     lock_path = root / "lock"
     try:
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        # Never through a link: a symbolic link at CAT/lock must not make a writer truncate
+        # and overwrite what it points at.
+        fd = open_nofollow(lock_path, os.O_RDWR | os.O_CREAT)
     except OSError as e:
         if e.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
             raise CatalogReadOnly(f"{root}: catalog is read-only ({e.strerror})") from None
+        if e.errno in (errno.ELOOP, errno.EINVAL, errno.EISDIR, errno.ENXIO):
+            raise CatalogError(
+                f"{lock_path}: not a regular file (a link, folder or device); mana will not write it"
+            ) from None
         raise
     deadline = time.monotonic() + timeout
     try:

@@ -15,6 +15,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import psutil
+
 from engine.errors import shown
 
 from .errors import CatalogError
@@ -101,6 +103,7 @@ class RunSummary:
     started_at: str | None = None
     finished_at: str | None = None
     pid: int | None = None
+    pid_started: float | None = None  # the process's start time (s since the epoch): a pid alone can be reused
     host: str | None = None
     report: str | None = None
     error: str | None = None
@@ -157,6 +160,7 @@ class RunSummary:
 
     def start(self, pid: int, host: str) -> None:
         self.status, self.started_at, self.finished_at, self.pid, self.host = "running", _now(), None, pid, host
+        self.pid_started = process_started(pid)
 
     def finish(self, report: str | None = None) -> None:
         self.status, self.finished_at, self.report = "completed", _now(), report
@@ -243,6 +247,14 @@ class RunSummary:
             )
         except TypeError as e:
             raise ValueError(str(e)) from None
+
+
+def process_started(pid: int) -> float | None:
+    """When the process ``pid`` started (s since the epoch), or None if there is none."""
+    try:
+        return psutil.Process(pid).create_time()
+    except (psutil.Error, ValueError, OverflowError):
+        return None
 
 
 def _now() -> str:

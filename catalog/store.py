@@ -29,7 +29,7 @@ import pyarrow.parquet as pq
 
 from engine.motion import Motion, Skeleton
 
-from .atomic import ATOMIC_TMP, TMP_SUFFIX, atomic_write, fsync_dir, temp_name
+from .atomic import ATOMIC_TMP, TMP_SUFFIX, atomic_write, fsync_dir, open_nofollow, temp_name
 from .cache import ResultCache
 from .describe import channel_attrs, end_offset_attrs, offset_attrs
 from .errors import SHARD_ERRORS, CatalogError, CatalogReadOnly, UnknownClip, first_line
@@ -251,9 +251,13 @@ class Catalog:
         if sid not in self._skeletons:
             path = self.skeleton_dir / f"{sid}.json"
             try:
-                self._skeletons[sid] = path.read_text()
+                fd = open_nofollow(path)
+                with os.fdopen(fd, "rb") as f:
+                    self._skeletons[sid] = f.read().decode("utf-8")
             except OSError as e:
-                raise CatalogError(f"{path}: cannot read skeleton ({e.strerror})") from None
+                raise CatalogError(f"{path}: cannot read skeleton ({e.strerror or e})") from None
+            except UnicodeDecodeError as e:
+                raise CatalogError(f"{path}: damaged skeleton file (not UTF-8 text at byte {e.start})") from None
         return self._skeletons[sid]
 
     def skeleton(self, sid: str, offsets: np.ndarray | None = None, end_offsets: np.ndarray | None = None) -> Skeleton:

@@ -28,6 +28,7 @@ import pytest
 
 from catalog import Catalog
 from catalog.query import query
+from catalog.runs import process_started
 from engine.bvh import read_bvh
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -251,6 +252,7 @@ def test_runs_lists_the_real_runs_newest_first(cat, tmp_path):
     record = json.loads((root / "runs" / f"{runs[0]['run_id']}.json").read_text())
     for run_id, pid, started in (("1" * 32, os.getpid(), "2999-01-01T00:00:00+00:00"), ("2" * 32, gone.pid, "2998")):
         live = record | {"run_id": run_id, "status": "running", "pid": pid, "host": socket.gethostname()}
+        live["pid_started"] = process_started(os.getpid()) if pid == os.getpid() else 1.0
         (copy / "runs" / f"{run_id}.json").write_text(json.dumps(live | {"started_at": started, "finished_at": None}))
     listed = json.loads(_mana("runs", "-c", copy, "--format", "json").stdout)
     assert [(r["run_id"][:1], r["status"], r["alive"]) for r in listed[:2]] == [

@@ -27,6 +27,7 @@ from catalog.fsck import fsck
 from catalog.ingest import ingest, stage
 from catalog.query import query
 from catalog.recipes import parse_recipe
+from catalog.runs import process_started
 from catalog.schema import INDEX_SCHEMA
 from engine.motion import Motion, Skeleton
 
@@ -498,6 +499,7 @@ def test_repair_keeps_the_temp_files_of_a_run_still_going(cat):
     (cat.root / "runs").mkdir()
     (cat.root / "reports").mkdir()
     live = {"recipe": "elderly", "run_id": "r" * 32, "status": "running", "pid": os.getpid()}
+    live["pid_started"] = process_started(os.getpid())
     (cat.root / "runs" / f"{'r' * 32}.json").write_text(json.dumps({**live, "host": socket.gethostname()}))
     streaming = cat.root / "reports" / ".elderly-rrrrrrrr.html.blocks.tmp"
     stale = cat.shards / f".tmp-{'0' * 32}-shard-x.h5"  # commits' temp files are under the lock repair holds
@@ -507,3 +509,18 @@ def test_repair_keeps_the_temp_files_of_a_run_still_going(cat):
     assert r.removed == [str(stale.relative_to(cat.root))] and streaming.exists()
     assert r.kept == [f"reports/{streaming.name} (run {'r' * 32} is still running)"]
     assert r.notes == [f"runs/{'r' * 32}.json: run of elderly is still running (pid {os.getpid()})"]
+
+
+@pytest.mark.parametrize("forged", [{"pid": 1}, {"pid": 1, "pid_started": 12345.0}, {"pid": "1"}])
+def test_a_forged_running_record_does_not_keep_temp_files_from_repair(cat, forged):
+    import socket
+
+    (cat.root / "runs").mkdir()
+    (cat.root / "reports").mkdir()
+    record = {"recipe": "elderly", "run_id": "f" * 32, "status": "running", "host": socket.gethostname(), **forged}
+    (cat.root / "runs" / f"{'f' * 32}.json").write_text(json.dumps(record))
+    streaming = cat.root / "reports" / ".elderly-ffffffff.html.blocks.tmp"
+    streaming.write_text("x")
+    r = fsck(Catalog(cat.root), repair=True)
+    assert r.removed == [str(streaming.relative_to(cat.root))] and not streaming.exists() and r.kept == []
+    assert "never finished" in r.notes[0]
