@@ -4,7 +4,9 @@ against its shard, the skeleton files and run records; list what nothing uses.""
 from __future__ import annotations
 
 import json
+import re
 import socket
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,6 +17,7 @@ import pyarrow.compute as pc
 
 from engine.motion import Motion
 
+from .atomic import ATOMIC_TMP, listdir
 from .errors import SHARD_ERRORS, CatalogError, first_line
 from .identity import motion_digest
 from .integrity import cleanup_candidates
@@ -35,6 +38,7 @@ class FsckReport:
     kept: list[str] = field(default_factory=list)  # orphans --repair left (a live run may still write them)
     cannot_repair: list[str] = field(default_factory=list)
     problem_files: list[str] = field(default_factory=list)  # the files the problems name, once each
+    recomputed: int = 0  # derived clips recomputed from their lineage (``recompute``)
 
     @property
     def clean(self) -> bool:
@@ -47,13 +51,16 @@ class FsckReport:
             self.problem_files.append(path)
 
 
-def fsck(catalog: Catalog, repair: bool = False) -> FsckReport:
+def fsck(catalog: Catalog, repair: bool = False, recompute: bool = False, sample: int | None = None) -> FsckReport:
     """Check every index part (readable, in the commit record with the recorded digest, the
     index schema), every row (shard readable, clip present, shape, finite, digest recomputed
     from the data), the skeleton files and the run records; list orphans and temporary files.
 
     With ``repair``, delete only what mana made and nothing uses (orphans, temporary files);
     damaged committed data is never deleted: each such file is named in ``cannot_repair``.
+
+    With ``recompute``, every derived clip (or a ``sample`` of them) is also recomputed from its
+    lineage and its digest compared (``catalog.recompute``): one that differs is a problem.
     """
     report = FsckReport()
     rel = lambda p: str(Path(p).relative_to(catalog.root))  # noqa: E731
@@ -87,7 +94,12 @@ def fsck(catalog: Catalog, repair: bool = False) -> FsckReport:
         by_shard.setdefault(row["shard"], []).append(row)
     for shard, rows in sorted(by_shard.items()):
         _check_shard(catalog, shard, [r for r in rows if r["skeleton_id"] not in bad_skeletons], report)
+    _check_snapshots(catalog, table, report, rel)
+    _check_cache(catalog, report, rel)
+    _check_foreign(catalog, report, rel)
     live = _check_runs(catalog, report, rel)
+    if recompute:
+        _recompute(catalog, report, sample)
     orphans, temps = cleanup_candidates(catalog)
     report.orphans = [rel(p) for p in [*orphans, *temps]]
     if repair:
@@ -107,6 +119,68 @@ def fsck(catalog: Catalog, repair: bool = False) -> FsckReport:
             for f in report.problem_files
         ]
     return report
+
+
+def _recompute(catalog: Catalog, report: FsckReport, sample: int | None) -> None:
+    from .recompute import derived_ids, recompute
+
+    t0 = time.perf_counter()
+    results = [recompute(catalog, cid) for cid in derived_ids(catalog, sample)]
+    for r in results:
+        if r.status == "differs":
+            report.problems.append(f"{r.clip_id}: {r.why}")
+        elif r.status == "skipped":
+            report.notes.append(f"{r.clip_id}: not recomputed, {r.why}")
+    done = [r for r in results if r.status != "skipped"]
+    seconds = time.perf_counter() - t0
+    report.recomputed = len(done)
+    per = f", {seconds / len(results):.2f} s per clip" if results else ""
+    report.notes.append(
+        f"recomputed {len(done)} derived clip(s) from their lineage in {seconds:.1f} s{per}: "
+        f"{sum(r.status == 'same' for r in done)} the same"
+    )
+
+
+def _check_snapshots(catalog: Catalog, table: pa.Table, report: FsckReport, rel) -> None:
+    """The snapshot of today's index must hold exactly the rows its parts hold (a forged one
+    whose bytes match its own name is still not the index)."""
+    if catalog.skipped:
+        return
+    key = tuple(p.name for p in catalog.records.parts())
+    snap = catalog.snapshots.read(key)
+    if snap is not None and not snap.equals(table):
+        for path in catalog.snapshots.paths():
+            if path.name.startswith(catalog.snapshots.prefix(key)):
+                report.problems.append(
+                    f"{rel(path)}: an index snapshot that does not hold the index parts' rows (forged?); "
+                    "never served while the newest part disagrees; delete it"
+                )
+
+
+def _check_cache(catalog: Catalog, report: FsckReport, rel) -> None:
+    """Every result and failure in the cache must be its key's (catalog/cache.py): one that is
+    not is never used, and is listed here."""
+    cache = catalog.results()
+    for path in cache.entries():
+        why = cache.check_entry(path)
+        if why:
+            report.problems.append(f"{rel(path)}: {why}; delete it (the target is recomputed)")
+
+
+# What each of the catalog's own folders holds (catalog/README.md, the layout): anything else
+# there was not written by mana (an export pointed into the catalog, a copy) and is named.
+_OWN_NAMES = {
+    "shards": re.compile(r"shard-.+\.h5"),
+    "index": re.compile(r"part-.+\.parquet|_records\.sha256|records\.sha256"),
+    "skeletons": re.compile(r"s[0-9a-f]+\.json"),
+}
+
+
+def _check_foreign(catalog: Catalog, report: FsckReport, rel) -> None:
+    for sub, own in _OWN_NAMES.items():
+        for path in listdir(catalog.root / sub):
+            if not (own.fullmatch(path.name) or ATOMIC_TMP.fullmatch(path.name)):
+                report.problems.append(f"{rel(path)}: not a file mana writes here (left as it is); move it out")
 
 
 def _check_skeletons(catalog: Catalog, report: FsckReport, rel) -> set[str]:

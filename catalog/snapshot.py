@@ -7,11 +7,18 @@ names (so it can never describe another index) and by the SHA-256 of its own byt
 every load: a damaged copy is a miss, and the parts are read), written atomically by the first
 reader that misses it, never by a commit, and older copies are removed. Only an index whose
 every part passed its check is snapshotted.
+
+A snapshot also carries the commit records of the parts it was made from (their recorded
+SHA-256, in the Arrow file's schema metadata), checked against the records on every load: a
+snapshot copied from another catalog, or made before a part was replaced, is a miss even when
+its own bytes are whole. What it holds is spot-checked by the catalog against a part it names
+(``Catalog.table``), and compared whole with the parts by ``fsck``.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import os
 from pathlib import Path
@@ -22,6 +29,7 @@ from .atomic import file_sha256, temp_name
 from .schema import INDEX_SCHEMA
 
 log = logging.getLogger("mana.catalog")
+BINDING = b"mana.parts"  # schema metadata: JSON [[part name, recorded SHA-256], ...]
 
 
 class IndexSnapshots:
@@ -31,12 +39,18 @@ class IndexSnapshots:
         self.cache_dir = cache_dir
 
     @staticmethod
-    def _prefix(key: tuple[str, ...]) -> str:
+    def prefix(key: tuple[str, ...]) -> str:
         return "index-" + hashlib.sha256("\n".join(key).encode()).hexdigest()[:20] + "-"
 
-    def read(self, key: tuple[str, ...]) -> pa.Table | None:
-        """The snapshot of the index made of the parts named ``key``, or None (a miss)."""
-        prefix = self._prefix(key)
+    def paths(self) -> list[Path]:
+        """Every snapshot file in the cache (what ``fsck`` checks)."""
+        return sorted(self.cache_dir.glob("index-*.arrow"))
+
+    def read(self, key: tuple[str, ...], records: list[list[str | None]] | None = None) -> pa.Table | None:
+        """The snapshot of the index made of the parts named ``key``, or None (a miss).
+        ``records``: [[part name, recorded SHA-256], ...] of those parts, as the commit records
+        say now; a snapshot made from other records is a miss (logged)."""
+        prefix = self.prefix(key)
         for path in self.cache_dir.glob(f"{prefix}*.arrow"):
             want = path.name[len(prefix) : -len(".arrow")]
             try:
@@ -48,18 +62,24 @@ class IndexSnapshots:
                     table = pa.ipc.open_file(buf).read_all()
             except (OSError, pa.ArrowException):
                 continue
-            if table.schema.equals(INDEX_SCHEMA):
-                return table
+            if not table.schema.equals(INDEX_SCHEMA):
+                continue
+            if records is not None and _binding(table) != records:
+                log.warning("%s: index snapshot ignored (made from other commit records than the index's)", path)
+                continue
+            return table.replace_schema_metadata(None)
         return None
 
-    def write(self, key: tuple[str, ...], table: pa.Table) -> None:
-        """Keep ``table`` as the snapshot of the parts named ``key``, replacing older ones."""
+    def write(self, key: tuple[str, ...], table: pa.Table, records: list[list[str | None]] | None = None) -> None:
+        """Keep ``table`` as the snapshot of the parts named ``key`` (with their commit
+        ``records``), replacing older ones."""
+        table = table.replace_schema_metadata({BINDING: json.dumps(records or [])})
 
         def write(tmp: Path) -> None:
             with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, table.schema) as writer:
                 writer.write_table(table)
 
-        prefix = self._prefix(key)
+        prefix = self.prefix(key)
         tmp = self.cache_dir / temp_name(f"{prefix}.arrow")
         try:
             self.cache_dir.mkdir(exist_ok=True)
@@ -73,3 +93,10 @@ class IndexSnapshots:
             pass  # a read-only catalog still answers queries, only without the snapshot
         finally:
             tmp.unlink(missing_ok=True)
+
+
+def _binding(table: pa.Table) -> list | None:
+    try:
+        return json.loads((table.schema.metadata or {}).get(BINDING, b"null"))
+    except ValueError:
+        return None

@@ -197,7 +197,7 @@ class Catalog:
         known = self._part_tables
         cold = not any(p.name in known or p.name in self.skipped for p in parts)
         # A cold read starts from the merged snapshot of a big index, if one matches these parts.
-        table = self.snapshots.read(key) if cold and parts else None
+        table = self._from_snapshot(key, parts) if cold and parts else None
         if table is None and parts:
             for p in parts:
                 if p.name not in known and p.name not in self.skipped:
@@ -215,10 +215,25 @@ class Catalog:
                 _, first = np.unique(ids, return_index=True)
                 table = table.take(np.sort(first))
             if cold and not self.skipped and table.num_rows >= self.snapshot_rows:
-                self.snapshots.write(key, table)
+                self.snapshots.write(key, table, self._records_of(parts))
         elif table is None:
             table = INDEX_SCHEMA.empty_table()
         self._index_cache = (key, table)
+        return table
+
+    def _records_of(self, parts: list[Path]) -> list[list[str | None]]:
+        return [[p.name, self.records.recorded_digest(p)[0]] for p in parts]
+
+    def _from_snapshot(self, key: tuple[str, ...], parts: list[Path]) -> pa.Table | None:
+        """The index from its snapshot, if it is bound to today's commit records and holds the
+        newest part's rows as that part does (catalog/snapshot.py); else None."""
+        table = self.snapshots.read(key, self._records_of(parts))
+        if table is None:
+            return None
+        rows, why = self.records.check(parts[-1])
+        if rows is None or not same_rows(table, rows):
+            log.warning("%s: index snapshot ignored (it does not hold %s as committed)", self.cache_dir, parts[-1].name)
+            return None
         return table
 
     def frame(self):
@@ -420,6 +435,14 @@ def _being_created(root: Path) -> bool:
     except (NotADirectoryError, FileNotFoundError):
         return False
     return True
+
+
+def same_rows(table: pa.Table, rows: pa.Table) -> bool:
+    """Whether ``table`` holds every row of ``rows`` as it is (by clip id)."""
+    at = pc.index_in(rows.column("clip_id"), value_set=table.column("clip_id"))
+    if at.null_count:
+        return False
+    return table.take(at).equals(rows)
 
 
 def utc_now() -> datetime:

@@ -119,10 +119,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="check the catalog's files",
         description="Check every index part against the commit record, every row against its shard (digest, "
         "shape, finite values), the skeleton files and run records; list files no row uses and mana's temporary "
-        "files. --repair removes only those; damaged committed data is named, never deleted.",
+        "files. --repair removes only those; damaged committed data is named, never deleted. --recompute also "
+        "recomputes derived clips from their recorded lineage (inputs, settings, engine version) and compares "
+        "digests: the way to find a forgery or a nondeterminism (about a second per clip).",
     )
     catalog_option(p)
     p.add_argument("--repair", action="store_true")
+    p.add_argument("--recompute", action="store_true", help="recompute derived clips from their lineage")
+    p.add_argument(
+        "--sample", type=whole_number(1, 10**9), metavar="N", help="with --recompute: only N derived clips, drawn at random"
+    )
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_fsck)
 
@@ -415,9 +421,11 @@ def _when(iso) -> str:
 def _fsck(args: argparse.Namespace) -> int:
     from catalog.fsck import fsck
 
-    r = fsck(_open(args.catalog), repair=args.repair)
+    if args.sample is not None and not args.recompute:
+        raise UsageError("--sample goes with --recompute")
+    r = fsck(_open(args.catalog), repair=args.repair, recompute=args.recompute, sample=args.sample)
     if args.format == "json":
-        keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "kept", "cannot_repair")
+        keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "kept", "cannot_repair", "recomputed")
         print(json.dumps({k: getattr(r, k) for k in keys}, indent=2))
     else:
         print(
