@@ -127,7 +127,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--repair", action="store_true")
     p.add_argument("--recompute", action="store_true", help="recompute derived clips from their lineage")
     p.add_argument(
-        "--sample", type=whole_number(1, 10**9), metavar="N", help="with --recompute: only N derived clips, drawn at random"
+        "--sample",
+        type=whole_number(1, 10**9),
+        metavar="N",
+        help="with --recompute: only N derived clips, drawn at random",
     )
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.set_defaults(func=_fsck)
