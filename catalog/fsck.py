@@ -180,7 +180,7 @@ def _check_foreign(catalog: Catalog, report: FsckReport, rel) -> None:
     for sub, own in _OWN_NAMES.items():
         for path in listdir(catalog.root / sub):
             if not (own.fullmatch(path.name) or ATOMIC_TMP.fullmatch(path.name)):
-                report.problems.append(f"{rel(path)}: not a file mana writes here (left as it is); move it out")
+                report.notes.append(f"{rel(path)}: not a file mana writes here (left as it is); move it out")
 
 
 def _check_skeletons(catalog: Catalog, report: FsckReport, rel) -> set[str]:
