@@ -6,9 +6,10 @@ import os
 import re
 from pathlib import Path
 
-from engine.bvh import write_bvh
+from engine.bvh import format_bvh
 
 from .describe import NAME_SEP, captured_name
+from .files import atomic_output, check_output
 from .store import Catalog
 
 STEM_LIMIT = 120  # characters of the name kept in a file name: with the id and ".bvh", under 255 bytes
@@ -32,12 +33,21 @@ def export_name(row: dict) -> str:
 
 
 def export(catalog: Catalog, clip_ids: list[str], out_dir: str | os.PathLike[str]) -> list[Path]:
+    """Write each clip as ``out_dir/<export_name>``; the paths written.
+
+    ``out_dir`` is checked as every output is (``catalog.files.check_output``): a folder or
+    nothing yet, outside every mana catalog; each file in it is written atomically and only
+    over a regular file.
+    """
     out = Path(out_dir)
+    check_output(out, folder=True)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for ref in clip_ids:
         row = catalog.row(ref)
         path = out / export_name(row)
-        write_bvh(catalog.read_motion(row["clip_id"]), path)
+        text = format_bvh(catalog.read_motion(row["clip_id"]))
+        with atomic_output(path) as f:
+            f.write(text)
         written.append(path)
     return written

@@ -115,11 +115,15 @@ def _own_slide(value: float | None) -> str:
 
 
 def _analogize(args: argparse.Namespace) -> int:
+    from catalog.files import atomic_output, check_output
     from engine.analogy import analogize
-    from engine.bvh import write_bvh
+    from engine.bvh import format_bvh
     from engine.params import values
 
     config = engine_config(engine_settings(args))
+    for out in (args.output, args.report):  # refused before the work, not after it
+        if out is not None:
+            check_output(out)
     w = config.weights
     a = [_read(args.a)] + [_read(p) for p, _ in args.pair]
     ap = [_read(args.a_prime)] + [_read(q) for _, q in args.pair]
@@ -134,8 +138,9 @@ def _analogize(args: argparse.Namespace) -> int:
         range_a_prime=[args.range_a_prime] + [None] * (n_pairs - 1),
         range_b=args.range_b,
     )
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    write_bvh(result.motion, args.output)
+    text = format_bvh(result.motion)
+    with atomic_output(args.output) as f:
+        f.write(text)
     d = result.diagnostics
     report = {
         "output": str(args.output),
@@ -163,8 +168,8 @@ def _analogize(args: argparse.Namespace) -> int:
         "diagnostics": d.to_dict(),
     }
     if args.report:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(report, indent=2) + "\n")
+        with atomic_output(args.report) as f:
+            f.write(json.dumps(report, indent=2) + "\n")
     if args.format == "json":
         print(json.dumps(report, indent=2))
         return 0

@@ -663,11 +663,14 @@ def replace_demo_catalog(path: Path) -> None:
 
 def _demo(args: argparse.Namespace) -> int:
     from catalog import Catalog
+    from catalog.files import check_output
 
+    check_output(args.export, folder=True)  # before anything is replaced
     replace_demo_catalog(args.catalog)
     # The catalog first: Prefect makes its home (CAT/.prefect) when it is set up, and a folder
     # holding that is no longer empty to `Catalog.create`.
     cat = Catalog.create(args.catalog)
+    check_output(args.export, folder=True)  # again: the new catalog may hold it
     (args.catalog / DEMO_MARK).write_text(_DEMO_MARK_TEXT)
     prefect_environment(args.catalog)
     from catalog.enrich import prepare
@@ -701,7 +704,7 @@ def _demo(args: argparse.Namespace) -> int:
         first = derived.iloc[0]
         roles = {p["role"]: p["clip_id"] for p in first["parents"] if p["role"] != "a" or p["pair"] == 0}
         clips = [cat.read_motion(c) for c in (roles["a"], roles["a_prime"], roles["b"], first["clip_id"])]
-        png = args.export.parent / "preview.png"
+        png = args.export / "preview.png"  # in the folder the user named, next to the exports
         preview(clips, ["A", "A'", "B", "B'"], png)
         print(f"preview (A, A', B, B'): {png}")
     return 1 if summary.failed else 0

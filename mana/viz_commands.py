@@ -139,8 +139,10 @@ def _load(refs: list[str] | list[Path], catalog: Path | None) -> list:
 
 
 def _preview(args: argparse.Namespace) -> int:
+    from catalog.files import check_output
     from viz.preview import VizError, preview
 
+    check_output(args.output)
     if args.moments < 1:
         raise VizError("--moments must be at least 1")
     if not 0 < args.fps < float("inf"):  # also refuses nan
@@ -160,11 +162,13 @@ def _preview(args: argparse.Namespace) -> int:
 
 
 def _plot_dof(args: argparse.Namespace) -> int:
+    from catalog.files import check_output
     from engine.analogy import analogize
     from viz.curves import CurveInputs, VizError, plot_dof
 
     if len(args.clips) not in (3, 4):
         raise VizError(f"need A A_PRIME B [B_PRIME], got {len(args.clips)} clip(s)")
+    check_output(args.output)
     motions = _load(args.clips, args.catalog)
     a, ap, b = motions[:3]
     result = analogize(a, ap, b, _config(args))
@@ -176,11 +180,13 @@ def _plot_dof(args: argparse.Namespace) -> int:
 
 
 def _report_files(args: argparse.Namespace) -> int:
+    from catalog.files import check_output
     from engine.analogy import analogize
     from engine.errors import EngineError
     from engine.params import values
     from viz.report import write_report
 
+    check_output(args.output)
     a, ap = _load([args.a, args.a_prime], None)
     bs = _load(args.targets, None)
     config = _config(args)
@@ -211,9 +217,11 @@ def _report_files(args: argparse.Namespace) -> int:
 
 def _run_report(args: argparse.Namespace) -> int:
     from catalog import Catalog
+    from catalog.files import check_output
     from catalog.runs import find_run
     from viz.runs import write_run_report
 
+    check_output(args.output)
     cat = Catalog(args.catalog)
     path = write_run_report(cat, find_run(cat, args.run), args.output)
     print(path)

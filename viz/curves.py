@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from catalog.files import atomic_output
 from engine.analogy import AnalogyConfig, AnalogyResult, analogize
 from engine.errors import EngineError
 from engine.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, channel_curve
@@ -233,6 +234,7 @@ def plot_dof(
     fig.suptitle(title, fontsize=12, x=0.1, ha="left")
     names = "    ".join(f"{label} = {m.name or '?'}" for label, m in clips.items())
     fig.text(0.1, 0.925, names, fontsize=7, color="#555555", ha="left", va="bottom")
-    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=DPI, facecolor="white")
+    with atomic_output(out_path, binary=True) as f:
+        # The extension names the format, as savefig does for a path (.png; .svg, .pdf too).
+        fig.savefig(f, format=Path(out_path).suffix[1:].lower() or None, dpi=DPI, facecolor="white")
     return plot

@@ -20,6 +20,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from catalog.files import atomic_output
 from engine.kinematics import body_height
 from engine.motion import UP, Motion
 
@@ -253,7 +254,6 @@ def preview(
     motions, labels, camera, floor, tick = _setup(list(motions), labels, camera)
     ppu = _scale(motions, camera, floor, panel_px)
     line_px = float(np.clip(panel_px[1] / 80, 1.8, 4.0))
-    out_path.parent.mkdir(parents=True, exist_ok=True)
     if kind == ".png":
         return _png(motions, labels, out_path, moments, panel_px, camera, ppu, floor, tick, line_px)
     return _gif(motions, labels, out_path, panel_px, camera, ppu, floor, tick, line_px, fps, max_images)
@@ -293,7 +293,8 @@ def _png(motions, labels, out_path, moments, panel_px, camera, ppu, floor, tick,
             panel = _Panel(fig, box, (w, h), m, camera, ppu, floor, tick, line_px)
             layout.panels[(r, c)] = box
             layout.centres[(r, c)] = panel.show(f, f"frame {f}")
-    fig.savefig(out_path, dpi=DPI, facecolor=BACKGROUND)
+    with atomic_output(out_path, binary=True) as f:
+        fig.savefig(f, format="png", dpi=DPI, facecolor=BACKGROUND)
     return layout
 
 
@@ -330,5 +331,8 @@ def _gif(motions, labels, out_path, panel_px, camera, ppu, floor, tick, line_px,
     palette = images[0].quantize(colors=64, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     frames = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
     delay_ms = duration / (n_images - 1) * 1000
-    frames[0].save(out_path, save_all=True, append_images=frames[1:], duration=delay_ms, loop=0, optimize=False)
+    with atomic_output(out_path, binary=True) as f:
+        frames[0].save(
+            f, format="GIF", save_all=True, append_images=frames[1:], duration=delay_ms, loop=0, optimize=False
+        )
     return layout

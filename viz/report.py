@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from catalog.files import atomic_output, open_nofollow, temp_path
 from engine.kinematics import vertical_extent
 from engine.motion import GROUND, ROTATION_CHANNELS, UP, Motion, from_ground
 from engine.params import BY_NAME
@@ -350,8 +351,9 @@ class ReportWriter:
         self.title, self.recipe, self.examples = title, recipe, list(examples)
         self.max_fps, self.canvas_px = max_fps, canvas_px
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._blocks_path = self.path.with_name(f".{self.path.name}.blocks.tmp")
-        self._blocks = open(self._blocks_path, "w", encoding="utf-8")
+        self._blocks_path = temp_path(self.path, ".blocks")
+        fd = open_nofollow(self._blocks_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL)
+        self._blocks = os.fdopen(fd, "w", encoding="utf-8")
         self._targets: list[dict] = []
         self._players: list[dict] = []
         self._skeletons: list[dict] = []
@@ -436,17 +438,15 @@ class ReportWriter:
                 verdicts[str(t["verdict"])] = verdicts.get(str(t["verdict"]), 0) + 1
         n_warn = sum(1 for p in self._players if p["warn"])
         head, tail = _page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px, verdicts, n_warn)
-        tmp = self.path.with_name(f".{self.path.name}.tmp")
         try:
-            with open(tmp, "w", encoding="utf-8") as out, open(self._blocks_path, encoding="utf-8") as blocks:
+            blocks_fd = open_nofollow(self._blocks_path, os.O_RDONLY)
+            with atomic_output(self.path) as out, os.fdopen(blocks_fd, encoding="utf-8") as blocks:
                 out.write(head)
                 shutil.copyfileobj(blocks, out, 1 << 20)
                 # The metadata after the blocks: the script below runs once the page is parsed.
                 out.write(f'<script type="application/json" id="mana-meta">{_script_json(page_meta)}</script>\n')
                 out.write(tail)
-            os.replace(tmp, self.path)
         finally:
-            tmp.unlink(missing_ok=True)
             self._blocks_path.unlink(missing_ok=True)
         return self.path
 
