@@ -42,6 +42,7 @@ class PathRefused(OSError):
 def _kind(mode: int) -> str:
     """What a file of ``mode`` is, for a message: "a folder", "a FIFO", …"""
     for test, name in (
+        (stat.S_ISREG, "a file"),
         (stat.S_ISDIR, "a folder"),
         (stat.S_ISFIFO, "a FIFO"),
         (stat.S_ISCHR, "a character device"),

@@ -353,10 +353,13 @@ def test_where_on_columns_holding_nulls(mixed):
 
 def test_demo_runs_twice_into_the_folder_it_made(tmp_path):
     """`make demo` twice: the second run replaces the catalog the first one made (and Prefect's
-    home inside it does not make the new folder look foreign)."""
+    home inside it does not make the new folder look foreign). Its preview goes inside the
+    --export folder: a file next to that folder is not the demo's to overwrite."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_")}
     env["PREFECT_PROFILES_PATH"] = "/dev/null"  # the temporary local API, whatever the user set up
     cat, export = tmp_path / "demo" / "catalog", tmp_path / "demo" / "export"
+    (tmp_path / "demo").mkdir()
+    (tmp_path / "demo" / "preview.png").write_text("mine")
     for _ in range(2):
         p = subprocess.run(
             [sys.executable, "-m", "mana.cli", "demo", "--catalog", str(cat), "--export", str(export)],
@@ -368,6 +371,9 @@ def test_demo_runs_twice_into_the_folder_it_made(tmp_path):
         )
         assert p.returncode == 0, p.stderr
         assert "computed 5" in p.stdout
+        assert f"preview (A, A', B, B'): {export / 'preview.png'}" in p.stdout
+    assert (export / "preview.png").read_bytes().startswith(b"\x89PNG")
+    assert (tmp_path / "demo" / "preview.png").read_text() == "mine"
     rows = Catalog(cat).table().to_pylist()
     assert sum(r["kind"] == "derived" for r in rows) == 5 and sum(r["kind"] == "captured" for r in rows) == 23
     assert fsck(Catalog(cat)).clean
