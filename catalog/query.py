@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import difflib
+import os
+import re
 from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
+
+from engine.errors import shown
 
 from .store import Catalog, CatalogError
 
@@ -112,13 +116,18 @@ def query(
 # settings shut every other door (files, network, ATTACH, COPY, EXPORT, extensions, Python
 # objects found by name), and the locked configuration keeps a query from opening them again
 # ("Securing DuckDB" in DuckDB's operations manual; README, "What `mana sql` and `--where` may
-# do").
+# do"). With external access off DuckDB still lets a query read its temporary directory (by
+# default ./.tmp under the working directory), so there is none: nothing spills to disk, and a
+# query beyond the memory limit fails instead. The local file system is disabled outright too,
+# so no table function that forgets the external-access check can reach a file.
 _SANDBOX = {
+    "disabled_filesystems": "LocalFileSystem",
     "enable_external_access": False,
     "autoload_known_extensions": False,
     "autoinstall_known_extensions": False,
     "allow_community_extensions": False,
     "python_enable_replacements": False,
+    "enable_progress_bar": False,  # a long query would draw one over stderr, pipe or not
     "lock_configuration": True,
 }
 
@@ -128,15 +137,50 @@ def _first_line(e: Exception) -> str:
     return text.splitlines()[0] if text else type(e).__name__
 
 
+MEMORY_ENV = "MANA_SQL_MEMORY_LIMIT"
+MEMORY_DEFAULT = "2GB"
+_SIZE = re.compile(r"(\d+(?:\.\d+)?)\s*([KMGT]i?B|B)", re.IGNORECASE)
+
+
+def memory_limit() -> str:
+    """The memory a query may use: ``$MANA_SQL_MEMORY_LIMIT`` (``512MB``, ``2GB``, ``1.5GiB``)
+    or 2GB. A value that is not such a size is a CatalogError naming the variable."""
+    text = os.environ.get(MEMORY_ENV, "").strip() or MEMORY_DEFAULT
+    m = _SIZE.fullmatch(text)
+    if m is None or float(m.group(1)) <= 0:
+        raise CatalogError(f"{MEMORY_ENV}={shown(text)} is not a size such as 512MB or 2GB")
+    return f"{m.group(1)}{m.group(2)}"
+
+
+def _connect():
+    """A new in-memory DuckDB in the sandbox: no temporary directory (so nothing of the disk is
+    readable, and nothing spills), ``memory_limit()``, then ``_SANDBOX``, locked last."""
+    import duckdb
+
+    con = duckdb.connect(config={"temp_directory": "", "memory_limit": memory_limit()})
+    try:
+        for name, value in _SANDBOX.items():  # in order: the lock last
+            con.execute(f"SET {name} = ?", [value])
+    except BaseException:
+        con.close()
+        raise
+    return con
+
+
 def _run(table: pa.Table, make) -> pd.DataFrame:
     """``make(con)`` (a relation or a result) on a sandboxed in-memory DuckDB holding only
     ``table`` as ``clips``, as a DataFrame."""
     import duckdb
 
-    con = duckdb.connect(config=_SANDBOX)
+    con = _connect()
     try:
         con.register("clips", table)
         return make(con).df()
+    except duckdb.OutOfMemoryException:
+        raise CatalogError(
+            f"SQL: the query needs more than {MEMORY_ENV}={memory_limit()} of memory "
+            "(narrow it, or raise the limit)"
+        ) from None
     except duckdb.Error as e:
         raise CatalogError(f"SQL error: {_first_line(e)}") from None
     finally:

@@ -29,13 +29,15 @@ BANDAI = ROOT / "data_samples" / "bandai"
 LABELS = ("walk_normal_001", "walk_elderly_001", "run_normal_001", "run_elderly_001")
 
 
-def _mana(*args, cwd: Path | None = None) -> subprocess.CompletedProcess:
+def _mana(*args, cwd: Path | None = None, **env: str) -> subprocess.CompletedProcess:
+    """The CLI in a subprocess; ``env``: variables set on top of this process's environment."""
     return subprocess.run(
         [sys.executable, "-m", "mana.cli", *map(str, args)],
         capture_output=True,
         text=True,
         timeout=300,
         cwd=cwd or ROOT,
+        env={**os.environ, **env},
     )
 
 
@@ -157,6 +159,42 @@ def test_sql_refuses_every_other_door(mixed, tmp_path):
     assert _tree(tmp_path) == before_out and _tree(cat.root) == before_cat
     # Exactly one statement: a lone trailing ';' is still one.
     assert int(sql(cat, "SELECT count(*) AS n FROM clips;")["n"][0]) == 5
+
+
+def test_sql_has_no_temporary_folder_to_read(mixed, tmp_path, monkeypatch):
+    """DuckDB lets a query read its temporary directory even with external access off; its
+    default is ./.tmp in the working directory, where anything may lie."""
+    cat, _, _ = mixed
+    (tmp_path / ".tmp").mkdir()
+    (tmp_path / ".tmp" / "secret.csv").write_text("hunter2,swordfish\n")
+    p = _mana("sql", "--catalog", cat.root, "SELECT * FROM read_csv('.tmp/secret.csv', header = false)", cwd=tmp_path)
+    _one_line_error(p, "sql")
+    assert "hunter2" not in p.stdout + p.stderr
+    monkeypatch.chdir(tmp_path)
+    for statement in (
+        "SELECT content FROM read_text('.tmp/secret.csv')",
+        f"SELECT content FROM read_text('{tmp_path}/.tmp/secret.csv')",
+        "SELECT * FROM glob('.tmp/*')",
+        "SELECT * FROM sniff_csv('.tmp/secret.csv')",
+    ):
+        with pytest.raises(CatalogError) as e:
+            sql(cat, statement)
+        assert "hunter2" not in str(e.value) and "\n" not in str(e.value), statement
+    assert sql(cat, "SELECT current_setting('temp_directory') AS t")["t"][0] == ""
+
+
+def test_sql_memory_is_bounded_by_a_checked_setting(mixed, tmp_path):
+    cat, _, _ = mixed
+    huge = "SELECT count(*) FROM (SELECT a.range * b.range AS x FROM range(5000) a CROSS JOIN range(4000) b ORDER BY x)"
+    p = _mana("sql", "--catalog", cat.root, huge, cwd=tmp_path, MANA_SQL_MEMORY_LIMIT="64MB")
+    line = _one_line_error(p, "sql")
+    assert "needs more than MANA_SQL_MEMORY_LIMIT=64MB of memory" in line
+    assert list(tmp_path.iterdir()) == [], "the query spilled to disk"
+    for garbage in ("lots", "0GB", "-1GB", "2 GB; SET x=1", "1e9"):
+        p = _mana("sql", "--catalog", cat.root, "SELECT 1", MANA_SQL_MEMORY_LIMIT=garbage)
+        assert "MANA_SQL_MEMORY_LIMIT=" in _one_line_error(p, "sql") and "is not a size" in p.stderr, garbage
+    p = _mana("sql", "--catalog", cat.root, "SELECT current_setting('memory_limit') AS m", "--format", "json")
+    assert p.returncode == 0 and json.loads(p.stdout) == [{"m": "1.8 GiB"}], p.stdout + p.stderr  # 2GB, the default
 
 
 def test_where_is_one_expression_not_pasted_sql(mixed, tmp_path):
