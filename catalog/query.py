@@ -167,15 +167,41 @@ def _connect():
     return con
 
 
+# Integer types wider than 64 bits: DuckDB's DataFrame makes them float64, losing digits.
+_WIDE_INTS = ("HUGEINT", "UHUGEINT")
+
+
+def _frame(rel) -> pd.DataFrame:
+    """A relation as a DataFrame, its HUGEINT and UHUGEINT columns as exact Python ints (they
+    travel as text, picked by position: names may repeat; the frame's names are DuckDB's own
+    unique ones, ``b``, ``b_1``, as for any query)."""
+    kinds = [str(t) for t in rel.types]
+    if not any(k in _WIDE_INTS for k in kinds):
+        return rel.df()
+    import pandas as pd
+
+    def text(i: int, name: str) -> str:
+        quoted = '"' + name.replace('"', '""') + '"'
+        return f"#{i + 1}::VARCHAR AS {quoted}"
+
+    names = rel.columns
+    columns = [text(i, names[i]) if k in _WIDE_INTS else f"#{i + 1}" for i, k in enumerate(kinds)]
+    df = rel.project(", ".join(columns)).df()
+    for i, k in enumerate(kinds):
+        if k in _WIDE_INTS:
+            df.isetitem(i, pd.Series([None if pd.isna(v) else int(v) for v in df.iloc[:, i]], dtype=object))
+    return df
+
+
 def _run(table: pa.Table, make) -> pd.DataFrame:
-    """``make(con)`` (a relation or a result) on a sandboxed in-memory DuckDB holding only
-    ``table`` as ``clips``, as a DataFrame."""
+    """``make(con)`` (a relation) on a sandboxed in-memory DuckDB holding only ``table`` as
+    ``clips``, as a DataFrame (``_frame``)."""
     import duckdb
 
     con = _connect()
     try:
         con.register("clips", table)
-        return make(con).df()
+        return _frame(make(con))
     except duckdb.OutOfMemoryException:
         raise CatalogError(
             f"SQL: the query needs more than {MEMORY_ENV}={memory_limit()} of memory "
@@ -213,7 +239,7 @@ def sql(catalog: Catalog, statement: str) -> pd.DataFrame:
     """Run one read-only query over the index with DuckDB; the table is called ``clips`` (tags:
     a list column). The query sees that table and nothing else: see ``_SANDBOX``."""
     parsed = _one_query(statement)
-    return _run(catalog.table(), lambda con: con.execute(parsed))
+    return _run(catalog.table(), lambda con: con.sql(parsed))
 
 
 def lineage(catalog: Catalog, clip_id: str) -> dict:

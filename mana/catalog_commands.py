@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import base64
 import json
 import sys
 from pathlib import Path
@@ -210,11 +211,30 @@ def _console_err():
 
 
 def _records(df) -> list[dict]:
-    """DataFrame rows as JSON-ready dicts (timestamps as ISO text, arrays as lists)."""
+    """DataFrame rows as JSON-ready dicts (timestamps as ISO text, arrays as lists, integers
+    exact at any size)."""
     return json.loads(df.to_json(orient="records", date_format="iso"))
 
 
+def _is_bytes(v) -> bool:
+    return isinstance(v, (bytes, bytearray, memoryview))
+
+
+def _blobs_as_text(df):
+    """``df`` with every BLOB cell as its bytes in base64 (README, "What `mana sql` and
+    `--where` may do"): JSON has no bytes, and pandas would write each as ``{}``."""
+    cols = [df.iloc[:, i] for i in range(df.shape[1])]  # by position: `mana sql` names may repeat
+    blobs = [i for i, col in enumerate(cols) if col.dtype == object and col.map(_is_bytes).any()]
+    if not blobs:
+        return df
+    out = df.copy()
+    for i in blobs:
+        out.isetitem(i, cols[i].map(lambda v: base64.b64encode(v).decode("ascii") if _is_bytes(v) else v))
+    return out
+
+
 def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
+    df = _blobs_as_text(df)  # one text for bytes in every format
     if fmt == "json":
         print(json.dumps(_records(df), indent=2))
         return

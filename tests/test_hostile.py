@@ -365,6 +365,19 @@ def test_csv_of_a_catalog_with_captured_and_derived_clips(mixed):
     assert [r["parents"] for r in got[1:]] == [""] * 4
 
 
+def test_sql_json_keeps_bytes_and_wide_integers_exact(mixed):
+    cat, _, _ = mixed
+    big = 170141183460469231731687303715884105727  # the largest HUGEINT: far beyond a double's 2**53
+    statement = f"SELECT 'abc'::BLOB AS b, {big}::HUGEINT AS h, NULL::HUGEINT AS n, {2**64}::UHUGEINT AS u, 1 AS b"
+    p = _mana("sql", "--catalog", cat.root, statement, "--format", "json")
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout) == [{"b": "YWJj", "h": big, "n": None, "u": 2**64, "b_1": 1}]  # base64 of b"abc"
+    p = _mana("sql", "--catalog", cat.root, statement, "--format", "csv")
+    assert p.returncode == 0 and p.stdout.splitlines() == ["b,h,n,u,b_1", f"YWJj,{big},,{2**64},1"], p.stdout
+    df = sql(cat, statement)
+    assert df["h"][0] == big and type(df["h"][0]) is int and bytes(df["b"][0]) == b"abc"
+
+
 def test_a_reader_that_stops_early_ends_the_command_quietly(mixed):
     cat, _, _ = mixed
     # Far more than a pipe holds (~5 MB), so the writes meet the closed pipe mid-stream.
