@@ -1,5 +1,6 @@
-"""Where mana may write a file: the one check for every path a user names as output, the
-atomic writer every output goes through, and the open primitive under both.
+"""Where mana may write a file: the one check for every path a user names as output, and the
+atomic writer every output goes through (on ``catalog.atomic.open_nofollow``, the catalog's
+own primitive, re-exported here for the layers above).
 
 A user-named output (``-o``, ``--output``, ``--report``, ``--export``) must be a regular file
 or nothing yet: a device (``/dev/full``), a FIFO, a folder where a file is expected, or a
@@ -7,15 +8,11 @@ symbolic link to a file outside the folder it sits in is refused, and so is any 
 mana catalog (a folder with a ``catalog.json`` of the mana-catalog format, or under one): no
 command writes into a catalog's folders except through the catalog. Each refusal is a
 :class:`PathRefused`, one line naming the path and what is wrong.
-
-This module imports nothing else of the catalog, so the catalog's own storage can use
-:func:`open_nofollow` for its internal files.
 """
 
 from __future__ import annotations
 
 import contextlib
-import errno
 import json
 import os
 import secrets
@@ -24,15 +21,19 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+from .atomic import fsync_dir, open_nofollow
+from .store import FORMAT
+
+__all__ = ["PathRefused", "atomic_output", "check_output", "open_nofollow", "temp_path"]
+
 CATALOG_MARKER = "catalog.json"
-CATALOG_FORMAT = "mana-catalog"  # catalog.json's "format" (catalog/store.py's FORMAT)
 _MARKER_LIMIT = 1 << 16  # bytes of a catalog.json read to tell its format: the real one is ~100
 
 PathLike = str | os.PathLike[str]
 
 
 class PathRefused(OSError):
-    """A path mana will not write (or open): the message is one line naming it and why.
+    """A path mana will not write: the message is one line naming it and why.
 
     An ``OSError``, as the kernel's own refusals of such a path are (``ELOOP``, ``EISDIR``):
     every command already reports an ``OSError`` as one line without a traceback.
@@ -55,54 +56,6 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
-def open_nofollow(path: PathLike, flags: int, mode: int = 0o666) -> int:
-    """``os.open`` that opens a regular file and nothing else; the descriptor it returns.
-
-    ``O_NOFOLLOW`` refuses a symbolic link in the last component, ``O_NONBLOCK`` keeps the
-    open of a FIFO from waiting for its other end (it is cleared again on the descriptor
-    returned), and ``fstat`` on the open descriptor refuses whatever is not a regular file,
-    so no check-then-open race lets a device or FIFO through.
-
-    Parameters
-    ----------
-    path : str or PathLike
-    flags : int
-        ``os.O_*`` flags (``O_RDONLY``, ``O_WRONLY | O_CREAT | O_EXCL``, …).
-    mode : int
-        Permissions of a file created (the umask applies, as for any new file).
-
-    Returns
-    -------
-    int
-        An open file descriptor, blocking, close-on-exec.
-
-    Raises
-    ------
-    PathRefused
-        If ``path`` is a symbolic link, or opens as anything but a regular file.
-    OSError
-        Whatever else ``os.open`` raises (no such file, no permission, …).
-    """
-    extra = os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
-    try:
-        fd = os.open(path, flags | extra, mode)
-    except OSError as e:
-        if e.errno == errno.ELOOP:
-            raise PathRefused(f"{path}: is a symbolic link; mana opens only regular files") from None
-        if e.errno == errno.ENXIO:  # a FIFO no one reads, opened to write without waiting
-            raise PathRefused(f"{path}: is a FIFO or a device, not a regular file") from None
-        raise
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise PathRefused(f"{path}: is {_kind(st.st_mode)}, not a regular file")
-        os.set_blocking(fd, True)
-    except BaseException:
-        os.close(fd)
-        raise
-    return fd
-
-
 def _catalog_of(path: Path) -> Path | None:
     """The mana catalog holding ``path`` (``path`` itself or a folder above it), if any."""
     for folder in (path, *path.parents):
@@ -116,7 +69,7 @@ def _catalog_of(path: Path) -> Path | None:
             info = json.loads(head)
         except ValueError:
             continue
-        if isinstance(info, dict) and info.get("format") == CATALOG_FORMAT:
+        if isinstance(info, dict) and info.get("format") == FORMAT:
             return folder
     return None
 
@@ -192,14 +145,6 @@ def temp_path(path: Path, tag: str = "") -> Path:
     return path.with_name(f".{path.stem}.{secrets.token_hex(4)}{path.suffix}{tag}.tmp")
 
 
-def _fsync_folder(folder: Path) -> None:
-    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 @contextlib.contextmanager
 def atomic_output(path: PathLike, *, binary: bool = False) -> Iterator[IO]:
     """Write ``path`` whole or not at all: a file object on a new temporary file in the same
@@ -225,7 +170,7 @@ def atomic_output(path: PathLike, *, binary: bool = False) -> Iterator[IO]:
     final = _target(given, folder=False)
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(final)
-    fd = open_nofollow(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL)
+    fd = open_nofollow(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask decides
     try:
         with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             yield f
@@ -236,4 +181,4 @@ def atomic_output(path: PathLike, *, binary: bool = False) -> Iterator[IO]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_folder(final.parent)
+    fsync_dir(final.parent)

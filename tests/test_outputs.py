@@ -14,7 +14,7 @@ from catalogs import BANDAI, sample_catalog
 from test_hostile import _mana, _one_line_error, _tree
 
 from catalog.export import export_name
-from catalog.files import PathRefused, atomic_output, check_output, open_nofollow
+from catalog.files import PathRefused, atomic_output, check_output
 
 A, AP, B = (BANDAI / f"dataset-2_{x}_001.bvh" for x in ("walk_normal", "walk_elderly", "run_normal"))
 
@@ -140,23 +140,6 @@ def test_export_writes_only_regular_files_in_its_folder(cat, tmp_path):
     assert os.readlink(out / name) == "latest.bvh"
     assert (out / "latest.bvh").read_text().startswith("HIERARCHY\nROOT ")
     assert sorted(p.name for p in out.iterdir()) == sorted([name, "latest.bvh"]), "a temporary file was left"
-
-
-def test_open_nofollow_opens_regular_files_only(tmp_path):
-    (tmp_path / "f").write_text("data")
-    (tmp_path / "link").symlink_to(tmp_path / "f")
-    os.mkfifo(tmp_path / "fifo")
-    fd = open_nofollow(tmp_path / "f", os.O_RDONLY)
-    with os.fdopen(fd) as f:
-        assert f.read() == "data" and os.get_blocking(f.fileno())
-    for name, flags, why in (
-        ("link", os.O_RDONLY, "is a symbolic link"),
-        ("fifo", os.O_RDONLY, "is a FIFO, not a regular file"),  # would wait for a writer without O_NONBLOCK
-        ("fifo", os.O_WRONLY, "is a FIFO or a device"),
-        (".", os.O_RDONLY, "is a folder, not a regular file"),
-    ):
-        with pytest.raises(PathRefused, match=why):
-            open_nofollow(tmp_path / name, flags)
 
 
 def test_atomic_output_keeps_the_old_file_when_writing_fails(tmp_path):

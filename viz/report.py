@@ -352,7 +352,7 @@ class ReportWriter:
         self.max_fps, self.canvas_px = max_fps, canvas_px
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._blocks_path = temp_path(self.path, ".blocks")
-        fd = open_nofollow(self._blocks_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL)
+        fd = open_nofollow(self._blocks_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         self._blocks = os.fdopen(fd, "w", encoding="utf-8")
         self._targets: list[dict] = []
         self._players: list[dict] = []
