@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import difflib
+import os
+import re
 from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
+
+from engine.errors import shown
 
 from .store import Catalog, CatalogError
 
@@ -112,13 +116,18 @@ def query(
 # settings shut every other door (files, network, ATTACH, COPY, EXPORT, extensions, Python
 # objects found by name), and the locked configuration keeps a query from opening them again
 # ("Securing DuckDB" in DuckDB's operations manual; README, "What `mana sql` and `--where` may
-# do").
+# do"). With external access off DuckDB still lets a query read its temporary directory (by
+# default ./.tmp under the working directory), so there is none: nothing spills to disk, and a
+# query beyond the memory limit fails instead. The local file system is disabled outright too,
+# so no table function that forgets the external-access check can reach a file.
 _SANDBOX = {
+    "disabled_filesystems": "LocalFileSystem",
     "enable_external_access": False,
     "autoload_known_extensions": False,
     "autoinstall_known_extensions": False,
     "allow_community_extensions": False,
     "python_enable_replacements": False,
+    "enable_progress_bar": False,  # a long query would draw one over stderr, pipe or not
     "lock_configuration": True,
 }
 
@@ -128,15 +137,76 @@ def _first_line(e: Exception) -> str:
     return text.splitlines()[0] if text else type(e).__name__
 
 
-def _run(table: pa.Table, make) -> pd.DataFrame:
-    """``make(con)`` (a relation or a result) on a sandboxed in-memory DuckDB holding only
-    ``table`` as ``clips``, as a DataFrame."""
+MEMORY_ENV = "MANA_SQL_MEMORY_LIMIT"
+MEMORY_DEFAULT = "2GB"
+_SIZE = re.compile(r"(\d+(?:\.\d+)?)\s*([KMGT]i?B|B)", re.IGNORECASE)
+
+
+def memory_limit() -> str:
+    """The memory a query may use: ``$MANA_SQL_MEMORY_LIMIT`` (``512MB``, ``2GB``, ``1.5GiB``)
+    or 2GB. A value that is not such a size is a CatalogError naming the variable."""
+    text = os.environ.get(MEMORY_ENV, "").strip() or MEMORY_DEFAULT
+    m = _SIZE.fullmatch(text)
+    if m is None or float(m.group(1)) <= 0:
+        raise CatalogError(f"{MEMORY_ENV}={shown(text)} is not a size such as 512MB or 2GB")
+    return f"{m.group(1)}{m.group(2)}"
+
+
+def _connect():
+    """A new in-memory DuckDB in the sandbox: no temporary directory (so nothing of the disk is
+    readable, and nothing spills), ``memory_limit()``, then ``_SANDBOX``, locked last."""
     import duckdb
 
-    con = duckdb.connect(config=_SANDBOX)
+    con = duckdb.connect(config={"temp_directory": "", "memory_limit": memory_limit()})
+    try:
+        for name, value in _SANDBOX.items():  # in order: the lock last
+            con.execute(f"SET {name} = ?", [value])
+    except BaseException:
+        con.close()
+        raise
+    return con
+
+
+# Integer types wider than 64 bits: DuckDB's DataFrame makes them float64, losing digits.
+_WIDE_INTS = ("HUGEINT", "UHUGEINT")
+
+
+def _frame(rel) -> pd.DataFrame:
+    """A relation as a DataFrame, its HUGEINT and UHUGEINT columns as exact Python ints (they
+    travel as text, picked by position: names may repeat; the frame's names are DuckDB's own
+    unique ones, ``b``, ``b_1``, as for any query)."""
+    kinds = [str(t) for t in rel.types]
+    if not any(k in _WIDE_INTS for k in kinds):
+        return rel.df()
+    import pandas as pd
+
+    def text(i: int, name: str) -> str:
+        quoted = '"' + name.replace('"', '""') + '"'
+        return f"#{i + 1}::VARCHAR AS {quoted}"
+
+    names = rel.columns
+    columns = [text(i, names[i]) if k in _WIDE_INTS else f"#{i + 1}" for i, k in enumerate(kinds)]
+    df = rel.project(", ".join(columns)).df()
+    for i, k in enumerate(kinds):
+        if k in _WIDE_INTS:
+            df.isetitem(i, pd.Series([None if pd.isna(v) else int(v) for v in df.iloc[:, i]], dtype=object))
+    return df
+
+
+def _run(table: pa.Table, make) -> pd.DataFrame:
+    """``make(con)`` (a relation) on a sandboxed in-memory DuckDB holding only ``table`` as
+    ``clips``, as a DataFrame (``_frame``)."""
+    import duckdb
+
+    con = _connect()
     try:
         con.register("clips", table)
-        return make(con).df()
+        return _frame(make(con))
+    except duckdb.OutOfMemoryException:
+        raise CatalogError(
+            f"SQL: the query needs more than {MEMORY_ENV}={memory_limit()} of memory "
+            "(narrow it, or raise the limit)"
+        ) from None
     except duckdb.Error as e:
         raise CatalogError(f"SQL error: {_first_line(e)}") from None
     finally:
@@ -169,7 +239,7 @@ def sql(catalog: Catalog, statement: str) -> pd.DataFrame:
     """Run one read-only query over the index with DuckDB; the table is called ``clips`` (tags:
     a list column). The query sees that table and nothing else: see ``_SANDBOX``."""
     parsed = _one_query(statement)
-    return _run(catalog.table(), lambda con: con.execute(parsed))
+    return _run(catalog.table(), lambda con: con.sql(parsed))
 
 
 def lineage(catalog: Catalog, clip_id: str) -> dict:

@@ -29,13 +29,15 @@ BANDAI = ROOT / "data_samples" / "bandai"
 LABELS = ("walk_normal_001", "walk_elderly_001", "run_normal_001", "run_elderly_001")
 
 
-def _mana(*args, cwd: Path | None = None) -> subprocess.CompletedProcess:
+def _mana(*args, cwd: Path | None = None, **env: str) -> subprocess.CompletedProcess:
+    """The CLI in a subprocess; ``env``: variables set on top of this process's environment."""
     return subprocess.run(
         [sys.executable, "-m", "mana.cli", *map(str, args)],
         capture_output=True,
         text=True,
         timeout=300,
         cwd=cwd or ROOT,
+        env={**os.environ, **env},
     )
 
 
@@ -157,6 +159,42 @@ def test_sql_refuses_every_other_door(mixed, tmp_path):
     assert _tree(tmp_path) == before_out and _tree(cat.root) == before_cat
     # Exactly one statement: a lone trailing ';' is still one.
     assert int(sql(cat, "SELECT count(*) AS n FROM clips;")["n"][0]) == 5
+
+
+def test_sql_has_no_temporary_folder_to_read(mixed, tmp_path, monkeypatch):
+    """DuckDB lets a query read its temporary directory even with external access off; its
+    default is ./.tmp in the working directory, where anything may lie."""
+    cat, _, _ = mixed
+    (tmp_path / ".tmp").mkdir()
+    (tmp_path / ".tmp" / "secret.csv").write_text("hunter2,swordfish\n")
+    p = _mana("sql", "--catalog", cat.root, "SELECT * FROM read_csv('.tmp/secret.csv', header = false)", cwd=tmp_path)
+    _one_line_error(p, "sql")
+    assert "hunter2" not in p.stdout + p.stderr
+    monkeypatch.chdir(tmp_path)
+    for statement in (
+        "SELECT content FROM read_text('.tmp/secret.csv')",
+        f"SELECT content FROM read_text('{tmp_path}/.tmp/secret.csv')",
+        "SELECT * FROM glob('.tmp/*')",
+        "SELECT * FROM sniff_csv('.tmp/secret.csv')",
+    ):
+        with pytest.raises(CatalogError) as e:
+            sql(cat, statement)
+        assert "hunter2" not in str(e.value) and "\n" not in str(e.value), statement
+    assert sql(cat, "SELECT current_setting('temp_directory') AS t")["t"][0] == ""
+
+
+def test_sql_memory_is_bounded_by_a_checked_setting(mixed, tmp_path):
+    cat, _, _ = mixed
+    huge = "SELECT count(*) FROM (SELECT a.range * b.range AS x FROM range(5000) a CROSS JOIN range(4000) b ORDER BY x)"
+    p = _mana("sql", "--catalog", cat.root, huge, cwd=tmp_path, MANA_SQL_MEMORY_LIMIT="64MB")
+    line = _one_line_error(p, "sql")
+    assert "needs more than MANA_SQL_MEMORY_LIMIT=64MB of memory" in line
+    assert list(tmp_path.iterdir()) == [], "the query spilled to disk"
+    for garbage in ("lots", "0GB", "-1GB", "2 GB; SET x=1", "1e9"):
+        p = _mana("sql", "--catalog", cat.root, "SELECT 1", MANA_SQL_MEMORY_LIMIT=garbage)
+        assert "MANA_SQL_MEMORY_LIMIT=" in _one_line_error(p, "sql") and "is not a size" in p.stderr, garbage
+    p = _mana("sql", "--catalog", cat.root, "SELECT current_setting('memory_limit') AS m", "--format", "json")
+    assert p.returncode == 0 and json.loads(p.stdout) == [{"m": "1.8 GiB"}], p.stdout + p.stderr  # 2GB, the default
 
 
 def test_where_is_one_expression_not_pasted_sql(mixed, tmp_path):
@@ -327,6 +365,19 @@ def test_csv_of_a_catalog_with_captured_and_derived_clips(mixed):
     assert [r["parents"] for r in got[1:]] == [""] * 4
 
 
+def test_sql_json_keeps_bytes_and_wide_integers_exact(mixed):
+    cat, _, _ = mixed
+    big = 170141183460469231731687303715884105727  # the largest HUGEINT: far beyond a double's 2**53
+    statement = f"SELECT 'abc'::BLOB AS b, {big}::HUGEINT AS h, NULL::HUGEINT AS n, {2**64}::UHUGEINT AS u, 1 AS b"
+    p = _mana("sql", "--catalog", cat.root, statement, "--format", "json")
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout) == [{"b": "YWJj", "h": big, "n": None, "u": 2**64, "b_1": 1}]  # base64 of b"abc"
+    p = _mana("sql", "--catalog", cat.root, statement, "--format", "csv")
+    assert p.returncode == 0 and p.stdout.splitlines() == ["b,h,n,u,b_1", f"YWJj,{big},,{2**64},1"], p.stdout
+    df = sql(cat, statement)
+    assert df["h"][0] == big and type(df["h"][0]) is int and bytes(df["b"][0]) == b"abc"
+
+
 def test_a_reader_that_stops_early_ends_the_command_quietly(mixed):
     cat, _, _ = mixed
     # Far more than a pipe holds (~5 MB), so the writes meet the closed pipe mid-stream.
@@ -353,10 +404,13 @@ def test_where_on_columns_holding_nulls(mixed):
 
 def test_demo_runs_twice_into_the_folder_it_made(tmp_path):
     """`make demo` twice: the second run replaces the catalog the first one made (and Prefect's
-    home inside it does not make the new folder look foreign)."""
+    home inside it does not make the new folder look foreign). Its preview goes inside the
+    --export folder: a file next to that folder is not the demo's to overwrite."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_")}
     env["PREFECT_PROFILES_PATH"] = "/dev/null"  # the temporary local API, whatever the user set up
     cat, export = tmp_path / "demo" / "catalog", tmp_path / "demo" / "export"
+    (tmp_path / "demo").mkdir()
+    (tmp_path / "demo" / "preview.png").write_text("mine")
     for _ in range(2):
         p = subprocess.run(
             [sys.executable, "-m", "mana.cli", "demo", "--catalog", str(cat), "--export", str(export)],
@@ -368,6 +422,9 @@ def test_demo_runs_twice_into_the_folder_it_made(tmp_path):
         )
         assert p.returncode == 0, p.stderr
         assert "computed 5" in p.stdout
+        assert f"preview (A, A', B, B'): {export / 'preview.png'}" in p.stdout
+    assert (export / "preview.png").read_bytes().startswith(b"\x89PNG")
+    assert (tmp_path / "demo" / "preview.png").read_text() == "mine"
     rows = Catalog(cat).table().to_pylist()
     assert sum(r["kind"] == "derived" for r in rows) == 5 and sum(r["kind"] == "captured" for r in rows) == 23
     assert fsck(Catalog(cat)).clean
