@@ -66,12 +66,16 @@ def main() -> None:
         reader = Catalog(cat.root)
         check = median_ms(lambda: reader.check_part(part), 3 * args.repeats)
         plain = median_ms(lambda: pq.read_table(part), 3 * args.repeats)
+        # what Catalog.table() adds before it serves a snapshot: each part's commit record
+        # (the snapshot's binding) and the newest part's rows compared with the snapshot's
+        bound = median_ms(lambda: reader._records_of([part]), 3 * args.repeats)
         print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}")
         print(
             f"snapshot of {n} rows ({snap.stat().st_size / 2**20:.0f} MiB): checked load {checked:.1f} ms, "
             f"unchecked memory-mapped load {raw:.1f} ms, the same rows from 10 Parquet parts {parts:.1f} ms"
         )
         print(f"one part of {rows.num_rows} rows: check_part {check:.2f} ms, pq.read_table {plain:.2f} ms")
+        print(f"a snapshot's binding: {bound:.2f} ms per part, plus one check_part of the newest part")
     finally:
         shutil.rmtree(tmp)
 
