@@ -15,6 +15,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from engine.bvh import BvhError, read_bvh
+from engine.errors import control_char, printable
 from engine.motion import Motion
 
 from .describe import captured_name, nominal_fps
@@ -92,6 +93,11 @@ def _parse(path: Path) -> tuple[Path, Motion | None, str | None]:
         # printed as it is. The report gets it with the bad bytes escaped.
         shown = os.fsencode(path).decode("utf-8", "backslashreplace")
         return Path(shown), None, "file name is not valid UTF-8 (rename the file)"
+    bad = control_char(str(path))
+    if bad is not None:
+        # The path is the clip's source and its stem the clip's name: a newline or an escape
+        # would split or forge the lines they are printed on. The report gets it escaped.
+        return Path(printable(str(path))), None, f"file name has a control character {bad!r} (rename the file)"
     if not path.exists() and not path.is_symlink():
         return path, None, "no such file or folder"
     if path.suffix.lower() != ".bvh":  # only a path given by name can be another file

@@ -22,8 +22,8 @@ Layout of what we accept::
 
 Keywords and channel names are matched case-insensitively, tokens may be separated by any
 whitespace (tabs, CRLF), and a joint name is the rest of its line (so names may contain ``:``,
-``.``, ``-`` and even single spaces). Anything else is refused with a :class:`BvhError` that
-names the file and the line.
+``.``, ``-`` and even single spaces, but no control characters). Anything else is refused with
+a :class:`BvhError` that names the file and the line.
 
 Bounds (module constants): a file is a regular file of at most 256 MiB (``MAX_FILE_BYTES``;
 FIFOs, devices and directories are refused before they are read), with at most 1000 joints
@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import EngineError
+from .errors import EngineError, control_char, printable
 from .motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
 
 __all__ = ["BvhError", "format_bvh", "parse_bvh", "read_bvh", "write_bvh"]
@@ -99,21 +99,13 @@ class BvhError(EngineError):
         self.line = line
         # Keep the message on one line whatever a token or the file's name contained.
         self.what = " ".join(what.split())
-        shown = _printable(self.path)
+        shown = printable(self.path)
         where = shown if line is None else f"{shown}:{line}"
         super().__init__(f"{where}: {self.what}")
 
     def __reduce__(self) -> tuple[type[BvhError], tuple[str, int | None, str]]:
         # The default pickling would call BvhError(message); batch workers need it to survive.
         return type(self), (self.path, self.line, self.what)
-
-
-def _printable(text: str) -> str:
-    """``text`` with control characters and undecodable bytes escaped (a file name in a message)."""
-    if text.isprintable():
-        return text
-    text = text.encode("utf-8", "backslashreplace").decode("utf-8")
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def _show(token: str) -> str:
@@ -277,6 +269,11 @@ class _HierarchyParser:
             raise tk.error(keyword_line, f"{keyword} without a joint name")
         name = " ".join(name_tokens)
         tk.pos += len(name_tokens)
+        bad = control_char(name)
+        if bad is not None:
+            # Refused here, where it enters: the catalog's HDF5 strings cannot hold a NUL, and a
+            # written B' or a report would carry the character on.
+            raise tk.error(keyword_line, f"joint name {_show(name)} has a control character {bad!r}")
         if name in self.name_lines:
             raise tk.error(keyword_line, f"duplicate joint name {name!r} (first at line {self.name_lines[name]})")
         if len(self.names) >= MAX_JOINTS:
@@ -528,11 +525,16 @@ def read_bvh(path: str | os.PathLike[str]) -> Motion:
     BvhError
         When the file is not a BVH file we can read (message names file and line): also when
         it is not a regular file (a FIFO, a device, a directory, after following symlinks) or
-        is larger than ``MAX_FILE_BYTES``.
+        is larger than ``MAX_FILE_BYTES``, or its base name (the clip's name) has a control
+        character.
     OSError
         When the file cannot be opened.
     """
     raw = _read_regular_file(path)
+    bad = control_char(os.path.basename(os.fsdecode(path)))
+    if bad is not None:
+        # The base name becomes the clip's name, printed in tables and written in B' files.
+        raise BvhError(str(path), None, f"file name has a control character {bad!r} (rename the file)")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:

@@ -16,6 +16,27 @@ def shown(value: object, limit: int = 80) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+def control_char(text: str) -> str | None:
+    """The first control character (Unicode category Cc: C0, DEL, C1) in ``text``, or None.
+
+    A name — of a joint, a file, a recipe — with one cannot be kept: HDF5 refuses NUL in its
+    strings, and a newline or an escape sequence would break or forge the one-line errors and
+    the tables it is printed in.
+    """
+    for c in text:
+        if c < " " or "\x7f" <= c <= "\x9f":
+            return c
+    return None
+
+
+def printable(text: str) -> str:
+    """``text`` with control characters and undecodable bytes escaped (a name in a message)."""
+    if text.isprintable():
+        return text
+    text = text.encode("utf-8", "backslashreplace").decode("utf-8")
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class EngineError(ValueError):
     """An input the engine cannot use; the message is one line naming it and what is wrong."""
 

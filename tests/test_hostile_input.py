@@ -381,3 +381,69 @@ def test_a_clip_without_frames_is_a_one_line_error(tmp_path):
     empty.write_text(_with_motion(_s("run_normal_001"), frames=0))
     p = _mana("analogize", _s("walk_normal_001"), _s("walk_elderly_001"), empty, "-o", tmp_path / "o.bvh")
     _one_line_error(p, "empty.bvh: has no frames")
+
+
+# --- control characters in names, and files that are not BVH ---------------------------------------
+
+
+def _with_joint_name(src: Path, suffix: str) -> str:
+    """A sample file's text with ``suffix`` appended to its first JOINT's name."""
+    lines = src.read_text().split("\n")
+    k = next(i for i, line in enumerate(lines) if line.strip().startswith("JOINT"))
+    lines[k] += suffix
+    return "\n".join(lines)
+
+
+def test_a_control_character_in_a_joint_name_fails_its_file_alone(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    good = ("walk_normal_001", "run_normal_001", "walk_elderly_001")
+    for label in good:
+        shutil.copy(_s(label), folder)
+    (folder / "nul.bvh").write_text(_with_joint_name(_s("run_elderly_001"), "\x00x"))
+    (folder / "esc.bvh").write_text(_with_joint_name(_s("run_active_001"), "\x1b[2J"))
+    cat = tmp_path / "cat"
+    p = _mana("ingest", "-c", cat, folder, "--workers", "1", "--format", "json", timeout=90)
+    assert p.returncode == 1, p.stderr
+    assert "Traceback" not in p.stderr
+    report = json.loads(p.stdout)
+    assert report["added"] == len(good)  # the commit is not reached by the bad names
+    reasons = {Path(f["path"]).name: f["reason"] for f in report["failures"]}
+    assert set(reasons) == {"nul.bvh", "esc.bvh"}
+    assert reasons["nul.bvh"].startswith("line ") and "control character '\\x00'" in reasons["nul.bvh"]
+    assert "control character '\\x1b'" in reasons["esc.bvh"]
+    assert sorted(Catalog(cat).table().column("name").to_pylist()) == sorted(f"dataset-2_{g}" for g in good)
+    # Named directly, it is refused in one line naming the file and the line; nothing is written.
+    out = tmp_path / "o.bvh"
+    p = _mana("analogize", _s("run_normal_001"), folder / "nul.bvh", folder / "nul.bvh", "-o", out)
+    _one_line_error(p, "nul.bvh:", "joint name 'Hips\\x00x' has a control character '\\x00'")
+    assert not out.exists()
+
+
+def test_a_control_character_in_a_file_name_is_refused_where_it_is_read(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    shutil.copy(_s("walk_normal_001"), folder)
+    shutil.copy(_s("run_normal_001"), folder / "two\nlines.bvh")
+    shutil.copy(_s("walk_elderly_001"), folder / "red\x1b[31m.bvh")
+    cat = tmp_path / "cat"
+    p = _mana("ingest", "-c", cat, folder, "--format", "json", timeout=90)
+    assert p.returncode == 1, p.stderr
+    report = json.loads(p.stdout)
+    assert report["added"] == 1
+    reasons = {Path(f["path"]).name: f["reason"] for f in report["failures"]}
+    assert reasons == {
+        "two\\nlines.bvh": "file name has a control character '\\n' (rename the file)",
+        "red\\x1b[31m.bvh": "file name has a control character '\\x1b' (rename the file)",
+    }
+    assert Catalog(cat).table().column("name").to_pylist() == ["dataset-2_walk_normal_001"]
+    # The table form prints each failure on its own line, escaped.
+    p = _mana("ingest", "-c", tmp_path / "cat2", folder, timeout=90)
+    assert p.returncode == 1 and "\x1b" not in p.stdout
+    assert [line.split()[0] for line in p.stdout.splitlines() if "control character" in line] == [
+        str(folder / "red\\x1b[31m.bvh"),
+        str(folder / "two\\nlines.bvh"),
+    ]
+    with pytest.raises(BvhError, match=r"two\\nlines\.bvh: file name has a control character"):
+        read_bvh(folder / "two\nlines.bvh")
+
