@@ -233,8 +233,9 @@ class _HierarchyParser:
         tk = self.tk
         tok, line = tk.next()
         if tok is None or tok.upper() != "HIERARCHY":
-            found = "MOTION" if tok is None else tok
-            raise tk.error(line, f"not a BVH file: expected HIERARCHY, found {_show(found)}")
+            # Nothing of the file is quoted: it may be any file (a symlink to /etc/passwd, a
+            # key), and the message goes to logs and reports.
+            raise tk.error(line, "not a BVH file (no HIERARCHY header)")
         tok, line = tk.next()
         if tok is None:
             if tk.motion_index is None:

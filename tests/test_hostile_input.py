@@ -447,3 +447,21 @@ def test_a_control_character_in_a_file_name_is_refused_where_it_is_read(tmp_path
     with pytest.raises(BvhError, match=r"two\\nlines\.bvh: file name has a control character"):
         read_bvh(folder / "two\nlines.bvh")
 
+
+@pytest.mark.parametrize(
+    "content", ["root:x:0:0:root:/root:/bin/bash\n", "SECRET-TOKEN-1234\nHIERARCHY\n", "\x00" * 64]
+)
+def test_a_file_that_is_not_bvh_is_refused_without_quoting_it(tmp_path, content):
+    other = tmp_path / "other.txt"
+    other.write_text(content)
+    link = tmp_path / "passwd.bvh"
+    link.symlink_to(other)
+    with pytest.raises(BvhError) as e:
+        read_bvh(link)
+    assert str(e.value) == f"{link}:1: not a BVH file (no HIERARCHY header)"
+    # The real one, by way of the command line: refused in one line that quotes none of it.
+    passwd = tmp_path / "etc.bvh"
+    passwd.symlink_to("/etc/passwd")
+    p = _mana("analogize", passwd, passwd, passwd, "-o", tmp_path / "o.bvh")
+    _one_line_error(p, "etc.bvh:1: not a BVH file (no HIERARCHY header)")
+    assert "root" not in p.stderr.replace(str(tmp_path), "")
