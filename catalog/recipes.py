@@ -48,13 +48,20 @@ Weights are finite numbers in [0, 1e6]; the engine's ranges are checked when the
 read (``AnalogyConfig``), so a bad value fails the recipe at once, not each target. Foot joint
 names are checked against each target's skeleton (``engine.contacts.find_feet``): a target
 without them fails, named.
+
+A recipe file is a regular file (a FIFO, a device or a directory is refused before it is read)
+of at most ``MAX_RECIPE_BYTES``, UTF-8 text, with tables and arrays nested at most
+``MAX_RECIPE_DEPTH`` deep; names and tags hold no control characters. Anything else is a
+:class:`RecipeError`, one line naming the file.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,7 +69,7 @@ from pathlib import Path
 from engine import ENGINE_VERSION
 from engine import params as engine_params
 from engine.analogy import AnalogyConfig
-from engine.errors import ConfigError
+from engine.errors import ConfigError, control_char, printable, shown
 
 from .query import select
 from .store import Catalog, CatalogError
@@ -74,6 +81,11 @@ _OUTPUT = {"set_tags"}
 # The [engine] table: AnalogyConfig's settings by name, each of the TOML type its Param says
 # (a whole number is a float too), ranges checked by AnalogyConfig itself.
 _ENGINE = {p.name: p for p in engine_params.PARAMS}
+
+# A recipe is a few hundred bytes nested three deep ([engine] feet = [[..], [..]]); past these a
+# file is not a recipe, and reading or walking it must not run out of memory or of stack.
+MAX_RECIPE_BYTES = 2**20
+MAX_RECIPE_DEPTH = 16
 
 
 # Recipe names become file names (CAT/reports/<name>-<run>.html) and tags (recipe:<name>), so
@@ -117,7 +129,8 @@ class Recipe:
 
 
 def _fail(source: str, where: str, what: str) -> RecipeError:
-    return RecipeError(f"recipe {source}: {where}: {what}")
+    # The source is a path or an ad-hoc name: escaped, so the error stays on one line.
+    return RecipeError(f"recipe {printable(source)}: {where}: {what}")
 
 
 def _tags(source: str, where: str, value) -> tuple[str, ...]:
@@ -128,7 +141,9 @@ def _tags(source: str, where: str, value) -> tuple[str, ...]:
     for t in value:
         key, sep, val = t.partition(":")
         if not (sep and key and val):
-            raise _fail(source, where, f"tag {t!r} is not KEY:VALUE")
+            raise _fail(source, where, f"tag {shown(t)} is not KEY:VALUE")
+        if control_char(t) is not None:  # tags are stored in the catalog and printed in tables
+            raise _fail(source, where, f"tag {shown(t)} has a control character")
     return tuple(value)
 
 
@@ -141,13 +156,14 @@ def _unknown(source: str, where: str, table: dict, allowed: set) -> None:
 def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
     """Validate a recipe's contents (the parsed TOML) and build a Recipe."""
     if not isinstance(data, dict):
-        raise RecipeError(f"recipe {source}: must be a table of settings, not {type(data).__name__}")
+        raise RecipeError(f"recipe {printable(source)}: must be a table of settings, not {type(data).__name__}")
+    _check_depth(source, data)
     _unknown(source, "", data, _TOP)
     name = data.get("name")
     if name is None:
         raise _fail(source, "name", f"required: {NAME_RULE}")
     if not is_name(name):
-        raise _fail(source, "name", f"{name!r} is not a recipe name: {NAME_RULE}")
+        raise _fail(source, "name", f"{shown(name)} is not a recipe name: {NAME_RULE}")
     ex = data.get("examples")
     if not isinstance(ex, dict):
         raise _fail(source, "examples", "required table ([examples] with a/a_prime or pairs)")
@@ -227,14 +243,14 @@ def _check_type(source: str, p: engine_params.Param, v: object) -> None:
     if p.kind == "feet":
         legs = isinstance(v, list) and v and all(isinstance(leg, list) and 1 <= len(leg) <= 2 for leg in v)
         if not (legs and all(isinstance(n, str) and n for leg in v for n in leg)):
-            raise _fail(source, f"engine.{p.name}", f"must be {p.rule}, not {v!r}")
+            raise _fail(source, f"engine.{p.name}", f"must be {p.rule}, not {shown(v)}")
         return
     typ = p.type
     ok = isinstance(v, typ) and not (typ is int and isinstance(v, bool))
     if typ is float and isinstance(v, int) and not isinstance(v, bool):
         ok = True
     if not ok:
-        raise _fail(source, f"engine.{p.name}", f"must be {typ.__name__}, not {v!r}")
+        raise _fail(source, f"engine.{p.name}", f"must be {typ.__name__}, not {shown(v)}")
 
 
 def recipe_of(recipe: str | dict) -> Recipe:
@@ -242,17 +258,83 @@ def recipe_of(recipe: str | dict) -> Recipe:
     by its ``name``)."""
     if isinstance(recipe, str):
         return load_recipe(recipe)
-    return parse_recipe(recipe, str(recipe.get("name") or "<ad hoc>") if isinstance(recipe, dict) else "<recipe>")
+    if not isinstance(recipe, dict):
+        return parse_recipe(recipe, "<recipe>")
+    name = recipe.get("name")
+    # Named by its name when it is one; else by the value cut short (it may be anything).
+    return parse_recipe(recipe, name if is_name(name) else "<ad hoc>" if not name else shown(name))
+
+
+def _check_depth(source: str, data: dict) -> None:
+    """Refuse tables and arrays nested deeper than MAX_RECIPE_DEPTH (walked without recursion:
+    anything recursive on such a value, ``repr`` or ``json.dumps``, would exhaust the stack)."""
+    stack: list[tuple[object, int]] = [(data, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if depth > MAX_RECIPE_DEPTH:
+            raise RecipeError(f"recipe {printable(source)}: tables or arrays nested more than {MAX_RECIPE_DEPTH} deep")
+        children = value.values() if isinstance(value, dict) else value if isinstance(value, list) else ()
+        stack.extend((c, depth + 1) for c in children if isinstance(c, dict | list))
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file"
+
+
+def _read_text(path: Path) -> str:
+    """The UTF-8 text of a regular file of at most MAX_RECIPE_BYTES, else a RecipeError.
+
+    Opened non-blocking, so a FIFO does not wait for a writer, and checked on the open
+    descriptor (no race with a swapped file) before anything is read: /dev/zero never ends.
+    """
+    where = f"recipe {printable(str(path))}"
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError as e:
+        raise RecipeError(f"{where}: cannot read ({e.strerror or e})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise RecipeError(f"{where}: {_kind(st.st_mode)}, not a regular file")
+        if st.st_size > MAX_RECIPE_BYTES:
+            raise RecipeError(f"{where}: larger than the {MAX_RECIPE_BYTES // 2**20} MiB limit for a recipe")
+        with os.fdopen(fd, "rb") as f:
+            fd = -1  # closed by f
+            raw = f.read(MAX_RECIPE_BYTES + 1)  # a file that grew past the limit since fstat
+    except OSError as e:
+        raise RecipeError(f"{where}: cannot read ({e.strerror or e})") from None
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if len(raw) > MAX_RECIPE_BYTES:
+        raise RecipeError(f"{where}: larger than the {MAX_RECIPE_BYTES // 2**20} MiB limit for a recipe")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise RecipeError(f"{where}: not UTF-8 text (byte {e.start} is {raw[e.start]:#04x})") from None
 
 
 def load_recipe(path: str | Path) -> Recipe:
+    """Read, parse and check a recipe file.
+
+    Raises
+    ------
+    RecipeError
+        One line naming the file: it cannot be read, is not a regular file, is too large, is not
+        UTF-8 TOML, is nested too deep, or its contents are not a recipe (``parse_recipe``).
+    """
     path = Path(path)
+    text = _read_text(path)
+    where = f"recipe {printable(str(path))}"
     try:
-        data = tomllib.loads(path.read_text())
-    except OSError as e:
-        raise RecipeError(f"recipe {path}: cannot read ({e.strerror})") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise RecipeError(f"recipe {path}: not valid TOML ({e})") from None
+        raise RecipeError(f"{where}: not valid TOML ({e})") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables by recursion
+        raise RecipeError(f"{where}: tables or arrays nested more than {MAX_RECIPE_DEPTH} deep") from None
     return parse_recipe(data, str(path))
 
 

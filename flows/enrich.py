@@ -36,6 +36,7 @@ from catalog import Catalog
 from catalog.enrich import Plan, batches, commit_patiently
 from catalog.recipes import RecipeError, load_recipe, recipe_of
 from catalog.runs import FAILED_BEFORE, RunSummary, save_run
+from engine.errors import printable
 from flows.local_api import use_local_api
 from flows.runners import task_runner
 from tasks.enrich import analogize_batch, plan_recipe
@@ -371,7 +372,8 @@ def nightly(
             with tags(*run_tags(name, catalog, "nightly")):
                 results.append(one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed))
         except RecipeError as e:  # a broken recipe stops only itself
-            broken.append({"recipe": str(p), "reason": str(e).splitlines()[0]})
+            # The path escaped (a newline in a file name), as the error already has it.
+            broken.append({"recipe": printable(str(p)), "reason": str(e).splitlines()[0]})
     total = {k: sum(getattr(r, k) for r in results) for k in ("computed", "cached", "skipped", "failed")}
     create_table_artifact(
         table=[{"recipe": r.recipe, **{k: getattr(r, k) for k in total}} for r in results]

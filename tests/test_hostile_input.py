@@ -24,7 +24,7 @@ from catalogs import sample_catalog
 
 from catalog import Catalog
 from catalog.ingest import parse_in_processes
-from catalog.recipes import RecipeError, parse_recipe
+from catalog.recipes import MAX_RECIPE_BYTES, MAX_RECIPE_DEPTH, RecipeError, load_recipe, parse_recipe
 from engine import kinematics as K
 from engine.align import AlignmentError, dtw
 from engine.analogy import AnalogyConfig, AnalogyError, ConfigError, analogize
@@ -465,3 +465,93 @@ def test_a_file_that_is_not_bvh_is_refused_without_quoting_it(tmp_path, content)
     p = _mana("analogize", passwd, passwd, passwd, "-o", tmp_path / "o.bvh")
     _one_line_error(p, "etc.bvh:1: not a BVH file (no HIERARCHY header)")
     assert "root" not in p.stderr.replace(str(tmp_path), "")
+
+
+# --- recipe files that are not recipes ------------------------------------------------------------
+
+
+def _deep_recipes(folder: Path, depth: int = 5000) -> list[Path]:
+    """Recipes nested ``depth`` deep: table headers, dotted keys, arrays and inline tables."""
+    texts = {
+        "headers.toml": "[" + ".".join(["a"] * depth) + "]\nx = 1\n",
+        "dotted.toml": RECIPE.replace("[engine]\n", "") + "[output]\n" + ".".join(["a"] * depth) + " = 1\n",
+        "arrays.toml": "a = " + "[" * depth + "]" * depth + "\n",
+        "inline.toml": "a = " + "{b = " * depth + "1" + "}" * depth + "\n",
+    }
+    for name, text in texts.items():
+        (folder / name).write_text(text)
+    return [folder / name for name in texts]
+
+
+def test_deeply_nested_recipes_are_one_line_errors(tmp_path):
+    for path in _deep_recipes(tmp_path):
+        with pytest.raises(RecipeError) as e:
+            load_recipe(path)
+        assert str(e.value) == f"recipe {path}: tables or arrays nested more than {MAX_RECIPE_DEPTH} deep"
+    # A dict as deep, given as an ad-hoc recipe, is refused the same way, before it is walked.
+    deep: dict = {"x": 1}
+    for _ in range(5000):
+        deep = {"a": deep}
+    with pytest.raises(RecipeError, match="nested more than"):
+        parse_recipe({"name": "deep", "description": deep}, "deep")
+
+
+def test_recipe_files_that_are_not_text_files_are_refused_in_one_line(small_catalog, tmp_path):
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(RECIPE.replace("elderly", "caf\xe9").encode("latin-1"))
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as f:
+        f.truncate(MAX_RECIPE_BYTES + 1)  # sparse: costs no disk
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    cases = {
+        latin: "not UTF-8 text (byte 11 is 0xe9)",
+        big: "larger than the 1 MiB limit for a recipe",
+        fifo: "a FIFO, not a regular file",  # opened without waiting for a writer
+        Path("/dev/zero"): "a device, not a regular file",  # not read until memory runs out
+        tmp_path: "a directory, not a regular file",
+        tmp_path / "missing.toml": "cannot read (No such file or directory)",
+    }
+    for path, what in cases.items():
+        p = _mana("enrich", "-c", small_catalog, "--recipe", path, "--dry-run", timeout=30)
+        _one_line_error(p, f"recipe {path}: {what}")
+
+
+def test_a_broken_recipe_file_stops_only_itself_in_a_nightly(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for label in ("walk_normal_001", "walk_elderly_001", "run_normal_001"):
+        shutil.copy(_s(label), folder)
+    cat = tmp_path / "cat"
+    assert _mana("ingest", "-c", cat, folder, timeout=90).returncode == 0
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    (recipes / "good.toml").write_text(RECIPE.replace('tags = ["style:normal"]\nexclude = ["content:walk"]', 'tags = ["content:run"]'))
+    (recipes / "b-latin.toml").write_bytes(b'name = "caf\xe9"\n')
+    (recipes / "a-deep.toml").write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    (recipes / "c\nfile.toml").write_text('name = "x"\n')
+    os.mkfifo(recipes / "d-fifo.toml")
+    p = _mana("nightly", "-c", cat, "--recipes", recipes, "--runner", "threads", timeout=300)
+    assert p.returncode == 1, p.stderr[-3000:]
+    assert "Traceback" not in p.stderr
+    lines = p.stdout.splitlines()
+    assert [line for line in lines if line.startswith("broken recipe")] == [
+        f"broken recipe {recipes}/a-deep.toml: recipe {recipes}/a-deep.toml: tables or arrays nested more than 16 deep",
+        f"broken recipe {recipes}/b-latin.toml: recipe {recipes}/b-latin.toml: not UTF-8 text (byte 11 is 0xe9)",
+        f"broken recipe {recipes}/c\\nfile.toml: recipe {recipes}/c\\nfile.toml: examples: required table"
+        " ([examples] with a/a_prime or pairs)",
+        f"broken recipe {recipes}/d-fifo.toml: recipe {recipes}/d-fifo.toml: a FIFO, not a regular file",
+    ]
+    assert lines[-1] == "nightly: 1 computed, 0 failed, 4 broken recipe(s)"
+    assert any(line.startswith("recipe elderly: 1 computed") for line in lines)
+
+
+def test_a_recipe_name_or_tag_with_a_control_character_is_refused_escaped(small_catalog, tmp_path):
+    for name, shown_as in (("ab\ncd", "'ab\\ncd'"), ("\x1b[2J" + "x" * 10_000, "'\\x1b[2Jxxx")):
+        p = _mana("enrich", "-c", small_catalog, "--name", name, "--a", "c1", "--a-prime", "c2", "--target-tag", "k:v")
+        _one_line_error(p, f"recipe {shown_as}", f"name: {shown_as}", "is not a recipe name")
+        assert len(p.stderr) < 400 and "\x1b" not in p.stderr  # cut short, escaped
+    recipe = tmp_path / "two\nlines.toml"
+    recipe.write_text(RECIPE.replace('tags = ["style:normal"]', 'tags = ["style:normal\\u0007"]'))
+    p = _mana("enrich", "-c", small_catalog, "--recipe", recipe, "--dry-run")
+    _one_line_error(p, f"recipe {tmp_path}/two\\nlines.toml: targets.tags: tag 'style:normal\\x07' has a control")
