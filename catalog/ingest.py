@@ -14,8 +14,10 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 
+import regex
+
 from engine.bvh import BvhError, read_bvh
-from engine.errors import control_char, printable
+from engine.errors import control_char, printable, shown
 from engine.motion import Motion
 
 from .describe import captured_name, nominal_fps
@@ -25,32 +27,49 @@ from .store import Catalog, CatalogError, StagedClip, _now, check_motion, clip_i
 # dataset-2_walk-turn-left_elderly_001 → content:walk-turn-left, style:elderly, take:001
 BANDAI_PATTERN = r"dataset-\d+_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)"
 BATCH = 64
+# Seconds one file name may take to match the label pattern. A name matches in microseconds;
+# a pattern that backtracks without end ('(a|aa)+b') would hang the ingest instead.
+LABEL_TIMEOUT = 1.0
 
 
-def label_regex(pattern: str | None) -> re.Pattern[str]:
+def label_regex(pattern: str | None) -> regex.Pattern[str]:
     """A label pattern as a regex over the file stem.
 
     Either a regex with named groups, or a template such as ``{subject}_{trial}`` where each
     ``{name}`` matches a run of characters other than ``_``. Each named group becomes a tag
-    ``name:value``.
+    ``name:value``. The pattern is compiled by the ``regex`` package, whose matching takes a
+    time limit (``label_tags``); its syntax is that of ``re``.
     """
     pattern = pattern or BANDAI_PATTERN
     if "(?P<" not in pattern:
         parts = re.split(r"\{(\w+)\}", pattern)
         if len(parts) == 1:
-            raise CatalogError(f"label pattern {pattern!r} has no {{name}} fields or named groups")
-        pattern = "".join(re.escape(p) if i % 2 == 0 else f"(?P<{p}>[^_]+)" for i, p in enumerate(parts))
+            raise CatalogError(f"label pattern {shown(pattern)} has no {{name}} fields or named groups")
+        pattern = "".join(regex.escape(p) if i % 2 == 0 else f"(?P<{p}>[^_]+)" for i, p in enumerate(parts))
     try:
-        rx = re.compile(pattern)
-    except re.error as e:
-        raise CatalogError(f"label pattern {pattern!r} is not a valid regex: {e}") from None
+        rx = regex.compile(pattern)
+    except regex.error as e:
+        raise CatalogError(f"label pattern {shown(pattern)} is not a valid regex: {e}") from None
     if not rx.groupindex:
-        raise CatalogError(f"label pattern {pattern!r} has no named groups")
+        raise CatalogError(f"label pattern {shown(pattern)} has no named groups")
     return rx
 
 
-def label_tags(stem: str, rx: re.Pattern[str]) -> list[str]:
-    m = rx.fullmatch(stem)
+def label_tags(stem: str, rx: regex.Pattern[str]) -> list[str]:
+    """The ``name:value`` tags of a file stem, by the label pattern ``rx`` (``label_regex``).
+
+    Raises
+    ------
+    CatalogError
+        When matching takes longer than ``LABEL_TIMEOUT``: the pattern is at fault, not the file.
+    """
+    try:
+        m = rx.fullmatch(stem, timeout=LABEL_TIMEOUT)
+    except TimeoutError:
+        raise CatalogError(
+            f"label pattern {shown(rx.pattern)} takes more than {LABEL_TIMEOUT:g} s to match {shown(stem)}:"
+            " it backtracks without end (a repeat inside a repeat, as in '(a|aa)+'); simplify it"
+        ) from None
     return [] if m is None else [f"{k}:{v}" for k, v in m.groupdict().items() if v]
 
 
@@ -233,6 +252,7 @@ def ingest(
     """
     paths = scan(folders)
     sink = IngestSink(catalog, tags, label_pattern, batch)
+    sink.label(paths)  # a pattern that cannot match a name fails here, before any commit
     if workers is None:
         # Measured (bench/bench_catalog.py): a spawned parser per core loses to parsing here on
         # a 2-core machine — each worker starts a Python first and shares the cores with the
@@ -284,6 +304,14 @@ class IngestSink:
             self.previous = dict(zip(captured["source"], captured["clip_id"], strict=True))
         self.present = set(frame["clip_id"]) if len(frame) else set()
         self.pending: list[StagedClip] = []
+        self.labels: dict[str, list[str]] = {}
+
+    def label(self, paths: Iterable[Path]) -> None:
+        """Match the label pattern on every file's stem now (kept for ``add``): one it cannot
+        match in time raises CatalogError before anything is parsed or committed."""
+        for path in paths:
+            if path.stem not in self.labels:
+                self.labels[path.stem] = label_tags(path.stem, self.rx)
 
     def add(self, path: Path, motion: Motion | None, error: str | None) -> None:
         if motion is None:
@@ -294,7 +322,10 @@ class IngestSink:
         except CatalogError as e:
             self.report.failed.append((str(path), str(e).split(": ", 1)[-1]))
             return
-        staged = stage(path, motion, [*label_tags(path.stem, self.rx), *self.user_tags], self.previous)
+        labels = self.labels.get(path.stem)
+        if labels is None:
+            labels = label_tags(path.stem, self.rx)
+        staged = stage(path, motion, [*labels, *self.user_tags], self.previous)
         if staged.row["clip_id"] in self.present:
             self.report.already_present += 1
             return

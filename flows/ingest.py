@@ -16,7 +16,9 @@ CHUNK = 16
 def ingest(catalog: str, folders: list[str], tags: list[str] | None = None, label_pattern: str | None = None) -> dict:
     cat = Catalog.create(catalog)
     sink = IngestSink(cat, tags or [], label_pattern)  # checks tags and pattern before any work
-    paths = [str(p) for p in scan(folders)]
+    found = scan(folders)
+    sink.label(found)  # a pattern that cannot match a name fails here, before any commit
+    paths = [str(p) for p in found]
     chunks = [paths[i : i + CHUNK] for i in range(0, len(paths), CHUNK)]
     for fut in as_completed(parse_chunk.map(chunks) if chunks else []):
         for parsed in fut.result():

@@ -526,7 +526,8 @@ def test_a_broken_recipe_file_stops_only_itself_in_a_nightly(tmp_path):
     assert _mana("ingest", "-c", cat, folder, timeout=90).returncode == 0
     recipes = tmp_path / "recipes"
     recipes.mkdir()
-    (recipes / "good.toml").write_text(RECIPE.replace('tags = ["style:normal"]\nexclude = ["content:walk"]', 'tags = ["content:run"]'))
+    runs = RECIPE.replace('tags = ["style:normal"]\nexclude = ["content:walk"]', 'tags = ["content:run"]')
+    (recipes / "good.toml").write_text(runs)
     (recipes / "b-latin.toml").write_bytes(b'name = "caf\xe9"\n')
     (recipes / "a-deep.toml").write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
     (recipes / "c\nfile.toml").write_text('name = "x"\n')
@@ -555,3 +556,23 @@ def test_a_recipe_name_or_tag_with_a_control_character_is_refused_escaped(small_
     recipe.write_text(RECIPE.replace('tags = ["style:normal"]', 'tags = ["style:normal\\u0007"]'))
     p = _mana("enrich", "-c", small_catalog, "--recipe", recipe, "--dry-run")
     _one_line_error(p, f"recipe {tmp_path}/two\\nlines.toml: targets.tags: tag 'style:normal\\x07' has a control")
+
+
+# --- a label pattern that backtracks without end ------------------------------------------------
+
+
+def test_a_label_pattern_that_backtracks_without_end_is_a_one_line_error(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    shutil.copy(_s("walk_normal_001"), folder)
+    shutil.copy(_s("run_normal_001"), folder / ("a" * 60 + ".bvh"))  # ~2**60 ways to split under re
+    cat = tmp_path / "cat"
+    p = _mana("ingest", "-c", cat, folder, "--label-pattern", "(?P<x>(a|aa)+)b", timeout=60)
+    _one_line_error(p, "label pattern '(?P<x>(a|aa)+)b' takes more than 1 s to match 'aaaa", "simplify it")
+    assert len(Catalog(cat).table()) == 0  # refused before anything was parsed or committed
+    # The nested repeat of the classic example finishes at once, and so does a good pattern.
+    for pattern, tags in (("(?P<x>(a+)+)b", set()), ("(?P<x>a+)", {"x:" + "a" * 60})):
+        p = _mana("ingest", "-c", tmp_path / pattern, folder, "--label-pattern", pattern, "--format", "json")
+        assert p.returncode == 0, p.stderr
+        rows = Catalog(tmp_path / pattern).table().to_pylist()
+        assert {t for r in rows for t in r["tags"] if t.startswith("x:")} == tags
