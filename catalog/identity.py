@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.bvh import FRAME_TIME_RANGE, MAX_VALUE
+from engine.errors import control_char, printable
 from engine.motion import Motion, Skeleton
 
 from .errors import CatalogError
@@ -87,6 +88,9 @@ class StagedClip:
 def check_motion(m: Motion, clip_id: str) -> None:
     """Refuse a clip no catalog should hold: a CatalogError naming it if its channels do not
     match its skeleton or its channels, OFFSETs or frame time are not finite and sane."""
+    for name in m.skeleton.names:
+        if control_char(name) is not None:  # HDF5 refuses NUL; any would break one-line errors
+            raise CatalogError(f"{clip_id}: joint name {printable(name)!r} has a control character")
     ch = np.asarray(m.channels)
     width = sum(len(c) for c in m.skeleton.channels)
     if ch.ndim != 2 or ch.shape[0] < 1 or ch.shape[1] != width:

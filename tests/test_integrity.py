@@ -8,6 +8,7 @@ import json
 import logging
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -267,3 +268,15 @@ def test_fsck_recompute_finds_a_forged_derived_clip(cat):
     ]
     usage = _mana("fsck", "--catalog", cat.root, "--sample", "3")
     assert usage.returncode == 1 and usage.stderr == "mana fsck: error: --sample goes with --recompute\n"
+
+
+def test_a_clip_with_a_control_character_in_a_joint_name_is_refused_at_commit(cat):
+    from catalog.errors import CatalogError
+    from catalog.identity import check_motion
+
+    m = cat.read_motion(cat.table().column("clip_id")[0].as_py())
+    names = list(m.skeleton.names)
+    names[1] = names[1] + "\x00x"
+    bad = Motion(replace(m.skeleton, names=tuple(names)), m.channels, m.frame_time)
+    with pytest.raises(CatalogError, match=r"joint name '.*\\x00x' has a control character"):
+        check_motion(bad, "cX")
