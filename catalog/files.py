@@ -21,6 +21,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+from engine.files import file_kind
+
 from .atomic import fsync_dir, open_nofollow
 from .store import FORMAT
 
@@ -38,22 +40,6 @@ class PathRefused(OSError):
     An ``OSError``, as the kernel's own refusals of such a path are (``ELOOP``, ``EISDIR``):
     every command already reports an ``OSError`` as one line without a traceback.
     """
-
-
-def _kind(mode: int) -> str:
-    """What a file of ``mode`` is, for a message: "a folder", "a FIFO", …"""
-    for test, name in (
-        (stat.S_ISREG, "a file"),
-        (stat.S_ISDIR, "a folder"),
-        (stat.S_ISFIFO, "a FIFO"),
-        (stat.S_ISCHR, "a character device"),
-        (stat.S_ISBLK, "a block device"),
-        (stat.S_ISSOCK, "a socket"),
-        (stat.S_ISLNK, "a symbolic link"),
-    ):
-        if test(mode):
-            return name
-    return "not a regular file"
 
 
 def _catalog_of(path: Path) -> Path | None:
@@ -91,18 +77,18 @@ def _target(path: Path, folder: bool) -> Path:
             raise PathRefused(f"{path}: is a symbolic link that leads nowhere") from None
         if folder:
             if st is not None and not stat.S_ISDIR(st.st_mode):
-                raise PathRefused(f"{path}: is a link to {_kind(st.st_mode)}, not a folder")
+                raise PathRefused(f"{path}: is a link to {file_kind(st.st_mode)}, not a folder")
             return real
         if real.parent != path.parent.resolve():
             raise PathRefused(f"{path}: is a symbolic link to {real}, outside its folder; give the file itself")
         if st is not None and not stat.S_ISREG(st.st_mode):
-            raise PathRefused(f"{path}: is a link to {_kind(st.st_mode)}, not a regular file")
+            raise PathRefused(f"{path}: is a link to {file_kind(st.st_mode)}, not a regular file")
         return real
     if folder:
         if not stat.S_ISDIR(st.st_mode):
-            raise PathRefused(f"{path}: is {_kind(st.st_mode)}, not a folder")
+            raise PathRefused(f"{path}: is {file_kind(st.st_mode)}, not a folder")
     elif not stat.S_ISREG(st.st_mode):
-        raise PathRefused(f"{path}: is {_kind(st.st_mode)}, not a regular file")
+        raise PathRefused(f"{path}: is {file_kind(st.st_mode)}, not a regular file")
     return path
 
 

@@ -59,9 +59,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
-import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,6 +68,7 @@ from engine import ENGINE_VERSION
 from engine import params as engine_params
 from engine.analogy import AnalogyConfig
 from engine.errors import ConfigError, control_char, printable, shown
+from engine.files import FileRefused, read_regular
 
 from .query import select
 from .store import Catalog, CatalogError
@@ -277,13 +276,6 @@ def _check_depth(source: str, data: dict) -> None:
         stack.extend((c, depth + 1) for c in children if isinstance(c, dict | list))
 
 
-def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file"
-
-
 def _read_text(path: Path) -> str:
     """The UTF-8 text of a regular file of at most MAX_RECIPE_BYTES, else a RecipeError.
 
@@ -292,25 +284,11 @@ def _read_text(path: Path) -> str:
     """
     where = f"recipe {printable(str(path))}"
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+        raw = read_regular(path, MAX_RECIPE_BYTES, "a recipe")
+    except FileRefused as e:
+        raise RecipeError(f"{where}: {e.reason}") from None
     except OSError as e:
         raise RecipeError(f"{where}: cannot read ({e.strerror or e})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise RecipeError(f"{where}: {_kind(st.st_mode)}, not a regular file")
-        if st.st_size > MAX_RECIPE_BYTES:
-            raise RecipeError(f"{where}: larger than the {MAX_RECIPE_BYTES // 2**20} MiB limit for a recipe")
-        with os.fdopen(fd, "rb") as f:
-            fd = -1  # closed by f
-            raw = f.read(MAX_RECIPE_BYTES + 1)  # a file that grew past the limit since fstat
-    except OSError as e:
-        raise RecipeError(f"{where}: cannot read ({e.strerror or e})") from None
-    finally:
-        if fd >= 0:
-            os.close(fd)
-    if len(raw) > MAX_RECIPE_BYTES:
-        raise RecipeError(f"{where}: larger than the {MAX_RECIPE_BYTES // 2**20} MiB limit for a recipe")
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as e:

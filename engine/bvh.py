@@ -39,13 +39,13 @@ from __future__ import annotations
 import os
 import re
 import secrets
-import stat
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .errors import EngineError, control_char, printable
+from .files import FileRefused, read_regular
 from .motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
 
 __all__ = ["BvhError", "format_bvh", "parse_bvh", "read_bvh", "write_bvh"]
@@ -531,7 +531,10 @@ def read_bvh(path: str | os.PathLike[str]) -> Motion:
     OSError
         When the file cannot be opened.
     """
-    raw = _read_regular_file(path)
+    try:
+        raw = read_regular(path, MAX_FILE_BYTES, "a BVH file")
+    except FileRefused as e:
+        raise BvhError(str(path), None, e.reason) from None
     bad = control_char(os.path.basename(os.fsdecode(path)))
     if bad is not None:
         # The base name becomes the clip's name, printed in tables and written in B' files.
@@ -542,39 +545,6 @@ def read_bvh(path: str | os.PathLike[str]) -> Motion:
         # Latin-1 maps every byte, so a binary file still gets a "not a BVH file" message.
         text = raw.decode("latin-1")
     return parse_bvh(text, str(path))
-
-
-def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file"
-
-
-def _read_regular_file(path: str | os.PathLike[str]) -> bytes:
-    """The bytes of a regular file of at most MAX_FILE_BYTES, else a BvhError.
-
-    A FIFO would block the reader forever and /dev/zero never ends, so the kind is checked
-    before opening (stat follows symlinks), the file is opened non-blocking in case it was
-    swapped meanwhile, checked again on the open descriptor, and read to the limit at most.
-    """
-    where = str(path)
-    st = os.stat(path)
-    if not stat.S_ISREG(st.st_mode):
-        raise BvhError(where, None, f"{_kind(st.st_mode)}, not a regular file")
-    limit = MAX_FILE_BYTES
-    too_big = f"larger than the {limit // 2**20} MiB limit for a BVH file"
-    if st.st_size > limit:
-        raise BvhError(where, None, f"{st.st_size / 2**20:.0f} MiB, {too_big}")
-    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    with os.fdopen(fd, "rb") as f:
-        mode = os.fstat(f.fileno()).st_mode
-        if not stat.S_ISREG(mode):
-            raise BvhError(where, None, f"{_kind(mode)}, not a regular file")
-        raw = f.read(limit + 1)  # a file that grew past the limit since stat
-    if len(raw) > limit:
-        raise BvhError(where, None, too_big)
-    return raw
 
 
 def _num(x: float) -> str:

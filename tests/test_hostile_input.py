@@ -316,7 +316,7 @@ def test_ingest_reports_hostile_files_and_commits_the_good_ones(tmp_path):
         "\\xff-latin1.bvh": "file name is not valid UTF-8",
         "deep.bvh": "nested more than",
         "x.bvh": "a FIFO, not a regular file",
-        "zero.bvh": "a device, not a regular file",
+        "zero.bvh": "a character device, not a regular file",
         "loop.bvh": "unreadable",
     }
     for workers in ("1", "2"):  # in this process, and in parser processes
@@ -508,8 +508,8 @@ def test_recipe_files_that_are_not_text_files_are_refused_in_one_line(small_cata
         latin: "not UTF-8 text (byte 11 is 0xe9)",
         big: "larger than the 1 MiB limit for a recipe",
         fifo: "a FIFO, not a regular file",  # opened without waiting for a writer
-        Path("/dev/zero"): "a device, not a regular file",  # not read until memory runs out
-        tmp_path: "a directory, not a regular file",
+        Path("/dev/zero"): "a character device, not a regular file",  # not read until memory runs out
+        tmp_path: "a folder, not a regular file",
         tmp_path / "missing.toml": "cannot read (No such file or directory)",
     }
     for path, what in cases.items():
