@@ -40,12 +40,17 @@ def read_regular(path: str | os.PathLike[str], limit: int, what: str) -> bytes:
     or read are the ``OSError`` the kernel gives."""
     too_big = f"larger than the {limit / 2**20:g} MiB limit for {what}"
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-    with os.fdopen(fd, "rb") as f:
-        st = os.fstat(f.fileno())
-        if not stat.S_ISREG(st.st_mode):
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):  # before fdopen, which refuses a folder on its own
             raise FileRefused(f"{file_kind(st.st_mode)}, not a regular file")
         if st.st_size > limit:
             raise FileRefused(too_big)
+        f = os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+    with f:
         raw = f.read(limit + 1)
     if len(raw) > limit:
         raise FileRefused(too_big)
