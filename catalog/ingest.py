@@ -69,16 +69,24 @@ def scan(folders: Iterable[str | os.PathLike[str]]) -> list[Path]:
     ``*.bvh`` is listed like a file and refused, by name, when it is read. Symlinked folders
     are not followed (no loops). A path given that is not a folder is taken as a file, and
     listed even if it is missing or not ``*.bvh``: reading it fails it alone, by name.
+    Each path is absolute with its folder resolved (``_resolved``): what ``source`` records.
     """
     found: set[Path] = set()
     for folder in folders:
         folder = Path(folder)
         if not folder.is_dir():
-            found.add(folder.absolute())
+            found.add(_resolved(folder))
             continue
         for dirpath, _, files in os.walk(folder, followlinks=False):
-            found.update(Path(dirpath, f).absolute() for f in files if f.lower().endswith(".bvh"))
+            found.update(_resolved(Path(dirpath, f)) for f in files if f.lower().endswith(".bvh"))
     return sorted(found)
+
+
+def _resolved(path: Path) -> Path:
+    """``path`` absolute, its folder resolved (``..`` and symlinked folders: one file, one
+    ``source``, however it was reached; catalog/README.md, the ``source`` column). The file's
+    own name is kept as given, so a symlink named ``*.bvh`` is still refused by its name."""
+    return path.absolute().parent.resolve() / path.name
 
 
 def _parse(path: Path) -> tuple[Path, Motion | None, str | None]:
