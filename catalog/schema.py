@@ -15,52 +15,64 @@ PARENT = pa.struct(
     ]
 )
 
+
+def column(name: str, kind: pa.DataType, description: str, unit: str | None = None, nullable: bool = True) -> pa.Field:
+    """An index column, carrying its meaning (and unit, where it has one) in the Parquet field
+    metadata: a part read by any Parquet tool says what each column holds (catalog/README.md,
+    "Index"). Lengths are in the file's own unit (``file``: cm in the Bandai Namco set), as the
+    shards' ``units`` attribute says."""
+    meta = {"description": description} | ({"unit": unit} if unit else {})
+    return pa.field(name, kind, nullable=nullable, metadata=meta)
+
+
 INDEX_SCHEMA = pa.schema(
     [
-        pa.field("clip_id", pa.string(), nullable=False),
-        pa.field("digest", pa.string(), nullable=False),
-        pa.field("kind", pa.string(), nullable=False),  # "captured" | "derived"
-        pa.field("skeleton_id", pa.string(), nullable=False),
-        pa.field("shard", pa.string(), nullable=False),
-        pa.field("joints", pa.int32(), nullable=False),
-        pa.field("channels", pa.int32(), nullable=False),
-        pa.field("frames", pa.int32(), nullable=False),
-        pa.field("fps", pa.float64(), nullable=False),
-        pa.field("duration", pa.float64(), nullable=False),  # seconds
-        pa.field("tags", pa.list_(pa.string()), nullable=False),
-        pa.field("source", pa.string()),  # absolute path of the ingested file (captured)
-        pa.field("replaces", pa.string()),  # clip earlier ingested from the same source path
-        pa.field("ingested_at", pa.timestamp("us", tz="UTC"), nullable=False),
-        pa.field("batch", pa.string(), nullable=False),  # the commit that added the row
+        column("clip_id", pa.string(), "content id: 'c' + the digest's first 16 hex digits", nullable=False),
+        column("digest", pa.string(), "SHA-256 of skeleton, OFFSETs, channel data and frame time", nullable=False),
+        column("kind", pa.string(), "'captured' (ingested) or 'derived' (made by a recipe)", nullable=False),
+        column("skeleton_id", pa.string(), "the skeleton file in skeletons/", nullable=False),
+        column("shard", pa.string(), "the file in shards/ holding the clip", nullable=False),
+        column("joints", pa.int32(), "joints of the skeleton", nullable=False),
+        column("channels", pa.int32(), "channels per frame", nullable=False),
+        column("frames", pa.int32(), "frames of the clip", nullable=False),
+        column("fps", pa.float64(), "frames per second, rounded as a person writes it", "Hz", nullable=False),
+        column("duration", pa.float64(), "frames x frame time", "s", nullable=False),
+        column("tags", pa.list_(pa.string()), "key:value tags", nullable=False),
+        column("source", pa.string(), "captured: absolute path of the ingested file, its folder resolved"),
+        column("replaces", pa.string(), "captured: the clip earlier ingested from the same source path"),
+        column("ingested_at", pa.timestamp("us", tz="UTC"), "when the row was committed", "UTC", nullable=False),
+        column("batch", pa.string(), "the commit that added the row (names its shard and index part)", nullable=False),
         # provenance of derived clips (null for captured)
-        pa.field("recipe", pa.string()),
-        pa.field("derivation_key", pa.string()),  # content key of (recipe, params, engine, inputs)
-        pa.field("parents", pa.list_(PARENT)),
-        pa.field("params", pa.string()),  # JSON
-        pa.field("engine_version", pa.string()),
-        pa.field("mana_version", pa.string()),
-        pa.field("git_commit", pa.string()),
-        pa.field("flow_run_id", pa.string()),
-        pa.field("flow_run_name", pa.string()),
-        pa.field("deployment_name", pa.string()),
-        pa.field("created_at", pa.timestamp("us", tz="UTC")),
+        column("recipe", pa.string(), "derived: the recipe that made it first"),
+        column("derivation_key", pa.string(), "derived: SHA-256 of recipe, engine settings and version, inputs"),
+        column("parents", pa.list_(PARENT), "derived: A, A' (one per example pair) and B, by role"),
+        column("params", pa.string(), "derived: the engine parameters (JSON)"),
+        column("engine_version", pa.string(), "derived: the engine version that made it"),
+        column("mana_version", pa.string(), "derived: mana's installed version"),
+        column("git_commit", pa.string(), "derived: the checkout's HEAD or MANA_GIT_COMMIT"),
+        column("flow_run_id", pa.string(), "derived: the Prefect flow run"),
+        column("flow_run_name", pa.string(), "derived: the Prefect flow run's name"),
+        column("deployment_name", pa.string(), "derived: the Prefect deployment"),
+        column("created_at", pa.timestamp("us", tz="UTC"), "derived: when it was made", "UTC"),
         # quality metrics of derived clips
-        pa.field("fit_residual", pa.float64()),
-        pa.field("length_ratio", pa.float64()),
-        pa.field("contacts", pa.int32()),  # foot contacts found on B (footskate cleanup, §3.7)
-        pa.field("foot_slide_before", pa.float64()),  # planted-foot sliding before cleanup, cm per contact frame
-        pa.field("foot_slide_after", pa.float64()),  # … after cleanup, cm per contact frame
-        pa.field("foot_slide_total_after", pa.float64()),  # … after cleanup, total cm over the clip
-        pa.field("penetration_after", pa.float64()),  # deepest foot joint below the floor after cleanup, cm
-        pa.field("cleanup_max_joint_change", pa.float64()),  # largest joint rotation change by cleanup, degrees
+        column("fit_residual", pa.float64(), "derived: RMS misfit of the examples, per-DOF standard deviations"),
+        column("length_ratio", pa.float64(), "derived: frames(B') / frames(B)"),
+        column("contacts", pa.int32(), "derived: foot contacts found on B (footskate cleanup, paper 3.7)"),
+        column("foot_slide_before", pa.float64(), "derived: planted-foot sliding before cleanup", "file/frame"),
+        column("foot_slide_after", pa.float64(), "derived: planted-foot sliding after cleanup", "file/frame"),
+        column("foot_slide_total_after", pa.float64(), "derived: planted-foot sliding after cleanup, total", "file"),
+        column("penetration_after", pa.float64(), "derived: deepest foot joint below the floor after cleanup", "file"),
+        column("cleanup_max_joint_change", pa.float64(), "derived: largest joint rotation change by cleanup", "deg"),
         # Added later in version 1 (nullable, so parts written before them read with nulls):
-        pa.field("foot_slide_own_before", pa.float64()),  # sliding on contacts detected on B' itself, cm/frame
-        pa.field("foot_slide_own_after", pa.float64()),  # … after cleanup
-        pa.field("pair_scores", pa.string()),  # JSON list, one object per example pair (engine/pairs.py)
-        pa.field("excluded_pairs", pa.list_(pa.int32())),  # example pairs left out of the fit
-        pa.field("verdict", pa.string()),  # one line when an input looks unfit, else ""
-        pa.field("name", pa.string()),  # readable: the source file's stem, or "<B's name> -> <recipe>"
-        pa.field("frame_time", pa.float64()),  # seconds per frame, exactly as the BVH gives it
+        column(
+            "foot_slide_own_before", pa.float64(), "derived: sliding on contacts on B' itself, before", "file/frame"
+        ),
+        column("foot_slide_own_after", pa.float64(), "derived: sliding on contacts on B' itself, after", "file/frame"),
+        column("pair_scores", pa.string(), "derived: one JSON object per example pair (engine/pairs.py)"),
+        column("excluded_pairs", pa.list_(pa.int32()), "derived: example pairs left out of the fit"),
+        column("verdict", pa.string(), "derived: one line when an input looks unfit, else empty"),
+        column("name", pa.string(), "readable: the source file's stem, or \"<B's name> -> <recipe>\""),
+        column("frame_time", pa.float64(), "seconds per frame, exactly as the BVH gives it", "s"),
     ],
     metadata={"mana.index.version": INDEX_VERSION},
 )
@@ -114,7 +126,6 @@ def conform(table: pa.Table) -> pa.Table:
     since it was written are null."""
     n = table.num_rows
     cols = [
-        table.column(f.name).cast(f.type) if f.name in table.column_names else pa.nulls(n, f.type)
-        for f in INDEX_SCHEMA
+        table.column(f.name).cast(f.type) if f.name in table.column_names else pa.nulls(n, f.type) for f in INDEX_SCHEMA
     ]
     return pa.Table.from_arrays(cols, schema=INDEX_SCHEMA)
