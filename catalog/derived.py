@@ -10,7 +10,7 @@ from engine.motion import Motion
 
 from .describe import derived_name, nominal_fps
 from .identity import StagedClip, clip_id_of, motion_digest, skeleton_id
-from .schema import QUALITY
+from .schema import DERIVATION_FIELDS, QUALITY
 from .store import Catalog, utc_now
 
 
@@ -87,7 +87,9 @@ def stage_derived(item: DerivedClip) -> StagedClip:
     provenance = {k: v for k, v in row.items() if k not in ("ingested_at", "created_at")}
     provenance["created_at"] = now.isoformat()
     provenance["params"] = item.params
-    return StagedClip(row=row, motion=m, provenance=json.dumps(provenance, sort_keys=True))
+    # A B' without a derivation key (made outside a recipe's plan) is not a derivation to record.
+    derivation = {k: row[k] for k in DERIVATION_FIELDS} if item.derivation_key else None
+    return StagedClip(row=row, motion=m, provenance=json.dumps(provenance, sort_keys=True), derivation=derivation)
 
 
 def _b_id(item: DerivedClip) -> str:
@@ -101,5 +103,6 @@ def stage_all(items: list[DerivedClip]) -> list[StagedClip]:
 
 
 def add_derived(catalog: Catalog, items: list[DerivedClip]) -> list[dict]:
-    """Commit B' clips in one batch; returns the rows added (a B' already present is skipped)."""
+    """Commit B' clips in one batch; returns the rows added (a B' already present gets a
+    derivation record instead, when its derivation key is new: catalog/derivations.py)."""
     return catalog.commit(stage_all(items))

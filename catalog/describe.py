@@ -6,10 +6,15 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import h5py
 import numpy as np
 
 from engine.motion import POSITION_CHANNELS, UP, Skeleton
+
+if TYPE_CHECKING:
+    from .identity import StagedClip
 
 # Rates a person writes for a clip: whole numbers, and the NTSC rates (k·1000/1001). A BVH's
 # frame time is a rounded decimal (0.0333333 s), so 1/frame_time is near one of these, not on it.
@@ -87,3 +92,30 @@ def end_offset_attrs(sk: Skeleton) -> dict:
     """What the ``end_offsets`` dataset says: each End Site's owning joint (an index into
     the joints)."""
     return {"parents": np.asarray(sk.end_parents, dtype=np.int64), "unit": POSITION_UNIT}
+
+
+def write_clip(clips: h5py.Group, staged: StagedClip) -> None:
+    """One clip's group in a shard being written: its datasets, each saying what it holds
+    (catalog/README.md, "Shards"), so h5py alone can interpret a clip."""
+    s = staged
+    g = clips.create_group(s.row["clip_id"])
+    sk = s.motion.skeleton
+    d = g.create_dataset("channels", data=np.asarray(s.motion.channels, dtype="<f8"))
+    _set_attrs(d, channel_attrs(sk, s.motion.frame_time))
+    _set_attrs(g.create_dataset("offsets", data=sk.offsets), offset_attrs(sk))
+    _set_attrs(g.create_dataset("end_offsets", data=sk.end_offsets), end_offset_attrs(sk))
+    g.attrs["frame_time"] = float(s.motion.frame_time)
+    g.attrs["skeleton_id"] = s.row["skeleton_id"]
+    g.attrs["digest"] = s.row["digest"]
+    g.attrs["name"] = s.row.get("name") or s.motion.name
+    if s.provenance is not None:
+        g.attrs["provenance"] = s.provenance
+
+
+def _set_attrs(obj: h5py.HLObject, attrs: dict) -> None:
+    """HDF5 attributes; lists of text as arrays of variable-length UTF-8 strings (what h5py
+    reads back as ``str``)."""
+    for k, v in attrs.items():
+        if isinstance(v, list) and all(isinstance(x, str) for x in v):
+            v = np.array(v, dtype=h5py.string_dtype())
+        obj.attrs[k] = v

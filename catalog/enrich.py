@@ -113,6 +113,10 @@ def prepare(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Pla
         for row in table.select(["clip_id", "kind", "derivation_key"]).to_pylist():
             if row["kind"] == "derived" and row["derivation_key"]:
                 existing[row["derivation_key"]] = row["clip_id"]
+    # A B' another recipe or run made first is done too: its derivation record holds the key
+    # (catalog/README.md, "Derivation records").
+    records = catalog.derivations().select(["derivation_key", "clip_id"]).to_pylist()
+    existing |= {r["derivation_key"]: r["clip_id"] for r in records}
     cache = catalog.results()
     todo, done, failures = [], {}, {}
     for t in resolved.targets:

@@ -18,12 +18,13 @@ import pyarrow.compute as pc
 from engine.motion import Motion
 
 from .atomic import ATOMIC_TMP, listdir
+from .derivations import batch_of, check_records
 from .errors import SHARD_ERRORS, CatalogError, first_line
 from .identity import motion_digest
 from .integrity import cleanup_candidates
 from .runfolders import RunFolders
 from .runs import RunSummary, process_started
-from .schema import INDEX_SCHEMA
+from .schema import DERIVATION_SCHEMA, INDEX_SCHEMA
 from .store import Catalog
 
 
@@ -94,6 +95,7 @@ def fsck(catalog: Catalog, repair: bool = False, recompute: bool = False, sample
         by_shard.setdefault(row["shard"], []).append(row)
     for shard, rows in sorted(by_shard.items()):
         _check_shard(catalog, shard, [r for r in rows if r["skeleton_id"] not in bad_skeletons], report)
+    _check_derivations(catalog, table, report, rel)
     _check_snapshots(catalog, table, report, rel)
     _check_cache(catalog, report, rel)
     _check_foreign(catalog, report, rel)
@@ -141,6 +143,36 @@ def _recompute(catalog: Catalog, report: FsckReport, sample: int | None) -> None
     )
 
 
+def _check_derivations(catalog: Catalog, table: pa.Table, report: FsckReport, rel) -> None:
+    """The invariant of one clip, many derivations (catalog/README.md, "Derivation records"):
+    every committed derivation-record file is recorded on its shard, every record names a
+    clip of the index with the same digest and a key no row or earlier record holds, and every
+    derived clip's key is findable (no other clip's), so a rerun finds it done."""
+    files = catalog.derivation_files
+    accepted = {p.name for p in catalog.records.parts()} - set(catalog.skipped)
+    good = []
+    for path in files.paths():
+        if f"part-{batch_of(path)}.parquet" not in accepted:
+            continue  # a killed commit's (an orphan), or its part is the problem already named
+        rows, why = files.check(path)
+        if rows is None:
+            files.skipped[path.name] = why or ""
+            report.problem(rel(path), why or "")
+            continue
+        files.accept(path.name, rows)
+        good.append(rows)
+    records = pa.concat_tables(good) if good else DERIVATION_SCHEMA.empty_table()
+    for path, line in check_records(table, records)[1]:
+        report.problem(path, "", line)
+    owner: dict[str, str] = {}
+    derived = table.filter(pc.equal(table.column("kind"), "derived")).select(["clip_id", "derivation_key", "batch"])
+    for r in derived.to_pylist():
+        key, cid, part = r["derivation_key"], r["clip_id"], f"index/part-{r['batch']}.parquet"
+        # A clip made outside a recipe's plan has no key: there is no rerun to find it.
+        if key and owner.setdefault(key, cid) != cid:
+            report.problem(part, "", f"{cid}: derivation key {key[:12]} is clip {owner[key]}'s too")
+
+
 def _check_snapshots(catalog: Catalog, table: pa.Table, report: FsckReport, rel) -> None:
     """The snapshot of today's index must hold exactly the rows its parts hold (a forged one
     whose bytes match its own name is still not the index)."""
@@ -173,6 +205,7 @@ _OWN_NAMES = {
     "shards": re.compile(r"shard-.+\.h5"),
     "index": re.compile(r"part-.+\.parquet|_records\.sha256|records\.sha256"),
     "skeletons": re.compile(r"s[0-9a-f]+\.json"),
+    "derivations": re.compile(r"derivations-.+\.parquet"),
 }
 
 
@@ -275,7 +308,8 @@ def _alive(run: RunSummary) -> bool:
 def _written_under_lock(catalog: Catalog, p: Path) -> bool:
     """Temporary files of commits (shards, index parts and records, skeletons) are written
     under the lock fsck holds; the cache's, reports' and run records' are not."""
-    return p.parent in (catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.root) and p.name != "lock"
+    under_lock = (catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.derivation_files.dir, catalog.root)
+    return p.parent in under_lock and p.name != "lock"
 
 
 def run_alive(run: RunSummary) -> bool:

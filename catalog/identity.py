@@ -76,11 +76,16 @@ def clip_id_of(digest: str) -> str:
 @dataclass(frozen=True)
 class StagedClip:
     """A clip ready to commit: its index row (all columns but ``shard`` and ``batch``), its
-    channel data, and the JSON provenance stored as an attribute on the HDF5 group."""
+    channel data, and the JSON provenance stored as an attribute on the HDF5 group.
+
+    ``derivation`` (derived clips): the fields of its derivation record
+    (``schema.DERIVATION_FIELDS``), what the commit records when the clip is already in the
+    index (catalog/derivations.py)."""
 
     row: dict
     motion: Motion
     provenance: str | None = None
+    derivation: dict | None = None
 
 
 

@@ -138,15 +138,27 @@ def cleanup_candidates(catalog: Catalog) -> tuple[list[Path], list[Path]]:
     table = catalog.table()
     orphans: list[Path] = []
     if not catalog.skipped:
+        parts = [p.name for p in catalog.records.parts()]
+        # A commit of derivation records only has a shard of no clips: its part names it.
         used = set(table.column("shard").to_pylist())
+        used |= {f"shard-{n[len('part-') : -len('.parquet')]}.h5" for n in parts}
         orphans += [p for p in catalog.shards.glob("shard-*.h5") if p.name not in used]
+        orphans += catalog.derivation_files.orphans(parts)  # records whose commit never happened
     return sorted(orphans), sorted(temp_files(catalog))
 
 
 def temp_files(catalog: Catalog) -> list[Path]:
     """Every temporary file mana's writers can leave in this catalog, by their own names."""
     runs = RunFolders(catalog.root)
-    atomic = (catalog.root, catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.cache_dir, runs.runs_dir)
+    atomic = (
+        catalog.root,
+        catalog.shards,
+        catalog.index_dir,
+        catalog.skeleton_dir,
+        catalog.derivation_files.dir,
+        catalog.cache_dir,
+        runs.runs_dir,
+    )
     found = [p for d in atomic for p in listdir(d) if ATOMIC_TMP.fullmatch(p.name)]
     results = catalog.cache_dir / "results"
     found += [p for d in [results, *listdir(results)] for p in listdir(d) if CACHE_TMP.fullmatch(p.name)]

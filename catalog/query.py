@@ -37,8 +37,9 @@ def select(
     kind: str | None = None,
     recipe: str | None = None,
 ) -> pa.Table:
-    """Rows with every tag of ``tags_all``, at least one of ``tags_any`` (if given), the kind
-    and the recipe."""
+    """Rows of ``Catalog.clips()`` with every tag of ``tags_all``, at least one of ``tags_any``
+    (if given), the kind and the recipe: any of the clip's ``recipes``, the row's or a
+    derivation record's (catalog/README.md, "Derivation records")."""
     n = table.num_rows
     mask = np.ones(n, dtype=bool)
     tags = table.column("tags")
@@ -55,16 +56,17 @@ def select(
             raise CatalogError(f"kind must be 'captured' or 'derived', not {kind!r}")
         mask &= np.asarray(pc.equal(table.column("kind"), kind).to_numpy(zero_copy_only=False))
     if recipe is not None:
-        mask &= np.asarray(pc.fill_null(pc.equal(table.column("recipe"), recipe), False).to_numpy(zero_copy_only=False))
+        mask &= _has_tag(table.column("recipes"), recipe, n)
     return table.filter(pa.array(mask))
 
 
 def unknown_terms(table: pa.Table, tags: Iterable[str] = (), recipe: str | None = None) -> list[str]:
     """A one-line hint for each of ``tags`` no clip has and for a ``recipe`` no clip was made
     by, naming the closest ones the catalog has (``difflib``): a query for something nobody
-    has is most likely a typo, and its empty answer alone would not say so."""
+    has is most likely a typo, and its empty answer alone would not say so. ``table`` is
+    ``Catalog.clips()``."""
     known_tags = set(pc.unique(pc.list_flatten(table.column("tags"))).to_pylist()) if table.num_rows else set()
-    recipes = table.column("recipe").drop_null().unique().to_pylist() if table.num_rows else []
+    recipes = pc.unique(pc.list_flatten(table.column("recipes"))).to_pylist() if table.num_rows else []
     hints = []
     asked = [("tag", t, known_tags) for t in dict.fromkeys(tags)]
     if recipe is not None:
@@ -100,7 +102,7 @@ def query(
     by DuckDB as a single expression (never pasted into a statement) and run in the sandbox of
     :func:`sql`.
     """
-    table = select(catalog.table(), tags_all, tags_any, kind, recipe)
+    table = select(catalog.clips(), tags_all, tags_any, kind, recipe)
     if not where:
         return table.to_pandas()
     import duckdb
@@ -193,14 +195,16 @@ def _frame(rel) -> pd.DataFrame:
     return df
 
 
-def _run(table: pa.Table, make) -> pd.DataFrame:
+def _run(table: pa.Table, make, derivations: pa.Table | None = None) -> pd.DataFrame:
     """``make(con)`` (a relation) on a sandboxed in-memory DuckDB holding only ``table`` as
-    ``clips``, as a DataFrame (``_frame``)."""
+    ``clips`` (and ``derivations``, if given), as a DataFrame (``_frame``)."""
     import duckdb
 
     con = _connect()
     try:
         con.register("clips", table)
+        if derivations is not None:
+            con.register("derivations", derivations)
         return _frame(make(con))
     except duckdb.OutOfMemoryException:
         raise CatalogError(
@@ -236,16 +240,29 @@ def _one_query(statement: str):
 
 
 def sql(catalog: Catalog, statement: str) -> pd.DataFrame:
-    """Run one read-only query over the index with DuckDB; the table is called ``clips`` (tags:
-    a list column). The query sees that table and nothing else: see ``_SANDBOX``."""
+    """Run one read-only query over the index with DuckDB: ``clips`` is ``Catalog.clips()``
+    (tags: a list column; ``recipes``: every recipe that made the clip), ``derivations`` the
+    derivation records (catalog/README.md, "Derivation records"). The query sees those tables
+    and nothing else: see ``_SANDBOX``."""
     parsed = _one_query(statement)
-    return _run(catalog.table(), lambda con: con.sql(parsed))
+    return _run(catalog.clips(), lambda con: con.sql(parsed), catalog.derivations())
 
 
 def lineage(catalog: Catalog, clip_id: str) -> dict:
     """The clip and, recursively, its parents: ``{"clip_id", "name", "kind", "recipe", "role",
-    "source", "parents": [...]}``. Parents missing from the catalog are marked ``"missing": True``."""
+    "source", "parents": [...], "also_derived": [...]}``. Parents missing from the catalog are
+    marked ``"missing": True``. ``also_derived``: the clip's derivation records, each
+    ``{"recipe", "derivation_key", "flow_run_id", "flow_run_name", "created_at", "parents"}``
+    — the same B' made again by another recipe or run, with its own parents."""
     ids = catalog.ids()
+    later: dict[str, list[dict]] = {}
+    for r in catalog.derivations().to_pylist():
+        later.setdefault(r["clip_id"], []).append(r)
+
+    def parents(rows: list[dict] | None, depth: int) -> list[dict]:
+        if depth >= 64:  # content ids cannot form cycles; the bound is only a guard
+            return []
+        return [{**node(p["clip_id"], p["role"], depth + 1), "pair": p["pair"]} for p in rows or []]
 
     def node(cid: str, role: str | None, depth: int) -> dict:
         if cid not in ids:
@@ -258,12 +275,16 @@ def lineage(catalog: Catalog, clip_id: str) -> dict:
             "kind": row["kind"],
             "recipe": row["recipe"],
             "source": row["source"],
-            "parents": [],
+            "parents": parents(row["parents"], depth),
+            "also_derived": [
+                {
+                    **{k: r[k] for k in ("recipe", "derivation_key", "flow_run_id", "flow_run_name")},
+                    "created_at": r["created_at"].isoformat(),
+                    "parents": parents(r["parents"], depth),
+                }
+                for r in later.get(cid, [])
+            ],
         }
-        if depth < 64:  # content ids cannot form cycles; the bound is only a guard
-            out["parents"] = [
-                {**node(p["clip_id"], p["role"], depth + 1), "pair": p["pair"]} for p in row["parents"] or []
-            ]
         return out
 
     return node(catalog.resolve(clip_id), None, 0)

@@ -285,7 +285,7 @@ class Resolved:
 def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
     """Find the recipe's example pairs and targets; refuse empty queries and examples whose
     skeletons differ (targets on another skeleton fail one by one, later)."""
-    table = catalog.table()
+    table = catalog.clips()  # a clip is selected by the tags of all its derivations
     src = recipe.source
     if recipe.pairs:
         pairs = []

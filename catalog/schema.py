@@ -129,3 +129,46 @@ def conform(table: pa.Table) -> pa.Table:
         table.column(f.name).cast(f.type) if f.name in table.column_names else pa.nulls(n, f.type) for f in INDEX_SCHEMA
     ]
     return pa.Table.from_arrays(cols, schema=INDEX_SCHEMA)
+
+
+# A derivation record: a second (third, …) derivation of a clip already in the index — another
+# recipe or run made the same B' (same digest, so the same clip id). Rows are never rewritten,
+# so its recipe, tags and lineage are recorded beside the row, in the batch's
+# derivations/derivations-<batch>.parquet (catalog/README.md, "Derivation records").
+DERIVATIONS_VERSION = "1"
+
+DERIVATION_SCHEMA = pa.schema(
+    [
+        column("clip_id", pa.string(), "the clip in the index this derivation made again", nullable=False),
+        column("digest", pa.string(), "that clip's digest, as this derivation computed it", nullable=False),
+        column("derivation_key", pa.string(), "SHA-256 of recipe, engine settings and version, inputs", nullable=False),
+        column("recipe", pa.string(), "the recipe of this derivation", nullable=False),
+        column("tags", pa.list_(pa.string()), "the tags this derivation gives the clip", nullable=False),
+        column("parents", pa.list_(PARENT), "A, A' (one per example pair) and B, by role", nullable=False),
+        column("params", pa.string(), "the engine parameters (JSON)", nullable=False),
+        column("engine_version", pa.string(), "the engine version"),
+        column("mana_version", pa.string(), "mana's installed version"),
+        column("git_commit", pa.string(), "the checkout's HEAD or MANA_GIT_COMMIT"),
+        column("flow_run_id", pa.string(), "the Prefect flow run"),
+        column("flow_run_name", pa.string(), "the Prefect flow run's name"),
+        column("deployment_name", pa.string(), "the Prefect deployment"),
+        column("name", pa.string(), 'readable: "<B\'s name> -> <recipe>"'),
+        column("created_at", pa.timestamp("us", tz="UTC"), "when it was made", "UTC", nullable=False),
+        column("batch", pa.string(), "the commit that added the record (its shard and index part)", nullable=False),
+    ],
+    metadata={"mana.derivations.version": DERIVATIONS_VERSION},
+)
+
+# What a derivation record copies from the staged row of its B' (all its columns but ``batch``).
+DERIVATION_FIELDS = tuple(n for n in DERIVATION_SCHEMA.names if n != "batch")
+
+
+def derivation_mismatch(schema: pa.Schema) -> str | None:
+    """Why a file with this schema is not a derivation-record file, or None when it is one."""
+    ours = {f.name: f for f in DERIVATION_SCHEMA}
+    if schema.names != DERIVATION_SCHEMA.names:
+        return f"columns {schema.names} are not {DERIVATION_SCHEMA.names}"
+    for f in schema:
+        if not f.type.equals(ours[f.name].type):
+            return f"column {f.name!r} is {f.type}, not {ours[f.name].type}"
+    return None

@@ -29,9 +29,10 @@ import pyarrow.parquet as pq
 
 from engine.motion import Motion, Skeleton
 
+from . import derivations
 from .atomic import ATOMIC_TMP, TMP_SUFFIX, atomic_write, fsync_dir, open_nofollow, temp_name
 from .cache import ResultCache
-from .describe import channel_attrs, end_offset_attrs, offset_attrs
+from .describe import write_clip
 from .errors import SHARD_ERRORS, CatalogError, CatalogReadOnly, UnknownClip, first_line
 from .identity import StagedClip, check_motion, skeleton_from_json, skeleton_json
 from .integrity import PART_DIGEST_ATTR, CommitRecords
@@ -40,7 +41,7 @@ from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
 from .snapshot import IndexSnapshots
 
 FORMAT = "mana-catalog"
-LAYOUT = ("shards", "index", "skeletons", "cache")  # what ``create`` makes before the marker
+LAYOUT = ("shards", "index", "skeletons", "cache", derivations.FOLDER)  # what ``create`` makes before the marker
 SNAPSHOT_ROWS = 5000  # below this, reading the Parquet parts is already fast
 
 log = logging.getLogger("mana.catalog")
@@ -76,6 +77,8 @@ class Catalog:
         self._skeletons: dict[str, str] = {}
         self.skipped: dict[str, str] = {}  # index part name → why table() left it out
         self.records = CommitRecords(self.root)
+        self.derivation_files = derivations.DerivationFiles(self.root)
+        self._clips_cache: tuple[tuple, pa.Table] | None = None
         self.snapshots = IndexSnapshots(self.cache_dir)
 
     # -- layout -------------------------------------------------------------------------------
@@ -236,6 +239,39 @@ class Catalog:
             return None
         return table
 
+    def derivations(self) -> pa.Table:
+        """The derivation records of the committed index parts that belong to a clip of the
+        index (``derivations.check_records``; fsck names the others): a clip's later
+        derivations, by other recipes or runs (catalog/README.md, "Derivation records")."""
+        table = self.table()
+        accepted = [name for name in self._index_key() if name not in self.skipped]
+        records = self.derivation_files.committed(accepted)
+        ok, _ = derivations.check_records(table, records)
+        return records if ok.all() else records.filter(pa.array(ok))
+
+    def clips(self) -> pa.Table:
+        """The index as analysts query it (``mana query``, ``sql``, recipes' selections): every
+        row with the tags of all its derivations and ``recipes``, every recipe that made it."""
+        records = self.derivations()
+        key = (self._index_key(), tuple(records.column("derivation_key").to_pylist()))
+        if self._clips_cache is None or self._clips_cache[0] != key:
+            self._clips_cache = (key, derivations.merged(self.table(), records))
+        return self._clips_cache[1]
+
+    def clip_row(self, ref: str) -> dict:
+        """The clip's row as ``clips()`` has it (an id or a unique prefix), with
+        ``derivations``: its derivation records, oldest first (``mana show``)."""
+        cid = self.resolve(ref)
+        t = self.clips()
+        row = t.slice(pc.index(t.column("clip_id"), cid).as_py(), 1).to_pylist()[0]
+        records = self.derivations()
+        row["derivations"] = records.filter(pc.equal(records.column("clip_id"), cid)).to_pylist()
+        return row
+
+    def _index_key(self) -> tuple[str, ...]:
+        """The part names of the index ``table()`` last read."""
+        return self._index_cache[0] if self._index_cache is not None else ()
+
     def frame(self):
         """The index as a pandas DataFrame (tags and parents as Python lists)."""
         return self.table().to_pandas()
@@ -345,7 +381,9 @@ class Catalog:
     # -- writing ------------------------------------------------------------------------------
 
     def commit(self, staged: list[StagedClip], lock_timeout: float | None = None) -> list[dict]:
-        """Add clips in one batch (one shard, one index part). Clips already present are skipped.
+        """Add clips in one batch (one shard, one index part). A clip already present is not
+        added again; a derived one whose derivation key is new gets a derivation record on the
+        clip instead (catalog/derivations.py), committed with the batch.
 
         Every clip is checked first (``check_motion``): one with non-finite or insane values
         refuses the whole batch with a CatalogError naming it, and nothing is written (callers
@@ -356,7 +394,8 @@ class Catalog:
             check_motion(s.motion, s.row["clip_id"])
         with self.writer(lock_timeout):
             self.records.adopt_unrecorded()
-            ids = self.table().column("clip_id")
+            table = self.table()
+            ids = table.column("clip_id")
             candidates = pa.array([s.row["clip_id"] for s in staged], type=pa.string())
             present = set(ids.filter(pc.is_in(ids, value_set=candidates)).to_pylist())
             seen: set[str] = set()
@@ -366,15 +405,19 @@ class Catalog:
                 if cid not in present and cid not in seen:
                     seen.add(cid)
                     fresh.append(s)
-            if not fresh:
-                return []
             batch = f"{utc_now().strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:8]}"
+            known = set(table.column("derivation_key").drop_null().to_pylist())
+            known |= set(self.derivations().column("derivation_key").to_pylist())
+            records = derivations.new_records(staged, fresh, known, batch)
+            if not fresh and not records:
+                return []
             shard = f"shard-{batch}.h5"
 
             rows = [{**{c: None for c in COLUMNS}, **s.row, "shard": shard, "batch": batch} for s in fresh]
             sink = pa.BufferOutputStream()
             pq.write_table(pa.Table.from_pylist(rows, schema=INDEX_SCHEMA), sink)
             part_bytes = sink.getvalue().to_pybytes()
+            record_bytes = derivations.to_bytes(records) if records else None
 
             def write_shard(tmp: Path) -> None:
                 # The 1.8 file format (2008) stores attributes beyond 64 KiB (the channel names
@@ -382,22 +425,11 @@ class Catalog:
                 with h5py.File(tmp, "w", libver=("v108", "latest")) as f:
                     # The commit record: the shard is durable before its part is renamed in.
                     f.attrs[PART_DIGEST_ATTR] = hashlib.sha256(part_bytes).hexdigest()
+                    if record_bytes is not None:
+                        f.attrs[derivations.DIGEST_ATTR] = hashlib.sha256(record_bytes).hexdigest()
                     clips = f.create_group("clips")
                     for s in fresh:
-                        g = clips.create_group(s.row["clip_id"])
-                        sk = s.motion.skeleton
-                        # Each dataset says what it holds (catalog/README.md, "Shards"), so
-                        # h5py alone can interpret a clip.
-                        d = g.create_dataset("channels", data=np.asarray(s.motion.channels, dtype="<f8"))
-                        _set_attrs(d, channel_attrs(sk, s.motion.frame_time))
-                        _set_attrs(g.create_dataset("offsets", data=sk.offsets), offset_attrs(sk))
-                        _set_attrs(g.create_dataset("end_offsets", data=sk.end_offsets), end_offset_attrs(sk))
-                        g.attrs["frame_time"] = float(s.motion.frame_time)
-                        g.attrs["skeleton_id"] = s.row["skeleton_id"]
-                        g.attrs["digest"] = s.row["digest"]
-                        g.attrs["name"] = s.row.get("name") or s.motion.name
-                        if s.provenance is not None:
-                            g.attrs["provenance"] = s.provenance
+                        write_clip(clips, s)
 
             atomic_write(self.shards / shard, write_shard)
             for s in fresh:
@@ -406,17 +438,14 @@ class Catalog:
                 if not path.exists():
                     text = skeleton_json(s.motion.skeleton)
                     atomic_write(path, lambda p, text=text: p.write_text(text))
+            if record_bytes is not None:
+                # Before the part: the part's rename commits the records too (a kill before it
+                # leaves them an orphan, as it leaves the shard).
+                self.derivation_files.dir.mkdir(exist_ok=True)  # a catalog made before records
+                path = self.derivation_files.dir / derivations.file_name(batch)
+                atomic_write(path, lambda p: p.write_bytes(record_bytes))
             atomic_write(self.index_dir / f"part-{batch}.parquet", lambda p: p.write_bytes(part_bytes))
             return rows
-
-
-def _set_attrs(obj: h5py.HLObject, attrs: dict) -> None:
-    """HDF5 attributes; lists of text as arrays of variable-length UTF-8 strings (what h5py
-    reads back as ``str``)."""
-    for k, v in attrs.items():
-        if isinstance(v, list) and all(isinstance(x, str) for x in v):
-            v = np.array(v, dtype=h5py.string_dtype())
-        obj.attrs[k] = v
 
 
 def _being_created(root: Path) -> bool:

@@ -295,7 +295,7 @@ def _query(args: argparse.Namespace) -> int:
     _print_frame(df, args.format, cols)
     # A tag or recipe no clip has is most likely a typo: say so on stderr (stdout stays the
     # answer, valid JSON or CSV), and fail when it left the answer empty (README, "Commands").
-    hints = unknown_terms(cat.table(), [*args.tag, *args.any_tag], args.recipe)
+    hints = unknown_terms(cat.clips(), [*args.tag, *args.any_tag], args.recipe)
     for hint in hints:
         print(f"mana query: {hint}", file=sys.stderr)
     return 1 if hints and df.empty else 0
@@ -310,12 +310,17 @@ def _sql(args: argparse.Namespace) -> int:
 
 def _show(args: argparse.Namespace) -> int:
     cat = _open(args.catalog)
-    row = cat.row(args.clip)
+    row = cat.clip_row(args.clip)  # with the tags and recipes of all its derivations
     prov = cat.provenance(row["clip_id"])
+    later = row.pop("derivations")
     out = {k: (v.isoformat() if hasattr(v, "isoformat") else v) for k, v in row.items()}
     if args.format == "json":
-        print(json.dumps({**out, "provenance": prov}, indent=2, default=str))
+        print(json.dumps({**out, "provenance": prov, "derivations": later}, indent=2, default=str))
         return 0
+    # Each later derivation (a derivation record) in one line: recipe, key, run.
+    for i, d in enumerate(later, 1):
+        run = d["flow_run_name"] or d["flow_run_id"] or "-"
+        out[f"derivation {i + 1}"] = f"recipe {d['recipe']}, key {d['derivation_key']}, run {run}, batch {d['batch']}"
     title = f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"]
     t = tables.Table("field", "value", title=title)
     for k, v in sorted(out.items(), key=lambda kv: kv[0] != "name"):  # the name first
@@ -341,6 +346,10 @@ def _lineage(args: argparse.Namespace) -> int:
         what = f"recipe {n['recipe']}" if n["kind"] == "derived" else (n["source"] or "captured")
         return f"{role}{n['name']}  {n['clip_id']}  {what}" if n.get("name") else f"{role}{n['clip_id']}  {what}"
 
+    def also(d: dict) -> str:  # a derivation record: the same clip made again (catalog/README.md)
+        run = f", run {d['flow_run_name'] or d['flow_run_id']}" if d["flow_run_id"] or d["flow_run_name"] else ""
+        return f"also derived by recipe {d['recipe']} (derivation {d['derivation_key'][:12]}{run})"
+
     # Text, not markup: the roles "[b]", "[a0]" and names in brackets are no rich styles.
     if not tables.is_terminal(sys.stdout):
         # Plain: each parent two spaces deeper than its child, no tree guides.
@@ -348,6 +357,10 @@ def _lineage(args: argparse.Namespace) -> int:
             yield "  " * depth + label(n)
             for p in n["parents"]:
                 yield from lines(p, depth + 1)
+            for d in n.get("also_derived", []):
+                yield "  " * (depth + 1) + also(d)
+                for p in d["parents"]:
+                    yield from lines(p, depth + 2)
 
         for line in lines(tree):
             print(tables.plain_text(line))
@@ -357,6 +370,8 @@ def _lineage(args: argparse.Namespace) -> int:
     def grow(node: Tree, n: dict) -> None:
         for p in n["parents"]:
             grow(node.add(Text(label(p))), p)
+        for d in n.get("also_derived", []):
+            grow(node.add(Text(also(d))), d)
 
     root = Tree(Text(label(tree)))
     grow(root, tree)
