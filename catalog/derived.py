@@ -6,6 +6,7 @@ import json
 from dataclasses import dataclass, field
 
 from engine import ENGINE_VERSION
+from engine.flags import warning_names
 from engine.motion import Motion
 
 from .describe import derived_name, nominal_fps
@@ -82,6 +83,7 @@ def stage_derived(item: DerivedClip) -> StagedClip:
         "name": derived_name(item.b_name or _b_id(item), item.recipe),
         "frame_time": float(m.frame_time),
     }
+    row["warnings"] = warning_names(row)  # decided once, at commit (engine/flags.py): queryable
     if row["pair_scores"] is not None and not isinstance(row["pair_scores"], str):
         row["pair_scores"] = json.dumps(row["pair_scores"], sort_keys=True)
     provenance = {k: v for k, v in row.items() if k not in ("ingested_at", "created_at")}

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 import psutil
 
 from engine.errors import shown
+from engine.flags import NAMES as WARNING_NAMES
+from engine.flags import warning_names
 
 from .errors import CatalogError
 from .runfolders import RunFolders
@@ -62,6 +64,7 @@ class RunRow:
     excluded_pairs: list[int] | None = None
     verdict: str | None = None
     reason: str | None = None
+    warnings: list[str] = field(default_factory=list)  # engine/flags.py: the index's ``warnings``
 
     @classmethod
     def from_dict(cls, d: dict) -> RunRow:
@@ -69,6 +72,7 @@ class RunRow:
             raise ValueError("a row without a target and status")
         row = cls(**{f.name: d[f.name] for f in fields(cls) if f.name in d})
         row.tags = list(row.tags or [])
+        row.warnings = list(row.warnings or [])
         row.name = row.name or ""
         return row
 
@@ -147,6 +151,7 @@ class RunSummary:
             tags=list(o.job.tags),
             reason=o.error,
             **{k: o.diagnostics.get(k) for k in ROW_METRICS},
+            warnings=warning_names(o.diagnostics) if o.status != FAILED else [],
         )
         self.rows.append(row)
         for p in o.diagnostics.get("excluded_pairs") or []:
@@ -207,6 +212,19 @@ class RunSummary:
         return out
 
     @property
+    def warnings(self) -> dict[str, int]:
+        """How many of the B' this run made (computed or from the cache) have each warning
+        (engine/flags.py), in ``NAMES`` order, warnings no B' has left out."""
+        made = [r for r in self.rows if r.status in (COMPUTED, CACHED)]
+        counts = {n: sum(n in r.warnings for r in made) for n in WARNING_NAMES}
+        return {n: c for n, c in counts.items() if c}
+
+    @property
+    def with_warnings(self) -> int:
+        """How many of the B' this run made have any warning."""
+        return sum(bool(r.warnings) for r in self.rows if r.status in (COMPUTED, CACHED))
+
+    @property
     def clips(self) -> list[str]:
         """The B' this run committed (computed or taken from the cache), in target order."""
         return [r.b_prime for r in self.rows if r.status in (COMPUTED, CACHED) and r.b_prime]
@@ -219,7 +237,7 @@ class RunSummary:
         d = asdict(self)
         head = {k: d.pop(k) for k in ("recipe", "run_id", "run_name", "recipe_params", "examples", "targets")}
         head["task_runner"] = d.pop("task_runner")
-        counts = {k: getattr(self, k) for k in ("computed", "cached", "skipped", "failed")}
+        counts = {k: getattr(self, k) for k in ("computed", "cached", "skipped", "failed", "with_warnings", "warnings")}
         derived = {"failures": self.failures, "clips": self.clips}
         return head | counts | derived | {"excluded_pairs": d.pop("excluded_pairs"), "rows": d.pop("rows")} | d
 
@@ -247,6 +265,15 @@ class RunSummary:
             )
         except TypeError as e:
             raise ValueError(str(e)) from None
+
+
+def warnings_text(summaries: list[RunSummary]) -> str:
+    """The runs' warnings as the CLI's summary lines say them:
+    ``24 with warnings: fit_residual 24, cleanup_max_joint_change 24`` (``0 with warnings``)."""
+    n = sum(s.with_warnings for s in summaries)
+    counts = {k: sum(s.warnings.get(k, 0) for s in summaries) for k in WARNING_NAMES}
+    named = ", ".join(f"{k} {c}" for k, c in counts.items() if c)
+    return f"{n} with warnings" + (f": {named}" if named else "")
 
 
 def process_started(pid: int) -> float | None:

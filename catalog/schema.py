@@ -73,6 +73,12 @@ INDEX_SCHEMA = pa.schema(
         column("verdict", pa.string(), "derived: one line when an input looks unfit, else empty"),
         column("name", pa.string(), "readable: the source file's stem, or \"<B's name> -> <recipe>\""),
         column("frame_time", pa.float64(), "seconds per frame, exactly as the BVH gives it", "s"),
+        column(
+            "warnings",
+            pa.list_(pa.string()),
+            "derived: why its numbers make it suspect (engine/flags.py NAMES: fit_residual, "
+            "cleanup_max_joint_change, length_ratio, verdict); empty when none, null in parts from before",
+        ),
     ],
     metadata={"mana.index.version": INDEX_VERSION},
 )

@@ -21,14 +21,16 @@ import pytest
 
 from catalog import Catalog
 from catalog.derivations import DIGEST_ATTR, file_name
-from catalog.enrich import commit_outcomes, compute_batch, prepare
+from catalog.enrich import Job, Outcome, commit_outcomes, compute_batch, prepare
 from catalog.fsck import fsck
 from catalog.query import lineage, query, sql
 from catalog.recipes import Recipe, parse_recipe
-from catalog.runs import RunSummary
+from catalog.runs import RunSummary, warnings_text
 from catalog.schema import DERIVATION_SCHEMA
+from engine.flags import NAMES, warning_names
 from tests.catalogs import RECIPE, copy_catalog, sample_catalog
 from tests.subprocs import child_env
+from viz.report import warnings_of
 
 LABELS = [
     "walk_normal_001", "walk_elderly_001", "run_normal_001", "wave-right-hand_normal_001",
@@ -181,3 +183,44 @@ def test_the_cli_sees_both_derivations(two_recipes, tmp_path):
     assert r.returncode == 0 and "also derived by recipe elderly-all" in r.stdout, r.stdout + r.stderr
     r = _mana("fsck", "--catalog", root, cwd=tmp_path)
     assert r.returncode == 0 and "0 problem(s)" in r.stdout, r.stdout
+
+
+def test_warnings_are_an_index_column_and_the_runs_count_them(two_recipes, capsys):
+    from mana.pipeline_commands import _print_recipe_line
+
+    cat, first, second = two_recipes
+    derived = cat.table().filter(pc.equal(cat.table().column("kind"), "derived")).to_pylist()
+    for row in derived:  # decided at commit by the one definition the report uses too
+        assert row["warnings"] == warning_names(row)
+        assert len(row["warnings"]) == len(warnings_of(row))
+    by_clip = {row["clip_id"]: row["warnings"] for row in derived}
+    for run in (first, second):
+        rows = [r for r in run.rows if r.status == "computed"]
+        assert all(r.warnings == by_clip[r.b_prime] for r in rows)
+        assert run.with_warnings == sum(bool(r.warnings) for r in rows)
+        assert run.warnings == {n: c for n in NAMES if (c := sum(n in r.warnings for r in rows))}
+    warned = sum(bool(w) for w in by_clip.values())
+    assert len(query(cat, kind="derived", where="len(warnings) > 0")) == warned
+    assert len(query(cat, kind="derived", where="warnings = []")) == len(derived) - warned
+    # A run whose B' pass a threshold counts it by name: the same outcomes, one made suspect.
+    summary = RunSummary.planned(prepare(cat, _recipes()[1]), "counted")
+    base = second.rows[0]
+    o = Outcome(Job(base.target, "", (), "k"), "computed", diagnostics={"fit_residual": 1.5, "length_ratio": 1.0})
+    summary.add(o, base.b_prime)
+    summary.add(
+        Outcome(
+            Job("t2", "", (), "k2"), "computed", diagnostics={"cleanup_max_joint_change": 95.0, "fit_residual": 2.0}
+        ),
+        "c2",
+    )
+    summary.add(Outcome(Job("t3", "", (), "k3"), "failed", diagnostics={"fit_residual": 9.0}, error="x"), None)
+    assert (summary.with_warnings, summary.warnings) == (2, {"fit_residual": 2, "cleanup_max_joint_change": 1})
+    text = "2 with warnings: fit_residual 2, cleanup_max_joint_change 1"
+    assert warnings_text([summary]) == text
+    assert warnings_text([summary, summary]) == text.replace("2", "4").replace("1", "2")
+    _print_recipe_line(summary)
+    line = capsys.readouterr().out.splitlines()[0]
+    assert line == f"recipe elderly-all: 2 computed, 0 from cache, {WIDE} already derived, 1 failed, {text}"
+    assert warnings_text([second]).startswith(f"{second.with_warnings} with warnings")
+    counts = summary.warnings
+    assert RunSummary.from_dict(json.loads(summary.to_json())).warnings == counts

@@ -3,15 +3,19 @@ part, ``source`` resolved, and the ``warnings`` column (old parts read with null
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
 import sys
 
+import h5py
 import pyarrow.parquet as pq
 
 from catalog import Catalog
+from catalog.fsck import fsck
 from catalog.ingest import ingest
+from catalog.integrity import PART_DIGEST_ATTR
 from catalog.schema import INDEX_SCHEMA
 from tests.catalogs import BANDAI
 from tests.subprocs import child_env
@@ -63,3 +67,22 @@ def test_source_resolved_through_the_cli_from_a_relative_dot_dot(tmp_path):
     assert r.returncode == 0, r.stderr
     (row,) = Catalog(tmp_path / "cat").table().to_pylist()
     assert row["source"] == str((tmp_path / "takes" / "dataset-2_walk_normal_001.bvh").resolve())
+
+
+def test_a_part_from_before_the_warnings_column_still_reads(tmp_path):
+    cat = Catalog.create(tmp_path / "cat")
+    shutil.copy(BANDAI / "dataset-2_run_normal_001.bvh", tmp_path)
+    assert ingest(cat, [tmp_path / "dataset-2_run_normal_001.bvh"], workers=1).ok
+    (part,) = cat.records.parts()
+    # The part as a mana from before wrote it: no ``warnings`` column, its digest on its shard.
+    old = pq.read_table(part).drop_columns(["warnings"])
+    pq.write_table(old, part)
+    batch = part.name[len("part-") : -len(".parquet")]
+    with h5py.File(cat.shards / f"shard-{batch}.h5", "a") as f:
+        f.attrs[PART_DIGEST_ATTR] = hashlib.sha256(part.read_bytes()).hexdigest()
+    assert "warnings" not in pq.read_schema(part).names
+    fresh = Catalog(cat.root)
+    table = fresh.table()
+    assert fresh.skipped == {} and table.num_rows == 1
+    assert table.column("warnings").to_pylist() == [None] and table.schema.equals(INDEX_SCHEMA)
+    assert fsck(Catalog(cat.root)).problems == []

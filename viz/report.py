@@ -38,6 +38,8 @@ from typing import Any
 import numpy as np
 
 from catalog.files import atomic_output, open_nofollow, temp_path
+from engine import flags
+from engine.flags import FIT_RESIDUAL_WARN, JOINT_CHANGE_WARN, LENGTH_RATIO_WARN
 from engine.kinematics import vertical_extent
 from engine.motion import GROUND, ROTATION_CHANNELS, UP, Motion, from_ground
 from engine.params import BY_NAME
@@ -53,40 +55,14 @@ CURVE_SAMPLES = 101
 # panel's 180-pixel plot (8 bits: the curve block is half the size of 12 bits' at 101 points).
 CURVE_LEVELS = 255
 
-# Where a number makes a result suspect (the legend on the page states them too).
-# The fit residual and length ratio bounds lie beyond every good analogy on data_samples/
-# (bench/report_thresholds.py, in bench/RESULTS.md: residual at most 0.78, length ratio
-# 0.64 to 3.75), rounded outward: a warning is a number no good example produced.
-FIT_RESIDUAL_WARN = 1.0
-LENGTH_RATIO_WARN = (0.25, 4.0)
-# Foot cleanup turning a joint this far rewrites the pose rather than fixing a foot; good
-# analogies on data_samples/ reach it too (RESULTS.md), so it asks for a look, no more.
-JOINT_CHANGE_WARN = 80.0
+# Where a number makes a result suspect: engine/flags.py, the one definition the catalog's
+# ``warnings`` column and the runs' counts use too (the legend on the page states them).
 
 
 def warnings_of(row: dict) -> list[str]:
-    """One short line per number of a target's row that says its result is suspect: fit
-    residual, cleanup's largest joint change (degrees), length ratio, an example pair left out
-    (``verdict``). Missing or non-finite numbers are not warned about (a failed target's
-    status says it)."""
-
-    def num(k: str) -> float | None:
-        v = row.get(k)
-        if isinstance(v, np.generic):
-            v = v.item()
-        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
-
-    out = []
-    if (v := num("fit_residual")) is not None and v > FIT_RESIDUAL_WARN:
-        out.append(f"high fit residual {v:.3g} (> {FIT_RESIDUAL_WARN:g})")
-    if (v := num("cleanup_max_joint_change")) is not None and v >= JOINT_CHANGE_WARN:
-        out.append(f"cleanup turned a joint {v:.0f}\u00b0 (\u2265 {JOINT_CHANGE_WARN:g}\u00b0)")
-    lo, hi = LENGTH_RATIO_WARN
-    if (v := num("length_ratio")) is not None and not lo <= v <= hi:
-        out.append(f"length ratio {v:.3g} (outside {lo:g}\u2013{hi:g})")
-    if row.get("verdict"):
-        out.append(f"example pair left out: {row['verdict']}")
-    return out
+    """One short line per number of a target's row that says its result is suspect
+    (``engine.flags.warnings``)."""
+    return [line for _, line in flags.warnings(row)]
 
 
 @dataclass(frozen=True, eq=False)
