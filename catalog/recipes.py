@@ -355,8 +355,11 @@ def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
             except CatalogError as e:
                 raise _fail(src, f"examples.pairs[{k}]", str(e)) from None
     else:
-        rows_a = select(table, recipe.a).to_pylist()
-        rows_ap = select(table, recipe.a_prime).to_pylist()
+        # Examples found by tags are captures: a B' carries the tags its recipe sets, so a
+        # recipe whose targets include takes of its examples' kind would otherwise find its own
+        # B' among the A' of its next run, and never be done (a clip named by id may be derived).
+        rows_a = select(table, recipe.a, kind="captured").to_pylist()
+        rows_ap = select(table, recipe.a_prime, kind="captured").to_pylist()
         if not rows_a:
             raise _fail(src, "examples.a", f"query {list(recipe.a)} matches no clip")
         if not rows_ap:

@@ -280,3 +280,27 @@ def test_a_clip_with_a_control_character_in_a_joint_name_is_refused_at_commit(ca
     bad = Motion(replace(m.skeleton, names=tuple(names)), m.channels, m.frame_time)
     with pytest.raises(CatalogError, match=r"joint name '.*\\x00x' has a control character"):
         check_motion(bad, "cX")
+
+
+def test_a_recipe_never_takes_its_own_b_prime_as_an_example(tmp_path):
+    """Walks onto walks: the walk B' carries content:walk and style:elderly, the A' query's tags."""
+    cat = sample_catalog(tmp_path, ("walk_normal_001", "walk_elderly_001", "walk_normal_002"))
+    recipe = parse_recipe(
+        {
+            "name": "walks-elderly",
+            "examples": {
+                "a": ["content:walk", "style:normal", "take:001"],
+                "a_prime": ["content:walk", "style:elderly"],
+            },
+            "targets": {"tags": ["content:walk", "style:normal", "take:002"]},
+            "output": {"set_tags": ["style:elderly"]},
+        },
+        "test",
+    )
+    first = prepare(cat, recipe)
+    assert len(first.todo) == 1
+    ids = commit_outcomes(cat, first, compute_batch(cat.root, recipe, first.pair_ids(), first.todo))
+    (b_prime,) = ids.values()
+    again = prepare(Catalog(cat.root), recipe)
+    assert again.todo == [] and list(again.done.values()) == [b_prime]
+    assert b_prime not in {c for pair in again.pair_ids() for c in pair}
