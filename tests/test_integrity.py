@@ -289,7 +289,7 @@ def test_a_recipe_never_takes_its_own_b_prime_as_an_example(tmp_path):
         {
             "name": "walks-elderly",
             "examples": {
-                "a": ["content:walk", "style:normal", "take:001"],
+                "a": ["content:walk", "style:normal"],
                 "a_prime": ["content:walk", "style:elderly"],
             },
             "targets": {"tags": ["content:walk", "style:normal", "take:002"]},
