@@ -9,10 +9,11 @@ from engine import ENGINE_VERSION
 from engine.flags import warning_names
 from engine.motion import Motion
 
+from .creation import utc_now
 from .describe import derived_name, nominal_fps
 from .identity import StagedClip, clip_id_of, motion_digest, skeleton_id
 from .schema import DERIVATION_FIELDS, QUALITY
-from .store import Catalog, utc_now
+from .store import Catalog
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from typing import IO
 from engine.files import file_kind
 
 from .atomic import fsync_dir, open_nofollow
-from .store import FORMAT
+from .creation import FORMAT
 
 __all__ = ["PathRefused", "atomic_output", "check_output", "open_nofollow", "temp_path"]
 

@@ -20,11 +20,12 @@ from engine.bvh import BvhError, read_bvh
 from engine.errors import control_char, printable, shown
 from engine.motion import Motion
 
+from .creation import utc_now
 from .describe import captured_name, nominal_fps
 from .errors import CatalogError
 from .identity import StagedClip, check_motion, clip_id_of, motion_digest, skeleton_id
 from .lifeline import exit_with_parent
-from .store import Catalog, utc_now
+from .store import Catalog
 
 # dataset-2_walk-turn-left_elderly_001 → content:walk-turn-left, style:elderly, take:001
 BANDAI_PATTERN = r"dataset-\d+_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)"

@@ -14,7 +14,8 @@ import pyarrow.compute as pc
 
 from engine.errors import shown
 
-from .store import Catalog, CatalogError
+from .errors import CatalogError
+from .store import Catalog
 
 if TYPE_CHECKING:  # pandas loads with the first DataFrame made (Table.to_pandas): enrich workers make none
     import pandas as pd

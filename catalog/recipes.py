@@ -70,8 +70,9 @@ from engine.analogy import AnalogyConfig
 from engine.errors import ConfigError, control_char, printable, shown
 from engine.files import FileRefused, read_regular
 
+from .errors import CatalogError
 from .query import select
-from .store import Catalog, CatalogError
+from .store import Catalog
 
 _TOP = {"name", "description", "examples", "targets", "output", "engine"}
 _EXAMPLES = {"a", "a_prime", "pair_by", "pairs"}

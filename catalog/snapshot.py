@@ -24,6 +24,7 @@ import os
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from .atomic import file_sha256, temp_name
 from .schema import INDEX_SCHEMA
@@ -100,3 +101,11 @@ def _binding(table: pa.Table) -> list | None:
         return json.loads((table.schema.metadata or {}).get(BINDING, b"null"))
     except ValueError:
         return None
+
+
+def same_rows(table: pa.Table, rows: pa.Table) -> bool:
+    """Whether ``table`` holds every row of ``rows`` as it is (by clip id)."""
+    at = pc.index_in(rows.column("clip_id"), value_set=table.column("clip_id"))
+    if at.null_count:
+        return False
+    return table.take(at).equals(rows)

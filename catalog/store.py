@@ -10,15 +10,12 @@ a temporary file, which ``fsck --repair`` removes; committed rows are never rewr
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
 import logging
 import os
-import tempfile
 import uuid
 from collections.abc import Iterator, Sequence
-from datetime import UTC, datetime
 from pathlib import Path
 
 import h5py
@@ -30,18 +27,17 @@ import pyarrow.parquet as pq
 from engine.motion import Motion, Skeleton
 
 from . import derivations
-from .atomic import ATOMIC_TMP, TMP_SUFFIX, atomic_write, fsync_dir, open_nofollow, temp_name
+from .atomic import atomic_write, open_nofollow
 from .cache import ResultCache
+from .creation import FORMAT, check_writable, make_catalog, utc_now
 from .describe import write_clip
-from .errors import SHARD_ERRORS, CatalogError, CatalogReadOnly, UnknownClip, first_line
+from .errors import SHARD_ERRORS, CatalogError, UnknownClip, first_line
 from .identity import StagedClip, check_motion, skeleton_from_json, skeleton_json
 from .integrity import PART_DIGEST_ATTR, CommitRecords
 from .lock import write_lock
 from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
-from .snapshot import IndexSnapshots
+from .snapshot import IndexSnapshots, same_rows
 
-FORMAT = "mana-catalog"
-LAYOUT = ("shards", "index", "skeletons", "cache", derivations.FOLDER)  # what ``create`` makes before the marker
 SNAPSHOT_ROWS = 5000  # below this, reading the Parquet parts is already fast
 
 log = logging.getLogger("mana.catalog")
@@ -106,62 +102,17 @@ class Catalog:
 
     @classmethod
     def create(cls, root: str | os.PathLike[str]) -> Catalog:
-        """Create an empty catalog (or open the one already there) for writing.
-
-        Safe against another process creating the same catalog at the same moment: the
-        marker ``catalog.json`` is written whole under a temporary name and hard-linked into
-        place last, and the link fails if the other process's marker is already there, which
-        then stands. A folder holding only what such a creation makes is not "not empty".
-        """
-        root = Path(root)
-        marker = root / "catalog.json"
-        if not marker.is_file():
-            if root.exists() and not _being_created(root):
-                raise CatalogError(f"{root}: exists, is not empty and is not a mana catalog")
-            try:
-                for sub in LAYOUT:
-                    (root / sub).mkdir(parents=True, exist_ok=True)
-                info = {"format": FORMAT, "index_version": INDEX_VERSION, "created_at": utc_now().isoformat()}
-                tmp = root / "index" / temp_name("catalog.json")
-                try:
-                    tmp.write_text(json.dumps(info, indent=2) + "\n")
-                    fd = os.open(tmp, os.O_RDONLY)
-                    try:
-                        os.fsync(fd)
-                    finally:
-                        os.close(fd)
-                    try:
-                        os.link(tmp, marker)
-                    except FileExistsError:
-                        pass  # another process created it first
-                    fsync_dir(root)
-                finally:
-                    tmp.unlink(missing_ok=True)
-            except OSError as e:
-                if e.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
-                    raise CatalogReadOnly(f"{root}: catalog is read-only ({e.strerror})") from None
-                raise
+        """Create an empty catalog (or open the one already there) for writing
+        (``catalog.creation.make_catalog``)."""
+        make_catalog(Path(root))
         cat = cls(root)
         cat.check_writable()
         return cat
 
     def check_writable(self) -> None:
-        """Raise ``CatalogReadOnly`` at once if this catalog cannot be written.
-
-        A read-only mount (which stops root too) shows only when a file is created, so one is
-        in the catalog's folder: an unnamed temporary file where the platform has them, which
-        nothing can leave behind. ``os.access`` then answers for the permissions of the
-        folders inside.
-        """
-        try:
-            with tempfile.TemporaryFile(dir=self.root, prefix=".tmp-", suffix=TMP_SUFFIX):
-                pass
-        except OSError as e:
-            raise CatalogReadOnly(f"{self.root}: catalog is read-only ({e.strerror or e})") from None
-        for sub in LAYOUT:
-            d = self.root / sub
-            if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):
-                raise CatalogReadOnly(f"{self.root}: catalog is read-only (cannot write in {d})")
+        """Raise ``CatalogReadOnly`` at once if this catalog cannot be written
+        (``catalog.creation.check_writable``)."""
+        check_writable(self.root)
 
     # -- locking ------------------------------------------------------------------------------
 
@@ -446,34 +397,3 @@ class Catalog:
                 atomic_write(path, lambda p: p.write_bytes(record_bytes))
             atomic_write(self.index_dir / f"part-{batch}.parquet", lambda p: p.write_bytes(part_bytes))
             return rows
-
-
-def _being_created(root: Path) -> bool:
-    """Whether ``root`` holds only what ``Catalog.create`` makes before its marker: another
-    process is creating a catalog here (or has just done so)."""
-    try:
-        names = set(os.listdir(root))
-        if "catalog.json" in names:
-            return True
-        if not names <= set(LAYOUT):
-            return False
-        for sub in names:
-            inside = os.listdir(root / sub)
-            if any(not (sub == "index" and ATOMIC_TMP.fullmatch(n) and "-catalog.json" in n) for n in inside):
-                return (root / "catalog.json").is_file()  # created meanwhile, then written to
-    except (NotADirectoryError, FileNotFoundError):
-        return False
-    return True
-
-
-def same_rows(table: pa.Table, rows: pa.Table) -> bool:
-    """Whether ``table`` holds every row of ``rows`` as it is (by clip id)."""
-    at = pc.index_in(rows.column("clip_id"), value_set=table.column("clip_id"))
-    if at.null_count:
-        return False
-    return table.take(at).equals(rows)
-
-
-def utc_now() -> datetime:
-    """Now, in UTC (commit times, batch names)."""
-    return datetime.now(UTC)
