@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from browser import CHROMIUM, CHROMIUM_ARGS, sync_playwright
 from PIL import Image
 
 from engine.analogy import analogize
@@ -25,16 +26,6 @@ from viz.preview import HEADER_PX, LABEL_PX, VizError, preview
 from viz.report import CURVE_LEVELS, PlayerClip, encode_clip, encode_curves, warnings_of, write_report
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data_samples"
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 
 
 def _s(label: str) -> Path:
@@ -217,16 +208,6 @@ def test_encoded_clip_round_trip(cmu_clip, clip):
 # ---- the report in a browser -----------------------------------------------------------------
 
 
-def _playwright():
-    if not CHROMIUM.exists():
-        pytest.skip("/usr/bin/chromium is missing (apt-get install chromium)")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.skip("playwright is missing (pip install playwright)")
-    return sync_playwright
-
-
 # The planted target: real clips, numbers that each call for a warning.
 PLANTED = {"fit_residual": 5.0, "cleanup_max_joint_change": 95.0, "verdict": "pair 1 excluded: <img src=x id=evil>"}
 
@@ -260,9 +241,9 @@ def report(quad, clip, cmu_clip, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(report):
-    sync_playwright = _playwright()
+    start = sync_playwright()
     path, _ = report
-    with sync_playwright() as p:
+    with start() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         pg = browser.new_page(viewport={"width": 1280, "height": 1000})
         log = {"console": [], "requests": [], "url": path.resolve().as_uri()}
@@ -438,10 +419,10 @@ def test_report_warns_on_suspect_numbers(page, report):
         assert what in cell
     assert "warned" in pg.get_attribute("#targets tbody tr:has-text('run_active_001')", "class")
     assert pg.locator("#evil").count() == 0  # the verdict's markup is text, in the table and above it
-    assert "&lt;img src=x id=evil&gt;" in pg.inner_html("#recipe")
+    assert "&lt;img src=x id=evil&gt;" in pg.inner_html("#summary")
     _show(pg, "run_active_001", 4)
     assert "high fit residual" in pg.text_content("#pwarn")
-    assert "target(s) have a warning" in pg.text_content("#warnsummary")
+    assert "1 with a warning" in pg.text_content("#warnsummary")
     _show(pg, "run_normal_001", 4)
     assert pg.text_content("#pwarn") == ""
     # Each threshold alone, and its edge.

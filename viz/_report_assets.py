@@ -1,60 +1,7 @@
-"""The CSS and JavaScript inlined into every HTML report (no network, no CDN).
+"""The JavaScript inlined into every HTML report (no network, no CDN); its CSS is ``_report_css``.
 
 Kept as Python strings rather than package data files so that the report works from an
 installed package and a source tree alike, with nothing to configure.
-"""
-
-CSS = r"""
-:root { --fg:#1d1d1f; --muted:#6b6b70; --line:#dcdce0; --bg:#fafafa; --sel:#fff3c4; --ok:#1b7837; --bad:#b2182b; }
-* { box-sizing: border-box; }
-body { margin: 0; font: 14px/1.45 system-ui, -apple-system, "Segoe UI", "DejaVu Sans", sans-serif; color: var(--fg);
-       background: var(--bg); }
-/* 1,360 px: a 1,400 px window with a scroll bar shows everything without scrolling sideways. */
-header, section { max-width: 1360px; margin: 0 auto; padding: 10px 18px; }
-.cols { display: grid; grid-template-columns: minmax(0, 1fr) minmax(0, 1fr); gap: 28px; }
-dl#legend { margin: 0; font-size: 13px; }
-dl#legend dt { font: 600 12px/1.4 ui-monospace, "DejaVu Sans Mono", monospace; }
-dl#legend dd { margin: 0 0 5px 14px; color: var(--muted); }
-.warn { color: #a40; }
-#pwarn { font-size: 13px; }
-#curves { width: 100%; height: 230px; background: #fff; border: 1px solid var(--line); display: block; }
-#filters input[type=number] { width: 9ch; }
-h1 { font-size: 20px; margin: 10px 0 2px; }
-h2 { font-size: 15px; margin: 14px 0 6px; }
-.sub { color: var(--muted); margin: 0; }
-table.kv { border-collapse: collapse; font-size: 13px; }
-table.kv td { border-bottom: 1px solid var(--line); padding: 3px 12px 3px 0; vertical-align: top; }
-table.kv td:first-child { color: var(--muted); white-space: nowrap; }
-table.kv code { overflow-wrap: anywhere; }
-code, pre { font: 12px/1.4 ui-monospace, "DejaVu Sans Mono", monospace; }
-pre { background: #fff; border: 1px solid var(--line); padding: 8px; overflow: auto; max-height: 260px; }
-ul.examples { margin: 0; padding-left: 18px; }
-#view { width: 100%; height: auto; background: #fff; border: 1px solid var(--line); cursor: grab; display: block;
-        touch-action: none; }
-#view.dragging { cursor: grabbing; }
-.controls { display: flex; gap: 10px; align-items: center; margin-top: 6px; flex-wrap: wrap; }
-.controls input[type=range] { flex: 1; min-width: 200px; }
-button { font: inherit; padding: 3px 12px; border: 1px solid #b8b8be; border-radius: 4px; background: #fff;
-         cursor: pointer; }
-button:hover { background: #f0f0f3; }
-#ptitle { font-weight: 600; }
-#clock { font-variant-numeric: tabular-nums; color: var(--muted); min-width: 16ch; }
-.hint { color: var(--muted); font-size: 12px; }
-.tablewrap { max-height: 60vh; overflow: auto; border: 1px solid var(--line); background: #fff; }
-table#targets { border-collapse: collapse; width: 100%; font-size: 13px; }
-#targets th { position: sticky; top: 0; background: #f0f0f3; text-align: left; padding: 5px 8px; cursor: pointer;
-              user-select: none; white-space: nowrap; border-bottom: 1px solid var(--line); }
-#targets th[aria-sort=ascending]::after { content: " \25B2"; font-size: 10px; }
-#targets th[aria-sort=descending]::after { content: " \25BC"; font-size: 10px; }
-#targets td { padding: 3px 8px; border-bottom: 1px solid #eee; white-space: nowrap; max-width: 36ch;
-              overflow: hidden; text-overflow: ellipsis; }
-#targets td.num { text-align: right; font-variant-numeric: tabular-nums; }
-#targets tbody tr { cursor: pointer; }
-#targets tbody tr:hover { background: #f6f6f8; }
-#targets tbody tr.selected { background: var(--sel); }
-td.ok { color: var(--ok); } td.bad { color: var(--bad); }
-#targets td.warncell { color: #a40; }
-#targets tr.warned td:first-child::before { content: "\26A0  "; color: #a40; }
 """
 
 JS = r"""
@@ -86,13 +33,34 @@ JS = r"""
     if (typeof v === "boolean") return v ? "yes" : "no";
     return String(v);
   }
-  function cellClass(v, name) {
+  // Clip ids (the target, B\u2032's id) are never broken over lines; other text may break at
+  // spaces and after underscores (names, headings such as cleanup_max_joint_change).
+  const isId = cols.map((c) => c === "target" || /(^|[ _])id$/i.test(c));
+  const soft = (s) => esc(s).replace(/_/g, "_<wbr>");
+  function cellClass(v, k, i) {
     if (typeof v === "number") return "num";
-    if (name === "warnings") return "warncell";
-    if (name === "status" && typeof v === "string") return v === "ok" ? "ok" : "bad";
-    return "";
+    if (cols[k] === "warnings") return "warncell";
+    // The status says what the row is: failed (red), a result with a warning (amber), fine (plain).
+    if (cols[k] === "status") return "st-" + (targets[i].state || "ok");
+    return isId[k] ? "id" : "";
   }
-  thead.innerHTML = "<tr>" + cols.map((c, k) => `<th data-k="${k}" scope="col">${esc(c)}</th>`).join("") + "</tr>";
+  // ---- which columns are shown: all at first; the chooser hides the ones a reader does not need
+  const shown = cols.map(() => true);
+  const colMenu = document.getElementById("colmenu");
+  cols.forEach((c, k) => {
+    const label = document.createElement("label"), box = document.createElement("input");
+    box.type = "checkbox"; box.checked = true; box.dataset.k = String(k);
+    box.addEventListener("change", () => { shown[k] = box.checked; renderHead(); renderRows(); });
+    label.append(box, " " + c);
+    colMenu.append(label);
+  });
+  function renderHead() {
+    const ths = cols.map((c, k) => shown[k] ? `<th data-k="${k}" scope="col">${soft(c)}</th>` : "").join("");
+    thead.innerHTML = "<tr>" + ths + "</tr>";
+    const th = thead.querySelector(`th[data-k="${sortCol}"]`);
+    if (th) th.setAttribute("aria-sort", sortDir > 0 ? "ascending" : "descending");
+  }
+  renderHead();
   // ---- filters: words (every one in some cell: a tag, a name, a status) and one metric bound
   const numeric = cols.map((_, k) => rows.some((r) => typeof r[k] === "number"));
   metricSel.add(new Option("metric\u2026", ""));
@@ -116,10 +84,9 @@ JS = r"""
       if (!passes(i)) continue;
       let tds = "";
       for (let k = 0; k < cols.length; k++) {
-        const text = esc(fmt(r[k]));
-        // Long cells (a failure's message) are cut to the column; the tooltip has all of it.
-        const tip = text.length > 36 ? ` title="${text}"` : "";
-        tds += `<td class="${cellClass(r[k], cols[k])}"${tip}>${text}</td>`;
+        if (!shown[k]) continue;
+        const cls = cellClass(r[k], k, i);
+        tds += `<td class="${cls}">${cls === "id" ? esc(fmt(r[k])) : soft(fmt(r[k]))}</td>`;
       }
       const cls = [i === selected ? "selected" : "", targets[i].warn && targets[i].warn.length ? "warned" : ""];
       html.push(`<tr data-i="${i}" class="${cls.join(" ").trim()}">${tds}</tr>`);
@@ -143,8 +110,7 @@ JS = r"""
     sortDir = k === sortCol ? -sortDir : 1;
     sortCol = k;
     order.sort(compare);
-    for (const h of thead.querySelectorAll("th")) h.removeAttribute("aria-sort");
-    th.setAttribute("aria-sort", sortDir > 0 ? "ascending" : "descending");
+    renderHead();
     renderRows();
   });
   tbody.addEventListener("click", (e) => {
@@ -216,7 +182,7 @@ JS = r"""
     const up = [w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0]];
     return {eye, w, r, up};
   }
-  function drawView(c, x0, vw, vh, label) {
+  function drawView(c, x0, vw, vh) {
     const f = frameOf(c), P = c.points, base = f * P * 3, pos = c.pos, h = c.height;
     const ri = base + c.root * 3;
     const target = [pos[ri], c.floor + 0.45 * h, pos[ri + 2]];
@@ -277,12 +243,26 @@ JS = r"""
       ctx.fillStyle = COLOURS[side[i]];
       ctx.beginPath(); ctx.arc(sp[i][0], sp[i][1], Math.max(2, vh / 160), 0, 2 * Math.PI); ctx.fill();
     }
-    ctx.fillStyle = "#1d1d1f"; ctx.font = "600 13px system-ui, sans-serif";
-    ctx.fillText(label, x0 + 10, 20);
-    ctx.fillStyle = "#6b6b70"; ctx.font = "12px system-ui, sans-serif";
-    const where = `frame ${Math.round(f * c.step)} of ${c.source_frames}  ·  ${c.source_fps.toPrecision(3)} fps`;
-    ctx.fillText(`${c.name}  ·  ${where}`, x0 + 10, 37);
     ctx.restore();
+  }
+  // Each view's caption is HTML above the canvas (not text drawn in it), so that it wraps in its
+  // view's width instead of being cut at the view's edge.
+  const caps = document.getElementById("caps");
+  function buildCaps() {
+    caps.replaceChildren(...views.map((c) => {
+      const cap = document.createElement("div"), role = document.createElement("b");
+      const name = document.createElement("span"), where = document.createElement("span");
+      cap.className = "cap"; role.textContent = c.role; name.textContent = c.name; where.className = "where";
+      cap.append(role, name, where);
+      return cap;
+    }));
+  }
+  function updateCaps() {
+    views.forEach((c, k) => {
+      const where = caps.children[k] && caps.children[k].querySelector(".where");
+      if (where) where.textContent =
+        `frame ${Math.round(frameOf(c) * c.step)} of ${c.source_frames} \u00b7 ${c.source_fps.toPrecision(3)} fps`;
+    });
   }
   function draw() {
     const W = canvas.width, H = canvas.height;
@@ -293,7 +273,8 @@ JS = r"""
       return;
     }
     const vw = W / views.length;
-    views.forEach((c, k) => drawView(c, k * vw, vw, H, c.role));
+    views.forEach((c, k) => drawView(c, k * vw, vw, H));
+    updateCaps();
     ctx.strokeStyle = "#dcdce0"; ctx.lineWidth = 1;
     for (let k = 1; k < views.length; k++) {
       ctx.beginPath(); ctx.moveTo(k * vw + 0.5, 0); ctx.lineTo(k * vw + 0.5, H); ctx.stroke();
@@ -325,6 +306,7 @@ JS = r"""
     const got = await Promise.all(parts);
     if (my !== ticket) return;  // another row was clicked meanwhile
     views = got;
+    buildCaps();
     const b = views.find((c) => c.role === "B") || views[0];
     if (b) yaw = b.yaw;
     fillDofs();

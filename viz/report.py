@@ -1,7 +1,7 @@
-"""One self-contained HTML file: the recipe, the example pairs, a filterable, sortable table of
-targets with warnings on suspect numbers, an in-page 3D player showing A, A', B and B' of the
-selected target side by side on one timeline, and the DOF curves of the paper's Fig. 4 for a
-chosen channel.
+"""One self-contained HTML file: a summary line and a filterable, sortable table of targets
+with warnings on suspect numbers first, then an in-page 3D player showing A, A', B and B' of
+the selected target side by side on one timeline, the DOF curves of the paper's Fig. 4 for a
+chosen channel, and the recipe's parameters, collapsed (the page itself: ``_report_page``).
 
 Nothing is fetched: the CSS, the JavaScript and the motion data are all inline, so the file
 can be mailed, archived or opened from a catalog folder as it is.
@@ -23,7 +23,6 @@ resampled to ``CURVE_SAMPLES`` points of normalised time (``encode_curves``).
 from __future__ import annotations
 
 import base64
-import html
 import json
 import math
 import os
@@ -31,7 +30,6 @@ import shutil
 import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -40,12 +38,12 @@ import numpy as np
 from catalog.files import atomic_output, open_nofollow, temp_path
 from engine.kinematics import vertical_extent
 from engine.motion import GROUND, ROTATION_CHANNELS, UP, Motion, from_ground
-from engine.params import BY_NAME
 
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
-from ._report_assets import CSS, JS
+from ._report_page import legend_of, page, state_of, status_counts
 
-RESERVED = ("b", "b_prime")
+# A target's keys that are not table columns: its clips, and the player's heading for it.
+RESERVED = ("b", "b_prime", "title")
 
 # Curves of Fig. 4 are drawn from this many points of each clip's normalised time.
 CURVE_SAMPLES = 101
@@ -256,17 +254,6 @@ def _script_json(obj: Any) -> str:
     return json.dumps(obj, separators=(",", ":"), default=str).replace("<", "\\u003c")
 
 
-def _kv_rows(d: dict) -> str:
-    """Table rows of a recipe: each engine setting (``engine.params``) with its help on hover."""
-    out = []
-    for k, v in d.items():
-        text = v if isinstance(v, str) else json.dumps(v, default=str)
-        p = BY_NAME.get(k)
-        hint = f' title="{html.escape(p.help)}"' if p is not None else ""
-        out.append(f"<tr><td{hint}>{html.escape(str(k))}</td><td><code>{html.escape(text)}</code></td></tr>")
-    return "\n".join(out)
-
-
 def _step(fps: float, max_fps: float) -> int:
     # BVH frame times are rounded (0.0083333 s): 120.0005 fps over 15 is a step of 8, not 9.
     return max(1, math.ceil(fps / max_fps - 1e-3))
@@ -411,6 +398,7 @@ class ReportWriter:
         row = {k: v for k, v in target.items() if k not in RESERVED}
         warn = warnings_of(row)
         entry["warn"] = warn
+        entry["state"] = state_of(row.get("status"), warn)
         self._players.append(entry)
         self._targets.append(row | {"warnings": "; ".join(warn)})
 
@@ -430,14 +418,17 @@ class ReportWriter:
             "channel_sets": self._channel_sets,
             "colours": list(SIDE_COLOURS),
         }
-        # The inputs' verdicts (an example pair left out as unfit) go above the table too: a
+        # The inputs' verdicts (an example pair left out as unfit) go in the summary too: a
         # curator reading the page should not have to find them in a column.
         verdicts: dict[str, int] = {}
         for t in self._targets:
             if t.get("verdict"):
                 verdicts[str(t["verdict"])] = verdicts.get(str(t["verdict"]), 0) + 1
         n_warn = sum(1 for p in self._players if p["warn"])
-        head, tail = _page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px, verdicts, n_warn)
+        legend = legend_of(FIT_RESIDUAL_WARN, LENGTH_RATIO_WARN, JOINT_CHANGE_WARN)
+        statuses = status_counts([t.get("status") for t in self._targets])
+        head, tail = page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px, legend,
+                          statuses, verdicts, n_warn)
         try:
             blocks_fd = open_nofollow(self._blocks_path, os.O_RDONLY)
             with atomic_output(self.path) as out, os.fdopen(blocks_fd, encoding="utf-8") as blocks:
@@ -508,125 +499,3 @@ def write_report(
         for t in targets:
             w.add(t)
     return w.path
-
-
-def _legend() -> str:
-    """What each metric of the table means, in which units, and where its warning starts."""
-    lo, hi = LENGTH_RATIO_WARN
-    items = [
-        ("fit_residual", "RMS misfit of the example pairs by the fitted model a(t)&middot;x + b(t), "
-         f"normalised units (per-DOF standard deviations). Warning above {FIT_RESIDUAL_WARN:g}."),
-        ("length_ratio", f"frames of B&prime; / frames of B (retiming). Warning outside {lo:g}&ndash;{hi:g}."),
-        ("foot_slide_after", "ground distance a planted foot joint slides in B&prime; after cleanup, skeleton "
-         "units (cm for the sample skeletons) per contact frame."),
-        ("cleanup_max_joint_change", "largest change of a joint's rotation made by the foot cleanup, degrees. "
-         f"Warning at {JOINT_CHANGE_WARN:g}&deg; or more."),
-        ("verdict", "why an example pair was left out of the fit (too short, too far from its partner); "
-         "empty when every pair was used. Always a warning."),
-        ("frames", "frames of B (and B&prime;) as captured/derived; the player shows at most 15 fps."),
-        ("status", "ok, cached (taken from an earlier run) or failed, with the reason."),
-    ]
-    return "\n".join(f"<dt>{html.escape(k)}</dt><dd>{v}</dd>" for k, v in items)
-
-
-def _page(
-    title: str,
-    recipe: dict,
-    examples: Sequence[tuple[str, str]],
-    n_targets: int,
-    canvas_px: tuple[int, int],
-    verdicts: dict[str, int] | None = None,
-    n_warned: int = 0,
-) -> tuple[str, str]:
-    """The page before the clips' data blocks, and after them. ``verdicts``: each distinct
-    verdict of the targets (an unfit input) and how many targets it concerns; ``n_warned``:
-    how many targets have a warning."""
-    shown = list((verdicts or {}).items())
-    warnings_html = "\n".join(
-        f'<p class="warn" style="color:#a40">&#9888; {n} target(s): {html.escape(v)}</p>' for v, n in shown[:5]
-    )
-    if len(shown) > 5:
-        more = f"and {len(shown) - 5} more verdicts: see the table"
-        warnings_html += f'\n<p class="warn" style="color:#a40">&#9888; {more}</p>'
-    if n_warned:
-        warnings_html += (
-            f'\n<p class="warn" id="warnsummary">&#9888; {n_warned} of {n_targets} target(s) have a '
-            "warning (column <b>warnings</b>; tick &ldquo;only with warnings&rdquo; to list them)</p>"
-        )
-    examples_html = "\n".join(
-        f"<li><b>A</b> {html.escape(str(a))} &nbsp;:&nbsp; <b>A&prime;</b> {html.escape(str(ap))}</li>"
-        for a, ap in examples
-    )
-    when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
-    w, h = canvas_px
-    head = f"""<!doctype html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>{html.escape(title)}</title>
-<style>{CSS}</style>
-</head>
-<body>
-<header>
-<h1>{html.escape(title)}</h1>
-<p class="sub">{n_targets} target(s) · written {when} · self-contained: opens offline</p>
-</header>
-<section id="recipe" class="cols">
-<div>
-<h2>Recipe</h2>
-<table class="kv">
-{_kv_rows(recipe)}
-</table>
-<details><summary>recipe as JSON</summary><pre>{html.escape(json.dumps(recipe, indent=2, default=str))}</pre></details>
-<h2>Example pair{"s" if len(examples) != 1 else ""}</h2>
-<ul class="examples">
-{examples_html}
-</ul>
-{warnings_html}
-</div>
-<div>
-<h2>What the numbers mean</h2>
-<dl id="legend">
-{_legend()}
-</dl>
-</div>
-</section>
-<section id="player">
-<div class="controls"><span id="ptitle"></span>
-<span id="pwarn" class="warn"></span>
-<label id="pairpick">example pair <select id="pair"></select></label>
-<span class="hint">drag to orbit · wheel to zoom · click a row below to show it</span></div>
-<canvas id="view" width="{w}" height="{h}"></canvas>
-<div class="controls">
-<button id="play" type="button">Play</button>
-<input id="scrub" type="range" min="0" max="1000" value="0" aria-label="time">
-<span id="clock"></span>
-<label><input id="realtime" type="checkbox"> real time (else matched normalised time)</label>
-<button id="resetview" type="button">reset view</button>
-</div>
-</section>
-<section id="curvepanel">
-<div class="controls"><b>DOF curves (Fig. 4)</b>
-<label>channel <select id="dof"></select></label>
-<span id="curvenote" class="hint"></span></div>
-<svg id="curves" viewBox="0 0 1320 230" preserveAspectRatio="none" role="img" aria-label="DOF curves"></svg>
-</section>
-<section>
-<h2>Targets ({n_targets})</h2>
-<div class="controls" id="filters">
-<label>filter <input id="filter" type="search" placeholder="text or tag, e.g. style:elderly" size="28"></label>
-<label><select id="metric"></select></label>
-<select id="op"><option value="ge">&ge;</option><option value="le">&le;</option></select>
-<input id="threshold" type="number" step="any" placeholder="value" aria-label="threshold">
-<label><input id="onlywarn" type="checkbox"> only with warnings</label>
-<span id="nshown" class="hint"></span>
-</div>
-<div class="tablewrap"><table id="targets"><thead></thead><tbody></tbody></table></div>
-</section>
-"""
-    tail = f"""<script>{JS}</script>
-</body>
-</html>
-"""
-    return head, tail
