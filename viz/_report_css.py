@@ -12,8 +12,10 @@ CSS = r"""
 * { box-sizing: border-box; }
 body { margin: 0; font: 14px/1.45 system-ui, -apple-system, "Segoe UI", "DejaVu Sans", sans-serif; color: var(--fg);
        background: var(--bg); }
-/* 1,360 px: a 1,400 px window with a scroll bar shows everything without scrolling sideways. */
+/* 1,360 px: a 1,400 px window with a scroll bar shows everything without scrolling sideways.
+   The results may use a wider window (their rows get shorter); the player keeps its size. */
 header, section { max-width: 1360px; margin: 0 auto; padding: 6px 18px; }
+header, #summary, #results { max-width: 1880px; }
 .cols { display: grid; grid-template-columns: minmax(0, 1fr) minmax(0, 1fr); gap: 28px; align-items: start; }
 h1 { font-size: 20px; margin: 10px 0 2px; }
 .sub { color: var(--muted); margin: 0; font-size: 12px; }
@@ -64,6 +66,7 @@ table#targets { border-collapse: collapse; width: 100%; font-size: 13px; }
 #targets th[aria-sort=ascending]::after { content: " \25B2"; font-size: 10px; }
 #targets th[aria-sort=descending]::after { content: " \25BC"; font-size: 10px; }
 #targets td { padding: 3px 6px; border-bottom: 1px solid #eee; vertical-align: top; overflow-wrap: break-word; }
+#targets td:not(.num):not(.id) { min-width: 9ch; }  /* a name broken at each underscore reads badly */
 #targets td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 #targets td.id { font: 12px/1.45 ui-monospace, "DejaVu Sans Mono", monospace; white-space: nowrap; }
 #targets tbody tr { cursor: pointer; }
