@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from . import tables
+from . import jsonout, tables
 from .errors import UsageError
 from .options import catalog_option, whole_number
 
@@ -181,17 +181,14 @@ def _ingest(args: argparse.Namespace) -> int:
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     if args.format == "json":
-        print(
-            json.dumps(
-                {
-                    "added": len(report.added),
-                    "already_present": report.already_present,
-                    "failed": len(report.failed),
-                    "failures": [{"path": p, "reason": r} for p, r in report.failed],
-                    "clips": report.added,
-                },
-                indent=2,
-            )
+        jsonout.emit(
+            {
+                "added": len(report.added),
+                "already_present": report.already_present,
+                "failed": len(report.failed),
+                "failures": [{"path": p, "reason": r} for p, r in report.failed],
+                "clips": report.added,
+            }
         )
     else:
         _console().print(
@@ -236,7 +233,7 @@ def _blobs_as_text(df):
 def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
     df = _blobs_as_text(df)  # one text for bytes in every format
     if fmt == "json":
-        print(json.dumps(_records(df), indent=2))
+        jsonout.emit(_records(df))
         return
     if fmt == "csv":
         out = df.copy()
@@ -291,10 +288,11 @@ def _query(args: argparse.Namespace) -> int:
     if args.format == "ids":
         for cid in df["clip_id"]:
             print(cid)
-        return 0
-    _print_frame(df, args.format, cols)
+    else:
+        _print_frame(df, args.format, cols)
     # A tag or recipe no clip has is most likely a typo: say so on stderr (stdout stays the
-    # answer, valid JSON or CSV), and fail when it left the answer empty (README, "Commands").
+    # answer: ids, valid JSON or CSV), and fail when it left the answer empty (README,
+    # "Commands"), in every format: `--format ids | mana export -` must not export nothing quietly.
     hints = unknown_terms(cat.table(), [*args.tag, *args.any_tag], args.recipe)
     for hint in hints:
         print(f"mana query: {hint}", file=sys.stderr)
@@ -314,7 +312,7 @@ def _show(args: argparse.Namespace) -> int:
     prov = cat.provenance(row["clip_id"])
     out = {k: (v.isoformat() if hasattr(v, "isoformat") else v) for k, v in row.items()}
     if args.format == "json":
-        print(json.dumps({**out, "provenance": prov}, indent=2, default=str))
+        jsonout.emit({**out, "provenance": prov}, default=str)
         return 0
     title = f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"]
     t = tables.Table("field", "value", title=title)
@@ -330,7 +328,7 @@ def _lineage(args: argparse.Namespace) -> int:
 
     tree = lineage(_open(args.catalog), args.clip)
     if args.format == "json":
-        print(json.dumps(tree, indent=2))
+        jsonout.emit(tree)
         return 0
     from rich.text import Text
 
@@ -412,7 +410,7 @@ def _runs(args: argparse.Namespace) -> int:
     fields += ("cached", "skipped", "failed", "task_runner", "report")
     if args.format == "json":
         out = [{**{k: getattr(r, k) for k in fields}, "alive": a} for r, a in zip(runs, alive, strict=True)]
-        print(json.dumps(out, indent=2, default=str))
+        jsonout.emit(out, default=str)
         return 1 if problems else 0
     t = tables.Table(
         "run", "recipe", "status", "started (UTC)", "finished", "computed", "done before", "failed", "report"
@@ -449,7 +447,7 @@ def _fsck(args: argparse.Namespace) -> int:
     r = fsck(_open(args.catalog), repair=args.repair, recompute=args.recompute, sample=args.sample)
     if args.format == "json":
         keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "kept", "cannot_repair", "recomputed")
-        print(json.dumps({k: getattr(r, k) for k in keys}, indent=2))
+        jsonout.emit({k: getattr(r, k) for k in keys})
     else:
         print(
             f"{r.parts} index part(s), {r.rows} index rows checked: {len(r.problems)} problem(s), "

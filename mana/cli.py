@@ -7,7 +7,6 @@ a one-off ``mana analogize`` start quickly.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ from typing import NoReturn
 
 from engine.errors import EngineError
 
-from . import __version__, catalog_commands, pipeline_commands, viz_commands
+from . import __version__, catalog_commands, jsonout, pipeline_commands, viz_commands
 from .engine_options import add_engine_options, engine_config, engine_settings
 from .errors import UsageError
 from .options import CATALOG_ENV, catalog_option, whole_number
@@ -169,9 +168,9 @@ def _analogize(args: argparse.Namespace) -> int:
     }
     if args.report:
         with atomic_output(args.report) as f:
-            f.write(json.dumps(report, indent=2) + "\n")
+            f.write(jsonout.dumps(report) + "\n")
     if args.format == "json":
-        print(json.dumps(report, indent=2))
+        jsonout.emit(report)
         return 0
     print(f"A  : {', '.join(report['inputs']['a'])}")
     print(f"A' : {', '.join(report['inputs']['a_prime'])}")

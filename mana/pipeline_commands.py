@@ -22,7 +22,7 @@ from pathlib import Path
 from flows.local_api import start_local_api, use_local_api
 from flows.runners import RUNNERS, task_runner
 
-from . import tables
+from . import jsonout, tables
 from .engine_options import add_engine_options, engine_config, engine_settings, engine_table, given
 from .errors import UsageError
 from .options import catalog_option, whole_number
@@ -408,7 +408,7 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
         }
         if dry_run:
             out["would_compute"] = summary.would_compute
-        print(json.dumps(out, indent=2))
+        jsonout.emit(out)
         return
     con = tables.console()
     if dry_run:
@@ -504,7 +504,7 @@ def _nightly(args: argparse.Namespace) -> int:
         )
     if args.format == "json":
         out = {k: v for k, v in result.items() if k != "pid"}
-        print(json.dumps(out | {"recipes": [s.to_dict() for s in result["recipes"]]}, indent=2, default=str))
+        jsonout.emit(out | {"recipes": [s.to_dict() for s in result["recipes"]]}, default=str)
     else:
         for s in result["recipes"]:
             _print_recipe_line(s)

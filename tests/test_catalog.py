@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_json import json_rows
 
 from catalog import Catalog, CatalogError, UnknownClip
 from catalog.derived import DerivedClip, Parent, add_derived, derived_tags
@@ -239,7 +240,7 @@ def test_derived_clips_provenance_and_two_layer_lineage(tmp_path):
     p = _mana("lineage", "--catalog", cat.root, two[:8], "--format", "json")
     assert p.returncode == 0 and json.loads(p.stdout)["clip_id"] == two
     p = _mana("query", "--catalog", cat.root, "--kind", "derived", "--format", "json")
-    records = json.loads(p.stdout)
+    records = json_rows(p.stdout)
     assert {r["clip_id"] for r in records} == {one, two}
     assert all({"clip_id", "kind", "tags", "frames", "fps", "source", "recipe", "parents"} <= set(r) for r in records)
     assert all(isinstance(r["tags"], list) for r in records)

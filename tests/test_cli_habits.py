@@ -25,6 +25,7 @@ import threading
 from pathlib import Path
 
 import pytest
+from cli_json import json_rows
 
 from catalog import Catalog
 from catalog.query import query
@@ -201,11 +202,11 @@ def test_mana_catalog_is_every_command_s_default(tmp_path):
     p = _mana("ingest", FILES[0], "--format", "json", env=env)
     assert p.returncode == 0 and json.loads(p.stdout)["added"] == 1, p.stderr
     q = _mana("query", "--format", "json", env=env)
-    assert [r["source"] for r in json.loads(q.stdout)] == [str(FILES[0])]
+    assert [r["source"] for r in json_rows(q.stdout)] == [str(FILES[0])]
     # --catalog wins over the variable
     assert _mana("init", "--catalog", tmp_path / "other", env=env).returncode == 0
     q = _mana("query", "-c", tmp_path / "other", "--format", "json", env=env)
-    assert json.loads(q.stdout) == []
+    assert json_rows(q.stdout) == []
     # neither: one line, naming both ways
     for verb in (["query"], ["ingest", FILES[0]], ["runs"], ["report", "-o", tmp_path / "r.html"], ["init"]):
         p = _mana(*verb)
@@ -230,7 +231,7 @@ def test_runs_lists_the_real_runs_newest_first(cat, tmp_path):
     root = cat["root"]
     p = _mana("runs", "-c", root, "--format", "json")
     assert p.returncode == 0, p.stderr
-    runs = json.loads(p.stdout)
+    runs = json_rows(p.stdout)
     assert [r["recipe"] for r in runs] == ["habits-pipe", "habits-tty"]
     for r in runs:
         assert r["status"] == "completed" and (r["computed"], r["failed"], r["targets"]) == (1, 0, 1)
@@ -254,7 +255,7 @@ def test_runs_lists_the_real_runs_newest_first(cat, tmp_path):
         live = record | {"run_id": run_id, "status": "running", "pid": pid, "host": socket.gethostname()}
         live["pid_started"] = process_started(os.getpid()) if pid == os.getpid() else 1.0
         (copy / "runs" / f"{run_id}.json").write_text(json.dumps(live | {"started_at": started, "finished_at": None}))
-    listed = json.loads(_mana("runs", "-c", copy, "--format", "json").stdout)
+    listed = json_rows(_mana("runs", "-c", copy, "--format", "json").stdout)
     assert [(r["run_id"][:1], r["status"], r["alive"]) for r in listed[:2]] == [
         ("1", "running", True),
         ("2", "running", False),
@@ -266,7 +267,7 @@ def test_runs_lists_the_real_runs_newest_first(cat, tmp_path):
     # an unreadable record is named on stderr, the others still listed, exit status 1
     (copy / "runs" / "broken.json").write_text("{not json")
     p = _mana("runs", "-c", copy, "--format", "json")
-    assert p.returncode == 1 and len(json.loads(p.stdout)) == 4
+    assert p.returncode == 1 and len(json_rows(p.stdout)) == 4
     assert "broken.json: unreadable run record" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
@@ -285,7 +286,7 @@ def test_export_by_selection_and_from_stdin(cat, tmp_path):
     got = _exported(tmp_path / "sel")
     assert sorted(got) == sorted(derived) and len(derived) == 2
     assert sorted(p.stdout.split()) == sorted(map(str, got.values()))
-    frames = json.loads(_mana("query", "--kind", "derived", "--format", "json", env=env).stdout)
+    frames = json_rows(_mana("query", "--kind", "derived", "--format", "json", env=env).stdout)
     for row in frames:
         assert read_bvh(got[row["clip_id"]]).n_frames == row["frames"]
 
@@ -320,7 +321,7 @@ def test_ingest_takes_files_and_fails_bad_paths_alone(tmp_path):
         str(missing): "no such file or folder",
         str(notes): "not a .bvh file",
     }
-    rows = json.loads(_mana("query", "-c", tmp_path / "cat", "--format", "json").stdout)
+    rows = json_rows(_mana("query", "-c", tmp_path / "cat", "--format", "json").stdout)
     assert [r["source"] for r in rows] == [str(FILES[1])]
     # the table form names each failed path on one line of its own
     t = _mana("ingest", missing, "-c", tmp_path / "cat")

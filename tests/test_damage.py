@@ -19,6 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from cli_json import json_rows
 
 from catalog import Catalog, CatalogError
 from catalog.cache import ResultCache, _digest
@@ -106,7 +107,7 @@ def test_a_truncated_part_is_named_by_fsck_and_skipped_by_queries(cat):
     ):
         q = _mana(*args)
         assert q.returncode == 0, q.stderr
-        assert sorted(r["clip_id"] for r in json.loads(q.stdout)) == sorted(kept.column("clip_id").to_pylist())
+        assert sorted(r["clip_id"] for r in json_rows(q.stdout)) == sorted(kept.column("clip_id").to_pylist())
         warning = q.stderr.strip().splitlines()
         assert len(warning) == 1 and str(part) in warning[0] and "skipped" in warning[0]
     show = _mana("show", "--catalog", cat.root, kept.column("clip_id")[0].as_py())
@@ -153,7 +154,7 @@ def test_a_part_the_catalog_did_not_write_is_reported_and_not_read(cat, tmp_path
         ]
     )
     q = _mana("query", "--catalog", cat.root, "--tag", "owner:mallory", "--format", "json")
-    assert q.returncode == 1 and json.loads(q.stdout) == []  # only refused parts had that tag
+    assert q.returncode == 1 and json_rows(q.stdout) == []  # only refused parts had that tag
     lines = q.stderr.strip().splitlines()
     assert len(lines) == 4  # one line per refused part, and the hint that no clip has the tag
     assert lines[-1].startswith("mana query: no clip has tag 'owner:mallory'")

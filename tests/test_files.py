@@ -21,6 +21,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from cli_json import json_rows
 
 from catalog.atomic import file_sha256
 from catalog.derived import DerivedClip, Parent, add_derived
@@ -194,7 +195,7 @@ def test_fps_is_what_a_person_writes_and_frame_time_is_exact(cat):
     statement = "SELECT name, fps, frame_time FROM clips WHERE fps = 30"
     p = _mana("sql", "--catalog", cat.root, statement, "--format", "json")
     assert p.returncode == 0, p.stderr
-    found = json.loads(p.stdout)
+    found = json_rows(p.stdout)
     names = {r["name"] for r in found}
     assert {f.stem for f in BANDAI.glob("*.bvh")} <= names and len(found) == 25  # and the hostile copy, and B's
     assert {r["frame_time"] for r in found} == {0.0333333, 0.0333334}
@@ -280,7 +281,7 @@ def test_parts_from_before_names_still_read(cat, tmp_path):
     con.close()
     assert (n, named) == (25, 25 - t.num_rows)
     p = _mana("query", "--catalog", old, "--kind", "captured", "--format", "json")
-    assert p.returncode == 0 and len(json.loads(p.stdout)) == 23
+    assert p.returncode == 0 and len(json_rows(p.stdout)) == 23
 
 
 def test_the_index_folder_reads_as_a_dataset_and_legacy_records_still_count(cat, tmp_path):
@@ -320,10 +321,15 @@ def test_the_index_folder_reads_as_a_dataset_and_legacy_records_still_count(cat,
 
 def test_a_tag_or_recipe_nobody_has_gets_a_hint(cat):
     p = _mana("query", "--catalog", cat.root, "--tag", "style:elderely", "--format", "json")
-    assert p.returncode == 1 and json.loads(p.stdout) == []
+    assert p.returncode == 1 and json_rows(p.stdout) == []
     assert p.stderr.strip().splitlines() == [
         "mana query: no clip has tag 'style:elderely'; did you mean 'style:elderly', 'style:normal'?"
     ]
+    # the ids a pipe gives `mana export -`: the same hint and status, not a quiet empty answer
+    ids = _mana("query", "--catalog", cat.root, "--tag", "style:elderely", "--format", "ids")
+    assert (ids.returncode, ids.stdout, ids.stderr) == (1, "", p.stderr)
+    table = _mana("query", "--catalog", cat.root, "--tag", "style:elderely")
+    assert table.returncode == 1 and table.stderr == p.stderr
     p = _mana("query", "--catalog", cat.root, "--recipe", "style-tset")
     assert p.returncode == 1 and "0 row(s)" in p.stdout
     assert "no clip was made by recipe 'style-tset'; did you mean 'style-test'" in p.stderr
@@ -332,9 +338,12 @@ def test_a_tag_or_recipe_nobody_has_gets_a_hint(cat):
     assert p.stdout.startswith("clip_id,") and len(p.stdout.splitlines()) == 1
     # tags that exist but no clip has both: an answer, not a typo
     p = _mana("query", "--catalog", cat.root, "--tag", "content:run", "--tag", "content:walk", "--format", "json")
-    assert p.returncode == 0 and json.loads(p.stdout) == [] and p.stderr == ""
+    assert p.returncode == 0 and json_rows(p.stdout) == [] and p.stderr == ""
     # one --any-tag misspelt, the others match: the answer stands, with the hint
     either = ["--any-tag", "style:elderly", "--any-tag", "style:nrmal"]
     p = _mana("query", "--catalog", cat.root, *either, "--format", "json")
-    assert p.returncode == 0 and len(json.loads(p.stdout)) > 0
+    assert p.returncode == 0 and len(json_rows(p.stdout)) > 0
     assert "no clip has tag 'style:nrmal'; did you mean 'style:normal'" in p.stderr
+    ids = _mana("query", "--catalog", cat.root, *either, "--format", "ids")
+    assert ids.returncode == 0 and ids.stdout.split() == [r["clip_id"] for r in json_rows(p.stdout)]
+    assert ids.stderr == p.stderr

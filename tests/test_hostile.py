@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_json import json_rows
 
 from catalog import Catalog, CatalogError
 from catalog.derived import DerivedClip, Parent, add_derived
@@ -194,7 +195,7 @@ def test_sql_memory_is_bounded_by_a_checked_setting(mixed, tmp_path):
         p = _mana("sql", "--catalog", cat.root, "SELECT 1", MANA_SQL_MEMORY_LIMIT=garbage)
         assert "MANA_SQL_MEMORY_LIMIT=" in _one_line_error(p, "sql") and "is not a size" in p.stderr, garbage
     p = _mana("sql", "--catalog", cat.root, "SELECT current_setting('memory_limit') AS m", "--format", "json")
-    assert p.returncode == 0 and json.loads(p.stdout) == [{"m": "1.8 GiB"}], p.stdout + p.stderr  # 2GB, the default
+    assert p.returncode == 0 and json_rows(p.stdout) == [{"m": "1.8 GiB"}], p.stdout + p.stderr  # 2GB, the default
 
 
 def test_where_is_one_expression_not_pasted_sql(mixed, tmp_path):
@@ -238,7 +239,7 @@ def test_legitimate_analyst_sql_still_works(mixed):
         "query", "--catalog", cat.root, "--where", "fit_residual < 0.5 AND length_ratio = 0.5", "--format", "json"
     )
     assert p.returncode == 0, p.stderr
-    assert [r["clip_id"] for r in json.loads(p.stdout)] == [derived]
+    assert [r["clip_id"] for r in json_rows(p.stdout)] == [derived]
 
 
 # ---------------------------------------------------------------- recipe names
@@ -371,7 +372,7 @@ def test_sql_json_keeps_bytes_and_wide_integers_exact(mixed):
     statement = f"SELECT 'abc'::BLOB AS b, {big}::HUGEINT AS h, NULL::HUGEINT AS n, {2**64}::UHUGEINT AS u, 1 AS b"
     p = _mana("sql", "--catalog", cat.root, statement, "--format", "json")
     assert p.returncode == 0, p.stderr
-    assert json.loads(p.stdout) == [{"b": "YWJj", "h": big, "n": None, "u": 2**64, "b_1": 1}]  # base64 of b"abc"
+    assert json_rows(p.stdout) == [{"b": "YWJj", "h": big, "n": None, "u": 2**64, "b_1": 1}]  # base64 of b"abc"
     p = _mana("sql", "--catalog", cat.root, statement, "--format", "csv")
     assert p.returncode == 0 and p.stdout.splitlines() == ["b,h,n,u,b_1", f"YWJj,{big},,{2**64},1"], p.stdout
     df = sql(cat, statement)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from catalogs import sample_catalog
+from cli_json import json_rows
 
 from catalog import Catalog, CatalogError
 from catalog.fsck import fsck
@@ -119,7 +120,7 @@ def test_a_record_without_a_schema_version_still_reads(cat, tmp_path):
         assert ids["run_normal_001"] in html and "failed: cannot read from shard" in html
         p = _mana("runs", "--catalog", cat.root, "--format", "json")
         assert p.returncode == 0, p.stderr
-        (listed,) = json.loads(p.stdout)
+        (listed,) = json_rows(p.stdout)
         assert listed["run_id"] == run_id
         assert (listed["failed"], listed["status"], listed["alive"]) == (2, "completed", None)
         assert fsck(Catalog(cat.root)).problems == []
