@@ -26,6 +26,7 @@ from . import jsonout, tables
 from .engine_options import add_engine_options, engine_config, engine_settings, engine_table, given
 from .errors import UsageError
 from .options import catalog_option, whole_number
+from .progress import LogLines
 
 ROOT = Path(__file__).resolve().parents[1]
 # Bounds of the counts users give: more workers than this only thrashes one machine (a cluster
@@ -317,17 +318,13 @@ def _prefect_label() -> str:
 def progress_display(show: bool, add_listener):
     """The progress of enrich runs on stderr. On a terminal, a bar whose label says what it
     waits for: Prefect starting, then ``enrich RECIPE done/total``. Off a terminal (a log),
-    plain lines: the wait, then each recipe's start and end. ``add_listener`` registers
-    the flow's progress callback ``(done, total, recipe)``."""
+    plain lines: the wait, then each recipe's start, every tenth or 30 s, and end (``LogLines``).
+    ``add_listener`` registers the flow's progress callback ``(done, total, recipe)``."""
     if not show:
         return nullcontext()
     if not tables.is_terminal(sys.stderr):
         # Off a terminal, `prefect_environment`'s line has said which API the run waits for.
-        def line(done: int, total: int, name: str) -> None:
-            if done == 0 or done == total:
-                print(f"enrich {name} {done}/{total}", file=sys.stderr, flush=True)
-
-        add_listener(line)
+        add_listener(LogLines())
         return nullcontext()
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -405,6 +402,7 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
             "task_runner": summary.task_runner,
             "excluded_pairs": summary.to_dict()["excluded_pairs"],
             "prefect": summary.prefect,
+            "report": summary.report,
         }
         if dry_run:
             out["would_compute"] = summary.would_compute
@@ -448,6 +446,8 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
         con.print(f"  example pair {e.pair} ({e.a}, {e.a_prime}) left out for {e.targets} target(s): {e.verdict}")
     if summary.clips:
         con.print("new clips: " + " ".join(summary.clips))
+    if summary.report:  # last: where to look next
+        con.print(f"report: {summary.report}")
 
 
 def _named(clip: str, name: str | None) -> str:

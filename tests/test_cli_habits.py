@@ -369,3 +369,13 @@ def test_enrich_tables_name_each_target_by_the_file_it_came_from(cat):
     name, clip, b_prime, status = lines[head + 1].split()[:4]
     assert (name, clip, status) == ("dataset-2_raise-up-left-hand_normal_001", target, "computed")
     assert b_prime == _ids(cat["root"], "--recipe", "habits-pipe")[0]
+
+
+def test_enrich_ends_saying_where_its_report_went(cat):
+    for name in ("habits-tty", "habits-pipe"):
+        _, out, _ = cat["runs"][name]
+        last = out.splitlines()[-1]
+        assert last.startswith("report: "), out
+        report = Path(last.removeprefix("report: "))
+        assert report.is_file() and report.parent == cat["root"] / "reports" and report.name.startswith(name)
+        assert "<html" in report.read_text()[:200]
