@@ -230,7 +230,10 @@ def _blobs_as_text(df):
     return out
 
 
-def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
+def _print_frame(df, fmt: str, columns: list[str] | None = None, drop: tuple[str, ...] = ()) -> None:
+    """``df`` in ``fmt``; as a table, ``columns`` of it (all by default), ``drop`` the ones
+    left out first on a narrow terminal. Columns named ``*_id`` and ``parents`` hold clip ids:
+    never cut."""
     df = _blobs_as_text(df)  # one text for bytes in every format
     if fmt == "json":
         jsonout.emit(_records(df))
@@ -243,7 +246,8 @@ def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
         out.to_csv(sys.stdout, index=False)
         return
     shown = df[columns] if columns else df
-    t = tables.Table(*[str(c) for c in shown.columns])
+    names = [str(c) for c in shown.columns]
+    t = tables.Table(*names, ids=[c for c in names if c.endswith("_id") or c == "parents"], drop=drop)
     for row in shown.itertuples(index=False):
         t.add_row(*[_cell(v) for v in row])
     tables.show(t)
@@ -272,6 +276,11 @@ def _cell(v) -> str:
     return "" if v is None else str(v)
 
 
+# What `mana query` leaves out first on a narrow terminal: the clip's name, id and tags say
+# what it is; the numbers are a `mana show` away.
+_QUERY_DROP = ("foot_slide_after", "fps", "fit_residual", "recipe", "frames", "kind")
+
+
 def _query(args: argparse.Namespace) -> int:
     from catalog.query import query, unknown_terms
 
@@ -289,7 +298,7 @@ def _query(args: argparse.Namespace) -> int:
         for cid in df["clip_id"]:
             print(cid)
     else:
-        _print_frame(df, args.format, cols)
+        _print_frame(df, args.format, cols, _QUERY_DROP)
     # A tag or recipe no clip has is most likely a typo: say so on stderr (stdout stays the
     # answer: ids, valid JSON or CSV), and fail when it left the answer empty (README,
     # "Commands"), in every format: `--format ids | mana export -` must not export nothing quietly.
@@ -413,8 +422,9 @@ def _runs(args: argparse.Namespace) -> int:
         jsonout.emit(out, default=str)
         return 1 if problems else 0
     t = tables.Table(
-        "run", "recipe", "status", "started (UTC)", "finished", "computed", "done before", "failed", "report"
-    )
+        "run", "recipe", "status", "started (UTC)", "finished", "computed", "done before", "failed", "report",
+        ids=["run"], drop=["finished", "done before", "started (UTC)", "computed", "report"],
+    )  # fmt: skip
     for r, a in zip(runs, alive, strict=True):
         t.add_row(
             r.run_id,

@@ -419,7 +419,7 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
         return
     t = tables.Table(
         "target", "clip", "B'", "status", "fit residual", "length ratio", "foot slide", "verdict",
-        title=f"recipe {summary.recipe}",
+        title=f"recipe {summary.recipe}", ids=["clip", "B'"], drop=["foot slide", "length ratio", "fit residual"],
     )  # fmt: skip
 
     def num(v):
