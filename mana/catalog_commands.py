@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from . import tables
+from . import jsonout, tables
 from .errors import UsageError
 from .options import catalog_option, whole_number
 
@@ -181,17 +181,14 @@ def _ingest(args: argparse.Namespace) -> int:
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     if args.format == "json":
-        print(
-            json.dumps(
-                {
-                    "added": len(report.added),
-                    "already_present": report.already_present,
-                    "failed": len(report.failed),
-                    "failures": [{"path": p, "reason": r} for p, r in report.failed],
-                    "clips": report.added,
-                },
-                indent=2,
-            )
+        jsonout.emit(
+            {
+                "added": len(report.added),
+                "already_present": report.already_present,
+                "failed": len(report.failed),
+                "failures": [{"path": p, "reason": r} for p, r in report.failed],
+                "clips": report.added,
+            }
         )
     else:
         _console().print(
@@ -233,10 +230,13 @@ def _blobs_as_text(df):
     return out
 
 
-def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
+def _print_frame(df, fmt: str, columns: list[str] | None = None, drop: tuple[str, ...] = ()) -> None:
+    """``df`` in ``fmt``; as a table, ``columns`` of it (all by default), ``drop`` the ones
+    left out first on a narrow terminal. Columns named ``*_id`` and ``parents`` hold clip ids:
+    never cut."""
     df = _blobs_as_text(df)  # one text for bytes in every format
     if fmt == "json":
-        print(json.dumps(_records(df), indent=2))
+        jsonout.emit(_records(df))
         return
     if fmt == "csv":
         out = df.copy()
@@ -246,7 +246,8 @@ def _print_frame(df, fmt: str, columns: list[str] | None = None) -> None:
         out.to_csv(sys.stdout, index=False)
         return
     shown = df[columns] if columns else df
-    t = tables.Table(*[str(c) for c in shown.columns])
+    names = [str(c) for c in shown.columns]
+    t = tables.Table(*names, ids=[c for c in names if c.endswith("_id") or c == "parents"], drop=drop)
     for row in shown.itertuples(index=False):
         t.add_row(*[_cell(v) for v in row])
     tables.show(t)
@@ -275,6 +276,11 @@ def _cell(v) -> str:
     return "" if v is None else str(v)
 
 
+# What `mana query` leaves out first on a narrow terminal: the clip's name, id and tags say
+# what it is; the numbers are a `mana show` away.
+_QUERY_DROP = ("foot_slide_after", "fps", "fit_residual", "recipe", "frames", "kind")
+
+
 def _query(args: argparse.Namespace) -> int:
     from catalog.query import query, unknown_terms
 
@@ -291,10 +297,11 @@ def _query(args: argparse.Namespace) -> int:
     if args.format == "ids":
         for cid in df["clip_id"]:
             print(cid)
-        return 0
-    _print_frame(df, args.format, cols)
+    else:
+        _print_frame(df, args.format, cols, _QUERY_DROP)
     # A tag or recipe no clip has is most likely a typo: say so on stderr (stdout stays the
-    # answer, valid JSON or CSV), and fail when it left the answer empty (README, "Commands").
+    # answer: ids, valid JSON or CSV), and fail when it left the answer empty (README,
+    # "Commands"), in every format: `--format ids | mana export -` must not export nothing quietly.
     hints = unknown_terms(cat.clips(), [*args.tag, *args.any_tag], args.recipe)
     for hint in hints:
         print(f"mana query: {hint}", file=sys.stderr)
@@ -315,7 +322,7 @@ def _show(args: argparse.Namespace) -> int:
     later = row.pop("derivations")
     out = {k: (v.isoformat() if hasattr(v, "isoformat") else v) for k, v in row.items()}
     if args.format == "json":
-        print(json.dumps({**out, "provenance": prov, "derivations": later}, indent=2, default=str))
+        jsonout.emit({**out, "provenance": prov, "derivations": later}, default=str)
         return 0
     # Each later derivation (a derivation record) in one line: recipe, key, run.
     for i, d in enumerate(later, 1):
@@ -335,7 +342,7 @@ def _lineage(args: argparse.Namespace) -> int:
 
     tree = lineage(_open(args.catalog), args.clip)
     if args.format == "json":
-        print(json.dumps(tree, indent=2))
+        jsonout.emit(tree)
         return 0
     from rich.text import Text
 
@@ -427,11 +434,12 @@ def _runs(args: argparse.Namespace) -> int:
     fields += ("cached", "skipped", "failed", "task_runner", "report")
     if args.format == "json":
         out = [{**{k: getattr(r, k) for k in fields}, "alive": a} for r, a in zip(runs, alive, strict=True)]
-        print(json.dumps(out, indent=2, default=str))
+        jsonout.emit(out, default=str)
         return 1 if problems else 0
     t = tables.Table(
-        "run", "recipe", "status", "started (UTC)", "finished", "computed", "done before", "failed", "report"
-    )
+        "run", "recipe", "status", "started (UTC)", "finished", "computed", "done before", "failed", "report",
+        ids=["run"], drop=["finished", "done before", "started (UTC)", "computed", "report"],
+    )  # fmt: skip
     for r, a in zip(runs, alive, strict=True):
         t.add_row(
             r.run_id,
@@ -464,7 +472,7 @@ def _fsck(args: argparse.Namespace) -> int:
     r = fsck(_open(args.catalog), repair=args.repair, recompute=args.recompute, sample=args.sample)
     if args.format == "json":
         keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "kept", "cannot_repair", "recomputed")
-        print(json.dumps({k: getattr(r, k) for k in keys}, indent=2))
+        jsonout.emit({k: getattr(r, k) for k in keys})
     else:
         print(
             f"{r.parts} index part(s), {r.rows} index rows checked: {len(r.problems)} problem(s), "
