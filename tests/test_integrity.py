@@ -257,6 +257,7 @@ def test_fsck_recompute_finds_a_forged_derived_clip(cat):
     row = {k: v for k, v in real.items() if k not in ("shard", "batch")} | {
         "digest": digest,
         "clip_id": "c" + digest[:16],
+        "derivation_key": None,  # one key per clip: fsck would name a second clip under the real one
     }
     fresh.commit([StagedClip(row=row, motion=fake)])
     assert fsck(Catalog(cat.root)).clean  # every digest matches its data
