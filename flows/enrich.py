@@ -10,6 +10,7 @@ Per-target failures are recorded, not raised.
 # annotations, and a deployment's runner loads this file as a script, where a string annotation
 # may no longer resolve in the module's namespace.
 import functools
+import hashlib
 import itertools
 import json
 import os
@@ -22,7 +23,7 @@ from datetime import datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from prefect import flow, get_run_logger, runtime, tags
+from prefect import flow, get_client, get_run_logger, runtime, tags
 from prefect.artifacts import (
     create_link_artifact,
     create_markdown_artifact,
@@ -31,15 +32,17 @@ from prefect.artifacts import (
     update_progress_artifact,
 )
 from prefect.context import FlowRunContext
+from prefect.states import Completed, Failed, State
 
 from catalog import Catalog
 from catalog.enrich import Plan, batches, commit_patiently
 from catalog.recipes import RecipeError, load_recipe, recipe_of
-from catalog.runs import FAILED_BEFORE, RunSummary, save_run
+from catalog.runs import CACHED, COMPUTED, FAILED, FAILED_BEFORE, ROW_METRICS, RunRow, RunSummary, save_run
 from engine.errors import printable
 from flows.local_api import use_local_api
 from flows.runners import task_runner
 from tasks.enrich import analogize_batch, plan_recipe
+from viz.report import warnings_of
 from viz.runs import add_target, run_writer
 
 # Targets per task when not given: enough batches to keep every worker busy to the end (about
@@ -75,6 +78,22 @@ def run_tags(recipe: str, catalog: str | Path, kind: str) -> tuple[str, ...]:
     return (f"recipe:{recipe}", f"catalog:{Path(catalog).resolve().name}", kind)
 
 
+def catalog_key(catalog: str | Path) -> str:
+    """The catalog in an artifact key: its folder name and a short hash of its resolved path
+    (two catalogs of the same folder name elsewhere get different keys), as a key allows:
+    lowercase ASCII letters, digits and dashes."""
+    path = Path(catalog).resolve()
+    digest = hashlib.sha256(str(path).encode("utf-8", "surrogateescape")).hexdigest()[:8]
+    return f"{key_part(path.name) or 'catalog'}-{digest}"
+
+
+def key_part(text: str, limit: int = 40) -> str:
+    """``text`` as part of an artifact key: lowercase ASCII letters and digits, anything else a
+    dash (runs of them one), at most ``limit`` characters."""
+    out = "".join(c if c.isascii() and c.isalnum() else "-" for c in text.lower())
+    return "-".join(p for p in out.split("-") if p)[:limit].strip("-")
+
+
 def _local_time() -> str:
     return datetime.now().astimezone().strftime("%Y-%m-%d %H:%M")
 
@@ -93,7 +112,12 @@ def _enrich_run_name() -> str:
 
 
 def _nightly_run_name() -> str:
-    return f"nightly {Path(runtime.flow_run.parameters.get('recipes', '.')).name} {_local_time()}"
+    """`nightly recipes 2026-12-15 02:00` from the command line; a deployment's run says which
+    deployment made it (`nightly/mana-serve recipes …`, `nightly/nightly recipes …` for
+    prefect.yaml's), so that serve's runs and a work pool's are told apart by name."""
+    folder = Path(runtime.flow_run.parameters.get("recipes", ".")).name
+    deployment = runtime.deployment.name
+    return f"nightly{'/' + deployment if deployment else ''} {folder} {_local_time()}"
 
 
 def _prefect_used() -> dict:
@@ -154,7 +178,7 @@ def enrich(
     workers: int = 2,
     retry_failed: bool = False,
     plan_id: str | None = None,
-) -> RunSummary:
+) -> State:
     """Enrich a catalog with one recipe (a TOML path or the recipe as a dict).
 
     ``plan_id``: the id under which ``run_enrich`` holds the recipe's plan
@@ -165,15 +189,20 @@ def enrich(
     again without engine work, unless ``retry_failed``. With ``report``, a run that computes
     anything writes its HTML report to ``CAT/reports/``, streamed batch by batch with the
     player data the workers encoded, and links it from a markdown artifact.
+
+    The run ends in a state that says how it went (``final_state``), its data the run's
+    ``RunSummary`` (``summary_of``): Failed when a target failed, Completed otherwise; a
+    WARNING log line per target with a warning, an ERROR line per failed target.
     """
     log = get_run_logger()
     the_plan = _PLANS.get(plan_id or "") or plan_recipe(catalog, recipe_of(recipe), retry_failed)
+    _name_subflow_task(f"enrich {the_plan.recipe.name}")
     info = _run_info()
     summary = RunSummary.planned(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
     summary.task_runner = type(FlowRunContext.get().task_runner).__name__
     summary.prefect = _prefect_used()
     if dry_run:
-        return summary
+        return Completed(message=f"dry run: {len(the_plan.todo)} to compute", data=summary)
     n = len(the_plan.todo)
     log.info(
         "recipe %s: %d targets, %d already derived, %d failed before, %d to do",
@@ -189,13 +218,16 @@ def enrich(
     work = _batches(catalog, the_plan, batch_size or batch_size_for(n, workers), players=writer is not None)
     try:
         for row in summary.rows:
-            if writer is not None and row.status == FAILED_BEFORE:
-                add_target(writer, summary.recipe, row, {})
+            if row.status == FAILED_BEFORE:
+                _log_row(log, row)
+                if writer is not None:
+                    add_target(writer, summary.recipe, row, {})
         for fut in _in_flight(work, workers):
             outcomes = fut.result()
             ids = commit_patiently(cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w))
             for o in outcomes:
                 row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
+                _log_row(log, row)
                 if writer is not None:
                     add_target(writer, summary.recipe, row, o.extra or {})
             save_run(cat, summary)  # what is committed is on record, whatever happens next
@@ -206,8 +238,69 @@ def enrich(
         raise
     summary.finish(report=str(writer.close()) if writer is not None else None)
     progress.advance(0, final=True)
-    _publish(cat, summary)
-    return summary
+    _publish(cat, summary, catalog)
+    return final_state(summary)
+
+
+# How many failed targets a state's message names (the run's table artifact lists them all).
+NAMED_IN_MESSAGE = 3
+
+
+def target_warnings(row: RunRow) -> list[str]:
+    """What makes a target's result suspect, one short line each (empty for a failed target or
+    one derived before this run): the flow reads a target's warnings here only, from the
+    thresholds the HTML report shows (``viz.report.warnings_of``)."""
+    if row.status not in (COMPUTED, CACHED):
+        return []
+    return warnings_of({k: getattr(row, k) for k in ROW_METRICS})
+
+
+def _shown_name(row: RunRow) -> str:
+    return printable(row.name or row.target)
+
+
+def _log_row(log, row: RunRow) -> None:
+    """A target's line in the run's logs on the server: ERROR if it failed, WARNING if its
+    result has a warning, nothing otherwise (the table artifact lists every target)."""
+    if row.status in (FAILED, FAILED_BEFORE):
+        again = " (failed before; --retry-failed tries it again)" if row.status == FAILED_BEFORE else ""
+        log.error("failed %s (%s): %s%s", _shown_name(row), row.target, printable(row.reason or "?"), again)
+    elif warns := target_warnings(row):
+        log.warning("warning %s (%s): %s", _shown_name(row), row.target, printable("; ".join(warns)))
+
+
+def final_state(summary: RunSummary) -> State:
+    """The enrich run's final state, its data the summary: Failed naming how many targets
+    failed and the first few by name; else Completed with the counts, and how many targets
+    have a warning."""
+    counts = f"{summary.computed} computed, {summary.cached} from cache, {summary.skipped} already derived"
+    failed = [r for r in summary.rows if r.status in (FAILED, FAILED_BEFORE)]
+    if failed:
+        names = ", ".join(_shown_name(r) for r in failed[:NAMED_IN_MESSAGE])
+        more = f" and {len(failed) - NAMED_IN_MESSAGE} more" if len(failed) > NAMED_IN_MESSAGE else ""
+        message = f"{len(failed)} of {summary.targets} target(s) failed: {names}{more} ({counts})"
+        return Failed(message=message, data=summary)
+    warned = sum(1 for r in summary.rows if target_warnings(r))
+    return Completed(message=counts + (f"; {warned} target(s) with warnings" if warned else ""), data=summary)
+
+
+def summary_of(state: State):
+    """What a flow run returned (``return_state=True``), whether its state is Completed or
+    Failed: a run that ends Failed on failed targets still returns its summary. A run that
+    raised raises the same exception here."""
+    result = state.result(raise_on_failure=False)
+    if isinstance(result, BaseException):
+        raise result
+    return result
+
+
+def _name_subflow_task(name: str) -> None:
+    """Name the task run that stands for this run in its parent's (the nightly's) task list:
+    Prefect names it ``enrich-0``, ``enrich-1`` and so on."""
+    parent = FlowRunContext.get().flow_run.parent_task_run_id
+    if parent is not None:
+        with get_client(sync_client=True) as client:
+            client.set_task_run_name(parent, name)
 
 
 class _Progress:
@@ -290,14 +383,15 @@ def _release(fut, outcomes) -> None:
         release()
 
 
-def _publish(cat: Catalog, summary: RunSummary) -> None:
+def _publish(cat: Catalog, summary: RunSummary, catalog: str) -> None:
     """Artifacts for the Prefect UI (a table of targets by name, the summary, a link to the
-    report), and the run's record in CAT/runs/ (for reports)."""
+    report), and the run's record in CAT/runs/ (for reports). Their keys name the recipe and
+    the catalog (``catalog_key``): runs of one recipe over two catalogs keep apart."""
     table = []
     for r in summary.to_dict()["rows"]:
         name = r.pop("name")
         table.append({"name": name, **{k: ("" if v is None else v) for k, v in r.items()}})
-    key = "enrich-" + "".join(c if c.isalnum() else "-" for c in summary.recipe.lower())
+    key = f"enrich-{key_part(summary.recipe)}-{catalog_key(catalog)}"
     create_table_artifact(table=table, key=key, description=f"enrich {summary.recipe}: targets by name")
     path = save_run(cat, summary)
     if summary.report:
@@ -342,7 +436,10 @@ def run_enrich(catalog: Path, recipe: str | dict, runner, plan: Plan | None = No
     try:
         use_local_api(runner)
         with tags(*run_tags(name, catalog, "enrich")):
-            return enrich.with_options(task_runner=runner)(str(catalog), recipe, plan_id=plan_id, **params)
+            state = enrich.with_options(task_runner=runner)(
+                str(catalog), recipe, plan_id=plan_id, return_state=True, **params
+            )
+        return summary_of(state)
     finally:
         _PLANS.pop(plan_id or "", None)
 
@@ -352,14 +449,16 @@ def run_enrich(catalog: Path, recipe: str | dict, runner, plan: Plan | None = No
 @flow(name="nightly", flow_run_name=_nightly_run_name, task_runner=task_runner("processes", None, os.cpu_count() or 2))
 def nightly(
     catalog: str, recipes: str, batch_size: int | None = None, workers: int = 2, retry_failed: bool = False
-) -> dict:
+) -> State:
     """Every ``*.toml`` recipe in a folder, one after the other, then a summary: ``recipes``
     (a ``RunSummary`` each), ``broken`` (the recipes that could not be read: path and reason),
-    and the counts over all of them.
+    and the counts over all of them — the data of the run's final state (``summary_of``):
+    Failed, naming them, if a recipe's run failed or a recipe is broken, else Completed.
 
     Each recipe's enrich subflow runs on a copy of this flow's task runner (a subflow would
     otherwise use its own decorator's default, whatever runner the nightly run was given).
     """
+    _tag_this_run(run_tags("", catalog, "nightly")[1])  # a deployment's run has its own tags only
     folder = Path(recipes)
     paths = sorted(folder.glob("*.toml"))
     results: list[RunSummary] = []
@@ -370,7 +469,8 @@ def nightly(
             name = load_recipe(str(p)).name
             one = enrich.with_options(task_runner=runner.duplicate())
             with tags(*run_tags(name, catalog, "nightly")):
-                results.append(one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed))
+                state = one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed, return_state=True)
+            results.append(summary_of(state))
         except RecipeError as e:  # a broken recipe stops only itself
             # The path escaped (a newline in a file name), as the error already has it.
             broken.append({"recipe": printable(str(p)), "reason": str(e).splitlines()[0]})
@@ -378,6 +478,23 @@ def nightly(
     create_table_artifact(
         table=[{"recipe": r.recipe, **{k: getattr(r, k) for k in total}} for r in results]
         + [{"recipe": b["recipe"], "computed": 0, "cached": 0, "skipped": 0, "failed": b["reason"]} for b in broken],
-        key="nightly-summary",
+        key=f"nightly-summary-{catalog_key(catalog)}",
     )
-    return {"recipes": results, "broken": broken, **total, "pid": os.getpid()}
+    out = {"recipes": results, "broken": broken, **total, "pid": os.getpid()}
+    failed = [f"{r.recipe} ({r.failed} of {r.targets} target(s) failed)" for r in results if r.failed]
+    failed += [f"{b['recipe']} (broken: {b['reason']})" for b in broken]
+    if failed:
+        return Failed(message=f"{len(failed)} of {len(paths)} recipe(s) failed: " + "; ".join(failed), data=out)
+    warned = sum(1 for r in results for row in r.rows if target_warnings(row))
+    counts = f"{total['computed']} computed, {total['cached']} from cache, {total['skipped']} already derived"
+    message = f"{len(results)} recipe(s): {counts}" + (f"; {warned} target(s) with warnings" if warned else "")
+    return Completed(message=message, data=out)
+
+
+def _tag_this_run(tag: str) -> None:
+    """Add ``tag`` to this flow run's tags on the server, if it lacks it (a deployment's
+    tags are fixed when it is made: prefect.yaml cannot know the catalog of the parameters)."""
+    run = FlowRunContext.get().flow_run
+    if tag not in run.tags:
+        with get_client(sync_client=True) as client:
+            client.update_flow_run(run.id, tags=[*run.tags, tag])

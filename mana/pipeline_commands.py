@@ -490,7 +490,7 @@ def _nightly(args: argparse.Namespace) -> int:
     start_local_api(args.address)  # it starts while the flow's modules load
     from prefect import tags
 
-    from flows.enrich import add_progress_listener, nightly
+    from flows.enrich import add_progress_listener, nightly, summary_of
 
     _silence_shutdown_noise()
     runner = _runner(args)
@@ -499,9 +499,10 @@ def _nightly(args: argparse.Namespace) -> int:
         tags(f"catalog:{args.catalog.resolve().name}", "nightly"),
     ):
         use_local_api(runner)
-        result = nightly.with_options(task_runner=runner)(
-            str(args.catalog), str(args.recipes), workers=args.workers, retry_failed=args.retry_failed
-        )
+        # Its state is Failed when a recipe failed: the summary is its data all the same.
+        params = {"workers": args.workers, "retry_failed": args.retry_failed, "return_state": True}
+        state = nightly.with_options(task_runner=runner)(str(args.catalog), str(args.recipes), **params)
+        result = summary_of(state)
     if args.format == "json":
         out = {k: v for k, v in result.items() if k != "pid"}
         print(json.dumps(out | {"recipes": [s.to_dict() for s in result["recipes"]]}, indent=2, default=str))

@@ -22,7 +22,7 @@ from catalog.query import query
 from catalog.recipes import RecipeError, load_recipe, parse_recipe, resolve
 from engine.bvh import read_bvh, write_bvh
 from engine.motion import Motion
-from flows.enrich import enrich, nightly
+from flows.enrich import enrich, nightly, summary_of
 
 ROOT = Path(__file__).resolve().parents[1]
 BANDAI = ROOT / "data_samples" / "bandai"
@@ -149,8 +149,10 @@ def test_failing_targets_fail_alone(tmp_path):
     with h5py.File(cat.shards / row["shard"], "r+") as f:
         del f["clips"][wave]["channels"]  # a corrupt shard
     recipe = {**RECIPE, "targets": {"tags": ["style:normal"], "exclude": ["content:walk"], "kind": "captured"}}
-    s = enrich(str(cat.root), recipe)
+    state = enrich(str(cat.root), recipe, return_state=True)
+    s = summary_of(state)  # the summary of a run that ends Failed, as `run_enrich` returns it
     assert s.computed == 1 and s.failed == 2
+    assert state.is_failed() and state.message.startswith("2 of 3 target(s) failed: "), state.message
     reasons = {f["target"]: f["reason"] for f in s.failures}
     assert wave in reasons and "shard" in reasons[wave]
     cmu = [t for t in reasons if t != wave][0]
@@ -158,12 +160,12 @@ def test_failing_targets_fail_alone(tmp_path):
     assert len(query(cat, kind="derived")) == 1
     # A rerun reports the engine's failure from the cache (no batch runs for it); the reading
     # error is tried again, as the shard may have been repaired since.
-    again = enrich(str(cat.root), recipe)
+    again = summary_of(enrich(str(cat.root), recipe, return_state=True))
     known = {f["target"]: f.get("known", False) for f in again.failures}
     assert (again.computed, again.skipped, again.failed) == (0, 1, 2)
     assert known == {cmu: True, wave: False}
     assert {f["target"]: f["reason"] for f in again.failures}[cmu] == reasons[cmu]
-    retried = enrich(str(cat.root), recipe, retry_failed=True)
+    retried = summary_of(enrich(str(cat.root), recipe, retry_failed=True, return_state=True))
     assert [f.get("known", False) for f in retried.failures] == [False, False] and retried.failed == 2
 
 
@@ -183,7 +185,9 @@ def test_nightly_runs_every_recipe_and_reports_broken_ones(tmp_path):
     # Sorted first: a slope limit that once ran out of memory fails its own recipe as it is read.
     huge = (ROOT / "recipes" / "style-elderly.toml").read_text().replace("[engine]", "[engine]\nslope = 1000000000000")
     (recipes / "a-huge-slope.toml").write_text(huge.replace('name = "style-elderly"', 'name = "huge"'))
-    r = nightly(str(cat.root), str(recipes))
+    state = nightly(str(cat.root), str(recipes), return_state=True)
+    r = summary_of(state)
+    assert state.is_failed() and state.message.startswith("2 of 4 recipe(s) failed: "), state.message
     assert [x.recipe for x in r["recipes"]] == ["rhythm-exhausted", "style-elderly"]
     assert r["computed"] == 5 + 3
     reasons = sorted(b["reason"] for b in r["broken"])
