@@ -8,6 +8,10 @@
 - `mana serve`, then `prefect deploy --name nightly` (prefect.yaml), then stopping serve: the
   yaml's deployment stays scheduled; each schedule has its time zone.
 - A nightly run with nothing to do prints a line per recipe, not a row per target.
+- Runs' states tell the truth: failed targets fail the enrich run (its message names them) and
+  the nightly (naming the recipe), a warned target leaves a Completed run saying how many; an
+  ERROR or WARNING log line per such target, by name; artifact keys name the catalog; the
+  nightly's per-recipe task runs are named for their recipe.
 
 Subprocesses get an environment without the parent's PREFECT_* (test_pipeline_ops._env) and a
 HOME of their own, so no Prefect profile of the machine's user is read.
@@ -15,10 +19,12 @@ HOME of their own, so no Prefect profile of the machine's user is read.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import shutil
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -27,6 +33,7 @@ from subprocs import MANA, ROOT, WAIT_S, Procs, child_env
 from test_pipeline_ops import _api, prefect_server  # noqa: F401 (a fixture)
 
 from catalog.ingest import ingest
+from catalog.query import query
 from catalog.store import Catalog
 
 PREFECT = shutil.which("prefect", path=str(Path(MANA).parent)) or "prefect"
@@ -46,6 +53,28 @@ set_tags = ["style:elderly"]
 root = "keep"
 """
 TARGET_NAMES = {"dataset-2_wave-right-hand_normal_001", "dataset-2_raise-up-right-hand_normal_001"}
+WAVE = "dataset-2_wave-right-hand_normal_001"
+# One target, the wave, whose skeleton has no joint of that name: the target fails.
+BAD_FEET = (
+    TINY.replace('name = "tiny-elderly"', 'name = "bad-feet"').replace(
+        '"content:walk-turn-left"]', '"content:walk-turn-left", "content:raise-up-right-hand"]'
+    )
+    + 'feet = [["NoSuchAnkle"], ["Foot_R"]]\n'
+)
+# The wave again from two example pairs, the run's left out for its length ratio (3.49 > 3):
+# B' is made, with a warning ("example pair left out"). PAIRS: the pairs' clip ids.
+WARNED = """
+name = "warned"
+[examples]
+pairs = PAIRS
+[targets]
+tags = ["content:wave-right-hand", "style:normal"]
+[output]
+set_tags = ["style:elderly"]
+[engine]
+root = "keep"
+max_length_ratio = 3.0
+"""
 
 
 @pytest.fixture(scope="module")
@@ -102,6 +131,7 @@ def test_enrich_reports_to_the_server_of_the_users_profile(served_run, prefect_s
 
     run = _api(prefect_server, f"/flow_runs/{summary['run_id']}")
     assert run["state_type"] == "COMPLETED"
+    assert run["state"]["message"] == "2 computed, 0 from cache, 0 already derived"  # and no warning
     assert re.fullmatch(r"tiny-elderly \d{4}-\d\d-\d\d \d\d:\d\d", run["name"]), run["name"]
     assert run["name"] == record["run_name"]
     assert {"recipe:tiny-elderly", "catalog:catalog", "enrich"} <= set(run["tags"])
@@ -126,7 +156,10 @@ def test_enrich_reports_to_the_server_of_the_users_profile(served_run, prefect_s
     rows = json.loads(table["data"]) if isinstance(table["data"], str) else table["data"]
     assert {r["name"] for r in rows} == TARGET_NAMES
     assert {r["b_prime"] for r in rows} == set(summary["clips"])
-    (link,) = [a for a in arts if a["key"] == "enrich-tiny-elderly-report"]  # Prefect stores links as markdown
+    # Keys name the recipe and the catalog: its folder and a hash of its path.
+    key = f"enrich-tiny-elderly-catalog-{hashlib.sha256(str(cat.resolve()).encode()).hexdigest()[:8]}"
+    assert {a["key"] for a in arts if a["key"]} == {key, key + "-report", key + "-summary"}
+    (link,) = [a for a in arts if a["key"] == key + "-report"]  # Prefect stores links as markdown
     report = Path(record["report"])
     assert report.is_file() and report.parent == cat.resolve() / "reports"
     assert f"({report.resolve().as_uri()})" in link["data"]
@@ -185,6 +218,133 @@ def test_nightly_with_nothing_to_do_prints_a_line_per_recipe(served_run, base, p
         prefect_server, "/flow_runs/filter", {"flow_runs": {"tags": {"all_": ["nightly", "recipe:tiny-elderly"]}}}
     )
     assert runs and all(re.fullmatch(r"tiny-elderly \d{4}-\d\d-\d\d \d\d:\d\d", r["name"]) for r in runs)
+    # Nothing failed: the nightly's run is Completed, and says what it did.
+    with _client(prefect_server) as client:
+        (parent_id,) = {client.read_task_run(r["parent_task_run_id"]).flow_run_id for r in runs}
+        parent = client.read_flow_run(parent_id)
+    assert parent.state.is_completed(), parent.state
+    assert parent.state.message == "1 recipe(s): 0 computed, 0 from cache, 2 already derived"
+    assert re.fullmatch(r"nightly recipes \d{4}-\d\d-\d\d \d\d:\d\d", parent.name), parent.name
+
+
+@contextmanager
+def _client(url: str):
+    """Prefect's own client, on the module's server."""
+    from prefect.client.orchestration import get_client
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with temporary_settings({PREFECT_API_URL: url}), get_client(sync_client=True) as client:
+        yield client
+
+
+def _logs(client, run_id, level: int, expect: int) -> list[str]:
+    """The messages at ``level`` exactly of a flow run (logs reach the server in the background:
+    a bounded wait for ``expect`` of them, then a second for any more)."""
+    from prefect.client.schemas.filters import LogFilter, LogFilterFlowRunId, LogFilterLevel
+
+    flt = LogFilter(flow_run_id=LogFilterFlowRunId(any_=[run_id]), level=LogFilterLevel(ge_=level, le_=level))
+    deadline = time.monotonic() + 30
+    while len(found := [entry.message for entry in client.read_logs(log_filter=flt)]) < expect:
+        assert time.monotonic() < deadline, f"{len(found)} of {expect} log lines at level {level}: {found}"
+        time.sleep(1)
+    time.sleep(1)
+    return [entry.message for entry in client.read_logs(log_filter=flt)]
+
+
+def _artifact_keys(client, run_id) -> set[str]:
+    from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterFlowRunId
+
+    arts = client.read_artifacts(artifact_filter=ArtifactFilter(flow_run_id=ArtifactFilterFlowRunId(any_=[run_id])))
+    return {a.key for a in arts if a.key}
+
+
+def _catalog_key(cat: Path) -> str:
+    return f"{cat.name}-{hashlib.sha256(str(cat.resolve()).encode()).hexdigest()[:8]}"
+
+
+def test_failed_targets_fail_the_enrich_run_by_name(base, prefect_server, procs, tmp_path):  # noqa: F811
+    cat = tmp_path / "feet-cat"
+    shutil.copytree(base / "catalog", cat)
+    (tmp_path / "bad-feet.toml").write_text(BAD_FEET)
+    env = _user_env(tmp_path, PREFECT_HOME=str(_profile_home(tmp_path, prefect_server)))
+    args = [MANA, "enrich", "--catalog", cat, "--recipe", tmp_path / "bad-feet.toml", "--format", "json"]
+    rc, out, err = procs.run("enrich", args, env)
+    # The command says it as before: status 1, the summary with the failure.
+    assert rc == 1, err[-3000:]
+    summary = json.loads(out)
+    assert (summary["computed"], summary["failed"]) == (0, 1)
+    assert "no joint named 'NoSuchAnkle'" in summary["failures"][0]["reason"]
+    with _client(prefect_server) as client:
+        run = client.read_flow_run(summary["run_id"])
+        assert run.state.is_failed(), run.state
+        assert run.state.message == f"1 of 1 target(s) failed: {WAVE} (0 computed, 0 from cache, 0 already derived)"
+        errors = [m for m in _logs(client, run.id, 40, 1) if m.startswith("failed ")]
+        assert errors == [f"failed {WAVE} ({summary['failures'][0]['target']}): {summary['failures'][0]['reason']}"]
+        assert not [m for m in _logs(client, run.id, 30, 0) if m.startswith("warning ")]
+        assert _artifact_keys(client, run.id) == {
+            f"enrich-bad-feet-{_catalog_key(cat)}{s}" for s in ("", "-summary", "-report")
+        }
+
+
+def test_nightly_state_says_which_recipes_failed(base, prefect_server, procs, tmp_path):  # noqa: F811
+    cat = tmp_path / "nightly-cat"
+    shutil.copytree(base / "catalog", cat)
+    ids = dict(query(Catalog(cat)).loc[:, ["name", "clip_id"]].itertuples(index=False))
+    pairs = [[ids[f"dataset-2_{c}_normal_001"], ids[f"dataset-2_{c}_elderly_001"]] for c in ("walk", "run")]
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    (recipes / "bad-feet.toml").write_text(BAD_FEET)
+    (recipes / "warned.toml").write_text(WARNED.replace("PAIRS", json.dumps(pairs)))
+    (recipes / "zz-broken.toml").write_text('name = "broken"\n')
+    env = _user_env(tmp_path, PREFECT_HOME=str(_profile_home(tmp_path, prefect_server)))
+    args = [MANA, "nightly", "--catalog", cat, "--recipes", recipes, "--runner", "threads", "--format", "json"]
+    rc, out, err = procs.run("nightly", args, env)
+    assert rc == 1, err[-3000:]  # as before: a failed target or a broken recipe
+    result = json.loads(out)
+    assert [(r["recipe"], r["computed"], r["failed"]) for r in result["recipes"]] == [
+        ("bad-feet", 0, 1),
+        ("warned", 1, 0),
+    ]
+    by_recipe = {r["recipe"]: r for r in result["recipes"]}
+
+    with _client(prefect_server) as client:
+        from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterTags
+
+        children = {
+            r.name.split()[0]: r
+            for r in client.read_flow_runs(
+                flow_run_filter=FlowRunFilter(tags=FlowRunFilterTags(all_=["catalog:nightly-cat"]))
+            )
+            if r.parent_task_run_id
+        }
+        assert set(children) == {"bad-feet", "warned"}
+        (parent_id,) = {client.read_task_run(r.parent_task_run_id).flow_run_id for r in children.values()}
+        parent = client.read_flow_run(parent_id)
+        assert parent.state.is_failed(), parent.state
+        assert parent.state.message == (
+            "2 of 3 recipe(s) failed: bad-feet (1 of 1 target(s) failed); "
+            f"{recipes / 'zz-broken.toml'} (broken: {result['broken'][0]['reason']})"
+        )
+        # The task runs that stand for the recipes' runs in the nightly's are named for them.
+        tasks = client.read_task_runs(flow_run_filter=FlowRunFilter(id={"any_": [parent_id]}))
+        assert sorted(t.name for t in tasks) == ["enrich bad-feet", "enrich warned"]
+
+        bad, warned = children["bad-feet"], children["warned"]
+        assert bad.state.is_failed() and bad.state.message.startswith(f"1 of 1 target(s) failed: {WAVE} ("), bad.state
+        assert warned.state.is_completed(), warned.state
+        assert warned.state.message == "1 computed, 0 from cache, 0 already derived; 1 target(s) with warnings"
+        (target,) = [row["target"] for row in by_recipe["warned"]["rows"]]
+        warnings = [m for m in _logs(client, warned.id, 30, 1) if m.startswith("warning ")]
+        assert warnings == [
+            f"warning {WAVE} ({target}): example pair left out: {by_recipe['warned']['rows'][0]['verdict']}"
+        ]
+        assert not [m for m in _logs(client, warned.id, 40, 0) if m.startswith("failed ")]
+        assert [m for m in _logs(client, bad.id, 40, 1) if m.startswith("failed ")] == [
+            f"failed {WAVE} ({target}): {by_recipe['bad-feet']['failures'][0]['reason']}"
+        ]
+        key = _catalog_key(cat)
+        assert _artifact_keys(client, warned.id) == {f"enrich-warned-{key}{s}" for s in ("", "-summary", "-report")}
+        assert _artifact_keys(client, parent.id) == {f"nightly-summary-{key}"}
 
 
 def _deployment(url: str, name: str) -> dict | None:
