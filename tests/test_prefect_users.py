@@ -393,6 +393,22 @@ def test_serve_and_prefect_deploy_do_not_collide(base, prefect_server, procs, tm
     assert cron["active"] and cron["schedule"]["cron"] == "0 2 * * *" and cron["schedule"]["timezone"] == "UTC"
     assert _deployment(prefect_server, "mana-serve")["paused"]
 
+    # A run of the yaml's deployment, executed as a worker would (pull step, entrypoint), on a
+    # catalog of its own: the yaml's tags cannot name the catalog, the run adds it; its name
+    # says which deployment made it.
+    yaml_cat = tmp_path / "yaml-cat"
+    shutil.copytree(base / "catalog", yaml_cat)
+    with _client(prefect_server) as client:
+        params = {"catalog": str(yaml_cat), "recipes": str(base / "recipes")}
+        run = client.create_flow_run_from_deployment(yaml_dep["id"], parameters=params)
+    rc, _, err = procs.run("execute", [PREFECT, "flow-run", "execute", str(run.id)], env)
+    assert rc == 0, err[-3000:]
+    with _client(prefect_server) as client:
+        done = client.read_flow_run(run.id)
+    assert done.state.is_completed(), done.state
+    assert re.fullmatch(r"nightly/nightly recipes \d{4}-\d\d-\d\d \d\d:\d\d", done.name), done.name
+    assert {"mana", "nightly", "catalog:yaml-cat"} <= set(done.tags), done.tags
+
 
 def test_local_timezone_is_an_iana_name(monkeypatch):
     from zoneinfo import ZoneInfo
