@@ -17,6 +17,7 @@ import os
 import queue
 import socket
 import subprocess
+import threading
 import uuid
 from collections.abc import Callable, Iterator
 from datetime import datetime
@@ -111,13 +112,60 @@ def _enrich_run_name() -> str:
     return f"{name} {_local_time()}"
 
 
-def _nightly_run_name() -> str:
+def nightly_run_name(recipes: str, deployment: str | None, when: datetime | None = None) -> str:
     """`nightly recipes 2026-12-15 02:00` from the command line; a deployment's run says which
     deployment made it (`nightly/mana-serve recipes …`, `nightly/nightly recipes …` for
-    prefect.yaml's), so that serve's runs and a work pool's are told apart by name."""
-    folder = Path(runtime.flow_run.parameters.get("recipes", ".")).name
+    prefect.yaml's), so that serve's runs and a work pool's are told apart by name, and the
+    time it was scheduled for (local time): the name it is given while scheduled holds."""
+    when_ = (when or datetime.now()).astimezone().strftime("%Y-%m-%d %H:%M")
+    return f"nightly{'/' + deployment if deployment else ''} {Path(recipes).name} {when_}"
+
+
+def _nightly_run_name() -> str:
     deployment = runtime.deployment.name
-    return f"nightly{'/' + deployment if deployment else ''} {folder} {_local_time()}"
+    when = runtime.flow_run.scheduled_start_time if deployment else None
+    return nightly_run_name(runtime.flow_run.parameters.get("recipes", "."), deployment, when)
+
+
+def name_scheduled_runs(deployment: str, every: float = 10.0) -> threading.Event:
+    """Give the scheduled runs of the nightly's ``deployment`` their names now, not when they
+    start (Prefect's scheduler names them at random, and a deployment has no run name of its
+    own): a daemon thread, every ``every`` seconds, until the event it returns is set."""
+    from prefect.client.schemas.filters import (
+        DeploymentFilter,
+        DeploymentFilterName,
+        FlowFilter,
+        FlowFilterName,
+        FlowRunFilter,
+        FlowRunFilterState,
+        FlowRunFilterStateType,
+    )
+    from prefect.client.schemas.objects import StateType
+
+    stop = threading.Event()
+    filters = {
+        "flow_filter": FlowFilter(name=FlowFilterName(any_=["nightly"])),
+        "deployment_filter": DeploymentFilter(name=DeploymentFilterName(any_=[deployment])),
+        "flow_run_filter": FlowRunFilter(
+            state=FlowRunFilterState(type=FlowRunFilterStateType(any_=[StateType.SCHEDULED]))
+        ),
+    }
+
+    def loop() -> None:
+        while True:
+            try:
+                with get_client(sync_client=True) as client:
+                    for run in client.read_flow_runs(**filters, limit=200):
+                        name = nightly_run_name(run.parameters.get("recipes", "."), deployment, run.expected_start_time)
+                        if run.name != name:
+                            client.update_flow_run(run.id, name=name)
+            except Exception:  # noqa: BLE001 - the server away for a moment: next time
+                pass
+            if stop.wait(every):
+                return
+
+    threading.Thread(target=loop, name="name-scheduled-runs", daemon=True).start()
+    return stop
 
 
 def _prefect_used() -> dict:

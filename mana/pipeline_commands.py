@@ -583,7 +583,7 @@ def _serve(args: argparse.Namespace) -> int:
         refresh_global_settings_context()
     from prefect.schedules import Cron, Interval
 
-    from flows.enrich import nightly
+    from flows.enrich import name_scheduled_runs, nightly
 
     _refuse_a_deployment_of_a_pool(args.name)
     tz = args.timezone or local_timezone()
@@ -594,6 +594,7 @@ def _serve(args: argparse.Namespace) -> int:
         + (f" (profile {profile})" if server is None else ""),
         flush=True,
     )
+    naming = name_scheduled_runs(args.name)
     try:
         # Stopping pauses this deployment's schedule (Prefect's pause_on_shutdown), and only this
         # one: runs nobody serves would pile up as Late.
@@ -604,6 +605,7 @@ def _serve(args: argparse.Namespace) -> int:
             tags=["mana", "nightly", f"catalog:{args.catalog.resolve().name}"],
         )
     finally:
+        naming.set()
         if server is not None:
             server.terminate()
             server.wait(timeout=30)

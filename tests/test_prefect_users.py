@@ -368,6 +368,20 @@ def test_serve_and_prefect_deploy_do_not_collide(base, prefect_server, procs, tm
     assert not served["paused"]
     (sched,) = served["schedules"]
     assert sched["schedule"]["interval"] == 3600.0 and sched["schedule"]["timezone"] == "Europe/Paris"
+    # Its scheduled runs are named while they wait, as they will be when they start (the
+    # server's scheduler makes them: asked to now rather than on its next loop).
+    _api(prefect_server, f"/deployments/{served['id']}/schedule", {})
+    by_deployment = {
+        "deployments": {"id": {"any_": [served["id"]]}},
+        "flow_runs": {"state": {"type": {"any_": ["SCHEDULED"]}}},
+    }
+    deadline = time.monotonic() + 60
+    while True:
+        names = [r["name"] for r in _api(prefect_server, "/flow_runs/filter", by_deployment)]
+        if names and all(re.fullmatch(r"nightly/mana-serve recipes \d{4}-\d\d-\d\d \d\d:\d\d", n) for n in names):
+            break
+        assert time.monotonic() < deadline, f"scheduled runs of nightly/mana-serve not named: {names}"
+        time.sleep(1)
 
     # The team's deployment from prefect.yaml, while serve runs.
     try:
