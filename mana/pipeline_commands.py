@@ -495,7 +495,7 @@ def _nightly(args: argparse.Namespace) -> int:
     start_local_api(args.address)  # it starts while the flow's modules load
     from prefect import tags
 
-    from flows.enrich import add_progress_listener, nightly
+    from flows.enrich import add_progress_listener, nightly, summary_of
 
     _silence_shutdown_noise()
     runner = _runner(args)
@@ -504,9 +504,10 @@ def _nightly(args: argparse.Namespace) -> int:
         tags(f"catalog:{args.catalog.resolve().name}", "nightly"),
     ):
         use_local_api(runner)
-        result = nightly.with_options(task_runner=runner)(
-            str(args.catalog), str(args.recipes), workers=args.workers, retry_failed=args.retry_failed
-        )
+        # Its state is Failed when a recipe failed: the summary is its data all the same.
+        params = {"workers": args.workers, "retry_failed": args.retry_failed, "return_state": True}
+        state = nightly.with_options(task_runner=runner)(str(args.catalog), str(args.recipes), **params)
+        result = summary_of(state)
     if args.format == "json":
         out = {k: v for k, v in result.items() if k != "pid"}
         jsonout.emit(out | {"recipes": [s.to_dict() for s in result["recipes"]]}, default=str)
@@ -589,7 +590,7 @@ def _serve(args: argparse.Namespace) -> int:
         refresh_global_settings_context()
     from prefect.schedules import Cron, Interval
 
-    from flows.enrich import nightly
+    from flows.enrich import name_scheduled_runs, nightly
 
     _refuse_a_deployment_of_a_pool(args.name)
     tz = args.timezone or local_timezone()
@@ -600,6 +601,7 @@ def _serve(args: argparse.Namespace) -> int:
         + (f" (profile {profile})" if server is None else ""),
         flush=True,
     )
+    naming = name_scheduled_runs(args.name)
     try:
         # Stopping pauses this deployment's schedule (Prefect's pause_on_shutdown), and only this
         # one: runs nobody serves would pile up as Late.
@@ -610,6 +612,7 @@ def _serve(args: argparse.Namespace) -> int:
             tags=["mana", "nightly", f"catalog:{args.catalog.resolve().name}"],
         )
     finally:
+        naming.set()
         if server is not None:
             server.terminate()
             server.wait(timeout=30)
