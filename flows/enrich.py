@@ -39,11 +39,11 @@ from catalog import Catalog
 from catalog.enrich import Plan, batches, commit_patiently
 from catalog.recipes import RecipeError, load_recipe, recipe_of
 from catalog.runs import CACHED, COMPUTED, FAILED, FAILED_BEFORE, ROW_METRICS, RunRow, RunSummary, save_run
+from engine import flags
 from engine.errors import printable
 from flows.local_api import use_local_api
 from flows.runners import task_runner
 from tasks.enrich import analogize_batch, plan_recipe
-from viz.report import warnings_of
 from viz.runs import add_target, run_writer
 
 # Targets per task when not given: enough batches to keep every worker busy to the end (about
@@ -296,11 +296,11 @@ NAMED_IN_MESSAGE = 3
 
 def target_warnings(row: RunRow) -> list[str]:
     """What makes a target's result suspect, one short line each (empty for a failed target or
-    one derived before this run): the flow reads a target's warnings here only, from the
-    thresholds the HTML report shows (``viz.report.warnings_of``)."""
+    one derived before this run), by the one definition the index's ``warnings`` column and the
+    HTML report use (``engine.flags``)."""
     if row.status not in (COMPUTED, CACHED):
         return []
-    return warnings_of({k: getattr(row, k) for k in ROW_METRICS})
+    return [line for _, line in flags.warnings({k: getattr(row, k) for k in ROW_METRICS})]
 
 
 def _shown_name(row: RunRow) -> str:
