@@ -331,7 +331,7 @@ def _show(args: argparse.Namespace) -> int:
     title = f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"]
     t = tables.Table("field", "value", title=title)
     for k, v in sorted(out.items(), key=lambda kv: kv[0] != "name"):  # the name first
-        if v is not None:
+        if v is not None and not (isinstance(v, list) and not v):  # nothing to say: no line
             t.add_row(k, _cell(v) if not isinstance(v, str) else v)
     tables.show(t)
     return 0

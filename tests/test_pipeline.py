@@ -310,7 +310,7 @@ def test_a_fragment_take_is_left_out_and_said_so(tmp_path):
 def test_feet_a_skeleton_lacks_fail_each_target_by_name(tmp_path):
     cat = _catalog(tmp_path, ["walk_normal_001", "walk_elderly_001", "run_normal_001"])
     recipe = {**RECIPE, "engine": {"feet": [["Heel_L", "Toes_L"], ["Foot_R", "Toes_R"]], "cleanup": True}}
-    s = enrich(str(cat.root), recipe)
+    s = summary_of(enrich(str(cat.root), recipe, return_state=True))
     assert (s.computed, s.failed) == (0, 1)
     (failure,) = s.failures
     assert failure["target"] == _id(cat, "run_normal_001")

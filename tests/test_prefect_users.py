@@ -209,8 +209,8 @@ def test_nightly_with_nothing_to_do_prints_a_line_per_recipe(served_run, base, p
     assert rc == 0, err[-3000:]
     lines = out.strip().splitlines()
     assert lines == [
-        "recipe tiny-elderly: 0 computed, 0 from cache, 2 already derived, 0 failed",
-        "nightly: 0 computed, 0 failed, 0 broken recipe(s)",
+        "recipe tiny-elderly: 0 computed, 0 from cache, 2 already derived, 0 failed, 0 with warnings",
+        "nightly: 0 computed, 0 failed, 0 with warnings, 0 broken recipe(s)",
     ], out
     assert not any(c in out for c in summary["clips"])
     # The nightly run's enrich subflow carries the kind of run.
