@@ -12,6 +12,7 @@ from datetime import UTC, datetime
 
 from engine.params import BY_NAME
 
+from ._player_assets import PLAYER_JS
 from ._report_assets import JS
 from ._report_css import CSS
 
@@ -174,7 +175,8 @@ def page(
 </details>
 </section>
 """
-    tail = f"""<script>{JS}</script>
+    tail = f"""<script>{PLAYER_JS}</script>
+<script>{JS}</script>
 </body>
 </html>
 """
