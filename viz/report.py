@@ -23,6 +23,7 @@ resampled to ``CURVE_SAMPLES`` points of normalised time (``encode_curves``).
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 import math
 import os
@@ -265,11 +266,17 @@ def encode_target(
         if role == "bp" and src is b and out["b"] is not None:
             out["bp"] = out["b"]
             continue
-        meta, data, clip = _encode_source(src, max_fps, yaw)
-        sides = clip.sides if clip.sides is not None else np.zeros(len(clip.parents), dtype=np.int64)
         curves = encode_curves(src) if isinstance(src, Motion) else None
-        out[role] = EncodedClip(meta, data, tuple(int(x) for x in clip.parents), tuple(int(x) for x in sides), curves)
+        out[role] = dataclasses.replace(encode_player(src, max_fps, yaw), curves=curves)
     return out
+
+
+def encode_player(src: Motion | PlayerClip, max_fps: float = 15.0, yaw: float | None = None) -> EncodedClip:
+    """One clip encoded for the player alone, without a curve block (the catalog browser has no
+    curve panel, and the curves cost as much as the positions)."""
+    meta, data, clip = _encode_source(src, max_fps, yaw)
+    sides = clip.sides if clip.sides is not None else np.zeros(len(clip.parents), dtype=np.int64)
+    return EncodedClip(meta, data, tuple(int(x) for x in clip.parents), tuple(int(x) for x in sides))
 
 
 def _encode_source(src: Motion | PlayerClip, max_fps: float, yaw: float | None) -> tuple[dict, str, PlayerClip]:
