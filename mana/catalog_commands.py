@@ -10,15 +10,7 @@ from pathlib import Path
 
 from . import jsonout, tables
 from .errors import UsageError
-from .options import catalog_option, whole_number
-
-
-def _selection_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--tag", action="append", default=[], metavar="TAG", help="clips must have every --tag")
-    p.add_argument("--any-tag", action="append", default=[], metavar="TAG", help="...and at least one --any-tag")
-    p.add_argument("--kind", choices=("captured", "derived"))
-    p.add_argument("--recipe", metavar="NAME")
-    p.add_argument("--where", metavar="SQL", help="one SQL expression on the columns, e.g. 'foot_slide_after < 0.5'")
+from .options import catalog_option, selection_options, whole_number
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -61,7 +53,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         description="Find clips by tags. --format ids prints one clip id per line, for `mana export -`.",
     )
     catalog_option(p)
-    _selection_args(p)
+    selection_options(p)
     p.add_argument("--format", choices=("table", "csv", "json", "ids"), default="table")
     p.set_defaults(func=_query)
 
@@ -100,7 +92,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     catalog_option(p)
     p.add_argument("clips", metavar="CLIP", nargs="*", help="clip ids; - reads them from stdin")
-    _selection_args(p)
+    selection_options(p)
     p.add_argument("-o", "--output", metavar="DIR", type=Path, required=True)
     p.set_defaults(func=_export)
 

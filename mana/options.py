@@ -1,4 +1,4 @@
-"""Options several commands share: the catalog, whole-number counts."""
+"""Options several commands share: the catalog, a selection of its clips, whole-number counts."""
 
 from __future__ import annotations
 
@@ -40,3 +40,12 @@ def catalog_option(p: argparse.ArgumentParser, required: bool = True, positional
     if positional:
         p.add_argument("catalog_positional", metavar="CAT", nargs="?", type=Path, help="deprecated: use --catalog")
     p.set_defaults(catalog_parser=p, catalog_required=required)
+
+
+def selection_options(p: argparse.ArgumentParser) -> None:
+    """A selection of clips, as ``mana query`` makes it (``export``, ``browse``)."""
+    p.add_argument("--tag", action="append", default=[], metavar="TAG", help="clips must have every --tag")
+    p.add_argument("--any-tag", action="append", default=[], metavar="TAG", help="...and at least one --any-tag")
+    p.add_argument("--kind", choices=("captured", "derived"))
+    p.add_argument("--recipe", metavar="NAME")
+    p.add_argument("--where", metavar="SQL", help="one SQL expression on the columns, e.g. 'foot_slide_after < 0.5'")
