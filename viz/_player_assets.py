@@ -7,6 +7,9 @@ own controls and timelines; only what must draw the same in both lives here.
 PLAYER_JS = r"""
 const ManaPlayer = (function () {
   "use strict";
+  // Text from a catalog or a run (names, tags, reasons) made safe inside markup and attributes.
+  const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;",
+                                                         "'": "&#39;"}[c]));
   // Base64 text of a deflated block to its bytes, by the browser's own DecompressionStream.
   async function inflate(text) {
     const bin = atob(text), bytes = new Uint8Array(bin.length);
@@ -100,6 +103,6 @@ const ManaPlayer = (function () {
     }
     ctx.restore();
   }
-  return {inflate, decodeClip, drawView};
+  return {esc, inflate, decodeClip, drawView};
 })();
 """

@@ -27,7 +27,7 @@ JS = r"""
 
   // ---- table -------------------------------------------------------------------------
   let order = rows.map((_, i) => i), sortCol = -1, sortDir = 1, selected = -1;
-  const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;"}[c]));
+  const esc = ManaPlayer.esc;
   function fmt(v) {
     if (v === null || v === undefined) return "";
     if (typeof v === "number") return Number.isInteger(v) ? String(v) : String(Number(v.toPrecision(4)));
