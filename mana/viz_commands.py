@@ -1,4 +1,4 @@
-"""`mana preview | plot-dof | report-files`: look at motions.
+"""`mana preview | plot-dof | report-files | report | browse`: look at motions.
 
 Imports of matplotlib and the engine are deferred to the command that runs, so `mana --help`
 stays quick.
@@ -14,7 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .engine_options import add_engine_options, engine_config, engine_settings
-from .options import catalog_option
+from .errors import UsageError
+from .options import catalog_option, selection_options, whole_number
 
 ROLES = ("A", "A'", "B", "B'")
 
@@ -86,6 +87,28 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run", metavar="RUN_ID", default="latest", help="a run id or unique prefix (default: latest)")
     p.add_argument("-o", "--output", metavar="REPORT.html", type=Path, required=True)
     p.set_defaults(func=_run_report)
+
+    p = sub.add_parser(
+        "browse",
+        help="a folder to browse the catalog, or a selection, in a web browser (offline)",
+        description="Write DIR/index.html and DIR/clips/: every clip of the catalog, or of a selection as for "
+        "`mana query`, with its tags and index columns, filters by tag and by column range, a 3D player "
+        "(each clip's positions load when its row is opened), lineage and similar clips. Opens from file://.",
+    )
+    catalog_option(p)
+    selection_options(p)
+    p.add_argument("-o", "--output", metavar="DIR", type=Path, required=True)
+    p.add_argument("--title", help="page title (default: mana browse — CAT's folder name)")
+    p.add_argument(
+        "--similar",
+        type=whole_number(0, 100),
+        default=5,
+        metavar="K",
+        help="nearest clips listed per clip, when the catalog can find them (default 5; 0: none)",
+    )
+    p.add_argument("--clips-per-file", type=whole_number(1, 10_000), default=20, metavar="N",
+                   help="clips per data file in DIR/clips/ (default 20)")  # fmt: skip
+    p.set_defaults(func=_browse)
 
 
 # Figures show the paper's analogy: the examples' path transferred and B retimed (§3.6).
@@ -225,4 +248,33 @@ def _run_report(args: argparse.Namespace) -> int:
     cat = Catalog(args.catalog)
     path = write_run_report(cat, find_run(cat, args.run), args.output)
     print(path)
+    return 0
+
+
+def _browse(args: argparse.Namespace) -> int:
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    from catalog import Catalog
+    from catalog.files import check_output
+    from catalog.query import query
+    from viz.browse import catalog_neighbours, write_browse
+
+    check_output(args.output, folder=True)
+    cat = Catalog(args.catalog)
+    table = cat.clips()
+    if args.tag or args.any_tag or args.kind or args.recipe or args.where:
+        found = query(cat, tags_all=args.tag, tags_any=args.any_tag, kind=args.kind, recipe=args.recipe,
+                      where=args.where)  # fmt: skip
+        wanted = pa.array([str(c) for c in found["clip_id"]], pa.string())
+        table = table.filter(pc.is_in(table.column("clip_id"), value_set=wanted))  # in the index's order
+        if table.num_rows == 0:
+            raise UsageError("no clip matches the selection (see `mana query` with the same options)")
+    ids = [str(c) for c in table.column("clip_id").to_pylist()]
+    similar = catalog_neighbours(cat, ids, args.similar) if args.similar else None
+    title = args.title or f"mana browse — {Path(cat.root).resolve().name}"
+    done = write_browse(args.output, table, cat.read_motions, similar=similar, title=title,
+                        clips_per_file=args.clips_per_file)  # fmt: skip
+    print(f"browse: {done.index}  ({done.clips} clips, {done.with_positions} with positions, "
+          f"{done.files} clip files)")  # fmt: skip
     return 0
