@@ -17,14 +17,15 @@ import numpy as np
 import pyarrow as pa
 import pytest
 from browser import CHROMIUM, CHROMIUM_ARGS, sync_playwright
-from catalogs import BANDAI, perturbed
+from catalogs import BANDAI
 
 from catalog import Catalog
 from catalog.derived import DerivedClip, Parent, add_derived
 from catalog.ingest import ingest
 from catalog.schema import QUALITY
 from engine.analogy import AnalogyConfig, analogize
-from engine.bvh import write_bvh
+from engine.bvh import read_bvh, write_bvh
+from engine.motion import Motion
 from viz.browse import PAGE_ROWS, browse_index, write_browse
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +52,10 @@ def catalog(tmp_path_factory) -> tuple[Catalog, dict[str, str]]:
     evil.mkdir()
     for label in LABELS:
         shutil.copy(BANDAI / f"dataset-2_{label}.bvh", src)
-    write_bvh(perturbed("run_normal_001", 7), evil / EVIL_FILE)
+    run = read_bvh(BANDAI / "dataset-2_run_normal_001.bvh")
+    ch = run.channels.copy()
+    ch[:, -1] += 0.35  # a distinct digest; the root's path as it was, so the camera follows it
+    write_bvh(Motion(run.skeleton, ch, run.frame_time, run.name), evil / EVIL_FILE)
     cat = Catalog.create(root / "cat")
     assert ingest(cat, [src], workers=1).ok
     assert ingest(cat, [evil], tags=[EVIL_TAG, LONG_TAG], workers=1).ok

@@ -9,8 +9,8 @@ ids) goes through the report's ``esc`` or ``textContent``, never into markup as 
 BROWSE_CSS = r"""
 #results .tablewrap { max-height: 52vh; }
 #targets td { max-width: 36ch; }
-#targets td.name { white-space: nowrap; overflow: hidden; text-overflow: ellipsis; max-width: 30ch; }
-#targets td.list { overflow-wrap: anywhere; }
+#targets td.name { white-space: nowrap; overflow: hidden; text-overflow: ellipsis; max-width: 24ch; }
+#targets td.list { overflow-wrap: anywhere; min-width: 24ch; }  /* tags wrap at spaces, not per letter */
 #filters input[type=search] { min-width: 10ch; }
 .pager { margin-left: auto; display: flex; gap: 6px; align-items: center; }
 #clip { align-items: start; }
@@ -33,6 +33,7 @@ BROWSE_JS = r"""
   const N = ix.n, PAGE = ix.page_rows, esc = ManaPlayer.esc;
   const cols = ix.columns, col = Object.fromEntries(cols.map((c) => [c.name, c]));
   const ids = col.clip_id.values;
+  const tcols = cols.filter((c) => c.table !== false);  // the rest: in the clip's panel only
   const $ = (id) => document.getElementById(id);
   const thead = document.querySelector("#targets thead"), tbody = document.querySelector("#targets tbody");
   const tagBox = $("tagfilter"), nameBox = $("namefilter"), rangeCol = $("rangecol");
@@ -96,7 +97,7 @@ BROWSE_JS = r"""
   // ---- the table: one page of the matching rows ------------------------------------------
   let order = null, sortCol = "", sortDir = 1, rows = new Int32Array(0), page = 0, opened = -1;
   function renderHead() {
-    thead.innerHTML = "<tr>" + cols.map((c) => `<th data-col="${esc(c.name)}" scope="col"` +
+    thead.innerHTML = "<tr>" + tcols.map((c) => `<th data-col="${esc(c.name)}" scope="col"` +
       (c.name === sortCol ? ` aria-sort="${sortDir > 0 ? "ascending" : "descending"}"` : "") +
       `>${esc(c.name).replace(/_/g, "_<wbr>")}</th>`).join("") + "</tr>";
   }
@@ -107,7 +108,7 @@ BROWSE_JS = r"""
     for (let n = page * PAGE; n < end; n++) {
       const i = rows[n];
       let tds = "";
-      for (const c of cols) {
+      for (const c of tcols) {
         const s = fmt(c, value(c, i)), cls = c.type === "num" ? "num" : c.name === "clip_id" ? "id" : c.type;
         const tip = s.length > LONG || c.name === "name" ? ` title="${esc(short(s, 2000))}"` : "";
         tds += `<td class="${c.name === "name" ? "name" : cls}"${tip}>${esc(short(s, LONG))}</td>`;

@@ -46,6 +46,9 @@ FIRST_NUMBERS = ("frames", "fps", "duration", "fit_residual", "length_ratio", "f
                  "cleanup_max_joint_change", "contacts", "foot_slide_before", "foot_slide_total_after",
                  "penetration_after", "foot_slide_own_before", "foot_slide_own_after")  # fmt: skip
 NOT_SHOWN = ("joints", "channels", "frame_time")  # numeric but not what a reader filters on
+# Numbers the table shows; the others are in the opened clip's panel and the range filter, so
+# that the table fits a 1,280 px window.
+TABLE_NUMBERS = FIRST_NUMBERS[:7]
 LISTS = ("warnings", "tags", "suggested_tags")  # suggested_tags: always a column, empty if absent
 LAST_TEXT = ("verdict",)
 SIGNIFICANT = 6  # digits of a float kept in the page (the index keeps them all)
@@ -116,7 +119,8 @@ def browse_index(
                 and (pa.types.is_integer(f.type) or pa.types.is_floating(f.type))]  # fmt: skip
     for name in numeric:
         if _has_values(table.column(name)):
-            columns.append({"name": name, "type": "num", "values": _numbers(table.column(name))})
+            entry = {"name": name, "type": "num", "values": _numbers(table.column(name))}
+            columns.append(entry | ({} if name in TABLE_NUMBERS else {"table": False}))
     for name in LISTS:
         if name in names or name == "suggested_tags":
             columns.append({"name": name, **_list_column(table.column(name) if name in names else None, n)})
