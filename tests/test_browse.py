@@ -356,5 +356,23 @@ def test_browse_index_is_columnar(catalog):
     cols = {c["name"]: c for c in index["columns"]}
     assert cols["kind"]["type"] == "cat" and sorted(cols["kind"]["levels"]) == ["captured", "derived"]
     assert cols["tags"]["type"] == "list" and len(cols["tags"]["offsets"]) == index["n"] + 1
-    assert cols["suggested_tags"]["codes"] == [] and index["similar"] == {}
-    assert set(index["parents"]) == {str(cols["clip_id"]["values"].index(ids["derived"]))}
+    assert cols["suggested_tags"]["offsets"] is None and index["similar"] == {}
+    row = cols["clip_id"]["values"].index(ids["derived"])
+    assert set(index["parents"]) == {str(row)}
+    parents = [cols["clip_id"]["values"][t] for t, _, _ in index["parents"][str(row)]]
+    assert parents == [ids[x] for x in ("walk_normal_001", "walk_elderly_001", "run_normal_001")]
+    assert [index["roles"][r] for _, r, _ in index["parents"][str(row)]] == ["a", "a_prime", "b"]
+
+
+def test_browse_neighbours_wait_for_catalog_similar(catalog):
+    """Without ``catalog.similar`` the page has no similar lists; with it, one per clip."""
+    import importlib.util
+
+    from viz.browse import catalog_neighbours
+
+    cat, ids = catalog
+    got = catalog_neighbours(cat, list(ids.values()), 3)
+    if importlib.util.find_spec("catalog.similar") is None:
+        assert got is None
+    else:
+        assert set(got) == set(ids.values()) and all(len(v) <= 3 for v in got.values())

@@ -44,6 +44,7 @@ BROWSE_JS = r"""
   function value(c, i) {
     if (c.type === "cat") return c.codes[i] < 0 ? null : c.levels[c.codes[i]];
     if (c.type === "list") {
+      if (!c.offsets) return [];  // a column the index does not have (yet): empty everywhere
       const out = [];
       for (let k = c.offsets[i]; k < c.offsets[i + 1]; k++) out.push(c.vocab[c.codes[k]]);
       return out;
@@ -164,6 +165,7 @@ BROWSE_JS = r"""
     return children.get(i) || [];
   }
   const ROLE = {a: "A", a_prime: "A\u2032", b: "B"};
+  const roleName = (r) => { const name = typeof r === "number" ? ix.roles[r] : r; return ROLE[name] || name; };
   function link(t, what) {
     if (typeof t !== "number")
       return `<span class="id">${esc(t)}</span> <span class="hint">(not in this folder)</span>`;
@@ -182,9 +184,9 @@ BROWSE_JS = r"""
       } else s = esc(short(fmt(c, v), 2000));
       dd.push(`<dt>${esc(c.name)}</dt><dd data-col="${esc(c.name)}">${s}</dd>`);
     }
-    const roleOf = (role, pair) => (ROLE[role] || role) + (pair ? ` (pair ${pair + 1})` : "");
+    const roleOf = (role, pair) => roleName(role) + (pair ? ` (pair ${pair + 1})` : "");
     const parents = (ix.parents[i] || []).map(([t, role, pair]) => link(t, roleOf(role, pair)));
-    const made = childrenOf(i).map(([r, role]) => link(r, `as ${ROLE[role] || role}`));
+    const made = childrenOf(i).map(([r, role]) => link(r, `as ${roleName(role)}`));
     const near = (ix.similar[i] || []).map(([t, d]) => link(t, `distance ${Number(d.toPrecision(3))}`));
     $("detail").innerHTML = `<h2 id="cliptitle"></h2><dl>${dd.join("")}</dl>` +
       `<h3>made from</h3><div id="parents">${list(parents)}</div>` +

@@ -59,7 +59,9 @@ def _numbers(col: pa.ChunkedArray) -> list[float | int | None]:
     values = col.to_pylist()
     if pa.types.is_integer(col.type):
         return values
-    return [None if v is None or not math.isfinite(v) else float(f"{v:.{SIGNIFICANT}g}") for v in values]
+    out = [None if v is None or not math.isfinite(v) else float(f"{v:.{SIGNIFICANT}g}") for v in values]
+    # 30 rather than 30.0: JSON has one number type, and 100,000 rows of fps are 200 kB less.
+    return [int(v) if v is not None and v.is_integer() and abs(v) < 2**53 else v for v in out]
 
 
 def _category(col: pa.ChunkedArray) -> dict:
@@ -71,8 +73,8 @@ def _category(col: pa.ChunkedArray) -> dict:
 def _list_column(col: pa.ChunkedArray | None, n: int) -> dict:
     """A list-of-strings column as ``offsets`` into ``codes``, codes into ``vocab`` (sorted):
     row i holds ``codes[offsets[i]:offsets[i + 1]]``. Null or absent: every row empty."""
-    if col is None:
-        return {"type": "list", "vocab": [], "offsets": [0] * (n + 1), "codes": []}
+    if col is None:  # offsets null: every row empty
+        return {"type": "list", "vocab": [], "offsets": None, "codes": []}
     arr = col.combine_chunks().cast(pa.list_(pa.string())).fill_null(pa.scalar([], pa.list_(pa.string())))
     flat = pc.list_flatten(arr)
     vocab = sorted(set(flat.to_pylist()))
@@ -80,6 +82,13 @@ def _list_column(col: pa.ChunkedArray | None, n: int) -> dict:
     lengths = pc.list_value_length(arr).to_numpy(zero_copy_only=False)
     offsets = np.concatenate([[0], np.cumsum(lengths)])
     return {"type": "list", "vocab": vocab, "offsets": offsets.tolist(), "codes": codes.tolist()}
+
+
+ROLES = ("a", "a_prime", "b")  # a parent's role, sent as its index here (a quarter of a page's bytes)
+
+
+def _role_code(role: str) -> int | str:
+    return ROLES.index(role) if role in ROLES else role
 
 
 def _has_values(col: pa.ChunkedArray) -> bool:
@@ -100,8 +109,8 @@ def browse_index(
 ) -> dict:
     """The page's data for ``table`` (columns of ``Catalog.clips()``; ``clip_id`` required):
     ``columns`` in table order (text, category, number and list columns), ``parents`` (each
-    derived row's A, A', B as ``[row or id, role, pair]``) and ``similar`` (``[row or id,
-    distance]`` from ``similar``: clip id -> nearest clips). ``positions``: whether clip
+    derived row's A, A', B as ``[row or id, role, pair]``, the role an index into ``roles``)
+    and ``similar`` (``[row or id, distance]`` from ``similar``: clip id -> nearest clips). ``positions``: whether clip
     files are written (False: the player says so instead of loading them)."""
     n = table.num_rows
     names = table.column_names
@@ -131,13 +140,15 @@ def browse_index(
     if "parents" in names:
         for i, ps in enumerate(table.column("parents").to_pylist()):
             if ps:
-                parents[str(i)] = _links(((p["clip_id"], p["role"], p["pair"]) for p in ps), row_of)
+                links = ((p["clip_id"], _role_code(p["role"]), p["pair"]) for p in ps)
+                parents[str(i)] = _links(links, row_of)
     near: dict[str, list] = {}
     for cid, got in (similar or {}).items():
         if cid in row_of and got:
             near[str(row_of[cid])] = _links(((c, round(float(d), 6)) for c, d in got), row_of)
     return {"n": n, "page_rows": PAGE_ROWS, "clips_per_file": clips_per_file, "positions": positions,
-            "columns": columns, "parents": parents, "similar": near, "colours": list(SIDE_COLOURS)}  # fmt: skip
+            "columns": columns, "parents": parents, "roles": list(ROLES), "similar": near,
+            "colours": list(SIDE_COLOURS)}  # fmt: skip
 
 
 def page_html(index: dict, title: str) -> str:
