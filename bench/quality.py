@@ -54,10 +54,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from engine import quat  # noqa: E402
+from engine import descriptor  # noqa: E402
 from engine.analogy import AnalogyConfig, analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
-from engine.contacts import ContactParams, detect_contacts  # noqa: E402
+from engine.descriptor import cadence  # noqa: E402
 from engine.kinematics import local_rotations, positions  # noqa: E402
 from engine.metrics import pose_distance  # noqa: E402
 from engine.model import Weights  # noqa: E402
@@ -261,19 +261,6 @@ def cache_path(case: Case, variant: str) -> Path:
     return CACHE / code_version() / f"{key}.json"
 
 
-# Contacts for cadence by height alone: B' may slide (that is cleanup's business), and a
-# sliding foot fails the speed test, so a sliding B' would seem to take no steps at all.
-HEIGHT_ONLY = ContactParams(speed_enter=np.inf, speed_stay=np.inf)
-
-
-def cadence(m: Motion) -> float:
-    """Steps per second: new ankle contacts (by height, on the clip's own floor) over its duration."""
-    c = detect_contacts(m, params=HEIGHT_ONLY)
-    ankles = [k for k, p in enumerate(c.feet.part) if p == "ankle"]
-    mask = c.mask[:, ankles]
-    return float((mask[1:] & ~mask[:-1]).sum() / m.duration)
-
-
 @cache
 def _reference():
     m = clip("walk_normal_001")
@@ -283,11 +270,10 @@ def _reference():
 
 
 def style_features(m: Motion) -> np.ndarray:
-    """Per-joint rotation-vector means and spreads (joints below the root, relative to a fixed
-    reference so that no component sits near |r| = π), radians, then cadence (steps/s)."""
+    """The style classifier's features (``engine.descriptor.style_features``), relative to the
+    fixed reference of walk_normal_001 (so that no component sits near |r| = π)."""
     joints, ref = _reference()
-    v = quat.relative_rotvec(ref, local_rotations(m)[:, joints]).reshape(m.n_frames, -1)
-    return np.concatenate([v.mean(axis=0), v.std(axis=0), [cadence(m)]])
+    return descriptor.style_features(m, ref, joints)
 
 
 @cache
@@ -366,7 +352,8 @@ def _die_with_parent() -> None:
 
 
 class StyleClassifier:
-    """Nearest style centroid of z-scored, content-centred clip features.
+    """Nearest style centroid of z-scored, content-centred clip features
+    (``engine.descriptor.Centroids``).
 
     Every clip's features are taken relative to the neutral take of the same content and take
     (C_normal_u): what the style changed, not what the motion is. Trained on the captured clips
@@ -379,18 +366,14 @@ class StyleClassifier:
             c, s, u = name.rsplit("_", 2)
             rows.append(self.centred(clip_features(name), c, int(u)))
             ys.append(s)
-        x = np.array(rows)
-        self.scale = np.maximum(x.std(axis=0), 1e-9)
-        self.styles = sorted(set(ys))
-        self.centroids = np.array([x[np.array(ys) == s].mean(axis=0) / self.scale for s in self.styles])
+        self.model = descriptor.Centroids.fit(np.array(rows), ys)
 
     @staticmethod
     def centred(f: np.ndarray, content: str, take: int) -> np.ndarray:
         return f - clip_features(label(content, "normal", take))
 
     def predict(self, f: np.ndarray, content: str, take: int) -> str:
-        z = self.centred(np.asarray(f), content, take) / self.scale
-        return self.styles[int(np.argmin(np.linalg.norm(self.centroids - z, axis=1)))]
+        return self.model.predict(self.centred(np.asarray(f), content, take))
 
 
 def tuning_clips(all_cases: list[Case]) -> list[str]:
