@@ -3,9 +3,11 @@
 The descriptor is two parts, each a flat float vector:
 
 * **content** — what the body does, whatever the style: per point below the travelling root
-  (joints, then End Sites), the mean and spread over time of its position relative to the root
-  in the root's heading frame, and the spread of its velocity in that frame; then the root's
-  ground speed, vertical speed, turning rate and height. Lengths are divided by the body's
+  (joints, then End Sites), the spread over time of its position relative to the root in the
+  root's heading frame (x y z) and the amplitude of that motion in four frequency bands
+  (``BANDS_HZ``: a wave and a raise of the hand move it as far, at different rates); then the
+  root's forward, sideways and vertical speed, its turning rate and |turning rate| (rad/s), and
+  its height above the clip's lowest point. Lengths are divided by the body's
   height (``kinematics.body_height``), so an actor's size does not count; positions are
   relative to the root in a frame that turns with it, so where the clip stands and which way
   it faces do not count; statistics over time, so its length and phase do not count either.
@@ -32,12 +34,29 @@ from .motion import GROUND, UP, Motion, travelling_root
 
 DESCRIPTOR_VERSION = "1"
 SLOTS = 32  # points (content) and joints (style) per descriptor
-POINT_FEATURES = 9  # position mean (3), position spread (3), velocity spread (3)
+POINT_FEATURES = 3 + 4  # position spread (x y z), amplitude in each of 4 frequency bands
 ROOT_FEATURES = 6  # forward, lateral, vertical speed; turning rate; |turning rate|; root height
 CONTENT_LENGTH = SLOTS * POINT_FEATURES + ROOT_FEATURES
 STYLE_LENGTH = SLOTS * 6 + 1
 LENGTH = CONTENT_LENGTH + STYLE_LENGTH
 PARTS = {"content": slice(0, CONTENT_LENGTH), "style": slice(CONTENT_LENGTH, LENGTH)}
+_P = SLOTS * POINT_FEATURES
+_S = CONTENT_LENGTH
+# The blocks of each part and their weights in a distance (``scaled``): a block is centred
+# and divided by its RMS spread over the clips compared (``columnwise``: each column by its
+# own spread, z-scores), then weighted. Chosen on the tuning half of the Bandai developer set
+# (bench/bench_similar.py); weight 0 keeps a block stored but out of the distance.
+BLOCKS: dict[str, tuple[tuple[str, np.ndarray, float, bool], ...]] = {
+    "content": (
+        ("position spread", (np.arange(_P).reshape(SLOTS, -1)[:, :3]).ravel(), 1.0, False),
+        ("frequency bands", (np.arange(_P).reshape(SLOTS, -1)[:, 3:]).ravel(), 0.5, False),
+        ("root speed", _P + np.arange(3), 0.0, False),
+        ("turning rate", _P + np.array([3]), 1.0, False),
+        ("turning, absolute", _P + np.array([4]), 0.0, False),
+        ("root height", _P + np.array([5]), 0.0, False),
+    ),
+    "style": (("rotations and cadence", np.arange(_S, LENGTH), 1.0, True),),
+}
 
 # Contacts for cadence by height alone: a sliding foot fails the speed test, so a B' that slides
 # would seem to take no steps at all.
@@ -88,6 +107,22 @@ def _slots(x: np.ndarray) -> np.ndarray:
     return out.ravel()
 
 
+BANDS_HZ = (0.0, 1.0, 2.0, 4.0, 8.0)
+
+
+def bands(x: np.ndarray, frame_time: float) -> np.ndarray:
+    """Amplitude of each point's motion in the frequency bands ``BANDS_HZ``: x (frames, points, 3),
+    returns (points, bands), x's units (the RMS of the band's part, the three axes together)."""
+    n = len(x)
+    spec = np.abs(np.fft.rfft(x - x.mean(axis=0), axis=0)) ** 2
+    f = np.fft.rfftfreq(n, frame_time)
+    which = np.digitize(f, BANDS_HZ) - 1
+    out = np.zeros((len(BANDS_HZ) - 1, x.shape[1]))
+    ok = (which >= 0) & (which < len(BANDS_HZ) - 1)
+    np.add.at(out, which[ok], spec[ok].sum(axis=-1))
+    return np.sqrt(2 * out.T) / n
+
+
 def heading(m: Motion, root: int) -> np.ndarray:
     """The root's heading per frame, radians (frames,): the angle on the ground of its local
     z axis (any body-fixed axis would do: only changes of heading and frames relative to it
@@ -116,9 +151,9 @@ def content_features(m: Motion) -> np.ndarray:
     rot[:, gx, gx], rot[:, gx, gz] = c, -s
     rot[:, gz, gx], rot[:, gz, gz] = s, c
     rel = np.einsum("fab,fpb->fpa", rot, p[:, keep] - p[:, root : root + 1]) / size
-    vel = np.diff(p[:, keep], axis=0) / m.frame_time / size if m.n_frames > 1 else np.zeros((1, keep.sum(), 3))
-    vel = np.einsum("fab,fpb->fpa", rot[: len(vel)], vel)
-    per_point = np.concatenate([rel.mean(axis=0), rel.std(axis=0), vel.std(axis=0)], axis=1)
+    # The quick part of each point's motion: what a moving average over SMOOTH_S leaves. A wave
+    # and a raise of the hand move it as far; only the wave moves it quickly.
+    per_point = np.concatenate([rel.std(axis=0), bands(rel, m.frame_time)], axis=1)
     if m.n_frames > 1:
         v_root = np.einsum("fab,fb->fa", rot[:-1], np.diff(p[:, root], axis=0)) / m.frame_time / size
         turn = np.angle(np.exp(1j * np.diff(yaw))) / m.frame_time
@@ -136,6 +171,70 @@ def describe(m: Motion) -> np.ndarray:
     k = (len(style) - 1) // 2
     style_part = np.concatenate([_slots(np.stack([style[:k], style[k:2 * k]], axis=1).reshape(-1, 6)), style[-1:]])
     return np.concatenate([content_features(m), style_part]).astype(np.float32)
+
+
+def scaled(x: np.ndarray, part: str) -> np.ndarray:
+    """One part of descriptors x (n, ``LENGTH``) as points whose Euclidean distances compare
+    clips (n, columns of the part's weighted blocks): each block of ``BLOCKS[part]`` centred
+    and divided by its RMS spread over the n clips (for a block of one column: z-scored), times
+    its weight. A block that does not vary stays 0."""
+    x = np.asarray(x, dtype=np.float64)
+    out = []
+    for _, cols, weight, columnwise in BLOCKS[part]:
+        if weight == 0:
+            continue
+        b = x[:, cols] - x[:, cols].mean(axis=0)
+        rms = np.sqrt((b**2).mean(axis=0)) if columnwise else np.sqrt((b**2).sum(axis=1).mean())
+        out.append(b * (weight / np.maximum(rms, 1e-9)))
+    return np.concatenate(out, axis=1)
+
+
+def part_points(x: np.ndarray, by: str, groups: np.ndarray | None = None) -> np.ndarray:
+    """Descriptors x (n, ``LENGTH``) as points to compare by ``by`` ("content" or "style").
+
+    ``scaled``; for "style", each clip's style part first centred by the mean style part of its
+    content group (what its style changed, not what the motion is): ``groups`` (n,) names each
+    clip's content ("" where unknown: it joins the group whose mean content point is nearest
+    its own). Without any group named, the style part is compared as it is.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if by == "content":
+        return scaled(x, "content")
+    g = np.full(len(x), "", dtype=object) if groups is None else np.asarray(groups, dtype=object)
+    names, which = np.unique(g.astype(str), return_inverse=True)
+    known = names != ""
+    if known.any():
+        c = scaled(x, "content")
+        count = np.bincount(which, minlength=len(names)).astype(float)
+        centres = np.zeros((len(names), c.shape[1]))
+        np.add.at(centres, which, c)
+        centres /= np.maximum(count, 1)[:, None]
+        lost = ~known[which]
+        if lost.any():  # n x groups distances: a few groups, however many clips
+            d2 = ((c[lost, None, :] - centres[None, known, :]) ** 2).sum(axis=-1)
+            which[lost] = np.flatnonzero(known)[np.argmin(d2, axis=1)]
+        style = x[:, PARTS["style"]]
+        means = np.zeros((len(names), style.shape[1]))
+        np.add.at(means, which, style)
+        means /= np.maximum(np.bincount(which, minlength=len(names)), 1)[:, None]
+        x = x.copy()
+        x[:, PARTS["style"]] -= means[which]
+    return scaled(x, "style")
+
+
+def nearest(points: np.ndarray, query: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the k rows of points (n, d) nearest the query (d,), nearest first (ties by
+    index): brute force, one pass of squared distances and a partial sort."""
+    d2 = distances2(points, query)
+    k = min(k, len(d2))
+    part = np.argpartition(d2, k - 1)[:k] if k < len(d2) else np.arange(len(d2))
+    return part[np.lexsort((part, d2[part]))]
+
+
+def distances2(points: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Squared Euclidean distances (n,) of rows of points (n, d) to query (d,)."""
+    diff = points - query
+    return np.einsum("nd,nd->n", diff, diff)
 
 
 def zscore(x: np.ndarray) -> np.ndarray:
