@@ -14,20 +14,18 @@ tags of all its derivations and ``recipes``, every recipe that made it.
 
 from __future__ import annotations
 
-import hashlib
 import logging
-from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import h5py
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
-from .errors import SHARD_ERRORS, first_line
-from .schema import DERIVATION_FIELDS, DERIVATION_SCHEMA, derivation_mismatch
+from .records import RecordFiles, batch_of, to_bytes
+from .schema import DERIVATION_FIELDS, DERIVATION_SCHEMA
+
+__all__ = ["DerivationFiles", "batch_of", "check_records", "merged", "new_records", "to_bytes"]
 
 if TYPE_CHECKING:
     from .identity import StagedClip
@@ -43,11 +41,7 @@ log = logging.getLogger("mana.catalog")
 
 def file_name(batch: str) -> str:
     """The derivation records of one commit: ``derivations-<batch>.parquet``."""
-    return f"derivations-{batch}.parquet"
-
-
-def batch_of(path: Path) -> str:
-    return path.name[len("derivations-") : -len(".parquet")]
+    return f"{FOLDER}-{batch}.parquet"
 
 
 def new_records(staged: list[StagedClip], fresh: list[StagedClip], known: set[str], batch: str) -> list[dict]:
@@ -65,84 +59,11 @@ def new_records(staged: list[StagedClip], fresh: list[StagedClip], known: set[st
     return out
 
 
-def to_bytes(records: list[dict]) -> bytes:
-    """The records as the Parquet file a commit writes (its digest goes on the shard first)."""
-    sink = pa.BufferOutputStream()
-    pq.write_table(pa.Table.from_pylist(records, schema=DERIVATION_SCHEMA), sink)
-    return sink.getvalue().to_pybytes()
-
-
-class DerivationFiles:
-    """The derivation-record files of a catalog (``CAT/derivations/``), each checked once
-    against its commit record when first read (files are never rewritten)."""
+class DerivationFiles(RecordFiles):
+    """The derivation-record files of a catalog (``CAT/derivations/``)."""
 
     def __init__(self, root: Path):
-        self.dir = root / FOLDER
-        self.shards = root / "shards"
-        self._tables: dict[str, pa.Table] = {}
-        self.skipped: dict[str, str] = {}  # file name → why it was left out
-
-    def paths(self) -> list[Path]:
-        return sorted(self.dir.glob("derivations-*.parquet"))
-
-    def check(self, path: Path) -> tuple[pa.Table | None, str | None]:
-        """(the file's records, None), or (None, why it cannot be trusted): unreadable, not the
-        records' schema, or its bytes not the ones its batch's shard recorded."""
-        try:
-            data = path.read_bytes()
-        except OSError as e:
-            return None, f"unreadable ({e.strerror})"
-        try:
-            pf = pq.ParquetFile(pa.BufferReader(data))
-            why = derivation_mismatch(pf.schema_arrow)
-            if why is not None:
-                return None, f"not a derivation-record file (catalog/schema.py): {why}"
-            rows = pf.read().cast(DERIVATION_SCHEMA)
-        except (pa.ArrowException, OSError, ValueError) as e:
-            return None, f"unreadable Parquet ({first_line(e)})"
-        shard = self.shards / f"shard-{batch_of(path)}.h5"
-        try:
-            with h5py.File(shard, "r") as f:
-                recorded = f.attrs.get(DIGEST_ATTR)
-        except FileNotFoundError:
-            recorded = None
-        except SHARD_ERRORS as e:
-            return None, f"its commit record is in shards/{shard.name}, which is unreadable ({first_line(e)})"
-        if recorded is None:
-            return None, "not in the commit record (the catalog did not write it)"
-        if hashlib.sha256(data).hexdigest() != str(recorded):
-            return None, "does not match its commit record (changed since it was committed)"
-        if pc.any(pc.not_equal(rows.column("batch"), batch_of(path))).as_py():
-            return None, "holds records of another commit"
-        return rows, None
-
-    def committed(self, parts: Iterable[str]) -> pa.Table:
-        """The records of the commits whose index parts are ``parts`` (committed and accepted):
-        a file without its part is a killed commit's (an orphan), and one whose part was left
-        out goes with it. A file that fails its check is left out with a one-line warning."""
-        accepted = set(parts)
-        good = []
-        for path in self.paths():
-            if f"part-{batch_of(path)}.parquet" not in accepted or path.name in self.skipped:
-                continue
-            if path.name not in self._tables:
-                rows, why = self.check(path)
-                if rows is None:
-                    self.skipped[path.name] = why or ""
-                    log.warning("%s: skipped, %s; see `mana fsck`", path, why)
-                    continue
-                self._tables[path.name] = rows
-            good.append(self._tables[path.name])
-        return pa.concat_tables(good) if good else DERIVATION_SCHEMA.empty_table()
-
-    def accept(self, name: str, rows: pa.Table) -> None:
-        """Keep a file's records that a check (``fsck``) has just passed."""
-        self._tables[name] = rows
-
-    def orphans(self, parts: Iterable[str]) -> list[Path]:
-        """Files whose commit never happened: no index part of their batch."""
-        present = set(parts)
-        return [p for p in self.paths() if f"part-{batch_of(p)}.parquet" not in present]
+        super().__init__(root, FOLDER, DIGEST_ATTR, DERIVATION_SCHEMA, "a derivation-record file")
 
 
 def check_records(index: pa.Table, records: pa.Table) -> tuple[np.ndarray, list[tuple[str, str]]]:

@@ -11,6 +11,7 @@ from engine.motion import Motion
 
 from .creation import utc_now
 from .describe import derived_name, nominal_fps
+from .descriptors import columns_of
 from .identity import StagedClip, clip_id_of, motion_digest, skeleton_id
 from .schema import DERIVATION_FIELDS, QUALITY
 from .store import Catalog
@@ -83,6 +84,7 @@ def stage_derived(item: DerivedClip) -> StagedClip:
         **{k: item.metrics.get(k) for k in QUALITY},
         "name": derived_name(item.b_name or _b_id(item), item.recipe),
         "frame_time": float(m.frame_time),
+        **columns_of(m),
     }
     row["warnings"] = warning_names(row)  # decided once, at commit (engine/flags.py): queryable
     if row["pair_scores"] is not None and not isinstance(row["pair_scores"], str):

@@ -206,6 +206,7 @@ _OWN_NAMES = {
     "index": re.compile(r"part-.+\.parquet|_records\.sha256|records\.sha256"),
     "skeletons": re.compile(r"s[0-9a-f]+\.json"),
     "derivations": re.compile(r"derivations-.+\.parquet"),
+    "descriptors": re.compile(r"descriptors-.+\.parquet"),
 }
 
 
@@ -308,7 +309,8 @@ def _alive(run: RunSummary) -> bool:
 def _written_under_lock(catalog: Catalog, p: Path) -> bool:
     """Temporary files of commits (shards, index parts and records, skeletons) are written
     under the lock fsck holds; the cache's, reports' and run records' are not."""
-    under_lock = (catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.derivation_files.dir, catalog.root)
+    under_lock = (catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.derivation_files.dir,
+                  catalog.descriptor_files.dir, catalog.root)
     return p.parent in under_lock and p.name != "lock"
 
 

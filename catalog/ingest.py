@@ -22,6 +22,7 @@ from engine.motion import Motion
 
 from .creation import utc_now
 from .describe import captured_name, nominal_fps
+from .descriptors import columns_of
 from .errors import CatalogError
 from .identity import StagedClip, check_motion, clip_id_of, motion_digest, skeleton_id
 from .lifeline import exit_with_parent
@@ -237,6 +238,7 @@ def stage(path: Path, motion: Motion, tags: list[str], previous: dict[str, str])
         "ingested_at": now,
         "name": captured_name(path),
         "frame_time": float(motion.frame_time),
+        **columns_of(motion),
     }
     return StagedClip(row=row, motion=motion)
 

@@ -144,6 +144,7 @@ def cleanup_candidates(catalog: Catalog) -> tuple[list[Path], list[Path]]:
         used |= {f"shard-{n[len('part-') : -len('.parquet')]}.h5" for n in parts}
         orphans += [p for p in catalog.shards.glob("shard-*.h5") if p.name not in used]
         orphans += catalog.derivation_files.orphans(parts)  # records whose commit never happened
+        orphans += catalog.descriptor_files.orphans(parts)
     return sorted(orphans), sorted(temp_files(catalog))
 
 
@@ -156,6 +157,7 @@ def temp_files(catalog: Catalog) -> list[Path]:
         catalog.index_dir,
         catalog.skeleton_dir,
         catalog.derivation_files.dir,
+        catalog.descriptor_files.dir,
         catalog.cache_dir,
         runs.runs_dir,
     )

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pyarrow as pa
 
+from engine.descriptor import DESCRIPTOR_VERSION, LENGTH
+
 INDEX_VERSION = "1"
 
 PARENT = pa.struct(
@@ -79,8 +81,15 @@ INDEX_SCHEMA = pa.schema(
             "derived: why its numbers make it suspect (engine/flags.py NAMES: fit_residual, "
             "cleanup_max_joint_change, length_ratio, verdict); empty when none, null in parts from before",
         ),
+        column(
+            "descriptor",
+            pa.list_(pa.float32(), LENGTH),
+            f"motion descriptor (engine/descriptor.py): {LENGTH} values, the content part then the style part; "
+            "null when it could not be computed (fsck --repair adds it as a descriptor record)",
+        ),
+        column("descriptor_version", pa.string(), "the definition of `descriptor` (DESCRIPTOR_VERSION)"),
     ],
-    metadata={"mana.index.version": INDEX_VERSION},
+    metadata={"mana.index.version": INDEX_VERSION, "mana.descriptor.version": DESCRIPTOR_VERSION},
 )
 
 COLUMNS = tuple(INDEX_SCHEMA.names)
@@ -169,12 +178,18 @@ DERIVATION_SCHEMA = pa.schema(
 DERIVATION_FIELDS = tuple(n for n in DERIVATION_SCHEMA.names if n != "batch")
 
 
-def derivation_mismatch(schema: pa.Schema) -> str | None:
-    """Why a file with this schema is not a derivation-record file, or None when it is one."""
-    ours = {f.name: f for f in DERIVATION_SCHEMA}
-    if schema.names != DERIVATION_SCHEMA.names:
-        return f"columns {schema.names} are not {DERIVATION_SCHEMA.names}"
-    for f in schema:
-        if not f.type.equals(ours[f.name].type):
-            return f"column {f.name!r} is {f.type}, not {ours[f.name].type}"
-    return None
+# A descriptor record: a clip's descriptor computed after its row was committed (by `mana fsck
+# --repair`, for a row without one or with one of another version). Rows are never rewritten,
+# so it is kept beside them in descriptors/descriptors-<batch>.parquet; readers take a clip's
+# newest record of the current version over its row's (catalog/descriptors.py).
+DESCRIPTOR_RECORD_SCHEMA = pa.schema(
+    [
+        column("clip_id", pa.string(), "the clip in the index", nullable=False),
+        column("digest", pa.string(), "the digest of the data it was computed from", nullable=False),
+        column("descriptor", pa.list_(pa.float32(), LENGTH), "the descriptor (engine/descriptor.py)", nullable=False),
+        column("descriptor_version", pa.string(), "its definition (DESCRIPTOR_VERSION)", nullable=False),
+        column("created_at", pa.timestamp("us", tz="UTC"), "when it was computed", "UTC", nullable=False),
+        column("batch", pa.string(), "the commit that added the record", nullable=False),
+    ],
+    metadata={"mana.descriptor.version": DESCRIPTOR_VERSION},
+)

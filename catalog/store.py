@@ -26,7 +26,7 @@ import pyarrow.parquet as pq
 
 from engine.motion import Motion, Skeleton
 
-from . import derivations
+from . import derivations, descriptors
 from .atomic import atomic_write, open_nofollow
 from .cache import ResultCache
 from .creation import FORMAT, check_writable, make_catalog, utc_now
@@ -35,6 +35,7 @@ from .errors import SHARD_ERRORS, CatalogError, UnknownClip, first_line
 from .identity import StagedClip, check_motion, skeleton_from_json, skeleton_json
 from .integrity import PART_DIGEST_ATTR, CommitRecords
 from .lock import write_lock
+from .records import RecordFiles, to_bytes
 from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
 from .snapshot import IndexSnapshots, same_rows
 
@@ -74,6 +75,7 @@ class Catalog:
         self.skipped: dict[str, str] = {}  # index part name → why table() left it out
         self.records = CommitRecords(self.root)
         self.derivation_files = derivations.DerivationFiles(self.root)
+        self.descriptor_files = descriptors.DescriptorFiles(self.root)
         self._clips_cache: tuple[tuple, pa.Table] | None = None
         self.snapshots = IndexSnapshots(self.cache_dir)
 
@@ -204,10 +206,19 @@ class Catalog:
         """The index as analysts query it (``mana query``, ``sql``, recipes' selections): every
         row with the tags of all its derivations and ``recipes``, every recipe that made it."""
         records = self.derivations()
-        key = (self._index_key(), tuple(records.column("derivation_key").to_pylist()))
+        described = self.descriptor_records()
+        key = (self._index_key(), tuple(records.column("derivation_key").to_pylist()), described.num_rows)
         if self._clips_cache is None or self._clips_cache[0] != key:
-            self._clips_cache = (key, derivations.merged(self.table(), records))
+            merged = derivations.merged(self.table(), records)
+            self._clips_cache = (key, descriptors.joined(merged, described))
         return self._clips_cache[1]
+
+    def descriptor_records(self) -> pa.Table:
+        """The descriptor records of the committed index parts that belong to a clip of the
+        index with the same digest (catalog/descriptors.py)."""
+        table = self.table()
+        accepted = [name for name in self._index_key() if name not in self.skipped]
+        return descriptors.belonging(table, self.descriptor_files.committed(accepted))
 
     def clip_row(self, ref: str) -> dict:
         """The clip's row as ``clips()`` has it (an id or a unique prefix), with
@@ -331,7 +342,12 @@ class Catalog:
 
     # -- writing ------------------------------------------------------------------------------
 
-    def commit(self, staged: list[StagedClip], lock_timeout: float | None = None) -> list[dict]:
+    def commit(
+        self,
+        staged: list[StagedClip],
+        lock_timeout: float | None = None,
+        extra: Sequence[tuple[RecordFiles, list[dict]]] = (),
+    ) -> list[dict]:
         """Add clips in one batch (one shard, one index part). A clip already present is not
         added again; a derived one whose derivation key is new gets a derivation record on the
         clip instead (catalog/derivations.py), committed with the batch.
@@ -339,6 +355,9 @@ class Catalog:
         Every clip is checked first (``check_motion``): one with non-finite or insane values
         refuses the whole batch with a CatalogError naming it, and nothing is written (callers
         that want the rest committed check their clips first, as the enrich pipeline does).
+        ``extra``: record files to commit with the batch (catalog/records.py), each kind with
+        its records (their ``batch`` is filled in here).
+
         Returns the rows actually added.
         """
         for s in staged:
@@ -360,7 +379,10 @@ class Catalog:
             known = set(table.column("derivation_key").drop_null().to_pylist())
             known |= set(self.derivations().column("derivation_key").to_pylist())
             records = derivations.new_records(staged, fresh, known, batch)
-            if not fresh and not records:
+            extra_bytes = [
+                (files, to_bytes([{**r, "batch": batch} for r in rows], files.schema)) for files, rows in extra if rows
+            ]
+            if not fresh and not records and not extra_bytes:
                 return []
             shard = f"shard-{batch}.h5"
 
@@ -378,6 +400,8 @@ class Catalog:
                     f.attrs[PART_DIGEST_ATTR] = hashlib.sha256(part_bytes).hexdigest()
                     if record_bytes is not None:
                         f.attrs[derivations.DIGEST_ATTR] = hashlib.sha256(record_bytes).hexdigest()
+                    for files, data in extra_bytes:
+                        f.attrs[files.digest_attr] = hashlib.sha256(data).hexdigest()
                     clips = f.create_group("clips")
                     for s in fresh:
                         write_clip(clips, s)
@@ -395,5 +419,8 @@ class Catalog:
                 self.derivation_files.dir.mkdir(exist_ok=True)  # a catalog made before records
                 path = self.derivation_files.dir / derivations.file_name(batch)
                 atomic_write(path, lambda p: p.write_bytes(record_bytes))
+            for files, data in extra_bytes:
+                files.dir.mkdir(exist_ok=True)
+                atomic_write(files.dir / files.file_name(batch), lambda p, data=data: p.write_bytes(data))
             atomic_write(self.index_dir / f"part-{batch}.parquet", lambda p: p.write_bytes(part_bytes))
             return rows
