@@ -80,7 +80,7 @@ def label_tags(stem: str, rx: regex.Pattern[str]) -> list[str]:
 def check_tag(tag: str) -> str:
     key, sep, value = tag.partition(":")
     if not sep or not key or not value or any(c.isspace() for c in tag):
-        raise CatalogError(f"tag {tag!r} is not KEY:VALUE")
+        raise CatalogError(f"tag {shown(tag)} is not KEY:VALUE")
     return tag
 
 

@@ -1,0 +1,114 @@
+"""Nearest clips by motion descriptor (``mana similar``; a stable entry point for browsers).
+
+``neighbours(catalog, clip_id, k, by)`` is the public function: the k clips nearest a clip by
+its content or its style, with distances. For many queries over one state of the catalog,
+build a ``Space`` once (``Space.of(catalog.clips())``) and call ``Space.query``.
+
+Candidates are the clips with a sound descriptor of the current version and the query's
+skeleton id (descriptors of two layouts do not compare). Each part is scaled over all of them
+(``engine.descriptor.part_points``: blocks z-scored and weighted; the style part centred by
+content group, a clip's ``content:`` tag); ``tags`` narrows the clips returned, not the scale.
+Distances are Euclidean in those units; the clip itself is never its own neighbour.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from engine.descriptor import nearest, part_points
+
+from .descriptors import matrix
+from .errors import CatalogError
+from .query import _has_tag
+from .store import Catalog
+
+BY = ("content", "style")
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """One clip near the query: its id, name, distance (descriptor units) and tags."""
+
+    clip_id: str
+    name: str | None
+    distance: float
+    tags: list[str]
+
+
+@dataclass(frozen=True)
+class Space:
+    """The described clips of one skeleton as points, per part (``by``), ready for queries.
+
+    Attributes
+    ----------
+    clips : the clips table (``Catalog.clips``) restricted to the described clips, in order
+    points : by part, (len(clips), d) float64
+    """
+
+    clips: pa.Table
+    points: dict[str, np.ndarray]
+
+    @classmethod
+    def of(cls, clips: pa.Table, skeleton_id: str | None = None) -> Space:
+        """The clips of ``clips`` (with ``skeleton_id``, if given) that have a sound descriptor."""
+        x, sound = matrix(clips)
+        keep = sound
+        if skeleton_id is not None:
+            keep = keep & np.asarray(pc.equal(clips.column("skeleton_id"), skeleton_id).to_numpy(zero_copy_only=False))
+        table = clips.filter(pa.array(keep))
+        groups = content_groups(table)
+        return cls(table, {by: part_points(x[keep], by, groups) for by in BY})
+
+    def query(self, clip_id: str, k: int, by: str = "content", tags: tuple[str, ...] = ()) -> list[Neighbour]:
+        """The k clips nearest ``clip_id`` (one of this space's) by ``by``, nearest first, among
+        those with every tag of ``tags``; fewer when fewer qualify."""
+        if by not in BY:
+            raise CatalogError(f"--by must be one of {', '.join(BY)}, not {by!r}")
+        if k < 1:
+            raise CatalogError(f"k must be at least 1, not {k}")
+        at = pc.index(self.clips.column("clip_id"), clip_id).as_py()
+        if at < 0:
+            raise CatalogError(f"{clip_id}: has no descriptor; `mana fsck --repair` computes the missing ones")
+        pts = self.points[by]
+        n = len(pts)
+        mask = np.ones(n, dtype=bool)
+        for t in tags:
+            mask &= _has_tag(self.clips.column("tags"), t, n)
+        mask[at] = False
+        cand = np.flatnonzero(mask)
+        if not cand.size:
+            return []
+        order = cand[nearest(pts[cand], pts[at], k)]
+        d = np.sqrt(((pts[order] - pts[at]) ** 2).sum(axis=1))
+        rows = self.clips.select(["clip_id", "name", "tags"]).take(pa.array(order)).to_pylist()
+        return [Neighbour(r["clip_id"], r["name"], float(x), r["tags"]) for r, x in zip(rows, d, strict=True)]
+
+
+def content_groups(clips: pa.Table) -> np.ndarray:
+    """Each clip's content group (n,): the value of its first ``content:`` tag, "" without one."""
+    out = np.full(clips.num_rows, "", dtype=object)
+    tags = clips.column("tags").combine_chunks()
+    flat = pc.list_flatten(tags)
+    owner = pc.list_parent_indices(tags).to_numpy(zero_copy_only=False)
+    is_content = pc.starts_with(flat, "content:").to_numpy(zero_copy_only=False)
+    values = np.asarray(flat.to_numpy(zero_copy_only=False), dtype=object)
+    first = np.unique(owner[is_content], return_index=True)[1]
+    out[owner[is_content][first]] = [v[len("content:") :] for v in values[is_content][first]]
+    return out
+
+
+def neighbours(
+    catalog: Catalog, clip_id: str, k: int = 10, by: str = "content", tags: tuple[str, ...] = ()
+) -> list[Neighbour]:
+    """The k clips of ``catalog`` nearest ``clip_id`` (an id or a unique prefix) by ``by``
+    ("content" or "style"), nearest first, with distances; among clips with every tag of
+    ``tags``. Raises CatalogError (one line) for an unknown clip, a clip without descriptor,
+    k < 1 or another ``by``."""
+    cid = catalog.resolve(clip_id)
+    clips = catalog.clips()
+    sid = clips.column("skeleton_id")[pc.index(clips.column("clip_id"), cid).as_py()].as_py()
+    return Space.of(clips, sid).query(cid, k, by, tuple(tags))
