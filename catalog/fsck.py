@@ -17,6 +17,7 @@ import pyarrow.compute as pc
 
 from engine.motion import Motion
 
+from . import descriptors
 from .atomic import ATOMIC_TMP, listdir
 from .derivations import batch_of, check_records
 from .errors import SHARD_ERRORS, CatalogError, first_line
@@ -36,6 +37,7 @@ class FsckReport:
     orphans: list[str] = field(default_factory=list)  # files mana made that nothing uses, and its temporary files
     notes: list[str] = field(default_factory=list)  # worth knowing, not damage (an unfinished run, a legacy part)
     removed: list[str] = field(default_factory=list)
+    repaired: list[str] = field(default_factory=list)  # what --repair added: descriptor records
     kept: list[str] = field(default_factory=list)  # orphans --repair left (a live run may still write them)
     cannot_repair: list[str] = field(default_factory=list)
     problem_files: list[str] = field(default_factory=list)  # the files the problems name, once each
@@ -96,6 +98,7 @@ def fsck(catalog: Catalog, repair: bool = False, recompute: bool = False, sample
     for shard, rows in sorted(by_shard.items()):
         _check_shard(catalog, shard, [r for r in rows if r["skeleton_id"] not in bad_skeletons], report)
     _check_derivations(catalog, table, report, rel)
+    _check_descriptors(catalog, table, report, rel)
     _check_snapshots(catalog, table, report, rel)
     _check_cache(catalog, report, rel)
     _check_foreign(catalog, report, rel)
@@ -120,6 +123,7 @@ def fsck(catalog: Catalog, repair: bool = False, recompute: bool = False, sample
             f"{f}: damaged committed data; restore it from a backup or re-ingest its clips"
             for f in report.problem_files
         ]
+        _repair_descriptors(catalog, report)
     return report
 
 
@@ -173,6 +177,41 @@ def _check_derivations(catalog: Catalog, table: pa.Table, report: FsckReport, re
             report.problem(part, "", f"{cid}: derivation key {key[:12]} is clip {owner[key]}'s too")
 
 
+def _check_descriptors(catalog: Catalog, table: pa.Table, report: FsckReport, rel) -> None:
+    """Every row's descriptor is null (computed later, as a record) or sound: ``LENGTH`` finite
+    values (catalog/descriptors.py); every descriptor-record file is its shard's record."""
+    why = descriptors.damage(table.column("descriptor").combine_chunks())
+    bad = np.flatnonzero((why != "") & (why != "missing"))
+    for i, r in zip(bad, table.select(["clip_id", "batch"]).take(pa.array(bad)).to_pylist(), strict=True):
+        report.problem(f"index/part-{r['batch']}.parquet", "", f"{r['clip_id']}: descriptor {why[i]}")
+    files = catalog.descriptor_files
+    accepted = {p.name for p in catalog.records.parts()} - set(catalog.skipped)
+    for path in files.paths():
+        if f"part-{batch_of(path)}.parquet" not in accepted:
+            continue
+        rows, what = files.check(path)
+        if rows is None:
+            files.skipped[path.name] = what or ""
+            report.problem(rel(path), what or "")
+        else:
+            files.accept(path.name, rows)
+
+
+def _repair_descriptors(catalog: Catalog, report: FsckReport) -> None:
+    """Compute the descriptors the clips lack (none in their row or a record, or a damaged or
+    older one) and commit them as descriptor records, in batches."""
+    todo = descriptors.missing(catalog)
+    for start in range(0, len(todo), REPAIR_BATCH):
+        made = []
+        for rec in descriptors.compute_records(catalog, todo[start : start + REPAIR_BATCH]):
+            if isinstance(rec, tuple):
+                report.cannot_repair.append(f"{rec[0]}: no descriptor ({rec[1]})")
+            else:
+                made.append(rec)
+        descriptors.add_records(catalog, made)
+        report.repaired.extend(f"{r['clip_id']}: descriptor computed (a descriptor record)" for r in made)
+
+
 def _check_snapshots(catalog: Catalog, table: pa.Table, report: FsckReport, rel) -> None:
     """The snapshot of today's index must hold exactly the rows its parts hold (a forged one
     whose bytes match its own name is still not the index)."""
@@ -201,6 +240,8 @@ def _check_cache(catalog: Catalog, report: FsckReport, rel) -> None:
 
 # What each of the catalog's own folders holds (catalog/README.md, the layout): anything else
 # there was not written by mana (an export pointed into the catalog, a copy) and is named.
+REPAIR_BATCH = 500  # descriptors computed per commit by --repair
+
 _OWN_NAMES = {
     "shards": re.compile(r"shard-.+\.h5"),
     "index": re.compile(r"part-.+\.parquet|_records\.sha256|records\.sha256"),

@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from engine.descriptor import nearest, part_points
+from engine.descriptor import distances2, part_points
 
 from .descriptors import matrix
 from .errors import CatalogError
@@ -47,10 +47,14 @@ class Space:
     ----------
     clips : the clips table (``Catalog.clips``) restricted to the described clips, in order
     points : by part, (len(clips), d) float64
+    norms2 : by part, (len(clips),) each point's squared length
+    ids : (len(clips),) the clip ids, for lookups
     """
 
     clips: pa.Table
     points: dict[str, np.ndarray]
+    norms2: dict[str, np.ndarray]
+    ids: dict[str, int]
 
     @classmethod
     def of(cls, clips: pa.Table, skeleton_id: str | None = None) -> Space:
@@ -61,7 +65,10 @@ class Space:
             keep = keep & np.asarray(pc.equal(clips.column("skeleton_id"), skeleton_id).to_numpy(zero_copy_only=False))
         table = clips.filter(pa.array(keep))
         groups = content_groups(table)
-        return cls(table, {by: part_points(x[keep], by, groups) for by in BY})
+        points = {by: part_points(x[keep], by, groups) for by in BY}
+        norms2 = {by: np.einsum("nd,nd->n", p, p) for by, p in points.items()}
+        ids = {cid: i for i, cid in enumerate(table.column("clip_id").to_pylist())}
+        return cls(table, points, norms2, ids)
 
     def query(self, clip_id: str, k: int, by: str = "content", tags: tuple[str, ...] = ()) -> list[Neighbour]:
         """The k clips nearest ``clip_id`` (one of this space's) by ``by``, nearest first, among
@@ -70,20 +77,20 @@ class Space:
             raise CatalogError(f"--by must be one of {', '.join(BY)}, not {by!r}")
         if k < 1:
             raise CatalogError(f"k must be at least 1, not {k}")
-        at = pc.index(self.clips.column("clip_id"), clip_id).as_py()
+        at = self.ids.get(clip_id, -1)
         if at < 0:
             raise CatalogError(f"{clip_id}: has no descriptor; `mana fsck --repair` computes the missing ones")
         pts = self.points[by]
-        n = len(pts)
-        mask = np.ones(n, dtype=bool)
+        d2 = distances2(pts, pts[at], self.norms2[by])
         for t in tags:
-            mask &= _has_tag(self.clips.column("tags"), t, n)
-        mask[at] = False
-        cand = np.flatnonzero(mask)
-        if not cand.size:
+            d2[~_has_tag(self.clips.column("tags"), t, len(pts))] = np.inf
+        d2[at] = np.inf
+        k = min(k, int(np.isfinite(d2).sum()))
+        if k == 0:
             return []
-        order = cand[nearest(pts[cand], pts[at], k)]
-        d = np.sqrt(((pts[order] - pts[at]) ** 2).sum(axis=1))
+        part = np.argpartition(d2, k - 1)[:k] if k < len(d2) else np.arange(len(d2))
+        order = part[np.lexsort((part, d2[part]))]
+        d = np.sqrt(d2[order])
         rows = self.clips.select(["clip_id", "name", "tags"]).take(pa.array(order)).to_pylist()
         return [Neighbour(r["clip_id"], r["name"], float(x), r["tags"]) for r, x in zip(rows, d, strict=True)]
 

@@ -231,10 +231,14 @@ def nearest(points: np.ndarray, query: np.ndarray, k: int) -> np.ndarray:
     return part[np.lexsort((part, d2[part]))]
 
 
-def distances2(points: np.ndarray, query: np.ndarray) -> np.ndarray:
-    """Squared Euclidean distances (n,) of rows of points (n, d) to query (d,)."""
-    diff = points - query
-    return np.einsum("nd,nd->n", diff, diff)
+def distances2(points: np.ndarray, query: np.ndarray, norms2: np.ndarray | None = None) -> np.ndarray:
+    """Squared Euclidean distances (n,) of rows of points (n, d) to query (d,), as
+    |p|² − 2 p·q + |q|² (one matrix-vector product); ``norms2``: the rows' |p|², if known.
+    Clipped at 0 (rounding)."""
+    if norms2 is None:
+        norms2 = np.einsum("nd,nd->n", points, points)
+    q = np.asarray(query, dtype=points.dtype)
+    return np.maximum(norms2 - 2.0 * (points @ q) + float(q @ q), 0.0)
 
 
 def zscore(x: np.ndarray) -> np.ndarray:

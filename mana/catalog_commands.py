@@ -471,7 +471,8 @@ def _fsck(args: argparse.Namespace) -> int:
         raise UsageError("--sample goes with --recompute")
     r = fsck(_open(args.catalog), repair=args.repair, recompute=args.recompute, sample=args.sample)
     if args.format == "json":
-        keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "kept", "cannot_repair", "recomputed")
+        keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "repaired", "kept", "cannot_repair",
+                "recomputed")
         jsonout.emit({k: getattr(r, k) for k in keys})
     else:
         print(
@@ -483,6 +484,7 @@ def _fsck(args: argparse.Namespace) -> int:
             ("orphan", r.orphans),
             ("note", r.notes),
             ("removed", r.removed),
+            ("repaired", r.repaired),
             ("kept", r.kept),
             ("cannot repair", r.cannot_repair),
         ):

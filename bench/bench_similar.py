@@ -1,0 +1,140 @@
+"""How well and how fast `mana similar` finds neighbours (catalog/similar.py, engine/descriptor.py).
+
+    .venv/bin/python bench/bench_similar.py            # quality on dataset-2 + speed on 100,000 clips
+    .venv/bin/python bench/bench_similar.py --no-write # print only
+
+Quality: every clip of the Bandai developer set (``../shared/data_samples_src/bandai_namco_dataset2``)
+asks for its 5 nearest (itself left out) among the clips of its half; precision@5 is the share
+of them with the query's content (``--by content``) or style (``--by style``). Halves are
+bench/quality.py's (by take: even takes held out; of the single-take contents, wave-left-hand
+and raise-up-left-hand held out). The descriptor's blocks and weights were chosen on "tune";
+"held" is reported. Style is centred by the clips' content labels (their ``content:`` tags).
+
+Speed: a synthetic index of N clips (random descriptors, N/20 content groups), ``Space.of``
+once (the preparation a browser keeps), then queries by content and by style.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from quality import DATA, half_of  # noqa: E402
+
+from catalog.schema import INDEX_SCHEMA  # noqa: E402
+from catalog.similar import Space  # noqa: E402
+from engine.bvh import read_bvh  # noqa: E402
+from engine.descriptor import DESCRIPTOR_VERSION, LENGTH, describe, nearest, part_points  # noqa: E402
+
+
+def labelled() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Descriptors (n, LENGTH) of dataset-2 and each clip's content, style and half."""
+    paths = sorted(DATA.glob("dataset-2_*.bvh"))
+    names = [p.stem[len("dataset-2_") :].rsplit("_", 2) for p in paths]
+    takes: dict[str, set[int]] = {}
+    for c, _, u in names:
+        takes.setdefault(c, set()).add(int(u))
+    x = np.stack([describe(read_bvh(p)) for p in paths])
+    content = np.array([c for c, _, _ in names])
+    style = np.array([s for _, s, _ in names])
+    half = np.array([half_of(c, int(u), len(takes[c])) for c, _, u in names])
+    return x, content, style, half
+
+
+def precision_at(points: np.ndarray, labels: np.ndarray, k: int = 5) -> float:
+    """Mean share of each point's k nearest others (itself left out) with its label."""
+    hits = []
+    for i in range(len(points)):
+        order = nearest(points, points[i], k + 1)
+        order = order[order != i][:k]
+        hits.append(np.mean(labels[order] == labels[i]))
+    return float(np.mean(hits))
+
+
+def quality() -> list[tuple[str, str, int, float]]:
+    x, content, style, half = labelled()
+    rows = []
+    for h in ("tune", "held"):
+        m = half == h
+        rows.append((h, "content", int(m.sum()), precision_at(part_points(x[m], "content"), content[m])))
+        rows.append((h, "style", int(m.sum()), precision_at(part_points(x[m], "style", content[m]), style[m])))
+        rows.append((h, "style, no labels", int(m.sum()), precision_at(part_points(x[m], "style"), style[m])))
+    return rows
+
+
+def synthetic(n: int, seed: int = 0) -> pa.Table:
+    """A clips table of n rows with random descriptors (one skeleton, n/20 content tags)."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, LENGTH)).astype(np.float32)
+    ids = [f"c{i:016x}" for i in range(n)]
+    groups = rng.integers(0, max(1, n // 20), n)
+    tags = pa.array([[f"content:g{g}", "kind:captured"] for g in groups], type=pa.list_(pa.string()))
+    cols = {f.name: pa.nulls(n, f.type) for f in INDEX_SCHEMA}
+    cols.update(
+        clip_id=pa.array(ids), name=pa.array(ids), skeleton_id=pa.array(["s0"] * n), tags=tags,
+        descriptor=pa.FixedSizeListArray.from_arrays(pa.array(x.ravel()), LENGTH),
+        descriptor_version=pa.array([DESCRIPTOR_VERSION] * n),
+    )
+    return pa.table({name: cols[name] for name in INDEX_SCHEMA.names})
+
+
+def speed(n: int, queries: int) -> dict[str, float]:
+    table = synthetic(n)
+    t0 = time.perf_counter()
+    space = Space.of(table, "s0")
+    out = {"prepare_s": time.perf_counter() - t0}
+    rng = np.random.default_rng(1)
+    ids = table.column("clip_id").to_pylist()
+    for by in ("content", "style"):
+        times = []
+        for i in rng.integers(0, n, queries):
+            t = time.perf_counter()
+            space.query(ids[i], 10, by)
+            times.append(time.perf_counter() - t)
+        out[f"{by}_ms_median"] = float(np.median(times) * 1e3)
+        out[f"{by}_ms_max"] = float(np.max(times) * 1e3)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--clips", type=int, default=100_000, help="synthetic index size for the speed test")
+    p.add_argument("--queries", type=int, default=20)
+    p.add_argument("--no-write", action="store_true")
+    args = p.parse_args(argv)
+    from machine import cpu_model, publish
+
+    lines = []
+    if DATA.is_dir():
+        lines += ["| half | by | clips | precision@5 |", "|---|---|---|---|"]
+        lines += [f"| {h} | {by} | {n} | {v:.3f} |" for h, by, n, v in quality()]
+    else:
+        lines.append(f"(no dataset-2 at {DATA}: quality not measured)")
+    s = speed(args.clips, args.queries)
+    lines += [
+        "",
+        f"Speed, {args.clips:,} synthetic clips of {LENGTH} float32 values: `Space.of` {s['prepare_s']:.2f} s once; "
+        f"a query of 10 by content {s['content_ms_median']:.1f} ms median ({s['content_ms_max']:.1f} max), "
+        f"by style {s['style_ms_median']:.1f} ms median ({s['style_ms_max']:.1f} max), {args.queries} queries each.",
+    ]
+    head = (
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {cpu_model()}, {os.cpu_count()} cores (shared). "
+        f"Command: `.venv/bin/python bench/bench_similar.py {' '.join(argv or sys.argv[1:])}`. Descriptor version "
+        f"{DESCRIPTOR_VERSION}; precision@5 leave-self-out within each half (targets: content ≥ 0.9, style ≥ 0.7)."
+    )
+    publish("## Similar clips (bench/bench_similar.py, generated)", head + "\n\n" + "\n".join(lines), not args.no_write)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
