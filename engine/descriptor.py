@@ -179,6 +179,8 @@ def scaled(x: np.ndarray, part: str) -> np.ndarray:
     and divided by its RMS spread over the n clips (for a block of one column: z-scored), times
     its weight. A block that does not vary stays 0."""
     x = np.asarray(x, dtype=np.float64)
+    if not len(x):
+        return np.zeros((0, sum(len(c) for _, c, w, _ in BLOCKS[part] if w)))
     out = []
     for _, cols, weight, columnwise in BLOCKS[part]:
         if weight == 0:
@@ -195,7 +197,8 @@ def part_points(x: np.ndarray, by: str, groups: np.ndarray | None = None) -> np.
     ``scaled``; for "style", each clip's style part first centred by the mean style part of its
     content group (what its style changed, not what the motion is): ``groups`` (n,) names each
     clip's content ("" where unknown: it joins the group whose mean content point is nearest
-    its own). Without any group named, the style part is compared as it is.
+    its own; a group of one clip is centred by the mean of all). Without any group named, the
+    style part is compared as it is.
     """
     x = np.asarray(x, dtype=np.float64)
     if by == "content":
@@ -216,7 +219,9 @@ def part_points(x: np.ndarray, by: str, groups: np.ndarray | None = None) -> np.
         style = x[:, PARTS["style"]]
         means = np.zeros((len(names), style.shape[1]))
         np.add.at(means, which, style)
-        means /= np.maximum(np.bincount(which, minlength=len(names)), 1)[:, None]
+        size = np.bincount(which, minlength=len(names))
+        means /= np.maximum(size, 1)[:, None]
+        means[size < 2] = style.mean(axis=0)  # a clip alone in its group: nothing to centre it by
         x = x.copy()
         x[:, PARTS["style"]] -= means[which]
     return scaled(x, "style")
