@@ -328,6 +328,8 @@ def _show(args: argparse.Namespace) -> int:
     for i, d in enumerate(later, 1):
         run = d["flow_run_name"] or d["flow_run_id"] or "-"
         out[f"derivation {i + 1}"] = f"recipe {d['recipe']}, key {d['derivation_key']}, run {run}, batch {d['batch']}"
+    if out.get("descriptor") is not None:  # 423 numbers: `--format json` has them all
+        out["descriptor"] = f"{len(out['descriptor'])} values (`mana similar`; all in --format json)"
     title = f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"]
     t = tables.Table("field", "value", title=title)
     for k, v in sorted(out.items(), key=lambda kv: kv[0] != "name"):  # the name first
