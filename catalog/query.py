@@ -21,7 +21,7 @@ if TYPE_CHECKING:  # pandas loads with the first DataFrame made (Table.to_pandas
     import pandas as pd
 
 
-def _has_tag(tags: pa.ChunkedArray, tag: str, n: int) -> np.ndarray:
+def has_tag(tags: pa.ChunkedArray, tag: str, n: int) -> np.ndarray:
     """Rows whose tag list contains ``tag``, vectorised over the flattened lists."""
     flat = pc.list_flatten(tags)
     owner = pc.list_parent_indices(tags)
@@ -45,19 +45,19 @@ def select(
     mask = np.ones(n, dtype=bool)
     tags = table.column("tags")
     for t in tags_all:
-        mask &= _has_tag(tags, t, n)
+        mask &= has_tag(tags, t, n)
     any_list = list(tags_any)
     if any_list:
         some = np.zeros(n, dtype=bool)
         for t in any_list:
-            some |= _has_tag(tags, t, n)
+            some |= has_tag(tags, t, n)
         mask &= some
     if kind is not None:
         if kind not in ("captured", "derived"):
             raise CatalogError(f"kind must be 'captured' or 'derived', not {kind!r}")
         mask &= np.asarray(pc.equal(table.column("kind"), kind).to_numpy(zero_copy_only=False))
     if recipe is not None:
-        mask &= _has_tag(table.column("recipes"), recipe, n)
+        mask &= has_tag(table.column("recipes"), recipe, n)
     return table.filter(pa.array(mask))
 
 

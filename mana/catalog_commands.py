@@ -320,6 +320,8 @@ def _show(args: argparse.Namespace) -> int:
     for i, d in enumerate(later, 1):
         run = d["flow_run_name"] or d["flow_run_id"] or "-"
         out[f"derivation {i + 1}"] = f"recipe {d['recipe']}, key {d['derivation_key']}, run {run}, batch {d['batch']}"
+    if out.get("descriptor") is not None:  # 423 numbers: `--format json` has them all
+        out["descriptor"] = f"{len(out['descriptor'])} values (`mana similar`; all in --format json)"
     title = f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"]
     t = tables.Table("field", "value", title=title)
     for k, v in sorted(out.items(), key=lambda kv: kv[0] != "name"):  # the name first
@@ -463,7 +465,8 @@ def _fsck(args: argparse.Namespace) -> int:
         raise UsageError("--sample goes with --recompute")
     r = fsck(_open(args.catalog), repair=args.repair, recompute=args.recompute, sample=args.sample)
     if args.format == "json":
-        keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "kept", "cannot_repair", "recomputed")
+        keys = ("rows", "parts", "problems", "orphans", "notes", "removed", "repaired", "kept", "cannot_repair",
+                "recomputed")
         jsonout.emit({k: getattr(r, k) for k in keys})
     else:
         print(
@@ -475,6 +478,7 @@ def _fsck(args: argparse.Namespace) -> int:
             ("orphan", r.orphans),
             ("note", r.notes),
             ("removed", r.removed),
+            ("repaired", r.repaired),
             ("kept", r.kept),
             ("cannot repair", r.cannot_repair),
         ):

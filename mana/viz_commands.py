@@ -258,7 +258,7 @@ def _browse(args: argparse.Namespace) -> int:
     from catalog import Catalog
     from catalog.files import check_output
     from catalog.query import query
-    from viz.browse import catalog_neighbours, write_browse
+    from viz.browse import MAX_SIMILAR, catalog_neighbours, write_browse
 
     check_output(args.output, folder=True)
     cat = Catalog(args.catalog)
@@ -272,6 +272,9 @@ def _browse(args: argparse.Namespace) -> int:
             raise UsageError("no clip matches the selection (see `mana query` with the same options)")
     ids = [str(c) for c in table.column("clip_id").to_pylist()]
     similar = catalog_neighbours(cat, ids, args.similar) if args.similar else None
+    if args.similar and similar is None:
+        print(f"mana browse: {len(ids)} clips, more than {MAX_SIMILAR}: no similar links "
+              "(browse a selection, or use `mana similar`)", file=sys.stderr)  # fmt: skip
     title = args.title or f"mana browse — {Path(cat.root).resolve().name}"
     done = write_browse(args.output, table, cat.read_motions, similar=similar, title=title,
                         clips_per_file=args.clips_per_file)  # fmt: skip

@@ -364,15 +364,13 @@ def test_browse_index_is_columnar(catalog):
     assert [index["roles"][r] for _, r, _ in index["parents"][str(row)]] == ["a", "a_prime", "b"]
 
 
-def test_browse_neighbours_wait_for_catalog_similar(catalog):
-    """Without ``catalog.similar`` the page has no similar lists; with it, one per clip."""
-    import importlib.util
-
+def test_browse_neighbours_are_the_similar_commands(catalog):
+    """One list per clip, the nearest first, as ``catalog.similar.neighbours`` gives them."""
+    from catalog.similar import neighbours
     from viz.browse import catalog_neighbours
 
     cat, ids = catalog
     got = catalog_neighbours(cat, list(ids.values()), 3)
-    if importlib.util.find_spec("catalog.similar") is None:
-        assert got is None
-    else:
-        assert set(got) == set(ids.values()) and all(len(v) <= 3 for v in got.values())
+    assert set(got) == set(ids.values()) and all(len(v) == 3 for v in got.values())
+    for cid, found in got.items():
+        assert found == [(n.clip_id, n.distance) for n in neighbours(cat, cid, 3)]

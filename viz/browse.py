@@ -262,31 +262,25 @@ def write_browse(
     return Browse(out / "index.html", len(ids), with_positions, len(written))
 
 
-def catalog_neighbours(catalog, clip_ids: Sequence[str], k: int, by: str | None = None) -> dict | None:
-    """Each clip's ``k`` nearest clips as ``[(clip id, distance)]`` by
-    ``catalog.similar.neighbours``; None where that module is not installed yet (the page then
-    shows no "similar" links, and lights up once it is)."""
-    try:
-        from catalog.similar import neighbours  # type: ignore[import-not-found]
-    except ImportError:
+# Similar links cost a scan of the selection's clips per clip (bench/RESULTS.md, "Similar
+# clips": ~20 ms per query at 100,000): beyond this many clips the page goes without them.
+MAX_SIMILAR = 10_000
+
+
+def catalog_neighbours(catalog, clip_ids: Sequence[str], k: int, by: str = "content") -> dict | None:
+    """Each clip's ``k`` nearest clips as ``[(clip id, distance)]`` (``catalog.similar``: one
+    ``Space`` per skeleton, built once), or None for more than ``MAX_SIMILAR`` clips."""
+    from catalog.similar import Space
+
+    if len(clip_ids) > MAX_SIMILAR:
         return None
-    kw = {} if by is None else {"by": by}
-    return {cid: _pairs(neighbours(catalog, cid, k, **kw)) for cid in clip_ids}
-
-
-def _pairs(found: Any) -> list[tuple[str, float]]:
-    """(clip id, distance) pairs from what ``neighbours`` returns: a table or DataFrame with
-    ``clip_id`` and ``distance`` columns, or (id, distance) pairs, dicts or objects."""
-    if hasattr(found, "to_pylist"):  # a pyarrow table
-        found = found.to_pylist()
-    elif hasattr(found, "to_dict"):  # a pandas DataFrame
-        found = found.to_dict("records")
-    out = []
-    for f in found or ():
-        if isinstance(f, Mapping):
-            out.append((str(f["clip_id"]), float(f["distance"])))
-        elif isinstance(f, Sequence) and not isinstance(f, str):
-            out.append((str(f[0]), float(f[1])))
-        else:
-            out.append((str(f.clip_id), float(f.distance)))
+    clips = catalog.clips()
+    wanted = pa.array(list(clip_ids), pa.string())
+    skeletons = clips.filter(pc.is_in(clips.column("clip_id"), value_set=wanted)).select(["clip_id", "skeleton_id"])
+    spaces: dict[str, Space] = {}
+    out: dict[str, list[tuple[str, float]]] = {}
+    for cid, sid in zip(*(skeletons.column(c).to_pylist() for c in ("clip_id", "skeleton_id")), strict=True):
+        space = spaces.get(sid) or spaces.setdefault(sid, Space.of(clips, sid))
+        found = space.query(cid, k, by) if cid in space.ids else []
+        out[cid] = [(n.clip_id, n.distance) for n in found]
     return out
