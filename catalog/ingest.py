@@ -19,6 +19,7 @@ from engine.motion import Motion
 
 from .describe import captured_name, nominal_fps
 from .lifeline import exit_with_parent
+from .space import check_room, clips_bytes
 from .store import Catalog, CatalogError, StagedClip, _now, check_motion, clip_id_of, motion_digest, skeleton_id
 
 # dataset-2_walk-turn-left_elderly_001 → content:walk-turn-left, style:elderly, take:001
@@ -299,6 +300,8 @@ class IngestSink:
 
     def flush(self) -> None:
         if self.pending:
+            # A full disk is said before the commit starts its shard (catalog/space.py).
+            check_room(f"{self.catalog.shards}/", clips_bytes(s.motion for s in self.pending))
             added = self.catalog.commit(self.pending)
             self.report.added.extend(r["clip_id"] for r in added)
             self.report.already_present += len(self.pending) - len(added)

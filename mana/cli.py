@@ -228,6 +228,16 @@ def _user_errors() -> tuple[type[Exception], ...]:
     return errors
 
 
+def _disk_full(e: BaseException) -> str | None:
+    """``disk full while writing FILE`` when ``e`` comes of a full disk (HDF5 and SQLite say
+    so in errors of their own), else None."""
+    if "catalog" not in sys.modules:  # nothing has written yet
+        return None
+    from catalog.space import disk_full_message
+
+    return disk_full_message(e)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     _resolve_catalog(args)
@@ -253,9 +263,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mana {args.command}: interrupted{again}", file=sys.stderr)
         return 130
     except Exception as e:
-        if not isinstance(e, (OSError, *_user_errors())):
+        full = _disk_full(e)
+        if full is None and not isinstance(e, (OSError, *_user_errors())):
             raise
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        msg = full or (str(e).splitlines()[0] if str(e) else type(e).__name__)
         print(f"mana {args.command}: error: {msg}", file=sys.stderr)
         return 1
 
