@@ -21,8 +21,10 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 STOP_S = 15.0  # for the keeper to stop the API once told to
+NEW_DB = 8 * 2**20  # a new prefect.db with its write-ahead log: 4.7 MB measured (Prefect 3)
 
 _pending: subprocess.Popen | None = None  # a keeper started, its URL not read yet
 
@@ -35,15 +37,13 @@ class LocalApiError(OSError):
 def keep() -> None:
     """(The keeper process.) Start Prefect's temporary API, print its URL on one line, and stop it
     when standard input ends. On failure, print ``error: ...`` and exit 1."""
-    from prefect.server.api.server import SubprocessASGIServer
-
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # so that `finally` stops the API
     # The pipe to the command carries the one line; the server inherits standard output, and
     # what it writes there goes where the command's errors go, not into a pipe nobody reads
     # (a full pipe would stall the server).
     to_command = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
-    server = SubprocessASGIServer()
+    server = _server_class()()
     try:
         server.start()
         print(server.api_url, file=to_command, flush=True)
@@ -53,6 +53,30 @@ def keep() -> None:
         sys.exit(1)
     finally:
         server.stop()
+
+
+def room_for_prefect(home: Path) -> None:
+    """A ``DiskFull`` naming Prefect's database unless it has room to be written: SQLite on a
+    full disk fails the server's start, and Prefect takes that exit (status 3, as for a port
+    already taken) as a cue to start it again, until its start-up timeout (two minutes)."""
+    from catalog.space import RUN_RESERVE, check_room
+
+    db = home / "prefect.db"
+    check_room(db, 0 if db.exists() else NEW_DB, RUN_RESERVE)
+
+
+def _server_class() -> type:
+    from prefect.server.api.server import SubprocessASGIServer
+    from prefect.settings import get_current_settings
+
+    class Server(SubprocessASGIServer):
+        """Prefect's temporary API server, whose every (re)start first checks the disk."""
+
+        def _run_uvicorn_command(self):
+            room_for_prefect(Path(get_current_settings().home))
+            return super()._run_uvicorn_command()
+
+    return Server
 
 
 def start_local_api(address: str | None = None) -> None:

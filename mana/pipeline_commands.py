@@ -19,7 +19,7 @@ import time
 from contextlib import nullcontext
 from pathlib import Path
 
-from flows.local_api import start_local_api, use_local_api
+from flows.local_api import room_for_prefect, start_local_api, use_local_api
 from flows.runners import RUNNERS, task_runner
 
 from . import tables
@@ -66,6 +66,7 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
         print(f"prefect: server {url} (profile {profile})", file=sys.stderr, flush=True)
     else:
         home = os.environ.get("PREFECT_HOME") or str(Catalog(catalog).prefect_home)
+        room_for_prefect(Path(home))  # a full disk is said now, not at the API's start-up timeout
         used = {"api": "temporary", "profile": None, "home": home}
         env = {
             "PREFECT_HOME": home,
