@@ -30,6 +30,7 @@ from .derived import DerivedClip, Parent, stage_all
 from .describe import captured_name
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
+from .space import RUN_RESERVE, check_room, clips_bytes, disk_full_message
 from .store import Catalog, CatalogError, CatalogLocked, check_motion, lock_timeout
 
 
@@ -87,6 +88,7 @@ class Outcome:
     extra: object = None  # what compute_batch's ``extra`` made of B and B'
     skeleton: Skeleton | None = None  # B's (with its OFFSETs), when the worker read B: B' has it too
     name: str = ""
+    fault: str | None = None  # a full disk stopped the batch here (one line): the run stops with it
 
 
 def _clip_name(row: dict) -> str:
@@ -188,14 +190,22 @@ def compute_batch(
 
     Every computed result goes into the cache at once. A target that fails (bad shard,
     mismatched skeleton, alignment impossible) is reported and the batch goes on; only the
-    engine's verdicts on its inputs are cached as failures (``failure_is_permanent``).
+    engine's verdicts on its inputs are cached as failures (``failure_is_permanent``). A full
+    disk is no target's failure: the batch stops there, its last Outcome saying so
+    (``Outcome.fault``), and the run with it.
     """
     catalog = Catalog(catalog_root)
     cache = catalog.results()
     config = recipe.config()
     out = []
     for job in jobs:
-        o, b, b_prime = _compute_one(catalog, cache, config, pairs, job, motions=extra is not None)
+        try:
+            o, b, b_prime = _compute_one(catalog, cache, config, pairs, job, motions=extra is not None)
+        except OSError as e:
+            if (full := disk_full_message(e)) is None:
+                raise
+            out.append(Outcome(job, "failed", error=full, fault=full))
+            break
         if extra is not None:
             o.extra = extra(b, b_prime)
         out.append(o)
@@ -232,6 +242,8 @@ def _compute_one(
         b = _read_target(catalog, job)
     except Exception as e:  # never cached: a shard may be repaired, memory freed
         return Outcome(job, "failed", error=_reason(e)), None, None
+    # A full disk is found before the engine works for a result the cache could not keep.
+    check_room(cache.root, 2 * b.channels.nbytes, RUN_RESERVE)
     try:
         r = analogize(ex[0], ex[1], b, config)
         check_motion(r.motion, f"B' of {job.target}")  # what the commit would refuse is a failure now
@@ -319,6 +331,9 @@ def commit_outcomes(
             )
         )
     staged = stage_all(items)
+    # A full disk is said before the commit starts its shard (catalog/space.py); the batch's B'
+    # stay in the cache, for a rerun to commit.
+    check_room(f"{catalog.shards}/", clips_bytes(m for _, m in ok), RUN_RESERVE)
     catalog.commit(staged)
     # The derived clip id is content: the id the commit gives it, or already gave it.
     return {o.job.target: st.row["clip_id"] for (o, _), st in zip(ok, staged, strict=True)}

@@ -31,6 +31,17 @@ class DiskFull(OSError):
         self.path = str(path)
         super().__init__(errno.ENOSPC, f"disk full while writing {self.path}" + (f" ({detail})" if detail else ""))
 
+    @classmethod
+    def said(cls, message: str) -> DiskFull:
+        """The error of a message ``str(DiskFull)`` gave (from another process)."""
+        e = cls.__new__(cls)
+        OSError.__init__(e, errno.ENOSPC, message)
+        e.path = None
+        return e
+
+    def __reduce__(self):
+        return DiskFull.said, (self.strerror,)
+
     def __str__(self) -> str:
         return self.strerror
 

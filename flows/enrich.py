@@ -36,6 +36,7 @@ from catalog import Catalog
 from catalog.enrich import Plan, batches, commit_patiently
 from catalog.recipes import RecipeError, load_recipe, recipe_of
 from catalog.runs import FAILED_BEFORE, RunSummary, save_run
+from catalog.space import DiskFull, disk_full_message
 from flows.local_api import use_local_api
 from flows.runners import task_runner
 from tasks.enrich import analogize_batch, plan_recipe
@@ -192,6 +193,9 @@ def enrich(
                 add_target(writer, summary.recipe, row, {})
         for fut in _in_flight(work, workers):
             outcomes = fut.result()
+            # A batch a full disk stopped: what it computed is committed, then the run stops.
+            fault = next((o.fault for o in outcomes if o.fault), None)
+            outcomes = [o for o in outcomes if not o.fault]
             ids = commit_patiently(cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w))
             for o in outcomes:
                 row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
@@ -200,6 +204,8 @@ def enrich(
             save_run(cat, summary)  # what is committed is on record, whatever happens next
             _release(fut, outcomes)
             progress.advance(len(outcomes))
+            if fault is not None:
+                raise DiskFull.said(fault)
     except BaseException as e:
         _abandon(cat, summary, writer, e)
         raise
@@ -354,7 +360,8 @@ def nightly(
 ) -> dict:
     """Every ``*.toml`` recipe in a folder, one after the other, then a summary: ``recipes``
     (a ``RunSummary`` each), ``broken`` (the recipes that could not be read: path and reason),
-    and the counts over all of them.
+    ``stopped`` (the runs a full disk stopped, having committed what they could: path and
+    reason), and the counts over all of them.
 
     Each recipe's enrich subflow runs on a copy of this flow's task runner (a subflow would
     otherwise use its own decorator's default, whatever runner the nightly run was given).
@@ -363,6 +370,7 @@ def nightly(
     paths = sorted(folder.glob("*.toml"))
     results: list[RunSummary] = []
     broken = []
+    stopped = []
     runner = FlowRunContext.get().task_runner
     for p in paths:
         try:
@@ -372,10 +380,17 @@ def nightly(
                 results.append(one(catalog, str(p), batch_size, workers=workers, retry_failed=retry_failed))
         except RecipeError as e:  # a broken recipe stops only itself
             broken.append({"recipe": str(p), "reason": str(e).splitlines()[0]})
+        except OSError as e:  # so does a full disk: another recipe may have nothing to write
+            if (full := disk_full_message(e)) is None:
+                raise
+            stopped.append({"recipe": str(p), "reason": full})
     total = {k: sum(getattr(r, k) for r in results) for k in ("computed", "cached", "skipped", "failed")}
     create_table_artifact(
         table=[{"recipe": r.recipe, **{k: getattr(r, k) for k in total}} for r in results]
-        + [{"recipe": b["recipe"], "computed": 0, "cached": 0, "skipped": 0, "failed": b["reason"]} for b in broken],
+        + [
+            {"recipe": b["recipe"], "computed": 0, "cached": 0, "skipped": 0, "failed": b["reason"]}
+            for b in broken + stopped
+        ],
         key="nightly-summary",
     )
-    return {"recipes": results, "broken": broken, **total, "pid": os.getpid()}
+    return {"recipes": results, "broken": broken, "stopped": stopped, **total, "pid": os.getpid()}

@@ -298,11 +298,13 @@ def _silence_shutdown_noise() -> None:
 
 def _skip_catalog_errors(record) -> bool:
     """Log filter: leave out Prefect's report (with traceback) of a flow that failed on a catalog
-    error (the catalog stayed locked, say): that is the user's to read, and `mana` prints it as
-    one line."""
+    error (the catalog stayed locked, say) or a full disk: that is the user's to read, and
+    `mana` prints it as one line."""
     from catalog import CatalogError
+    from catalog.space import no_space
 
-    return not (record.exc_info and isinstance(record.exc_info[1], CatalogError))
+    e = record.exc_info[1] if record.exc_info else None
+    return not (isinstance(e, CatalogError) or no_space(e) is not None)
 
 
 def _prefect_label() -> str:
@@ -510,11 +512,14 @@ def _nightly(args: argparse.Namespace) -> int:
             _print_recipe_line(s)
         for b in result["broken"]:
             print(f"broken recipe {b['recipe']}: {b['reason']}")
+        for b in result["stopped"]:
+            print(f"stopped recipe {b['recipe']}: {b['reason']}")
         print(
             f"nightly: {result['computed']} computed, {result['failed']} failed, "
             f"{len(result['broken'])} broken recipe(s)"
+            + (f", {len(result['stopped'])} stopped recipe(s)" if result["stopped"] else "")
         )
-    return 1 if result["failed"] or result["broken"] else 0
+    return 1 if result["failed"] or result["broken"] or result["stopped"] else 0
 
 
 def _free_port(port: int) -> bool:

@@ -1,0 +1,138 @@
+"""A full disk under the catalog: real small file systems (tmpfs), real `mana` processes.
+
+Each fault is one line naming the file and the cause, said within seconds; nothing committed
+is lost (fsck finds no problem, every committed clip reads back); a nightly run goes on to
+its other recipes. Mounting needs root: where it is not permitted, these tests are skipped.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from catalogs import BANDAI, RECIPE, crowded_catalog
+from subprocs import MANA, child_env
+
+from catalog.fsck import fsck
+from catalog.store import Catalog, motion_digest
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A folder on a tmpfs of its own; its size in MiB is the ``mount(size)`` of the test
+    (``@pytest.mark.parametrize("small_disk", [N], indirect=True)``, 4 by default)."""
+
+    def mount(size_mb: int) -> Path:
+        where = tmp_path / "disk"
+        where.mkdir()
+        try:
+            out = subprocess.run(
+                ["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(where)],
+                capture_output=True,
+                text=True,
+                timeout=30,
+            )
+        except OSError as e:
+            pytest.skip(f"cannot mount a small file system here: {e}")
+        if out.returncode != 0:
+            pytest.skip(f"cannot mount a small file system here: {out.stderr.strip() or out.returncode}")
+        mounted.append(where)
+        return where
+
+    mounted: list[Path] = []
+    yield mount
+    for where in mounted:
+        subprocess.run(["umount", "-l", str(where)], capture_output=True, timeout=30)
+
+
+def fill(disk: Path, leave: int) -> None:
+    """Fill ``disk`` with a file of zeros, to leave ``leave`` bytes free."""
+    free = shutil.disk_usage(disk).free
+    with open(disk / "filler", "ab") as f:
+        f.write(b"\0" * max(0, free - leave))
+
+
+def _readable(cat: Path) -> int:
+    """Every committed clip reads back with its digest; fsck finds no problem. How many."""
+    c = Catalog(cat)
+    assert fsck(c).problems == []
+    rows = c.table().to_pylist()
+    for r in rows:
+        assert motion_digest(c.read_motion(r["clip_id"])) == r["digest"]
+    return len(rows)
+
+
+def test_ingest_onto_a_full_disk_says_so_in_one_line(small_disk, tmp_path):
+    disk = small_disk(4)
+    cat = disk / "cat"
+    first = subprocess.run(
+        [MANA, "ingest", "--catalog", cat, BANDAI / "dataset-2_walk_normal_001.bvh"],
+        env=child_env(), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert first.returncode == 0, first.stderr
+    for leave in (0, 200_000, 1_500_000):  # no room, and some (HDF5 once broke mid-shard there)
+        fill(disk, leave)
+        t0 = time.monotonic()
+        out = subprocess.run(
+            [MANA, "ingest", "--catalog", cat, BANDAI], env=child_env(), capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 1, out.stderr
+        lines = out.stderr.strip().splitlines()
+        assert len(lines) == 1, out.stderr
+        assert lines[0].startswith(f"mana ingest: error: disk full while writing {cat}/shards/"), lines
+        assert time.monotonic() - t0 < 60
+        assert _readable(cat) == 1
+
+
+def test_enrich_on_a_full_disk_says_so_at_once(small_disk):
+    disk = small_disk(16)
+    cat = disk / "cat"
+    made = subprocess.run([MANA, "ingest", "--catalog", cat, BANDAI], env=child_env(), capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    fill(disk, 0)
+    t0 = time.monotonic()
+    out = subprocess.run(
+        [MANA, "enrich", "--catalog", cat, "--recipe", RECIPE, "--runner", "processes"],
+        env=child_env(), capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    took = time.monotonic() - t0
+    assert out.returncode == 1, out.stderr
+    assert out.stderr.strip().splitlines() == [
+        f"mana enrich: error: disk full while writing {cat}/.prefect/prefect.db "
+        "(0.0 MB free, needs 8.0 MB and 8.0 MB to spare)"
+    ]
+    assert took < 20, f"said after {took:.1f} s"
+    assert not (cat / "runs").exists() or not list((cat / "runs").glob("*.json"))  # no run started
+    assert _readable(cat) == 22
+
+
+def test_a_disk_that_fills_mid_run_stops_each_recipe_of_a_nightly_in_one_line(small_disk, tmp_path):
+    """A nightly whose disk fills during its first recipe: that run commits what it can and
+    stops with one line; the nightly goes on to the next recipe, which stops too (nothing
+    fits), and ends with status 1, no traceback; what was committed stays."""
+    disk = small_disk(40)
+    base = crowded_catalog(tmp_path / "base")
+    cat = disk / "cat"
+    shutil.copytree(base, cat, ignore=shutil.ignore_patterns(".prefect*", "lock"))
+    before = _readable(cat)
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    shutil.copy(RECIPE, recipes / "a.toml")
+    (recipes / "b.toml").write_text(RECIPE.read_text().replace('name = "style-elderly"', 'name = "elderly-again"'))
+    # Room for Prefect's new database and its reserve (16 MB), and for a few batches.
+    fill(disk, 19 * 2**20)
+    out = subprocess.run(
+        [MANA, "nightly", "--catalog", cat, "--recipes", recipes, "--runner", "processes", "--workers", "2"],
+        env=child_env(), capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert out.returncode == 1, out.stderr[-3000:]
+    assert "Traceback" not in out.stderr and "Crash" not in out.stderr, out.stderr[-3000:]
+    stopped = [line for line in out.stdout.splitlines() if line.startswith("stopped recipe")]
+    assert [s.split(":")[0] for s in stopped] == [f"stopped recipe {recipes / 'a.toml'}", f"stopped recipe {recipes / 'b.toml'}"]
+    assert all("disk full while writing " + str(cat) in s for s in stopped), stopped
+    assert out.stdout.strip().splitlines()[-1].endswith("0 broken recipe(s), 2 stopped recipe(s)"), out.stdout
+    after = _readable(cat)
+    assert after > before  # the first recipe committed batches before the disk filled
