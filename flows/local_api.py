@@ -43,6 +43,9 @@ def keep() -> None:
     # (a full pipe would stall the server).
     to_command = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
+    # The server's libraries log through the root logger: SQLAlchemy's error for each request
+    # cut short as the server stops (at the end of every interrupted run) is none of the user's.
+    os.environ.setdefault("PREFECT_LOGGING_ROOT_LEVEL", "CRITICAL")
     server = _server_class()()
     try:
         server.start()

@@ -77,7 +77,7 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
         if address:
             return DaskTaskRunner(address=address)
         return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True})
-    from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
+    from prefect.task_runners import ThreadPoolTaskRunner
 
     if runner == "local":
         runner = "threads" if todo is not None and todo < PROCESSES_FROM else "processes"
@@ -86,7 +86,51 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
     # Prefect submits from threads of its own, so a worker watches its parent process rather
     # than relying on PR_SET_PDEATHSIG (catalog/lifeline.py). No pid is fixed here: a served
     # deployment pickles this runner into the process that runs the flow, whose workers these are.
-    return ProcessPoolTaskRunner(max_workers=workers, initializer=start_worker)
+    return _process_pool_class()(max_workers=workers, initializer=start_worker)
+
+
+def _process_pool_class() -> type:
+    """Prefect's process pool runner, ending its workers when a run stops on an error or a
+    Ctrl-C rather than waiting for their batches: its workers leave Ctrl-C to the command
+    (``start_worker``), and Prefect's shutdown joins each on the batch it computes (measured:
+    16 s of a Ctrl-C's 16.5 s under a load of 4 on 2 cores, `py-spy dump` in
+    ``ProcessPoolExecutor.shutdown``). A batch so cut short is done again by the next run,
+    with every target it had finished from the result cache. Same name as Prefect's: a run
+    record says which runner a run used."""
+    global _ProcessPool
+    if _ProcessPool is None:
+        from prefect.task_runners import ProcessPoolTaskRunner
+
+        class ProcessPoolTaskRunner(ProcessPoolTaskRunner):  # noqa: PLW0621 - the name a record shows
+            __qualname__ = "ProcessPoolTaskRunner"
+
+            def __exit__(self, exc_type, exc_value, traceback) -> None:
+                if exc_type is not None:
+                    end_workers(self._executor)
+                super().__exit__(exc_type, exc_value, traceback)
+
+        _ProcessPool = ProcessPoolTaskRunner
+    return _ProcessPool
+
+
+_ProcessPool: type | None = None
+
+
+def __getattr__(name: str):
+    # The pool runner's class by name, for pickle (it is made on first use, with Prefect).
+    if name == "ProcessPoolTaskRunner":
+        return _process_pool_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def end_workers(executor) -> None:
+    """SIGKILL the worker processes of a ``ProcessPoolExecutor`` (its shutdown then joins none
+    on the task it runs); nothing if it has none."""
+    for p in list((getattr(executor, "_processes", None) or {}).values()):
+        try:
+            p.kill()
+        except (OSError, ValueError):  # gone already, or closed
+            pass
 
 
 def start_worker() -> None:

@@ -294,6 +294,7 @@ def _silence_shutdown_noise() -> None:
     for name in ("sqlalchemy", "sqlalchemy.pool", "prefect.server", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
     logging.getLogger("prefect.flow_runs").addFilter(_skip_catalog_errors)
+    logging.getLogger("prefect.flow_runs").addFilter(_skip_interrupt_crash)
 
 
 def _skip_catalog_errors(record) -> bool:
@@ -305,6 +306,13 @@ def _skip_catalog_errors(record) -> bool:
 
     e = record.exc_info[1] if record.exc_info else None
     return not (isinstance(e, CatalogError) or no_space(e) is not None)
+
+
+def _skip_interrupt_crash(record) -> bool:
+    """Log filter: leave out Prefect's "Crash detected! Execution was aborted by an interrupt
+    signal." of a run stopped by Ctrl-C: `mana` says that it was interrupted, in one line (the
+    run's state on the server is Crashed all the same)."""
+    return not (str(record.msg).startswith("Crash detected!") and "interrupt" in record.getMessage())
 
 
 def _prefect_label() -> str:
