@@ -86,7 +86,25 @@ def task_runner(runner: str, address: str | None, workers: int, todo: int | None
     # Prefect submits from threads of its own, so a worker watches its parent process rather
     # than relying on PR_SET_PDEATHSIG (catalog/lifeline.py). No pid is fixed here: a served
     # deployment pickles this runner into the process that runs the flow, whose workers these are.
+    _quiet_resource_tracker()
     return _process_pool_class()(max_workers=workers, initializer=start_worker)
+
+
+# Said by multiprocessing's resource tracker when a killed worker leaves named semaphores.
+_TRACKER_WARNING = "ignore:resource_tracker:UserWarning"
+
+
+def _quiet_resource_tracker() -> None:
+    """Keep the resource tracker's warning about the semaphores of a killed worker off the
+    command's stderr. Prefect enters a runner of its own in each worker for the task it runs
+    (queues: 8 named semaphores); a worker killed as a run stops leaves them to the tracker,
+    which removes them as it should, and warns. The tracker is started with this process's
+    ``-W`` options (``sys.warnoptions``), so this is said before it starts (a pool's first
+    queue)."""
+    import sys
+
+    if _TRACKER_WARNING not in sys.warnoptions:
+        sys.warnoptions.append(_TRACKER_WARNING)
 
 
 def _process_pool_class() -> type:

@@ -21,6 +21,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import time
 import urllib.request
 import uuid
@@ -135,11 +136,14 @@ def _cache_keys(cat: Path) -> set[str]:
     return {p.stem for p in (cat / "cache" / "results").rglob("*.npz") if not p.name.startswith(".tmp-")}
 
 
-@pytest.mark.parametrize("runner", ["local", "processes"])
-def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, procs, tmp_path, runner):
+@pytest.mark.parametrize("runner, load", [("local", 0), ("processes", 0), ("processes", 4)])
+def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, procs, tmp_path, runner, load):
     """A Ctrl-C in the terminal (SIGINT to the command's process group): the command ends with one
-    line and status 130, not tracebacks of a temporary Prefect API that the same Ctrl-C stopped;
-    its record says so; nothing of its family is left; the catalog is whole; a rerun does the rest."""
+    line and status 130, not tracebacks of a temporary Prefect API that the same Ctrl-C stopped
+    nor Prefect's "Crash detected!"; at once, even with ``load`` busy processes on the machine
+    (its pool's workers, which leave Ctrl-C to the command, were joined on their batches: 16 s at a
+    load of 4 on 2 cores); its record says so; nothing of its family is left; the catalog is
+    whole; a rerun does the rest."""
     cat = copy_catalog(base_catalog, tmp_path / runner)
     ingest_parts = _parts(cat)
     args = _enrich_args(cat, "--batch-size", "2", "--runner", runner)
@@ -149,15 +153,24 @@ def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, p
         assert p.poll() is None, f"enrich ended before its first commit:\n{procs.output('interrupted')[1][-3000:]}"
         assert time.monotonic() < deadline, "no derived commit within the time limit"
         time.sleep(0.01)
+    busy = [procs.start(f"busy-{i}", [sys.executable, "-c", "while True: pass"], child_env()) for i in range(load)]
+    if busy:
+        time.sleep(1.0)  # the workers are mid-batch, on a loaded machine
     family = procs.descendants(p)
     assert any("flows.local_api" in " ".join(c.cmdline()) for c in family)  # the API's keeper
     signal_group(p, signal.SIGINT)
+    t0 = time.monotonic()
     rc, out, err = procs.wait(p, "interrupted")
+    took = time.monotonic() - t0
+    for b in busy:
+        procs.stop(b, grace=5)
     assert rc == 130, err[-3000:]
-    assert "Traceback" not in err, err[-3000:]
-    assert err.strip().splitlines()[-1] == (
-        "mana enrich: interrupted; what was committed stays, the same command does the rest"
+    lines = err.strip().splitlines()
+    assert lines[0].startswith("prefect: temporary local API"), err[-3000:]  # said before the run
+    assert lines[1:] == ["mana enrich: interrupted; what was committed stays, the same command does the rest"], (
+        err[-3000:]
     )
+    assert took < 15, f"ended {took:.1f} s after the Ctrl-C"
     _, alive = psutil.wait_procs(family, timeout=WAIT_S)
     assert alive == [], [" ".join(c.cmdline()) for c in alive]
     (record,) = [r for r in (cat / "runs").glob("*.json") if not r.name.startswith(".")]
