@@ -9,13 +9,16 @@ Per-target failures are recorded, not raised.
 # No ``from __future__ import annotations``: Prefect validates a flow's parameters against its
 # annotations, and a deployment's runner loads this file as a script, where a string annotation
 # may no longer resolve in the module's namespace.
+import contextlib
 import functools
 import itertools
 import json
 import os
 import queue
+import signal
 import socket
 import subprocess
+import threading
 import uuid
 from collections.abc import Callable, Iterator
 from datetime import datetime
@@ -191,21 +194,25 @@ def enrich(
         for row in summary.rows:
             if writer is not None and row.status == FAILED_BEFORE:
                 add_target(writer, summary.recipe, row, {})
-        for fut in _in_flight(work, workers):
-            outcomes = fut.result()
-            # A batch a full disk stopped: what it computed is committed, then the run stops.
-            fault = next((o.fault for o in outcomes if o.fault), None)
-            outcomes = [o for o in outcomes if not o.fault]
-            ids = commit_patiently(cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w))
-            for o in outcomes:
-                row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
-                if writer is not None:
-                    add_target(writer, summary.recipe, row, o.extra or {})
-            save_run(cat, summary)  # what is committed is on record, whatever happens next
-            _release(fut, outcomes)
-            progress.advance(len(outcomes))
-            if fault is not None:
-                raise DiskFull.said(fault)
+        done: queue.SimpleQueue = queue.SimpleQueue()
+        with _ctrl_c_into(done):
+            for fut in _in_flight(work, workers, done):
+                outcomes = fut.result()
+                # A batch a full disk stopped: what it computed is committed, then the run stops.
+                fault = next((o.fault for o in outcomes if o.fault), None)
+                outcomes = [o for o in outcomes if not o.fault]
+                ids = commit_patiently(
+                    cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w)
+                )
+                for o in outcomes:
+                    row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
+                    if writer is not None:
+                        add_target(writer, summary.recipe, row, o.extra or {})
+                save_run(cat, summary)  # what is committed is on record, whatever happens next
+                _release(fut, outcomes)
+                progress.advance(len(outcomes))
+                if fault is not None:
+                    raise DiskFull.said(fault)
     except BaseException as e:
         _abandon(cat, summary, writer, e)
         raise
@@ -256,15 +263,44 @@ def _abandon(cat: Catalog, summary: RunSummary, writer, e: BaseException) -> Non
         pass  # the record stays "running": fsck lists it
 
 
-def _in_flight(work: list[Callable], workers: int) -> Iterator:
+_INTERRUPT = object()  # put among the completed batches by a Ctrl-C (``_ctrl_c_into``)
+
+
+@contextlib.contextmanager
+def _ctrl_c_into(done: queue.SimpleQueue) -> Iterator[None]:
+    """A Ctrl-C while the batches run is raised (KeyboardInterrupt) where the flow waits for the
+    next completed batch (``_in_flight``), not wherever the main thread happens to be: one that
+    landed in Prefect's submit came out of pydantic as a PydanticSerializationError traceback
+    (status 1), and a commit under way ends first. A second Ctrl-C raises at once (a commit
+    waiting for another writer's lock). Only where Ctrl-C raises KeyboardInterrupt (the main
+    thread, SIGINT not ignored)."""
+    if threading.current_thread() is not threading.main_thread() or (
+        signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield
+        return
+
+    def ctrl_c(*_) -> None:
+        signal.signal(signal.SIGINT, previous)
+        done.put(_INTERRUPT)  # SimpleQueue.put is reentrant: safe in a signal handler
+
+    previous = signal.signal(signal.SIGINT, ctrl_c)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _in_flight(work: list[Callable], workers: int, done: queue.SimpleQueue | None = None) -> Iterator:
     """Submit the batches a few at a time (two per worker) and yield each future as it
     completes. Not all at once: a finished future keeps its result (for a process pool, the
     pickled batch) for as long as anything holds it, so a flow that mapped every batch up
     front would hold them all to the end and its memory would grow with the number of
     targets. Completion comes through a queue, not ``as_completed``: each of its generators
     leaves callbacks on the futures still pending, and those chain every finished future to
-    the pending ones, so none would be freed either."""
-    done: queue.SimpleQueue = queue.SimpleQueue()
+    the pending ones, so none would be freed either. ``done``: that queue (a Ctrl-C comes
+    through it too, ``_ctrl_c_into``)."""
+    done = queue.SimpleQueue() if done is None else done
     todo = iter(work)
     running = 0
 
@@ -276,6 +312,8 @@ def _in_flight(work: list[Callable], workers: int) -> Iterator:
         running += 1
     while running:
         fut = done.get()
+        if fut is _INTERRUPT:
+            raise KeyboardInterrupt
         running -= 1
         for batch in itertools.islice(todo, 1):
             start(batch)
