@@ -131,7 +131,7 @@ def test_a_disk_that_fills_mid_run_stops_each_recipe_of_a_nightly_in_one_line(sm
     assert out.returncode == 1, out.stderr[-3000:]
     assert "Traceback" not in out.stderr and "Crash" not in out.stderr, out.stderr[-3000:]
     stopped = [line for line in out.stdout.splitlines() if line.startswith("stopped recipe")]
-    assert [s.split(":")[0] for s in stopped] == [f"stopped recipe {recipes / 'a.toml'}", f"stopped recipe {recipes / 'b.toml'}"]
+    assert [s.split(":")[0] for s in stopped] == [f"stopped recipe {recipes / r}" for r in ("a.toml", "b.toml")]
     assert all("disk full while writing " + str(cat) in s for s in stopped), stopped
     assert out.stdout.strip().splitlines()[-1].endswith("0 broken recipe(s), 2 stopped recipe(s)"), out.stdout
     after = _readable(cat)

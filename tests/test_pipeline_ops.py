@@ -167,9 +167,8 @@ def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, p
     assert rc == 130, err[-3000:]
     lines = err.strip().splitlines()
     assert lines[0].startswith("prefect: temporary local API"), err[-3000:]  # said before the run
-    assert lines[1:] == ["mana enrich: interrupted; what was committed stays, the same command does the rest"], (
-        err[-3000:]
-    )
+    interrupted = "mana enrich: interrupted; what was committed stays, the same command does the rest"
+    assert lines[1:] == [interrupted], err[-3000:]
     assert took < 15, f"ended {took:.1f} s after the Ctrl-C"
     _, alive = psutil.wait_procs(family, timeout=WAIT_S)
     assert alive == [], [" ".join(c.cmdline()) for c in alive]
