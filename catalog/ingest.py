@@ -26,6 +26,7 @@ from .descriptors import columns_of
 from .errors import CatalogError
 from .identity import StagedClip, check_motion, clip_id_of, motion_digest, skeleton_id
 from .lifeline import exit_with_parent
+from .space import check_room, clips_bytes
 from .store import Catalog
 
 # dataset-2_walk-turn-left_elderly_001 → content:walk-turn-left, style:elderly, take:001
@@ -349,6 +350,8 @@ class IngestSink:
 
     def flush(self) -> None:
         if self.pending:
+            # A full disk is said before the commit starts its shard (catalog/space.py).
+            check_room(f"{self.catalog.shards}/", clips_bytes(s.motion for s in self.pending))
             added = self.catalog.commit(self.pending)
             self.report.added.extend(r["clip_id"] for r in added)
             self.report.already_present += len(self.pending) - len(added)

@@ -9,12 +9,14 @@ Per-target failures are recorded, not raised.
 # No ``from __future__ import annotations``: Prefect validates a flow's parameters against its
 # annotations, and a deployment's runner loads this file as a script, where a string annotation
 # may no longer resolve in the module's namespace.
+import contextlib
 import functools
 import hashlib
 import itertools
 import json
 import os
 import queue
+import signal
 import socket
 import subprocess
 import threading
@@ -39,6 +41,7 @@ from catalog import Catalog
 from catalog.enrich import Plan, batches, commit_patiently
 from catalog.recipes import RecipeError, load_recipe, recipe_of
 from catalog.runs import CACHED, COMPUTED, FAILED, FAILED_BEFORE, ROW_METRICS, RunRow, RunSummary, save_run
+from catalog.space import DiskFull, disk_full_message
 from engine import flags
 from engine.errors import printable
 from flows.local_api import use_local_api
@@ -270,17 +273,26 @@ def enrich(
                 _log_row(log, row)
                 if writer is not None:
                     add_target(writer, summary.recipe, row, {})
-        for fut in _in_flight(work, workers):
-            outcomes = fut.result()
-            ids = commit_patiently(cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w))
-            for o in outcomes:
-                row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
-                _log_row(log, row)
-                if writer is not None:
-                    add_target(writer, summary.recipe, row, o.extra or {})
-            save_run(cat, summary)  # what is committed is on record, whatever happens next
-            _release(fut, outcomes)
-            progress.advance(len(outcomes))
+        done: queue.SimpleQueue = queue.SimpleQueue()
+        with _ctrl_c_into(done):
+            for fut in _in_flight(work, workers, done):
+                outcomes = fut.result()
+                # A batch a full disk stopped: what it computed is committed, then the run stops.
+                fault = next((o.fault for o in outcomes if o.fault), None)
+                outcomes = [o for o in outcomes if not o.fault]
+                ids = commit_patiently(
+                    cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w)
+                )
+                for o in outcomes:
+                    row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
+                    _log_row(log, row)
+                    if writer is not None:
+                        add_target(writer, summary.recipe, row, o.extra or {})
+                save_run(cat, summary)  # what is committed is on record, whatever happens next
+                _release(fut, outcomes)
+                progress.advance(len(outcomes))
+                if fault is not None:
+                    raise DiskFull.said(fault)
     except BaseException as e:
         _abandon(cat, summary, writer, e)
         raise
@@ -392,15 +404,44 @@ def _abandon(cat: Catalog, summary: RunSummary, writer, e: BaseException) -> Non
         pass  # the record stays "running": fsck lists it
 
 
-def _in_flight(work: list[Callable], workers: int) -> Iterator:
+_INTERRUPT = object()  # put among the completed batches by a Ctrl-C (``_ctrl_c_into``)
+
+
+@contextlib.contextmanager
+def _ctrl_c_into(done: queue.SimpleQueue) -> Iterator[None]:
+    """A Ctrl-C while the batches run is raised (KeyboardInterrupt) where the flow waits for the
+    next completed batch (``_in_flight``), not wherever the main thread happens to be: one that
+    landed in Prefect's submit came out of pydantic as a PydanticSerializationError traceback
+    (status 1), and a commit under way ends first. A second Ctrl-C raises at once (a commit
+    waiting for another writer's lock). Only where Ctrl-C raises KeyboardInterrupt (the main
+    thread, SIGINT not ignored)."""
+    if threading.current_thread() is not threading.main_thread() or (
+        signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield
+        return
+
+    def ctrl_c(*_) -> None:
+        signal.signal(signal.SIGINT, previous)
+        done.put(_INTERRUPT)  # SimpleQueue.put is reentrant: safe in a signal handler
+
+    previous = signal.signal(signal.SIGINT, ctrl_c)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _in_flight(work: list[Callable], workers: int, done: queue.SimpleQueue | None = None) -> Iterator:
     """Submit the batches a few at a time (two per worker) and yield each future as it
     completes. Not all at once: a finished future keeps its result (for a process pool, the
     pickled batch) for as long as anything holds it, so a flow that mapped every batch up
     front would hold them all to the end and its memory would grow with the number of
     targets. Completion comes through a queue, not ``as_completed``: each of its generators
     leaves callbacks on the futures still pending, and those chain every finished future to
-    the pending ones, so none would be freed either."""
-    done: queue.SimpleQueue = queue.SimpleQueue()
+    the pending ones, so none would be freed either. ``done``: that queue (a Ctrl-C comes
+    through it too, ``_ctrl_c_into``)."""
+    done = queue.SimpleQueue() if done is None else done
     todo = iter(work)
     running = 0
 
@@ -412,6 +453,8 @@ def _in_flight(work: list[Callable], workers: int) -> Iterator:
         running += 1
     while running:
         fut = done.get()
+        if fut is _INTERRUPT:
+            raise KeyboardInterrupt
         running -= 1
         for batch in itertools.islice(todo, 1):
             start(batch)
@@ -500,8 +543,10 @@ def nightly(
 ) -> State:
     """Every ``*.toml`` recipe in a folder, one after the other, then a summary: ``recipes``
     (a ``RunSummary`` each), ``broken`` (the recipes that could not be read: path and reason),
-    and the counts over all of them — the data of the run's final state (``summary_of``):
-    Failed, naming them, if a recipe's run failed or a recipe is broken, else Completed.
+    ``stopped`` (the runs a full disk stopped, having committed what they could: path and
+    reason), and the counts over all of them — the data of the run's final state
+    (``summary_of``): Failed, naming them, if a recipe's run failed, a recipe is broken or a
+    full disk stopped one, else Completed.
 
     Each recipe's enrich subflow runs on a copy of this flow's task runner (a subflow would
     otherwise use its own decorator's default, whatever runner the nightly run was given).
@@ -511,6 +556,7 @@ def nightly(
     paths = sorted(folder.glob("*.toml"))
     results: list[RunSummary] = []
     broken = []
+    stopped = []
     runner = FlowRunContext.get().task_runner
     for p in paths:
         try:
@@ -522,15 +568,23 @@ def nightly(
         except RecipeError as e:  # a broken recipe stops only itself
             # The path escaped (a newline in a file name), as the error already has it.
             broken.append({"recipe": printable(str(p)), "reason": str(e).splitlines()[0]})
+        except OSError as e:  # so does a full disk: another recipe may have nothing to write
+            if (full := disk_full_message(e)) is None:
+                raise
+            stopped.append({"recipe": printable(str(p)), "reason": full})
     total = {k: sum(getattr(r, k) for r in results) for k in ("computed", "cached", "skipped", "failed")}
     create_table_artifact(
         table=[{"recipe": r.recipe, **{k: getattr(r, k) for k in total}} for r in results]
-        + [{"recipe": b["recipe"], "computed": 0, "cached": 0, "skipped": 0, "failed": b["reason"]} for b in broken],
+        + [
+            {"recipe": b["recipe"], "computed": 0, "cached": 0, "skipped": 0, "failed": b["reason"]}
+            for b in broken + stopped
+        ],
         key=f"nightly-summary-{catalog_key(catalog)}",
     )
-    out = {"recipes": results, "broken": broken, **total, "pid": os.getpid()}
+    out = {"recipes": results, "broken": broken, "stopped": stopped, **total, "pid": os.getpid()}
     failed = [f"{r.recipe} ({r.failed} of {r.targets} target(s) failed)" for r in results if r.failed]
     failed += [f"{b['recipe']} (broken: {b['reason']})" for b in broken]
+    failed += [f"{b['recipe']} (stopped: {b['reason']})" for b in stopped]
     if failed:
         return Failed(message=f"{len(failed)} of {len(paths)} recipe(s) failed: " + "; ".join(failed), data=out)
     warned = sum(1 for r in results for row in r.rows if target_warnings(row))

@@ -19,7 +19,7 @@ import time
 from contextlib import nullcontext
 from pathlib import Path
 
-from flows.local_api import start_local_api, use_local_api
+from flows.local_api import room_for_prefect, start_local_api, use_local_api
 from flows.runners import RUNNERS, task_runner
 
 from . import jsonout, tables
@@ -68,6 +68,7 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
         print(f"prefect: server {url} (profile {profile})", file=sys.stderr, flush=True)
     else:
         home = os.environ.get("PREFECT_HOME") or str(RunFolders(Catalog(catalog).root).prefect_home)
+        room_for_prefect(Path(home))  # a full disk is said now, not at the API's start-up timeout
         used = {"api": "temporary", "profile": None, "home": home}
         env = {
             "PREFECT_HOME": home,
@@ -295,15 +296,25 @@ def _silence_shutdown_noise() -> None:
     for name in ("sqlalchemy", "sqlalchemy.pool", "prefect.server", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
     logging.getLogger("prefect.flow_runs").addFilter(_skip_catalog_errors)
+    logging.getLogger("prefect.flow_runs").addFilter(_skip_interrupt_crash)
 
 
 def _skip_catalog_errors(record) -> bool:
     """Log filter: leave out Prefect's report (with traceback) of a flow that failed on a catalog
-    error (the catalog stayed locked, say): that is the user's to read, and `mana` prints it as
-    one line."""
+    error (the catalog stayed locked, say) or a full disk: that is the user's to read, and
+    `mana` prints it as one line."""
     from catalog import CatalogError
+    from catalog.space import no_space
 
-    return not (record.exc_info and isinstance(record.exc_info[1], CatalogError))
+    e = record.exc_info[1] if record.exc_info else None
+    return not (isinstance(e, CatalogError) or no_space(e) is not None)
+
+
+def _skip_interrupt_crash(record) -> bool:
+    """Log filter: leave out Prefect's "Crash detected! Execution was aborted by an interrupt
+    signal." of a run stopped by Ctrl-C: `mana` says that it was interrupted, in one line (the
+    run's state on the server is Crashed all the same)."""
+    return not (str(record.msg).startswith("Crash detected!") and "interrupt" in record.getMessage())
 
 
 def _prefect_label() -> str:
@@ -518,11 +529,14 @@ def _nightly(args: argparse.Namespace) -> int:
             _print_recipe_line(s)
         for b in result["broken"]:
             print(f"broken recipe {b['recipe']}: {b['reason']}")
+        for b in result["stopped"]:
+            print(f"stopped recipe {b['recipe']}: {b['reason']}")
         print(
             f"nightly: {result['computed']} computed, {result['failed']} failed, "
             f"{warnings_text(result['recipes'])}, {len(result['broken'])} broken recipe(s)"
+            + (f", {len(result['stopped'])} stopped recipe(s)" if result["stopped"] else "")
         )
-    return 1 if result["failed"] or result["broken"] else 0
+    return 1 if result["failed"] or result["broken"] or result["stopped"] else 0
 
 
 def _free_port(port: int) -> bool:
