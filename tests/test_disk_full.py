@@ -17,7 +17,8 @@ from catalogs import BANDAI, RECIPE, crowded_catalog
 from subprocs import MANA, child_env
 
 from catalog.fsck import fsck
-from catalog.store import Catalog, motion_digest
+from catalog.identity import motion_digest
+from catalog.store import Catalog
 
 
 @pytest.fixture
