@@ -11,6 +11,7 @@ a temporary file, which ``fsck --repair`` removes; committed rows are never rewr
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import logging
 import os
@@ -392,21 +393,24 @@ class Catalog:
             part_bytes = sink.getvalue().to_pybytes()
             record_bytes = derivations.to_bytes(records) if records else None
 
-            def write_shard(tmp: Path) -> None:
-                # The 1.8 file format (2008) stores attributes beyond 64 KiB (the channel names
-                # of a 1000-joint skeleton); the earliest one refuses them.
-                with h5py.File(tmp, "w", libver=("v108", "latest")) as f:
-                    # The commit record: the shard is durable before its part is renamed in.
-                    f.attrs[PART_DIGEST_ATTR] = hashlib.sha256(part_bytes).hexdigest()
-                    if record_bytes is not None:
-                        f.attrs[derivations.DIGEST_ATTR] = hashlib.sha256(record_bytes).hexdigest()
-                    for files, data in extra_bytes:
-                        f.attrs[files.digest_attr] = hashlib.sha256(data).hexdigest()
-                    clips = f.create_group("clips")
-                    for s in fresh:
-                        write_clip(clips, s)
-
-            atomic_write(self.shards / shard, write_shard)
+            # The shard is made in memory and written as bytes: a disk that fills is then an
+            # OSError naming the temporary file, never HDF5 failing halfway through its own
+            # writes (whose cleanup crashed the process). The 1.8 file format (2008) stores
+            # attributes beyond 64 KiB (the channel names of a 1000-joint skeleton); the
+            # earliest one refuses them.
+            image = io.BytesIO()
+            with h5py.File(image, "w", libver=("v108", "latest")) as f:
+                # The commit record: the shard is durable before its part is renamed in.
+                f.attrs[PART_DIGEST_ATTR] = hashlib.sha256(part_bytes).hexdigest()
+                if record_bytes is not None:
+                    f.attrs[derivations.DIGEST_ATTR] = hashlib.sha256(record_bytes).hexdigest()
+                for files, data in extra_bytes:
+                    f.attrs[files.digest_attr] = hashlib.sha256(data).hexdigest()
+                clips = f.create_group("clips")
+                for s in fresh:
+                    write_clip(clips, s)
+            shard_bytes = image.getvalue()
+            atomic_write(self.shards / shard, lambda p: p.write_bytes(shard_bytes))
             for s in fresh:
                 sid = s.row["skeleton_id"]
                 path = self.skeleton_dir / f"{sid}.json"

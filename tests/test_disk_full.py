@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -137,3 +139,37 @@ def test_a_disk_that_fills_mid_run_stops_each_recipe_of_a_nightly_in_one_line(sm
     assert out.stdout.strip().splitlines()[-1].endswith("0 broken recipe(s), 2 stopped recipe(s)"), out.stdout
     after = _readable(cat)
     assert after > before  # the first recipe committed batches before the disk filled
+
+
+@pytest.mark.parametrize("leave", [0, 65_536, 400_000, 1_000_000])
+def test_a_commit_that_meets_a_full_disk_fails_cleanly_and_keeps_the_catalog(small_disk, leave):
+    """No room check first: the commit itself meets the full disk (another process filled it
+    meanwhile). The shard is made in memory, so the write is an OSError naming the file, the
+    process ends normally, and nothing committed before is touched."""
+    disk = small_disk(4)
+    walk = BANDAI / "dataset-2_walk_normal_001.bvh"
+    others = sorted(str(p) for p in BANDAI.glob("*.bvh") if p != walk)  # a batch of ~2 MB
+    script = textwrap.dedent(f"""
+        import errno, shutil, sys
+        from catalog.ingest import ingest, stage
+        from catalog.store import Catalog
+        from engine.bvh import read_bvh
+        cat = Catalog.create({str(disk / "cat")!r})
+        assert ingest(cat, [{str(walk)!r}], workers=1).ok
+        staged = [stage(p, read_bvh(p), [], {{}}) for p in {others!r}]
+        with open({str(disk / "filler")!r}, "ab") as f:
+            f.write(bytes(max(0, shutil.disk_usage({str(disk)!r}).free - {leave})))
+        try:
+            cat.commit(staged)
+        except OSError as e:
+            print("ENOSPC" if e.errno == errno.ENOSPC else repr(e))
+            sys.exit(3)
+        print("committed")
+    """)
+    p = subprocess.run([sys.executable, "-c", script], env=child_env(), capture_output=True, text=True, timeout=120)
+    assert p.returncode in (0, 3), (p.returncode, p.stderr[-2000:])  # never a crash (-11, 139)
+    assert "Traceback" not in p.stderr and "Exception ignored" not in p.stderr, p.stderr[-2000:]
+    assert p.stdout.strip() in ("committed", "ENOSPC"), p.stdout
+    (disk / "filler").unlink()
+    assert _readable(disk / "cat") == (1 + len(others) if p.stdout.strip() == "committed" else 1)
+    assert not list((disk / "cat" / "shards").glob(".tmp-*")), "the temporary shard is removed"
