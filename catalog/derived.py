@@ -13,7 +13,7 @@ from .creation import utc_now
 from .describe import derived_name, nominal_fps
 from .descriptors import columns_of
 from .identity import StagedClip, clip_id_of, motion_digest, skeleton_id
-from .schema import DERIVATION_FIELDS, QUALITY
+from .schema import DERIVATION_FIELDS, QUALITY, STYLE_SCORE_VERSION
 from .store import Catalog
 
 
@@ -45,6 +45,7 @@ class DerivedClip:
     run: dict[str, str | None] = field(default_factory=dict)
     derivation_key: str | None = None
     b_name: str | None = None  # B's readable name (its row's ``name``); B's clip id if it has none
+    style_score: float | None = None  # catalog/style_score.py: None when there is none
 
 
 def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[str]:
@@ -84,6 +85,7 @@ def stage_derived(item: DerivedClip) -> StagedClip:
         **{k: item.metrics.get(k) for k in QUALITY},
         "name": derived_name(item.b_name or _b_id(item), item.recipe),
         "frame_time": float(m.frame_time),
+        "style_score": item.style_score,
         **columns_of(m),
     }
     row["warnings"] = warning_names(row)  # decided once, at commit (engine/flags.py): queryable
@@ -92,6 +94,7 @@ def stage_derived(item: DerivedClip) -> StagedClip:
     provenance = {k: v for k, v in row.items() if k not in ("ingested_at", "created_at")}
     provenance["created_at"] = now.isoformat()
     provenance["params"] = item.params
+    provenance["style_score_version"] = STYLE_SCORE_VERSION
     # A B' without a derivation key (made outside a recipe's plan) is not a derivation to record.
     derivation = {k: row[k] for k in DERIVATION_FIELDS} if item.derivation_key else None
     return StagedClip(row=row, motion=m, provenance=json.dumps(provenance, sort_keys=True), derivation=derivation)

@@ -30,12 +30,13 @@ from .cache import RATIO_MARGIN, CachedResult, ResultCache, Target, b_prime_prob
 from .derived import DerivedClip, Parent, stage_all
 from .describe import captured_name
 from .errors import CatalogError, CatalogLocked
-from .identity import check_motion
+from .identity import check_motion, skeleton_id
 from .lock import lock_timeout
 from .recipes import Recipe, Resolved, resolve
 from .schema import QUALITY
 from .space import RUN_RESERVE, check_room, clips_bytes, disk_full_message
 from .store import Catalog
+from .style_score import StyleScorer
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,8 @@ class Plan:
     todo: list[Job]
     done: dict[str, str]  # target clip id → existing B' clip id (same derivation key)
     known_failures: dict[str, str] = field(default_factory=dict)  # target → the engine's reason, cached
+    # The style classifier of the run's commits (catalog/style_score.py): trained once per run.
+    scorer: StyleScorer = field(default_factory=StyleScorer)
 
     @property
     def recipe(self) -> Recipe:
@@ -344,6 +347,7 @@ def commit_outcomes(
     for k, (a, ap) in enumerate(resolved.pairs):
         pair_parents += [Parent("a", a["clip_id"], a["digest"], k), Parent("a_prime", ap["clip_id"], ap["digest"], k)]
     for o, motion in ok:
+        o.diagnostics["style_score"] = _style_score(catalog, the_plan, o, motion)
         items.append(
             DerivedClip(
                 motion=motion,
@@ -356,6 +360,7 @@ def commit_outcomes(
                 run=run or {},
                 derivation_key=o.job.key,
                 b_name=o.job.name,
+                style_score=o.diagnostics["style_score"],
             )
         )
     staged = stage_all(items)
@@ -365,6 +370,16 @@ def commit_outcomes(
     catalog.commit(staged)
     # The derived clip id is content: the id the commit gives it, or already gave it.
     return {o.job.target: st.row["clip_id"] for (o, _), st in zip(ok, staged, strict=True)}
+
+
+def _style_score(catalog: Catalog, the_plan: Plan, o: Outcome, b_prime: Motion) -> float | None:
+    """B''s style score (catalog/style_score.py), None where there is none or the engine
+    cannot measure it."""
+    try:
+        return the_plan.scorer.score(catalog, b_prime, o.job.target, skeleton_id(b_prime.skeleton), list(o.job.tags),
+                                     list(the_plan.recipe.set_tags))
+    except EngineError:
+        return None
 
 
 # A run waits this many lock timeouts (10 min by default) for another writer before it gives

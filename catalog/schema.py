@@ -6,6 +6,8 @@ import pyarrow as pa
 
 from engine.descriptor import DESCRIPTOR_VERSION, LENGTH
 
+STYLE_SCORE_VERSION = "1"  # the definition of ``style_score`` (catalog/style_score.py): bump when it changes
+
 INDEX_VERSION = "1"
 
 PARENT = pa.struct(
@@ -88,8 +90,19 @@ INDEX_SCHEMA = pa.schema(
             "null when it could not be computed (fsck --repair adds it as a descriptor record)",
         ),
         column("descriptor_version", pa.string(), "the definition of `descriptor` (DESCRIPTOR_VERSION)"),
+        column(
+            "style_score",
+            pa.float64(),
+            "derived: how much more it looks like the recipe's style: tag than like B's, by the catalog's "
+            "style classifier (catalog/style_score.py): 0 like B's style, 1 like the target's; null without "
+            "a style tag on both, or captures of both styles, and in parts from before",
+        ),
     ],
-    metadata={"mana.index.version": INDEX_VERSION, "mana.descriptor.version": DESCRIPTOR_VERSION},
+    metadata={
+        "mana.index.version": INDEX_VERSION,
+        "mana.descriptor.version": DESCRIPTOR_VERSION,
+        "mana.style_score.version": STYLE_SCORE_VERSION,
+    },
 )
 
 COLUMNS = tuple(INDEX_SCHEMA.names)
