@@ -10,6 +10,7 @@ reads the same (counts, failures and new clips are derived from its rows either 
 from __future__ import annotations
 
 import json
+import statistics
 from dataclasses import asdict, dataclass, field, fields
 from datetime import UTC, datetime
 from pathlib import Path
@@ -65,6 +66,7 @@ class RunRow:
     verdict: str | None = None
     reason: str | None = None
     warnings: list[str] = field(default_factory=list)  # engine/flags.py: the index's ``warnings``
+    style_score: float | None = None  # catalog/style_score.py: the index's ``style_score``
 
     @classmethod
     def from_dict(cls, d: dict) -> RunRow:
@@ -152,6 +154,7 @@ class RunSummary:
             reason=o.error,
             **{k: o.diagnostics.get(k) for k in ROW_METRICS},
             warnings=warning_names(o.diagnostics) if o.status != FAILED else [],
+            style_score=o.diagnostics.get("style_score") if o.status != FAILED else None,
         )
         self.rows.append(row)
         for p in o.diagnostics.get("excluded_pairs") or []:
@@ -225,6 +228,12 @@ class RunSummary:
         return sum(bool(r.warnings) for r in self.rows if r.status in (COMPUTED, CACHED))
 
     @property
+    def median_style_score(self) -> float | None:
+        """The median style score (catalog/style_score.py, 0 like B's style, 1 like the target's)
+        of the B' this run made that have one; None when none has."""
+        return median_style_score([self])
+
+    @property
     def clips(self) -> list[str]:
         """The B' this run committed (computed or taken from the cache), in target order."""
         return [r.b_prime for r in self.rows if r.status in (COMPUTED, CACHED) and r.b_prime]
@@ -237,7 +246,8 @@ class RunSummary:
         d = asdict(self)
         head = {k: d.pop(k) for k in ("recipe", "run_id", "run_name", "recipe_params", "examples", "targets")}
         head["task_runner"] = d.pop("task_runner")
-        counts = {k: getattr(self, k) for k in ("computed", "cached", "skipped", "failed", "with_warnings", "warnings")}
+        counts = {k: getattr(self, k) for k in (
+            "computed", "cached", "skipped", "failed", "with_warnings", "warnings", "median_style_score")}
         derived = {"failures": self.failures, "clips": self.clips}
         return head | counts | derived | {"excluded_pairs": d.pop("excluded_pairs"), "rows": d.pop("rows")} | d
 
@@ -274,6 +284,21 @@ def warnings_text(summaries: list[RunSummary]) -> str:
     counts = {k: sum(s.warnings.get(k, 0) for s in summaries) for k in WARNING_NAMES}
     named = ", ".join(f"{k} {c}" for k, c in counts.items() if c)
     return f"{n} with warnings" + (f": {named}" if named else "")
+
+
+def median_style_score(summaries: list[RunSummary]) -> float | None:
+    """The median style score of every B' the runs made (computed or from the cache) that has
+    one; None when none has."""
+    scores = [r.style_score for s in summaries for r in s.rows
+              if r.status in (COMPUTED, CACHED) and r.style_score is not None]  # fmt: skip
+    return float(statistics.median(scores)) if scores else None
+
+
+def style_text(summaries: list[RunSummary]) -> str:
+    """The runs' median style score as the CLI's summary lines say it (``, median style score
+    0.62``); "" when no B' has one."""
+    m = median_style_score(summaries)
+    return "" if m is None else f", median style score {m:.2f}"
 
 
 def process_started(pid: int) -> float | None:

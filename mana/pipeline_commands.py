@@ -398,7 +398,7 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
     """A ``catalog.runs.RunSummary`` as ``mana enrich`` prints it: a table of targets and the
     counts, or with ``fmt="json"`` the counts, failures and new clips. ``name_of``: a target's
     readable name (``catalog.enrich.Plan.name_of``) for the targets a dry run would compute."""
-    from catalog.runs import warnings_text
+    from catalog.runs import style_text, warnings_text
 
     already = summary.skipped + summary.cached
     if fmt == "json":
@@ -448,6 +448,7 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
         f"computed {summary.computed}, already done {already} "
         f"({summary.skipped} derived before, {summary.cached} from cache), failed {summary.failed}, "
         + warnings_text([summary])
+        + style_text([summary])
         + (f" · ran on {summary.task_runner}" if summary.computed or summary.cached else "")
     )
     names = {r.target: r.name for r in summary.rows}
@@ -477,11 +478,12 @@ _QUIET_STATUSES = {"already derived"}
 def _print_recipe_line(summary) -> None:
     """One recipe (a ``catalog.runs.RunSummary``) of a nightly run: a line of counts, then one
     line per target that changed or failed."""
-    from catalog.runs import warnings_text
+    from catalog.runs import style_text, warnings_text
 
     counts = (
         f"recipe {summary.recipe}: {summary.computed} computed, {summary.cached} from cache, "
         f"{summary.skipped} already derived, {summary.failed} failed, {warnings_text([summary])}"
+        f"{style_text([summary])}"
     )
     print(counts + (f" · report {summary.report}" if summary.report else ""))
     for r in summary.rows:
@@ -523,7 +525,7 @@ def _nightly(args: argparse.Namespace) -> int:
         out = {k: v for k, v in result.items() if k != "pid"}
         jsonout.emit(out | {"recipes": [s.to_dict() for s in result["recipes"]]}, default=str)
     else:
-        from catalog.runs import warnings_text
+        from catalog.runs import style_text, warnings_text
 
         for s in result["recipes"]:
             _print_recipe_line(s)
@@ -533,7 +535,8 @@ def _nightly(args: argparse.Namespace) -> int:
             print(f"stopped recipe {b['recipe']}: {b['reason']}")
         print(
             f"nightly: {result['computed']} computed, {result['failed']} failed, "
-            f"{warnings_text(result['recipes'])}, {len(result['broken'])} broken recipe(s)"
+            f"{warnings_text(result['recipes'])}{style_text(result['recipes'])}, "
+            f"{len(result['broken'])} broken recipe(s)"
             + (f", {len(result['stopped'])} stopped recipe(s)" if result["stopped"] else "")
         )
     return 1 if result["failed"] or result["broken"] or result["stopped"] else 0

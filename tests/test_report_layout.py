@@ -40,7 +40,8 @@ def run_report(tmp_path_factory) -> tuple[Path, dict[str, str]]:
         r = rows[label]
         return RunRow(r["clip_id"], status, r["name"], tags=list(r["tags"]), **kw)
 
-    metrics = {"fit_residual": 0.37, "length_ratio": 1.0, "foot_slide_after": 0.12, "cleanup_max_joint_change": 14.0}
+    metrics = {"fit_residual": 0.37, "length_ratio": 1.0, "foot_slide_after": 0.12, "cleanup_max_joint_change": 14.0,
+               "style_score": 0.6172839}
     s = RunSummary(recipe="style-elderly", run_id="5eed1a7e" * 4, examples=[[ids["walk_normal_001"],
                    ids["walk_elderly_001"]]], recipe_params={"name": "style-elderly", "w_a": 8.0, "shrink": 0.5})
     s.rows = [
@@ -101,7 +102,7 @@ def test_run_report_leads_with_results_that_fit(browser, run_report, width, tmp_
         assert pg.evaluate("(() => { const w = document.querySelector('.tablewrap');"
                            " return w.scrollWidth - w.clientWidth; })()") <= 0
         headers = pg.locator("#targets th").all_inner_texts()
-        assert len(headers) == 13 and headers[-1] == "warnings"
+        assert len(headers) == 14 and headers[-1] == "warnings" and "style_score" in headers
         warn_th = _box(pg, "#targets th:last-child")
         assert warn_th["right"] <= wrap["right"] and warn_th["bottom"] < 900  # on the first screen
         # The summary first, then the table, both on the first screen; the player after them.

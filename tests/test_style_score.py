@@ -5,6 +5,7 @@ there is no style to score, queryable."""
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -24,8 +25,10 @@ from catalog.ingest import ingest
 from catalog.integrity import PART_DIGEST_ATTR
 from catalog.query import sql
 from catalog.recipes import parse_recipe
+from catalog.runs import RunSummary, style_text
 from catalog.schema import INDEX_SCHEMA
 from catalog.style_score import fit, tag_value, train
+from mana.pipeline_commands import _print_summary
 from tests.catalogs import BANDAI
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,6 +92,18 @@ def test_a_derived_clip_is_scored_at_commit_and_queryable(cat):
     assert [r["clip_id"] for r in json_rows(out.stdout)] == [row["clip_id"]]
     got = sql(cat, "SELECT clip_id, style_score FROM clips WHERE style_score IS NOT NULL")
     assert list(got["clip_id"]) == [row["clip_id"]] and got["style_score"][0] == pytest.approx(score)
+
+
+def test_the_run_summary_line_says_the_median_style_score(cat, capsys):
+    row = _enrich(cat, _recipe(["style:elderly"]))
+    summary = RunSummary.planned(row["plan"], "run-1")
+    summary.add(row["outcome"], row["clip_id"], "run_normal_001")
+    assert summary.median_style_score == pytest.approx(row["style_score"])
+    again = RunSummary.from_dict(json.loads(json.dumps(summary.to_dict())))
+    assert again.rows[0].style_score == pytest.approx(row["style_score"])
+    _print_summary(summary, "table")
+    assert f"median style score {row['style_score']:.2f}" in capsys.readouterr().out
+    assert style_text([RunSummary.planned(row["plan"], "none")]) == ""
 
 
 def test_b_scores_0_and_a_real_capture_of_the_target_style_1(cat):

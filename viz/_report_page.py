@@ -50,6 +50,9 @@ def legend_of(fit_residual: float, length_ratio: tuple[float, float], joint_chan
          "units (cm for the sample skeletons) per contact frame."),
         ("cleanup_max_joint_change", "largest change of a joint's rotation made by the foot cleanup, degrees. "
          f"Warning at {joint_change:g}&deg; or more."),
+        ("style_score", "how much more B&prime; looks like the recipe's style than like B's, by the catalog's "
+         "style classifier: 0 like B's style, 1 like the target's (above 0.5: nearer the target); empty when "
+         "B or the recipe has no style tag, or the catalog no captures of one of them."),
         ("verdict", "why an example pair was left out of the fit (too short, too far from its partner); "
          "empty when every pair was used. Always a warning."),
         ("frames", "frames of B (and B&prime;) as captured/derived; the player shows at most 15 fps."),

@@ -57,6 +57,7 @@ def add_target(writer: ReportWriter, recipe: str, row: RunRow, encoded: dict[str
             "length_ratio": row.length_ratio,
             "foot_slide_after": row.foot_slide_after,
             "cleanup_max_joint_change": row.cleanup_max_joint_change,
+            "style_score": row.style_score,  # catalog/style_score.py: 0 like B's style, 1 like the target's
             # Which example pair was left out, and why (engine/pairs.py): "" when all were fit.
             "verdict": row.verdict or "",
             "title": f"{name}  →  {recipe}",
