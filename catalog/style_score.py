@@ -37,7 +37,7 @@ from .errors import CatalogError
 from .schema import STYLE_SCORE_VERSION
 from .store import Catalog
 
-__all__ = ["STYLE_SCORE_VERSION", "StyleModel", "StyleScorer", "fit", "reference_of", "tag_value", "train"]
+__all__ = ["STYLE_SCORE_VERSION", "StyleModel", "StyleScorer", "build", "fit", "reference_of", "tag_value", "train"]
 
 
 def tag_value(tags: list[str] | tuple[str, ...], key: str) -> str | None:
@@ -115,18 +115,24 @@ def train(catalog: Catalog, skeleton_id: str) -> StyleModel | None:
     t = t.filter(pc.and_(pc.equal(t.column("kind"), "captured"), pc.equal(t.column("skeleton_id"), skeleton_id)))
     rows = [r for r in t.select(["clip_id", "tags"]).to_pylist()
             if tag_value(r["tags"], "style") and tag_value(r["tags"], "content")]  # fmt: skip
-    ids, motions = [], []
+    ids, motions, kept = [], [], []
     for r, m in zip(rows, catalog.read_motions([r["clip_id"] for r in rows]), strict=True):
         if isinstance(m, Motion):  # a clip that cannot be read trains nothing (fsck says why)
             ids.append(r["clip_id"])
             motions.append(m)
-    if not motions:
-        return None
-    kept = [r for r in rows if r["clip_id"] in set(ids)]
-    joints, ref = reference_of(motions)
-    x = np.stack([style_features(m, ref, joints) for m in motions])
+            kept.append(r)
     styles = [tag_value(r["tags"], "style") or "" for r in kept]
     groups = [f"{tag_value(r['tags'], 'content')}/{tag_value(r['tags'], 'take') or ''}" for r in kept]
+    return build(motions, styles, groups, ids)
+
+
+def build(motions: list[Motion], styles: list[str], groups: list[str], ids: list[str]) -> StyleModel | None:
+    """The style classifier of captures of one skeleton (``train``, or the benchmark's files):
+    their styles, content groups and ids; None when they make none."""
+    if not motions:
+        return None
+    joints, ref = reference_of(motions)
+    x = np.stack([style_features(m, ref, joints) for m in motions])
     centroids = fit(x, styles, groups)
     if centroids is None:
         return None
