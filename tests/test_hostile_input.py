@@ -543,9 +543,8 @@ def test_a_broken_recipe_file_stops_only_itself_in_a_nightly(tmp_path):
         " ([examples] with a/a_prime or pairs)",
         f"broken recipe {recipes}/d-fifo.toml: recipe {recipes}/d-fifo.toml: a FIFO, not a regular file",
     ]
-    # The one B' is scored (walk normal and elderly are captured): its median style score is said.
-    assert re.fullmatch(r"nightly: 1 computed, 0 failed, 0 with warnings, median style score [01]\.\d\d, "
-                        r"4 broken recipe\(s\)", lines[-1]), lines[-1]
+    # Its recipe sets no style: tag, so its B' has no style score and the line says none.
+    assert lines[-1] == "nightly: 1 computed, 0 failed, 0 with warnings, 4 broken recipe(s)"
     assert any(line.startswith("recipe elderly: 1 computed") for line in lines)
 
 
