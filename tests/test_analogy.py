@@ -63,17 +63,23 @@ def test_retimed_example_retimes_b(clip, s):
     assert d < 1.0
 
 
-def test_turning_and_moving_b_turns_and_moves_b_prime(clip):
+@pytest.mark.parametrize("cleanup, tolerance", [(False, 1e-6), (True, 1e-3)])
+def test_turning_and_moving_b_turns_and_moves_b_prime(clip, cleanup, tolerance):
+    """Exactly, up to rounding, without the cleanup; with it, to a thousandth of the body's
+    height: its foot contacts are thresholded decisions on heights and speeds, and rounding
+    noise of the turned input can move a contact's edge by a frame (seen: 0.08 cm on five
+    frames of one foot, with numpy 2.4 and scipy 1.17)."""
     a, ap, b = clip("walk_normal_001"), clip("walk_elderly_001"), clip("run_normal_001")
-    base = analogize(a, ap, b).motion
-    moved = analogize(a, ap, _turn_and_shift(b, 120.0, shift=(250.0, -80.0))).motion
+    config = AnalogyConfig(cleanup=cleanup)
+    base = analogize(a, ap, b, config).motion
+    moved = analogize(a, ap, _turn_and_shift(b, 120.0, shift=(250.0, -80.0)), config).motion
     root = travelling_root(b.skeleton, [b])  # the still joint_Root above it is not moved
     p, q = K.positions(base)[:, root:], K.positions(moved)[:, root:]
     # Expected: the same rigid motion about +Y through the world origin, then the shift.
     expected = quat.from_yaw(np.full(p.shape[0], np.deg2rad(120.0)))
     rotated = np.stack([quat.apply(expected, p[:, k]) for k in range(p.shape[1])], axis=1)
     rotated[..., [0, 2]] += [250.0, -80.0]
-    assert np.abs(rotated - q).max() < 1e-6 * K.body_height(b)
+    assert np.abs(rotated - q).max() < tolerance * K.body_height(b)
 
 
 def test_keep_root_keeps_b_path_shape(clip):
