@@ -17,15 +17,16 @@ import pyarrow.compute as pc
 
 from engine.motion import Motion
 
-from . import descriptors
+from . import descriptors, tagedits
 from .atomic import ATOMIC_TMP, listdir
 from .derivations import batch_of, check_records
 from .errors import SHARD_ERRORS, CatalogError, first_line
 from .identity import motion_digest
 from .integrity import cleanup_candidates
+from .records import RecordFiles
 from .runfolders import RunFolders
 from .runs import RunSummary, process_started
-from .schema import DERIVATION_SCHEMA, INDEX_SCHEMA
+from .schema import INDEX_SCHEMA
 from .store import Catalog
 
 
@@ -99,6 +100,7 @@ def fsck(catalog: Catalog, repair: bool = False, recompute: bool = False, sample
         _check_shard(catalog, shard, [r for r in rows if r["skeleton_id"] not in bad_skeletons], report)
     _check_derivations(catalog, table, report, rel)
     _check_descriptors(catalog, table, report, rel)
+    _check_tag_records(catalog, table, report, rel)
     _check_snapshots(catalog, table, report, rel)
     _check_cache(catalog, report, rel)
     _check_foreign(catalog, report, rel)
@@ -152,20 +154,7 @@ def _check_derivations(catalog: Catalog, table: pa.Table, report: FsckReport, re
     every committed derivation-record file is recorded on its shard, every record names a
     clip of the index with the same digest and a key no row or earlier record holds, and every
     derived clip's key is findable (no other clip's), so a rerun finds it done."""
-    files = catalog.derivation_files
-    accepted = {p.name for p in catalog.records.parts()} - set(catalog.skipped)
-    good = []
-    for path in files.paths():
-        if f"part-{batch_of(path)}.parquet" not in accepted:
-            continue  # a killed commit's (an orphan), or its part is the problem already named
-        rows, why = files.check(path)
-        if rows is None:
-            files.skipped[path.name] = why or ""
-            report.problem(rel(path), why or "")
-            continue
-        files.accept(path.name, rows)
-        good.append(rows)
-    records = pa.concat_tables(good) if good else DERIVATION_SCHEMA.empty_table()
+    records = _check_record_files(catalog, catalog.derivation_files, report, rel)
     for path, line in check_records(table, records)[1]:
         report.problem(path, "", line)
     owner: dict[str, str] = {}
@@ -184,17 +173,34 @@ def _check_descriptors(catalog: Catalog, table: pa.Table, report: FsckReport, re
     bad = np.flatnonzero((why != "") & (why != "missing"))
     for i, r in zip(bad, table.select(["clip_id", "batch"]).take(pa.array(bad)).to_pylist(), strict=True):
         report.problem(f"index/part-{r['batch']}.parquet", "", f"{r['clip_id']}: descriptor {why[i]}")
-    files = catalog.descriptor_files
+    _check_record_files(catalog, catalog.descriptor_files, report, rel)
+
+
+def _check_record_files(catalog: Catalog, files: RecordFiles, report: FsckReport, rel) -> pa.Table:
+    """Every record file of one kind whose commit is accepted is its shard's record, readable,
+    of its kind's schema (catalog/records.py): the records of those that are."""
     accepted = {p.name for p in catalog.records.parts()} - set(catalog.skipped)
+    good = []
     for path in files.paths():
         if f"part-{batch_of(path)}.parquet" not in accepted:
-            continue
+            continue  # a killed commit's (an orphan), or its part is the problem already named
         rows, what = files.check(path)
         if rows is None:
             files.skipped[path.name] = what or ""
             report.problem(rel(path), what or "")
         else:
             files.accept(path.name, rows)
+            good.append(rows)
+    return pa.concat_tables(good) if good else files.schema.empty_table()
+
+
+def _check_tag_records(catalog: Catalog, table: pa.Table, report: FsckReport, rel) -> None:
+    """Tag-edit and suggestion records (catalog/tagedits.py, catalog/suggest.py): each file its
+    shard's record, each record naming a clip of the index with its digest and KEY:VALUE tags."""
+    for files in (catalog.tag_edit_files, catalog.suggestion_files):
+        records = _check_record_files(catalog, files, report, rel)
+        for path, line in tagedits.check_records(table, records, files.folder)[1]:
+            report.problem(path, "", line)
 
 
 def _repair_descriptors(catalog: Catalog, report: FsckReport) -> None:
@@ -248,6 +254,8 @@ _OWN_NAMES = {
     "skeletons": re.compile(r"s[0-9a-f]+\.json"),
     "derivations": re.compile(r"derivations-.+\.parquet"),
     "descriptors": re.compile(r"descriptors-.+\.parquet"),
+    "tag_edits": re.compile(r"tag_edits-.+\.parquet"),
+    "suggestions": re.compile(r"suggestions-.+\.parquet"),
 }
 
 
@@ -351,7 +359,8 @@ def _written_under_lock(catalog: Catalog, p: Path) -> bool:
     """Temporary files of commits (shards, index parts and records, skeletons) are written
     under the lock fsck holds; the cache's, reports' and run records' are not."""
     under_lock = (catalog.shards, catalog.index_dir, catalog.skeleton_dir, catalog.derivation_files.dir,
-                  catalog.descriptor_files.dir, catalog.root)
+                  catalog.descriptor_files.dir, catalog.tag_edit_files.dir, catalog.suggestion_files.dir,
+                  catalog.root)
     return p.parent in under_lock and p.name != "lock"
 
 

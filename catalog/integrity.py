@@ -145,6 +145,8 @@ def cleanup_candidates(catalog: Catalog) -> tuple[list[Path], list[Path]]:
         orphans += [p for p in catalog.shards.glob("shard-*.h5") if p.name not in used]
         orphans += catalog.derivation_files.orphans(parts)  # records whose commit never happened
         orphans += catalog.descriptor_files.orphans(parts)
+        orphans += catalog.tag_edit_files.orphans(parts)
+        orphans += catalog.suggestion_files.orphans(parts)
     return sorted(orphans), sorted(temp_files(catalog))
 
 
@@ -158,6 +160,8 @@ def temp_files(catalog: Catalog) -> list[Path]:
         catalog.skeleton_dir,
         catalog.derivation_files.dir,
         catalog.descriptor_files.dir,
+        catalog.tag_edit_files.dir,
+        catalog.suggestion_files.dir,
         catalog.cache_dir,
         runs.runs_dir,
     )

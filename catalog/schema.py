@@ -193,3 +193,40 @@ DESCRIPTOR_RECORD_SCHEMA = pa.schema(
     ],
     metadata={"mana.descriptor.version": DESCRIPTOR_VERSION},
 )
+
+
+# A tag-edit record: tags added to and removed from a clip after its row was committed (`mana
+# tag`). Rows are never rewritten, so each edit is kept beside them in
+# tag_edits/tag_edits-<batch>.parquet; readers apply a clip's edits in the order they were made
+# (catalog/tagedits.py).
+TAG_EDIT_SCHEMA = pa.schema(
+    [
+        column("clip_id", pa.string(), "the clip in the index", nullable=False),
+        column("digest", pa.string(), "that clip's digest", nullable=False),
+        column("added", pa.list_(pa.string()), "key:value tags the edit adds", nullable=False),
+        column("removed", pa.list_(pa.string()), "key:value tags the edit removes", nullable=False),
+        column("user", pa.string(), "who made the edit ($USER, else the login name)", nullable=False),
+        column("via", pa.string(), "what made it: 'mana tag' or 'mana tag --accept'", nullable=False),
+        column("note", pa.string(), "why, as given by --note (or the accepted suggestion's confidence)"),
+        column("created_at", pa.timestamp("us", tz="UTC"), "when the edit was made (its order)", "UTC", nullable=False),
+        column("batch", pa.string(), "the commit that added the record", nullable=False),
+    ]
+)
+
+# A suggestion record: a tag `mana suggest-tags` proposes for a clip lacking one of its key,
+# by the clip's nearest labelled neighbours (catalog/suggest.py). Kept apart from the tags:
+# readers show the newest per clip and key as `suggested_tags` until the clip has a tag of the key.
+SUGGESTION_SCHEMA = pa.schema(
+    [
+        column("clip_id", pa.string(), "the clip in the index", nullable=False),
+        column("digest", pa.string(), "that clip's digest", nullable=False),
+        column("key", pa.string(), "the tag key: 'content' or 'style'", nullable=False),
+        column("tag", pa.string(), "the key:value tag proposed", nullable=False),
+        column("confidence", pa.float64(), "distance-weighted vote share of the neighbours, in (0, 1]", nullable=False),
+        column("neighbours", pa.list_(pa.string()), "the labelled clips that voted, nearest first", nullable=False),
+        column("created_at", pa.timestamp("us", tz="UTC"), "when it was computed", "UTC", nullable=False),
+        column("batch", pa.string(), "the commit that added the record", nullable=False),
+    ]
+)
+
+SUGGESTED_TAG = pa.struct([pa.field("tag", pa.string()), pa.field("confidence", pa.float64())])

@@ -27,7 +27,7 @@ import pyarrow.parquet as pq
 
 from engine.motion import Motion, Skeleton
 
-from . import derivations, descriptors
+from . import derivations, descriptors, suggest, tagedits
 from .atomic import atomic_write, open_nofollow
 from .cache import ResultCache
 from .creation import FORMAT, check_writable, make_catalog, utc_now
@@ -77,6 +77,8 @@ class Catalog:
         self.records = CommitRecords(self.root)
         self.derivation_files = derivations.DerivationFiles(self.root)
         self.descriptor_files = descriptors.DescriptorFiles(self.root)
+        self.tag_edit_files = tagedits.TagEditFiles(self.root)
+        self.suggestion_files = suggest.SuggestionFiles(self.root)
         self._clips_cache: tuple[tuple, pa.Table] | None = None
         self.snapshots = IndexSnapshots(self.cache_dir)
 
@@ -205,14 +207,38 @@ class Catalog:
 
     def clips(self) -> pa.Table:
         """The index as analysts query it (``mana query``, ``sql``, recipes' selections): every
-        row with the tags of all its derivations and ``recipes``, every recipe that made it."""
+        row with the tags of all its derivations, then its tag edits applied
+        (catalog/tagedits.py), ``recipes``, every recipe that made it, and ``suggested_tags``
+        (catalog/suggest.py)."""
         records = self.derivations()
         described = self.descriptor_records()
-        key = (self._index_key(), tuple(records.column("derivation_key").to_pylist()), described.num_rows)
+        edits = self.tag_edits()
+        suggested = self.suggestions()
+        key = (self._index_key(), tuple(records.column("derivation_key").to_pylist()), described.num_rows,
+               edits.num_rows, suggested.num_rows)  # fmt: skip
         if self._clips_cache is None or self._clips_cache[0] != key:
             merged = derivations.merged(self.table(), records)
-            self._clips_cache = (key, descriptors.joined(merged, described))
+            table = tagedits.applied(descriptors.joined(merged, described), edits)
+            self._clips_cache = (key, suggest.joined(table, suggested))
         return self._clips_cache[1]
+
+    def _belonging(self, files: RecordFiles) -> pa.Table:
+        """The records of one kind (tag edits, suggestions) of the committed index parts that
+        name a clip of the index with its digest and hold well-formed tags
+        (``tagedits.check_records``; fsck names the others)."""
+        table = self.table()
+        accepted = [name for name in self._index_key() if name not in self.skipped]
+        records = files.committed(accepted)
+        ok, _ = tagedits.check_records(table, records, files.folder)
+        return records if ok.all() else records.filter(pa.array(ok))
+
+    def tag_edits(self) -> pa.Table:
+        """The tag-edit records that belong (catalog/tagedits.py), in file order."""
+        return self._belonging(self.tag_edit_files)
+
+    def suggestions(self) -> pa.Table:
+        """The suggestion records that belong (catalog/suggest.py), in file order."""
+        return self._belonging(self.suggestion_files)
 
     def descriptor_records(self) -> pa.Table:
         """The descriptor records of the committed index parts that belong to a clip of the
@@ -223,12 +249,14 @@ class Catalog:
 
     def clip_row(self, ref: str) -> dict:
         """The clip's row as ``clips()`` has it (an id or a unique prefix), with
-        ``derivations``: its derivation records, oldest first (``mana show``)."""
+        ``derivations``: its derivation records, oldest first, and ``tag_history``: its tag
+        edits, oldest first (``mana show``)."""
         cid = self.resolve(ref)
         t = self.clips()
         row = t.slice(pc.index(t.column("clip_id"), cid).as_py(), 1).to_pylist()[0]
         records = self.derivations()
         row["derivations"] = records.filter(pc.equal(records.column("clip_id"), cid)).to_pylist()
+        row["tag_history"] = tagedits.history(self.tag_edits(), cid)
         return row
 
     def _index_key(self) -> tuple[str, ...]:
