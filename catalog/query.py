@@ -254,7 +254,8 @@ def lineage(catalog: Catalog, clip_id: str) -> dict:
     "source", "parents": [...], "also_derived": [...]}``. Parents missing from the catalog are
     marked ``"missing": True``. ``also_derived``: the clip's derivation records, each
     ``{"recipe", "derivation_key", "flow_run_id", "flow_run_name", "created_at", "parents"}``
-    — the same B' made again by another recipe or run, with its own parents."""
+    — the same B' made again by another recipe or run, with its own parents. The clip's own
+    node also has ``tag_history``: its tag edits, oldest first (``tagedits.history``)."""
     ids = catalog.ids()
     later: dict[str, list[dict]] = {}
     for r in catalog.derivations().to_pylist():
@@ -288,4 +289,7 @@ def lineage(catalog: Catalog, clip_id: str) -> dict:
         }
         return out
 
-    return node(catalog.resolve(clip_id), None, 0)
+    from .tagedits import history
+
+    cid = catalog.resolve(clip_id)
+    return {**node(cid, None, 0), "tag_history": history(catalog.tag_edits(), cid)}

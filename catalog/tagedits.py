@@ -65,6 +65,7 @@ def make_edits(
     ingest checks them (``check_tag``). Raises CatalogError (one line) for a bad tag, a tag both
     added and removed, an unknown clip, or no tag to add or remove."""
     from .ingest import check_tag  # ingest imports the store, which imports this module
+
     add = list(dict.fromkeys(check_tag(t) for t in add))
     remove = list(dict.fromkeys(check_tag(t) for t in remove))
     if not add and not remove:

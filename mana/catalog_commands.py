@@ -320,6 +320,11 @@ def _show(args: argparse.Namespace) -> int:
     for i, d in enumerate(later, 1):
         run = d["flow_run_name"] or d["flow_run_id"] or "-"
         out[f"derivation {i + 1}"] = f"recipe {d['recipe']}, key {d['derivation_key']}, run {run}, batch {d['batch']}"
+    from catalog.tagedits import describe_edit
+
+    for i, e in enumerate(out.pop("tag_history"), 1):
+        out[f"tag edit {i}"] = describe_edit(e)
+    out["suggested_tags"] = [f"{s['tag']} ({s['confidence']:.3f})" for s in out.get("suggested_tags") or []]
     if out.get("descriptor") is not None:  # 423 numbers: `--format json` has them all
         out["descriptor"] = f"{len(out['descriptor'])} values (`mana similar`; all in --format json)"
     title = f"{row['name']}  {row['clip_id']}" if row.get("name") else row["clip_id"]
@@ -333,12 +338,15 @@ def _show(args: argparse.Namespace) -> int:
 
 def _lineage(args: argparse.Namespace) -> int:
     from catalog.query import lineage
+    from catalog.tagedits import describe_edit
 
     tree = lineage(_open(args.catalog), args.clip)
     if args.format == "json":
         jsonout.emit(tree)
         return 0
     from rich.text import Text
+
+    edits = [f"tags edited: {describe_edit(e)}" for e in tree["tag_history"]]
 
     def label(n: dict) -> str:
         role = f"[{n['role']}{n.get('pair', '') if n['role'] != 'b' else ''}] " if n.get("role") else ""
@@ -363,7 +371,7 @@ def _lineage(args: argparse.Namespace) -> int:
                 for p in d["parents"]:
                     yield from lines(p, depth + 2)
 
-        for line in lines(tree):
+        for line in [*lines(tree), *edits]:
             print(tables.plain_text(line))
         return 0
     from rich.tree import Tree
@@ -377,6 +385,8 @@ def _lineage(args: argparse.Namespace) -> int:
     root = Tree(Text(label(tree)))
     grow(root, tree)
     _console().print(root)
+    for line in edits:
+        _console().print(Text(line))
     return 0
 
 
@@ -389,28 +399,37 @@ def _stdin_ids() -> list[str]:
     return [i for i in ids if i and i != "clip_id"]
 
 
-def _export(args: argparse.Namespace) -> int:
-    from catalog.export import export
+def chosen_clips(cat, args: argparse.Namespace, allow_none: bool = False) -> list[str]:
+    """The clips a command names: its CLIP arguments (`-` reads ids from stdin) or the clips its
+    selection (``selection_options``) finds, never both. Neither is a usage error, or the empty
+    list with ``allow_none``."""
     from catalog.query import query
 
     selection = args.tag or args.any_tag or args.kind or args.recipe or args.where
     if args.clips and selection:
         raise UsageError("give CLIP ids or a selection (--tag, --any-tag, --kind, --recipe, --where), not both")
-    cat = _open(args.catalog)
     if selection:
         found = query(
             cat, tags_all=args.tag, tags_any=args.any_tag, kind=args.kind, recipe=args.recipe, where=args.where
         )
-        clips = list(found["clip_id"])
-        if not clips:
+        if found.empty:
             raise UsageError("no clip matches the selection (see `mana query` with the same options)")
-    else:
-        if not args.clips:
-            raise UsageError("give CLIP ids, - to read them from stdin, or a selection such as --tag")
-        clips = [c for arg in args.clips for c in (_stdin_ids() if arg == "-" else [arg])]
-        if not clips:
-            raise UsageError("no clip ids on stdin")
-    for path in export(cat, clips, args.output):
+        return list(found["clip_id"])
+    if not args.clips:
+        if allow_none:
+            return []
+        raise UsageError("give CLIP ids, - to read them from stdin, or a selection such as --tag")
+    clips = [c for arg in args.clips for c in (_stdin_ids() if arg == "-" else [arg])]
+    if not clips:
+        raise UsageError("no clip ids on stdin")
+    return clips
+
+
+def _export(args: argparse.Namespace) -> int:
+    from catalog.export import export
+
+    cat = _open(args.catalog)
+    for path in export(cat, chosen_clips(cat, args), args.output):
         print(path)
     return 0
 

@@ -14,7 +14,7 @@ from typing import NoReturn
 
 from engine.errors import EngineError
 
-from . import __version__, catalog_commands, jsonout, pipeline_commands, similar_commands, viz_commands
+from . import __version__, catalog_commands, jsonout, pipeline_commands, similar_commands, tag_commands, viz_commands
 from .engine_options import add_engine_options, engine_config, engine_settings
 from .errors import UsageError
 from .options import CATALOG_ENV, catalog_option, whole_number
@@ -92,6 +92,7 @@ def _parser() -> argparse.ArgumentParser:
 
     catalog_commands.add_commands(sub)
     similar_commands.add_commands(sub)
+    tag_commands.add_commands(sub)
     pipeline_commands.add_commands(sub)
     viz_commands.add_commands(sub)
     return p
