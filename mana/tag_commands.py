@@ -111,7 +111,7 @@ def _tag(args: argparse.Namespace) -> int:
         return 0
     for cid, added, removed in changes:
         print(f"{cid}: " + " ".join([*(f"+{t}" for t in added), *(f"-{t}" for t in removed)]))
-    print(f"{len(changes)} clip(s) edited", file=sys.stderr)
+    print(f"{len(changes)} edit(s) committed", file=sys.stderr)
     return 0
 
 
