@@ -25,6 +25,7 @@ from engine.files import file_kind
 
 from .atomic import fsync_dir, open_nofollow
 from .creation import FORMAT
+from .errors import CatalogError
 
 __all__ = ["PathRefused", "atomic_output", "check_output", "open_nofollow", "temp_path"]
 
@@ -34,12 +35,9 @@ _MARKER_LIMIT = 1 << 16  # bytes of a catalog.json read to tell its format: the 
 PathLike = str | os.PathLike[str]
 
 
-class PathRefused(OSError):
-    """A path mana will not write: the message is one line naming it and why.
-
-    An ``OSError``, as the kernel's own refusals of such a path are (``ELOOP``, ``EISDIR``):
-    every command already reports an ``OSError`` as one line without a traceback.
-    """
+class PathRefused(CatalogError):
+    """A path mana will not write: the message is one line naming it and why (bad input, of
+    the catalog layer's family, as every command reports it)."""
 
 
 def _catalog_of(path: Path) -> Path | None:

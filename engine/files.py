@@ -6,8 +6,10 @@ from __future__ import annotations
 import os
 import stat
 
+from .errors import EngineError
 
-class FileRefused(OSError):
+
+class FileRefused(EngineError):
     """A file that is not read: ``reason`` says why in a few words (no path; the caller names it)."""
 
     def __init__(self, reason: str):

@@ -40,7 +40,10 @@ def _exceptions(package) -> list[type]:
 def test_every_error_class_of_a_layer_is_of_its_family(package, base):
     found = _exceptions(package)
     assert base in found  # the scan sees the family's own module
-    assert [c.__name__ for c in found if not issubclass(c, base)] == []
+    # A fault of the machine is an OSError with its errno, as the kernel's own (a full disk).
+    machine = {"DiskFull"}
+    assert [c.__name__ for c in found if not issubclass(c, base) and c.__name__ not in machine] == []
+    assert all(issubclass(c, OSError) for c in found if c.__name__ in machine)
 
 
 def test_bad_input_to_the_engine_is_an_engine_error(tmp_path, clip):
