@@ -374,3 +374,18 @@ def test_browse_neighbours_are_the_similar_commands(catalog):
     assert set(got) == set(ids.values()) and all(len(v) == 3 for v in got.values())
     for cid, found in got.items():
         assert found == [(n.clip_id, n.distance) for n in neighbours(cat, cid, 3)]
+
+
+def test_browse_shows_suggested_tags_with_their_confidence(catalog):
+    """The clip view's suggested tags ({tag, confidence}) become "tag 0.92" chips."""
+    from viz.browse import browse_index
+
+    cat, _ = catalog
+    table = cat.clips()
+    kind = pa.struct([("tag", pa.string()), ("confidence", pa.float64())])
+    rows = [[{"tag": "content:walk", "confidence": 0.9234}]] + [None] * (table.num_rows - 1)
+    at = table.schema.get_field_index("suggested_tags")
+    column = pa.array(rows, pa.list_(kind))
+    table = table.set_column(at, "suggested_tags", column) if at >= 0 else table.append_column("suggested_tags", column)
+    col = {c["name"]: c for c in browse_index(table, None, positions=False)["columns"]}["suggested_tags"]
+    assert col["vocab"] == ["content:walk 0.92"] and col["offsets"][:3] == [0, 1, 1]

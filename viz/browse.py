@@ -72,11 +72,21 @@ def _category(col: pa.ChunkedArray) -> dict:
 
 def _list_column(col: pa.ChunkedArray | None, n: int) -> dict:
     """A list-of-strings column as ``offsets`` into ``codes``, codes into ``vocab`` (sorted):
-    row i holds ``codes[offsets[i]:offsets[i + 1]]``. Null or absent: every row empty."""
+    row i holds ``codes[offsets[i]:offsets[i + 1]]``. Null, absent or all empty: every row
+    empty (``offsets`` None). Suggested tags ({tag, confidence}) are shown as "tag 0.92"."""
     if col is None:  # offsets null: every row empty
         return {"type": "list", "vocab": [], "offsets": None, "codes": []}
-    arr = col.combine_chunks().cast(pa.list_(pa.string())).fill_null(pa.scalar([], pa.list_(pa.string())))
+    arr = col.combine_chunks()
+    if pa.types.is_struct(arr.type.value_type):  # suggested tags: {tag, confidence}, shown "tag 0.92"
+        items = pc.list_flatten(arr)
+        text = pc.binary_join_element_wise(
+            items.field("tag"), pc.round(items.field("confidence"), 2).cast(pa.string()), " "
+        )
+        arr = pa.ListArray.from_arrays(arr.offsets, text, mask=arr.is_null())
+    arr = arr.cast(pa.list_(pa.string())).fill_null(pa.scalar([], pa.list_(pa.string())))
     flat = pc.list_flatten(arr)
+    if len(flat) == 0:  # every row empty: as an absent column, no offsets to send
+        return {"type": "list", "vocab": [], "offsets": None, "codes": []}
     vocab = sorted(set(flat.to_pylist()))
     codes = pc.index_in(flat, value_set=pa.array(vocab, pa.string())).to_numpy(zero_copy_only=False)
     lengths = pc.list_value_length(arr).to_numpy(zero_copy_only=False)
