@@ -400,19 +400,21 @@ def commit_patiently(
     on_wait: Callable[[str], None] | None = None,
 ) -> dict[str, str]:
     """``commit_outcomes``, tried again while another writer holds the catalog's lock, for up to
-    ``patience`` seconds (default ``COMMIT_PATIENCE`` lock timeouts; each try itself waits one
-    lock timeout). ``on_wait(message)`` is told each time the lock was not free.
+    ``patience`` seconds from the first refusal (default ``COMMIT_PATIENCE`` lock timeouts; each
+    try itself waits one lock timeout). ``on_wait(message)`` is told each time the lock was not free.
 
     Raises ``CommitAbandoned`` when time is up: the batch's B' are in the result cache, so a
     rerun commits them without computing them again.
     """
     patience = COMMIT_PATIENCE * lock_timeout() if patience is None else patience
-    deadline = time.monotonic() + patience
+    deadline = None  # counted from the first refusal: the work before the lock is not waiting
     while True:
         try:
             return commit_outcomes(catalog, the_plan, outcomes, run)
         except CatalogLocked as e:
-            if time.monotonic() >= deadline:
+            if deadline is None:
+                deadline = time.monotonic() + patience
+            elif time.monotonic() >= deadline:
                 raise CommitAbandoned(
                     f"{e}, and still after {patience:g} s of retries; "
                     f"the computed results are kept in {catalog.results().root}: "
