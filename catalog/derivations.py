@@ -22,7 +22,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from .records import RecordFiles, batch_of, to_bytes
+from .records import RecordFiles, batch_of, clip_problems, to_bytes
 from .schema import DERIVATION_FIELDS, DERIVATION_SCHEMA
 
 __all__ = ["DerivationFiles", "batch_of", "check_records", "merged", "new_records", "to_bytes"]
@@ -74,18 +74,15 @@ def check_records(index: pa.Table, records: pa.Table) -> tuple[np.ndarray, list[
     ok = np.ones(n, dtype=bool)
     if not n:
         return ok, []
-    at = pc.index_in(records.column("clip_id"), value_set=index.column("clip_id")).to_pylist()
-    digests = index.column("digest")
+    clips = clip_problems(index, records)
     row_keys = pc.is_in(records.column("derivation_key"), value_set=index.column("derivation_key")).to_pylist()
     seen: set[str] = set()
     why = []
-    for i, r in enumerate(records.select(["clip_id", "digest", "derivation_key", "recipe", "batch"]).to_pylist()):
+    for i, r in enumerate(records.select(["derivation_key", "recipe", "batch"]).to_pylist()):
         key, where = r["derivation_key"][:12], file_name(r["batch"])
         what = f"derivations/{where}: derivation record {key} (recipe {r['recipe']})"
-        if at[i] is None:
-            problem = f"names clip {r['clip_id']}, which is not in the index"
-        elif digests[at[i]].as_py() != r["digest"]:
-            problem = f"names clip {r['clip_id']} with digest {r['digest'][:12]}, not the index's"
+        if clips[i] is not None:
+            problem = clips[i]
         elif row_keys[i] or r["derivation_key"] in seen:
             problem = "repeats a derivation key the catalog already holds"
         else:

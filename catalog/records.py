@@ -131,3 +131,19 @@ class RecordFiles:
         """Files whose commit never happened: no index part of their batch."""
         present = set(parts)
         return [p for p in self.paths() if f"part-{batch_of(p)}.parquet" not in present]
+
+
+def clip_problems(index: pa.Table, records: pa.Table) -> list[str | None]:
+    """Per record, why its clip is not the index's (a record names the clip and its digest),
+    or None: every record kind is checked against the index this way."""
+    at = pc.index_in(records.column("clip_id"), value_set=index.column("clip_id")).to_pylist()
+    digests = index.column("digest")
+    out: list[str | None] = []
+    for i, r in enumerate(records.select(["clip_id", "digest"]).to_pylist()):
+        if at[i] is None:
+            out.append(f"names clip {r['clip_id']}, which is not in the index")
+        elif digests[at[i]].as_py() != r["digest"]:
+            out.append(f"names clip {r['clip_id']} with digest {r['digest'][:12]}, not the index's")
+        else:
+            out.append(None)
+    return out

@@ -24,7 +24,7 @@ import pyarrow.compute as pc
 
 from .creation import utc_now
 from .errors import CatalogError
-from .records import RecordFiles
+from .records import RecordFiles, clip_problems
 from .schema import TAG_EDIT_SCHEMA
 
 if TYPE_CHECKING:
@@ -108,17 +108,14 @@ def check_records(index: pa.Table, records: pa.Table, folder: str = FOLDER) -> t
     ok = np.ones(n, dtype=bool)
     if not n:
         return ok, []
-    at = pc.index_in(records.column("clip_id"), value_set=index.column("clip_id")).to_pylist()
-    digests = index.column("digest")
+    clips = clip_problems(index, records)
     tags = _tag_columns(records)
     why = []
-    for i, r in enumerate(records.select(["clip_id", "digest", "batch"]).to_pylist()):
+    for i, r in enumerate(records.select(["clip_id", "batch"]).to_pylist()):
         where = f"{folder}/{folder}-{r['batch']}.parquet"
         bad = [t for t in tags[i] if not _is_tag(t)]
-        if at[i] is None:
-            problem = f"names clip {r['clip_id']}, which is not in the index"
-        elif digests[at[i]].as_py() != r["digest"]:
-            problem = f"names clip {r['clip_id']} with digest {r['digest'][:12]}, not the index's"
+        if clips[i] is not None:
+            problem = clips[i]
         elif bad:
             problem = f"{r['clip_id']}: tag {bad[0][:80]!r} is not KEY:VALUE"
         else:
