@@ -7,7 +7,7 @@ from .errors import EngineError
 # contacts — bench/RESULTS.md; 3: the cleanup moves the root's path with the planted feet and
 # leaves its height, "Cleanup that keeps the poses"), so no cached result or derived row of the
 # old engine is reused.
-ENGINE_VERSION = "3"
+ENGINE_VERSION = "4"
 
 __all__ = ["ENGINE_VERSION", "AnalogyConfig", "AnalogyError", "AnalogyResult", "EngineError", "Weights", "analogize"]
 

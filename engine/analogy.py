@@ -15,8 +15,11 @@ times each under these names).
    (``glide.py``). Foot sliding before and after is reported either way, on both sets of
    contacts.
 
-Several (A, A') pairs may be given (several takes of one example): each is aligned to B on
-its own and their data terms add up in one fit.
+Several (A, A') pairs may be given — an example set: one style captured for several kinds of
+motion, or several takes. Each is aligned to B on its own; how much each counts, frame by
+frame and joint by joint, and how far the examples are trusted at all follow from how well
+each A matches B (``relevance.py``). What depends on the examples alone is prepared once
+(``examples.prepare``) and reused for every target (``transfer``).
 """
 
 from __future__ import annotations
@@ -27,26 +30,23 @@ from typing import Literal
 import numpy as np
 
 from . import params
-from .align import Alignment, dtw, required_slope
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
 from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
 from .errors import AnalogyError, ConfigError
-from .features import pose_features, standardise
+from .examples import ExampleSet, align, check_frames, check_match, features_of, prepare, trimmed
+from .features import pose_features
 from .footskate import CleanupParams, OwnSliding, cleanup_own, own_foot_sliding
 from .gate import shares
-from .kinematics import body_height, positions
+from .kinematics import body_height
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, Weights, fit
-from .motion import GROUND, Motion, channel_curve, travelling_root
-from .pairs import SCORE_WEIGHTS, PairLimits, PairScore, judge, length_ratio, verdict
+from .motion import Motion, travelling_root
+from .pairs import SCORE_WEIGHTS, PairLimits, PairScore, judge, verdict
+from .relevance import Relevance, below, dof_joints, mismatch, point_joints, point_speeds, relevance, spread_mismatch
 from .represent import Layout, from_matrix, make_layout, to_matrix
 from .stages import StageTimer
-from .timing import Retiming, retime
+from .timing import Retiming, invert, retime
 from .warp import compose, resample, source_times, warp
-
-# How far a pair's slope limit is widened for unequal lengths (NOTES 19) before the pair is
-# refused: each limit is its own compiled kernel, whose time and run rows grow with it.
-MAX_WIDENED_SLOPE = 32
 
 
 @dataclass(frozen=True)
@@ -63,17 +63,29 @@ class AnalogyConfig:
         finite and in [0, 1e6].
     root : "transfer", "keep" or "auto"
         Transfer the root's path (heading and ground motion) from the examples, as the paper
-        does, or keep B's own path and transfer only the poses (NOTES 18). "auto" transfers it
-        only when B travels (its root covers at least ``TRAVELS`` body heights per second): a
-        walk's change of pace carried onto a wave made the waving character walk off.
+        does, or keep B's own path and transfer only the poses (NOTES 18). "auto": B''s path is
+        the transferred one where the examples are trusted and B's own where they are not,
+        frame by frame (``relevance.py``): a walk's change of pace carried onto a wave made the
+        waving character walk off.
     root_mode : "local" or "world"
         Root DOFs in the character's own frame (NOTES 7) or the paper's world-frame deltas.
     model : "full" or "offset"
         The paper's time-varying a(t), b(t), or the baseline a = 1, b constant.
     shrink : float in [0, 1]
-        How far the full model is pulled toward the offset: (1 − shrink)·full + shrink·offset.
+        A fixed pull of the full model toward the offset, (1 − shrink)·full + shrink·offset, on
+        top of the trust's (``relevance``). 0 (the default): only the trust pulls.
     retime : bool
-        Apply §3.6 (B' gets its own length and rhythm); off (the default) keeps B's timeline.
+        Apply §3.6 (B' gets its own length and rhythm), as far as the examples are trusted
+        (``relevance``: B's own rate where they are not); off keeps B's timeline.
+    relevance : "match" or "equal"
+        ``"match"`` (``relevance.py``): each pair counts, per frame and joint, by how well its A
+        matches B, and the examples are trusted by how well the best of them match — the full
+        model, the retiming and the path where B moves as they do, the offset, B's timing and
+        B's path where it does not. ``"equal"``: every pair counts the same and is trusted
+        fully (the paper).
+    relevance_width, trust_width : float
+        σ and τ of ``relevance.py``, body heights: how fast a pair's weight and the trust fall
+        with the mismatch.
     slope : int
         DTW slope limit (the paper's 3), in [3, 10]. Pairs whose lengths differ by more get a
         wider limit, reported in the diagnostics (NOTES 19).
@@ -112,17 +124,15 @@ class AnalogyConfig:
     weights: Weights = field(default_factory=Weights)
     # "auto", not the paper's "transfer": transferring a walk's path onto waves and raises made
     # B' walk off and the cleanup then wrecked its legs (bench/RESULTS.md, "Quality benchmark",
-    # finding 2: tuning-half median gain 0.85 with transfer, 1.06 with auto).
+    # finding 2); "auto" follows the trust, so B = A still gets A''s path.
     root: Literal["transfer", "keep", "auto"] = "auto"
     root_mode: Literal["local", "world"] = "local"
     model: Literal["full", "offset"] = "full"
-    # Half-way to the offset: the full model overfits where A and B differ in content; 0.5 had
-    # the best tuning-half median gain of the fit grid (bench/RESULTS.md, "Quality benchmark",
-    # finding 3).
-    shrink: float = 0.5
-    # Off: on the tuning half §3.6 doubled the cadence error (0.52 vs 0.26 steps/s against the
-    # captured truth) for no pose gain (bench/RESULTS.md, "Quality benchmark", finding 4).
-    retime: bool = False
+    shrink: float = 0.0
+    retime: bool = True
+    relevance: Literal["match", "equal"] = "match"
+    relevance_width: float = 0.05
+    trust_width: float = 0.6
     slope: int = 3
     band: int | None = None
     cleanup: bool = True
@@ -192,7 +202,14 @@ class Diagnostics:
     ``excluded_pairs``: the pairs left out of the fit; ``verdict``: one line when an input
     looks unfit, else "".
 
-    ``root``: how B''s path was made, "transfer" or "keep" (what ``root = "auto"`` chose).
+    ``root``: how B''s path was made, "transfer", "keep" or "trust" (``root = "auto"``: as far
+    as the examples are trusted).
+
+    Relevance (``relevance.py``): ``pair_weights``, each pair's share of the fit (summing to 1,
+    0 for a pair left out); ``left_out``: the pairs whose A matched B too poorly to count;
+    ``pair_mismatch``: each pair's median mismatch to B, body heights; ``pair_spread``: how
+    unlike B's its A's movement is over the whole body (dimensionless); ``trust``: the mean
+    trust in the examples for the poses, the timing and the path, in [0, 1].
     """
 
     frames: dict[str, list[int] | int]
@@ -221,6 +238,11 @@ class Diagnostics:
     excluded_pairs: list[int] = field(default_factory=list)
     verdict: str = ""
     root: str = ""
+    pair_weights: list[float] = field(default_factory=list)
+    left_out: list[int] = field(default_factory=list)
+    pair_mismatch: list[float] = field(default_factory=list)
+    pair_spread: list[float] = field(default_factory=list)
+    trust: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -236,58 +258,6 @@ class AnalogyResult:
     model: LinearModel
     retiming: Retiming
     diagnostics: Diagnostics
-
-
-# Below this many body heights per second of net ground travel, B counts as in place for
-# root = "auto". On the Bandai developer set: walks, turns and runs cover 0.27-2.7 body heights
-# per second, waves and raises at most 0.017 (bench/RESULTS.md, "Quality benchmark").
-TRAVELS = 0.15
-
-
-def travel_speed(m: Motion) -> float:
-    """Net horizontal travel of the travelling root over the clip's duration, units per second."""
-    root = travelling_root(m.skeleton, [m])
-    p = positions(m)[:, root]
-    return float(np.hypot(*(p[-1, GROUND] - p[0, GROUND])) / m.duration)
-
-
-def _as_list(x: Motion | list[Motion] | tuple[Motion, ...]) -> list[Motion]:
-    return [x] if isinstance(x, Motion) else list(x)
-
-
-def _trim(m: Motion, rng: tuple[int | None, int | None] | None) -> Motion:
-    if rng is None:
-        return m
-    start, end = rng
-    if (start is not None and not 0 <= start < m.n_frames) or (end is not None and not 0 < end <= m.n_frames):
-        raise AnalogyError(f"{m.name}: range {start}:{end} is outside its {m.n_frames} frames")
-    try:
-        return m.trim(start, end)
-    except ValueError as e:
-        raise AnalogyError(str(e)) from None
-
-
-def _channel_feature(m: Motion, spec: str) -> np.ndarray:
-    try:
-        return channel_curve(m, spec)
-    except ValueError as e:
-        raise AnalogyError(f"--align {e}") from None
-
-
-def _align(fx: np.ndarray, fy: np.ndarray, config: AnalogyConfig, name: str, diag: Diagnostics) -> Alignment:
-    fx, fy = standardise([fx, fy])
-    slope = max(config.slope, required_slope(fx.shape[0], fy.shape[0]))
-    if slope > MAX_WIDENED_SLOPE:  # NOTES 19: widen the limit, or refuse with a clear message
-        raise AnalogyError(
-            f"{name}: lengths {fx.shape[0]} and {fy.shape[0]} frames differ more than {MAX_WIDENED_SLOPE}x;"
-            " trim the longer clip (a range) to the part that matches"
-        )
-    if slope > config.slope:
-        diag.widened.append(name)
-    al = dtw(fx, fy, slope=slope, band=config.band)
-    diag.alignment_costs[name] = al.cost / al.path_x.size
-    diag.slopes[name] = slope
-    return al
 
 
 def analogize(
@@ -321,44 +291,75 @@ def analogize(
     AnalogyError
         Mismatched skeletons or frame rates, an unknown alignment channel, a bad range.
 
-    The stages are those of the module docstring; their wall times are
-    ``diagnostics.stage_ms``.
+    ``prepare`` then ``transfer``: for many targets, prepare the examples once and call
+    ``transfer`` per target. The stages are those of the module docstring; their wall times
+    (the preparation's included) are ``diagnostics.stage_ms``.
     """
     config = config or AnalogyConfig()
+    examples = prepare(a, a_prime, config, range_a=range_a, range_a_prime=range_a_prime)
+    result = transfer(examples, b, range_b=range_b)
+    stage_ms = dict(result.diagnostics.stage_ms)
+    for k, v in examples.ms.items():
+        stage_ms[k] = stage_ms.get(k, 0.0) + v
+    result.diagnostics.stage_ms = stage_ms
+    return result
+
+
+def transfer(examples: ExampleSet, b: Motion, *, range_b: tuple[int | None, int | None] | None = None) -> AnalogyResult:
+    """B' for one target from prepared examples (``examples.prepare``).
+
+    Raises
+    ------
+    AnalogyError
+        B's skeleton or frame rate differs from the examples', a bad range, or every example
+        pair is unfit (NOTES 21).
+    """
+    config: AnalogyConfig = examples.config
     timer = StageTimer()
     with timer("represent"):
-        a_list, ap_list, b = _inputs(a, a_prime, b, range_a, range_a_prime, range_b)
+        (b,) = trimmed([b], range_b)
+        check_frames([b])
+        for m in [*examples.a, *examples.a_prime]:
+            check_match(m, b)
+        keep = [s.pair for s in examples.scores if not s.excluded]
+        if not keep:
+            raise AnalogyError(f"{b.name}: every example pair looks unfit: {verdict(examples.scores)}")
+        if len(keep) < examples.n_pairs or travelling_root(b.skeleton, [*examples.a, *examples.a_prime, b]) != (
+            examples.layout.root
+        ):
+            # The excluded pairs must leave no trace, not even in the reference rotations of the
+            # layout; and B's root must be the examples'.
+            return _again(examples, keep, b, timer)
         feet = _find_feet(b, config)
-        layout = make_layout(b.skeleton, [*a_list, *ap_list, b], reference_motions=a_list, root_mode=config.root_mode)
-        xa = [to_matrix(m, layout) for m in a_list]
-        xap = [to_matrix(m, layout) for m in ap_list]
+        layout = examples.layout
         xb = to_matrix(b, layout)
 
     with timer("align_warp"):
         diag = Diagnostics(
-            frames={"a": [m.n_frames for m in a_list], "a_prime": [m.n_frames for m in ap_list], "b": b.n_frames},
-            alignment_costs={},
-            slopes={},
-            widened=[],
+            frames={"a": [m.n_frames for m in examples.a], "a_prime": [m.n_frames for m in examples.a_prime],
+                    "b": b.n_frames},
+            alignment_costs=dict(examples.aligned.costs),
+            slopes=dict(examples.aligned.slopes),
+            widened=list(examples.aligned.widened),
             fit_residual=0.0,
             length_ratio=1.0,
             stage_ms={},
         )
         height = body_height(b)
         floor = np.where(layout.angular, 1e-2, 1e-3 * height)
-        on_b = _examples_on_b(a_list, ap_list, b, xa, xap, layout, feet, config, diag)
+        on_b = _examples_on_b(examples, b, feet, diag)
+        rel = _relevance(examples, on_b, b, height, diag)
 
     with timer("fit_transform"):
-        keep = _judge_pairs(on_b.scores, on_b.wa, on_b.wap, floor, config, diag, b.name)
+        scores = [replace(s, reasons=list(s.reasons)) for s in examples.scores]
+        keep = _judge_pairs(scores, on_b.wa, on_b.wap, floor, config, diag, b.name)
     if diag.excluded_pairs:
-        # Start again from the fit pairs alone: the excluded ones must leave no trace, not even
-        # in the reference rotations of the layout or the normalisation of the fit.
-        return _without_excluded(a_list, ap_list, b, keep, config, diag, timer)
+        return _again(examples, keep, b, timer, diag)
     with timer("fit_transform"):
-        model, bt = _transform(on_b, xa, xb, b, layout, floor, height, config, diag)
+        model, bt = _transform(on_b, rel, examples.xa, xb, layout, floor, config, diag)
 
     with timer("retime"):
-        retiming, xbp = _retime(on_b, bt, b.n_frames, layout, config)
+        retiming, xbp = _retime(on_b, rel, bt, b.n_frames, layout, config, diag)
         motion = from_matrix(xbp, layout, template=b)
         motion.name = f"{b.name}'"
 
@@ -370,37 +371,65 @@ def analogize(
     return AnalogyResult(motion=motion, layout=layout, model=model, retiming=retiming, diagnostics=diag)
 
 
-def _inputs(
-    a: Motion | list[Motion],
-    a_prime: Motion | list[Motion],
-    b: Motion,
-    range_a: tuple[int | None, int | None] | list | None,
-    range_a_prime: tuple[int | None, int | None] | list | None,
-    range_b: tuple[int | None, int | None] | None,
-) -> tuple[list[Motion], list[Motion], Motion]:
-    """The example pairs and B, trimmed to their ranges and checked to make an analogy: as
-    many A as A', frames in every clip, one skeleton and one frame rate."""
-    a_list, ap_list = _as_list(a), _as_list(a_prime)
-    if len(a_list) != len(ap_list) or not a_list:
-        raise AnalogyError(f"need as many A as A' clips (got {len(a_list)} and {len(ap_list)})")
-    ra = range_a if isinstance(range_a, list) else [range_a] * len(a_list)
-    rap = range_a_prime if isinstance(range_a_prime, list) else [range_a_prime] * len(ap_list)
-    a_list = [_trim(m, r) for m, r in zip(a_list, ra, strict=True)]
-    ap_list = [_trim(m, r) for m, r in zip(ap_list, rap, strict=True)]
-    b = _trim(b, range_b)
-    for m in [*a_list, *ap_list, b]:
-        if m.n_frames == 0:  # a valid BVH ("Frames: 0"), but there is nothing to analogise
-            raise AnalogyError(f"{m.name or 'clip'}: has no frames")
-    for m in [*a_list, *ap_list]:
-        try:
-            m.skeleton.check_same_topology(b.skeleton, f"{m.name} vs {b.name}")
-        except ValueError as e:
-            raise AnalogyError(str(e)) from None
-        if not np.isclose(m.frame_time, b.frame_time, rtol=1e-3):
-            raise AnalogyError(
-                f"{m.name} vs {b.name}: frame rates differ ({m.fps:.4g} vs {b.fps:.4g} fps); resample first"
-            )
-    return a_list, ap_list, b
+def _again(
+    examples: ExampleSet, keep: list[int], b: Motion, timer: StageTimer, diag: Diagnostics | None = None
+) -> AnalogyResult:
+    """The analogy made again from the kept pairs alone, on a layout that includes B's root
+    choice, carrying the scores of every pair given (their alignments, slopes, verdict) and the
+    time spent scoring them."""
+    config = replace(examples.config, pair_limits=None)
+    a = [examples.a[p] for p in keep]
+    ap = [examples.a_prime[p] for p in keep]
+    sub = prepare(a, ap, config)
+    if travelling_root(b.skeleton, [*a, *ap, b]) != sub.layout.root:
+        sub.layout = make_layout(b.skeleton, [*a, *ap, b], reference_motions=a, root_mode=config.root_mode)
+        sub.xa = [to_matrix(m, sub.layout) for m in a]
+        sub.xap = [to_matrix(m, sub.layout) for m in ap]
+        sub.feats_a = [features_of(m, sub.layout, config.align) for m in a]
+        sub.feats_ap = [features_of(m, sub.layout, config.align) for m in ap]
+        sub.points_a = [pose_features(m, sub.layout.root) for m in a]
+        sub.speeds_a = [point_speeds(pt, body_height(m), m.fps) for pt, m in zip(sub.points_a, a, strict=True)]
+    result = transfer(sub, b)
+    d = result.diagnostics
+    if diag is None:
+        diag = Diagnostics(frames=d.frames, alignment_costs=dict(examples.aligned.costs),
+                           slopes=dict(examples.aligned.slopes), widened=list(examples.aligned.widened),
+                           fit_residual=0.0, length_ratio=1.0, stage_ms={},
+                           pair_scores=[s.to_dict() for s in examples.scores],
+                           excluded_pairs=[s.pair for s in examples.scores if s.excluded],
+                           verdict=verdict(examples.scores))
+        diag.frames = {"a": [m.n_frames for m in examples.a], "a_prime": [m.n_frames for m in examples.a_prime],
+                       "b": d.frames["b"]}
+    # (alignment and steps are the rerun's own: it decides again, on the kept pairs). The
+    # rerun's pair i is pair keep[i] as given.
+    def renamed(name: str) -> str:
+        for i, p in enumerate(keep):
+            if name in (f"A{i}->B", f"A'{i}->A{i}"):
+                return name.replace(str(i), str(p))
+        return name
+
+    own = {"alignment_costs": {renamed(k): v for k, v in d.alignment_costs.items() if k.endswith("->B")},
+           "slopes": {renamed(k): v for k, v in d.slopes.items() if k.endswith("->B")},
+           "widened": [renamed(k) for k in d.widened if k.endswith("->B")]}
+    for name in ("frames", "pair_scores", "excluded_pairs", "verdict"):
+        setattr(d, name, getattr(diag, name))
+    d.alignment_costs = {**{k: v for k, v in diag.alignment_costs.items() if not k.endswith("->B")},
+                         **own["alignment_costs"]}
+    d.slopes = {**{k: v for k, v in diag.slopes.items() if not k.endswith("->B")}, **own["slopes"]}
+    d.widened = [k for k in diag.widened if not k.endswith("->B")] + own["widened"]
+    weights = [0.0] * examples.n_pairs
+    for i, p in enumerate(keep):
+        weights[p] = d.pair_weights[i]
+    d.pair_weights = weights
+    d.left_out = sorted({keep[i] for i in d.left_out} | (set(range(examples.n_pairs)) - set(keep)))
+    for name in ("pair_mismatch", "pair_spread"):
+        values = [float("nan")] * examples.n_pairs
+        for i, p in enumerate(keep):
+            values[p] = getattr(d, name)[i]
+        setattr(d, name, values)
+    timer.add(d.stage_ms)
+    d.stage_ms = timer.ms
+    return result
 
 
 def _find_feet(b: Motion, config: AnalogyConfig) -> Feet | None:
@@ -417,104 +446,162 @@ def _find_feet(b: Motion, config: AnalogyConfig) -> Feet | None:
 class _OnB:
     """The example pairs on B's timeline, per pair: a list with one entry per A cycle used (one
     entry without cycles). ``wa``, ``wap``: A and A' DOF matrices sampled once per B frame;
-    ``sa``, ``sap``: their timing curves S_A, S_A' (§3.6); ``slopes``: the slope limits the
-    timing fit needs (B side, A' side); ``scores``: the pair scores so far."""
+    ``sa``, ``sap``: their timing curves S_A, S_A' (§3.6); ``at``: the A frame (fractional,
+    within A) each B frame sees; ``slopes``: the slope limits the timing fit needs (B side, A'
+    side)."""
 
     wa: list[list[np.ndarray]] = field(default_factory=list)
     wap: list[list[np.ndarray]] = field(default_factory=list)
     sa: list[list[np.ndarray]] = field(default_factory=list)
     sap: list[list[np.ndarray]] = field(default_factory=list)
+    at: list[list[np.ndarray]] = field(default_factory=list)
     slopes: list[tuple[int, int]] = field(default_factory=list)
-    scores: list[PairScore] = field(default_factory=list)
 
 
-def _examples_on_b(
-    a_list: list[Motion],
-    ap_list: list[Motion],
-    b: Motion,
-    xa: list[np.ndarray],
-    xap: list[np.ndarray],
-    layout: Layout,
-    feet: Feet | None,
-    config: AnalogyConfig,
-    diag: Diagnostics,
-) -> _OnB:
-    """§3.2: align A' to A and A to B (or cycle to cycle) and warp both examples onto B's
-    timeline; score each pair's alignment."""
-    if config.align == "auto":
-        feats = {id(m): pose_features(m, layout.root) for m in [*a_list, *ap_list, b]}
-    else:
-        feats = {id(m): _channel_feature(m, config.align) for m in [*a_list, *ap_list, b]}
+def _examples_on_b(examples: ExampleSet, b: Motion, feet: Feet | None, diag: Diagnostics) -> _OnB:
+    """§3.2: align each A to B (or cycle to cycle) and warp both examples onto B's timeline
+    through the prepared A'→A alignments."""
+    config, layout = examples.config, examples.layout
+    fb = features_of(b, layout, config.align)
     n_b = b.n_frames
     out = _OnB()
-    strikes = _strikes(a_list, b, feet, config, diag)
-    for p, (ma, map_) in enumerate(zip(a_list, ap_list, strict=True)):
-        al_apa = _align(feats[id(map_)], feats[id(ma)], config, f"A'{p}->A{p}", diag)
+    strikes = _strikes(examples, b, feet, diag)
+    for p, (ma, map_) in enumerate(zip(examples.a, examples.a_prime, strict=True)):
+        al_apa = examples.apa[p]
+        xa, xap = examples.xa[p], examples.xap[p]
         if strikes is not None:
             ap_of_a = source_times(al_apa.path_x, al_apa.path_y, map_.n_frames, ma.n_frames)[0]
-            got, need = _by_cycles(xa[p], xap[p], ap_of_a, strikes[p], strikes[-1], n_b, layout.delta, config)
-            for lst, per_pair in zip(got, (out.wa, out.wap, out.sa, out.sap), strict=True):
+            got, need = _by_cycles(xa, xap, ap_of_a, strikes[p], strikes[-1], n_b, layout.delta, config)
+            for lst, per_pair in zip(got, (out.wa, out.wap, out.sa, out.sap, out.at), strict=True):
                 per_pair.append(lst)
             out.slopes.append((need, al_apa.slope))
         else:
-            al_ab = _align(feats[id(ma)], feats[id(b)], config, f"A{p}->B", diag)
+            al_ab = align(examples.feats_a[p], fb, config.slope, config.band, f"A{p}->B", _Into(diag))
             ap_b = compose((al_apa.path_x, al_apa.path_y), (al_ab.path_x, al_ab.path_y))
-            out.wa.append([warp(xa[p], al_ab.path_x, al_ab.path_y, n_b, layout.delta)])
-            out.wap.append([warp(xap[p], ap_b[0], ap_b[1], n_b, layout.delta)])
-            out.sa.append([source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0]])
+            out.wa.append([warp(xa, al_ab.path_x, al_ab.path_y, n_b, layout.delta)])
+            out.wap.append([warp(xap, ap_b[0], ap_b[1], n_b, layout.delta)])
+            times = source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0]
+            out.sa.append([times])
+            out.at.append([times])
             out.sap.append([source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0]])
             out.slopes.append((al_ab.slope, al_apa.slope))
-        out.scores.append(
-            PairScore(
-                pair=p,
-                frames_a=ma.n_frames,
-                frames_a_prime=map_.n_frames,
-                length_ratio=length_ratio(ma.n_frames, map_.n_frames),
-                align_cost=diag.alignment_costs[f"A'{p}->A{p}"],
-            )
-        )
     return out
+
+
+class _Into:
+    """Lets ``examples.align`` write a target's alignment costs straight into its diagnostics."""
+
+    def __init__(self, diag: Diagnostics):
+        self.costs, self.slopes, self.widened = diag.alignment_costs, diag.slopes, diag.widened
+
+
+def _relevance(examples: ExampleSet, on_b: _OnB, b: Motion, height: float, diag: Diagnostics) -> Relevance:
+    """Each example entry's weight and the trust in the examples (``relevance.py``), on B's
+    timeline per DOF column; said in the diagnostics per pair."""
+    config, layout = examples.config, examples.layout
+    entries = [(p, t) for p, per_pair in enumerate(on_b.at) for t in per_pair]
+    n_b, d = b.n_frames, layout.n_dofs
+    if config.relevance == "equal":
+        k = len(entries)
+        zeros = np.zeros(k)
+        rel = Relevance(weights=np.full((k, n_b, d), 1.0 / k), trust=np.ones((n_b, d)), mismatch=zeros, spread=zeros)
+    else:
+        points = point_joints(b.skeleton, layout.root)
+        members = below(b.skeleton, points)
+        pose_b = pose_features(b, layout.root)
+        r = np.stack([mismatch(examples.points_a[p], t, pose_b, members, height, b.fps) for p, t in entries])
+        speeds_b = point_speeds(pose_b, height, b.fps)
+        z = np.stack([spread_mismatch(examples.speeds_a[p], speeds_b, members) for p, _ in entries])
+        rel = relevance(r, z, dof_joints(layout), layout.root, config.relevance_width, config.trust_width)
+    share = rel.pair_weights
+    per_pair = np.zeros(examples.n_pairs)
+    mism = np.zeros(examples.n_pairs)
+    counts = np.zeros(examples.n_pairs)
+    for i, (p, _) in enumerate(entries):
+        per_pair[p] += share[i]
+        mism[p] += rel.mismatch[i]
+        counts[p] += 1
+    diag.pair_weights = [float(w) for w in per_pair]
+    diag.pair_mismatch = [float(m) for m in mism / np.maximum(counts, 1)]
+    spread = np.zeros(examples.n_pairs)
+    np.add.at(spread, [p for p, _ in entries], rel.spread)
+    diag.pair_spread = [float(v) for v in spread / np.maximum(counts, 1)]
+    diag.left_out = [p for p in range(examples.n_pairs) if per_pair[p] == 0.0]
+    root_cols = np.zeros(d, dtype=bool)
+    root_cols[layout.root_dofs] = True
+    diag.trust = {
+        "pose": rel.trust_of(~root_cols),
+        "timing": rel.trust_of(root_cols),
+        "path": rel.trust_of(layout.path),
+    }
+    return rel
 
 
 def _transform(
     on_b: _OnB,
+    rel: Relevance,
     xa: list[np.ndarray],
     xb: np.ndarray,
-    b: Motion,
     layout: Layout,
     floor: np.ndarray,
-    height: float,
     config: AnalogyConfig,
     diag: Diagnostics,
 ) -> tuple[LinearModel, np.ndarray]:
-    """§3.3–3.5: fit a(t), b(t) on every kept pair and transform B (Eq. 7); B's own path where
-    the root is kept. ``xa``: the A clips' own DOF matrices (for ``config.gate``). Returns the
-    model and B̃, (frames of B, dofs)."""
+    """§3.3–3.5: fit a(t), b(t) on every entry that counts, weighted by its relevance and kept
+    by the trust, and transform B (Eq. 7); B's own path as far as the examples are not trusted
+    (``root = "auto"``) or wholly (``"keep"``). ``xa``: the A clips' own DOF matrices (for
+    ``config.gate``). Returns the model and B̃, (frames of B, dofs)."""
     wa, wap = ([x for per_pair in lst for x in per_pair] for lst in (on_b.wa, on_b.wap))
-    model = fit(wa, wap, config.weights, floor=floor, kind=config.model, shrink=config.shrink)
+    used = [i for i in range(len(wa)) if rel.weights[i].any()]
+    model = fit(
+        [wa[i] for i in used],
+        [wap[i] for i in used],
+        config.weights,
+        floor=floor,
+        kind=config.model,
+        shrink=config.shrink,
+        pair_weights=rel.weights[used],
+        trust=rel.trust,
+    )
     bt = model.apply(xb)
     if config.gate is not None:  # each joint takes the share of the change its likeness to A earns
         bt = xb + shares(xa, xb, layout, float(config.gate)) * (bt - xb)
-    diag.root = config.root
-    if diag.root == "auto":
-        diag.root = "transfer" if travel_speed(b) >= TRAVELS * height else "keep"
-    if diag.root == "keep":
+    if config.root == "keep":
         bt[:, layout.path] = xb[:, layout.path]
+    elif config.root == "auto":
+        # Where the examples are not trusted a constant offset of their path is no better than
+        # their path: a walk's pace on a wave walks it off. B's own path there.
+        c = rel.trust[:, layout.path]
+        bt[:, layout.path] = c * bt[:, layout.path] + (1.0 - c) * xb[:, layout.path]
+    diag.root = "trust" if config.root == "auto" else config.root
     diag.fit_residual = model.residual
     return model, bt
 
 
 def _retime(
-    on_b: _OnB, bt: np.ndarray, n_b: int, layout: Layout, config: AnalogyConfig
+    on_b: _OnB, rel: Relevance, bt: np.ndarray, n_b: int, layout: Layout, config: AnalogyConfig, diag: Diagnostics
 ) -> tuple[Retiming, np.ndarray]:
     """§3.6 when ``config.retime``: B̃ resampled onto B''s own timeline; else B's timeline.
-    Returns the retiming and B' as a DOF matrix, (frames of B', dofs)."""
+
+    B''s rate follows the analogised timing curve as far as the examples are trusted at each
+    B frame (the root's trust, which takes the whole body) and B's own rate where they are not:
+    rate(t) = c(t)·S'(t) + (1 − c(t)). Returns the retiming and B' as a DOF matrix, (frames of
+    B', dofs)."""
     if not config.retime:
         frames = np.arange(n_b, dtype=float)
         return Retiming(b_prime_of_b=frames, b_of_b_prime=frames), bt
     sa, sap = ([x for per_pair in lst for x in per_pair] for lst in (on_b.sa, on_b.sap))
+    used = [i for i in range(len(sa)) if rel.weights[i].any()]
     slope = max(max(s) for s in on_b.slopes)
-    retiming = retime(sa, sap, config.weights, slope_limit=slope)
+    share = rel.weights[used][:, :, layout.root_dofs.start]  # (entries, frames), the whole body's
+    retiming = retime([sa[i] for i in used], [sap[i] for i in used], config.weights, slope_limit=slope,
+                      pair_weights=share / share.sum(axis=0, keepdims=True))
+    c = rel.trust[:, layout.root_dofs.start]
+    if np.any(c < 1.0) and n_b > 1:
+        rate = np.diff(retiming.b_prime_of_b)
+        mid = 0.5 * (c[1:] + c[:-1])
+        curve = np.concatenate([[0.0], np.cumsum(mid * rate + (1.0 - mid))])
+        retiming = Retiming(b_prime_of_b=curve, b_of_b_prime=invert(curve))
     return retiming, resample(bt, retiming.b_of_b_prime, layout.delta)
 
 
@@ -529,14 +616,15 @@ def _by_cycles(
     config: AnalogyConfig,
 ) -> tuple[tuple[list[np.ndarray], ...], int]:
     """One pair on B's timeline by cycles (``cycles.py``): per A cycle used, A and A' sampled
-    once per B frame and their timing curves S_A, S_A' (§3.6); and the slope limit the timing
+    once per B frame, their timing curves S_A, S_A' (§3.6) and the A frame of each B frame;
+    and the slope limit the timing
     fit needs (the largest local A'/A rate ratio, at least ``config.slope``)."""
-    got: tuple[list[np.ndarray], ...] = ([], [], [], [])
+    got: tuple[list[np.ndarray], ...] = ([], [], [], [], [])
     need = config.slope
     for c in a_cycles(st_a, config.cycles_per_pair):
         ta, ra = cycle_map(st_b, n_b, st_a, c, xa.shape[0])
         tap, rap = follow(ta, ra, ap_of_a)
-        values = (sample(xa, ta, ra, delta), sample(xap, tap, rap, delta), unwrap(ta, ra), unwrap(tap, rap))
+        values = (sample(xa, ta, ra, delta), sample(xap, tap, rap, delta), unwrap(ta, ra), unwrap(tap, rap), ta)
         for lst, v in zip(got, values, strict=True):
             lst.append(v)
         ratio = rap / ra
@@ -544,46 +632,25 @@ def _by_cycles(
     return got, need
 
 
-def _strikes(
-    a_list: list[Motion], b: Motion, feet: Feet | None, config: AnalogyConfig, diag: Diagnostics
-) -> list[Strikes] | None:
-    """Foot strikes of every A and of B (last) when the analogy aligns cycle to cycle, else None.
+def _strikes(examples: ExampleSet, b: Motion, feet: Feet | None, diag: Diagnostics) -> list[Strikes] | None:
+    """Foot strikes of every A (prepared) and of B (last) when the analogy aligns cycle to
+    cycle, else None.
 
     ``config.cycles == "auto"``: when B and every A show at least ``cycles.MIN_STEPS``
     alternating steps (locomotion); otherwise, and for skeletons without recognised feet, the
     DTW of §3.2. The choice and the step counts are in the diagnostics.
     """
+    config = examples.config
     diag.alignment = "dtw"
-    if config.cycles == "off" or feet is None:
+    if config.cycles == "off" or feet is None or examples.strikes is None:
         return None
-    found = [foot_strikes(m, feet) for m in [*a_list, b]]
+    found = [*examples.strikes, foot_strikes(b, feet)]
     diag.steps = {"a": [s.n_steps for s in found[:-1]], "b": found[-1].n_steps}
     if not all(is_cyclic(s) for s in found):
         return None
     diag.alignment = "cycles"
     diag.steps["a_cycles"] = [len(a_cycles(s, config.cycles_per_pair)) for s in found[:-1]]
     return found
-
-
-def _without_excluded(
-    a_list: list[Motion],
-    ap_list: list[Motion],
-    b: Motion,
-    keep: list[int],
-    config: AnalogyConfig,
-    diag: Diagnostics,
-    timer: StageTimer,
-) -> AnalogyResult:
-    """The analogy made with the kept pairs only, carrying the scores of all the pairs given
-    (their alignments, slopes, verdict) and the time spent scoring them."""
-    result = analogize([a_list[p] for p in keep], [ap_list[p] for p in keep], b, replace(config, pair_limits=None))
-    d = result.diagnostics
-    # (alignment and steps are the rerun's own: it decides again, on the kept pairs)
-    for name in ("frames", "alignment_costs", "slopes", "widened", "pair_scores", "excluded_pairs", "verdict"):
-        setattr(d, name, getattr(diag, name))
-    timer.add(d.stage_ms)
-    d.stage_ms = timer.ms
-    return result
 
 
 def _judge_pairs(
@@ -643,9 +710,10 @@ def _footskate(
         return b_prime
     # Cleaned on B's contacts and then also on those a detector finds on the cleaned B'
     # (footskate.cleanup_own): the second is how a captured clip's sliding is judged.
-    # The path follows the feet only where it was transferred: a kept path is B's own, which
+    # The path follows the feet as far as it was transferred: a kept path is B's own, which
     # B's legs already agree with (bench/RESULTS.md, "Cleanup that keeps the poses").
-    glide = float(config.cleanup_glide) if diag.root == "transfer" else 0.0
+    path_share = {"transfer": 1.0, "keep": 0.0}.get(diag.root, diag.trust.get("path", 0.0))
+    glide = float(config.cleanup_glide) * path_share
     params = CleanupParams(glide=glide, root=bool(config.cleanup_root_height))
     result = cleanup_own(b_prime, contacts, params)
     own = own_foot_sliding(result.motion, feet)

@@ -142,6 +142,8 @@ def fit(
     floor: np.ndarray | float = 1e-6,
     kind: Literal["full", "offset"] = "full",
     shrink: float = 0.0,
+    pair_weights: np.ndarray | None = None,
+    trust: np.ndarray | None = None,
 ) -> LinearModel:
     """Fit the analogy model from example pairs warped onto one timeline.
 
@@ -158,6 +160,13 @@ def fit(
         For "full": pull a(t), b(t) this far toward the offset model, (1 − shrink)·full +
         shrink·offset (0: the paper's model, 1: the offset). B̃' is linear in a and b, so this
         is the same blend of the two models' outputs.
+    pair_weights : ndarray, (pairs, frames, dofs), optional
+        w_p(t, d) >= 0 summing to 1 over the pairs (``relevance.py``): the data term of Eq. 4
+        becomes Σ_p w_p(t) (a·A_p + b − A'_p)² instead of the mean over pairs, and the
+        offset the weighted mean of A'_p − A_p. None: every pair counts the same.
+    trust : ndarray, (frames, dofs), optional
+        c(t, d) in [0, 1]: the full model is kept by c and pulled toward the offset by 1 − c
+        (after ``shrink``), frame by frame. None: 1.
 
     Returns
     -------
@@ -169,38 +178,44 @@ def fit(
     an = np.stack([(x - centre) / scale for x in a_list])  # (pairs, frames, dofs)
     apn = np.stack([(x - centre) / scale for x in a_prime_list])
     n, d = an.shape[1:]
+    pw = np.full(an.shape, 1.0 / an.shape[0]) if pair_weights is None else np.asarray(pair_weights, dtype=float)
+    if pw.shape != an.shape:
+        raise AnalogyError(f"pair weights are {pw.shape}, the examples {an.shape}")
+    offset = (pw * (apn - an)).sum(axis=0).mean(axis=0)  # (dofs,)
     if kind == "offset":
         a = np.ones((n, d))
-        bn = np.broadcast_to((apn - an).mean(axis=(0, 1)), (n, d)).copy()
+        bn = np.broadcast_to(offset, (n, d)).copy()
     else:
         if not 0.0 <= shrink <= 1.0:
             raise ConfigError("shrink", f"must be in [0, 1], got {shrink!r}")
-        a, bn = _fit_normalised(an, apn, weights)
-        if shrink > 0.0:
-            a = (1.0 - shrink) * a + shrink
-            bn = (1.0 - shrink) * bn + shrink * (apn - an).mean(axis=(0, 1))
-    residual = float(np.sqrt(np.mean((a * an + bn - apn) ** 2)))
+        a, bn = _fit_normalised(an, apn, weights, pw)
+        keep = (1.0 - shrink) * (1.0 if trust is None else np.clip(trust, 0.0, 1.0))
+        if np.any(keep < 1.0):
+            a = keep * a + (1.0 - keep)
+            bn = keep * bn + (1.0 - keep) * offset
+    residual = float(np.sqrt(np.sum(pw * (a * an + bn - apn) ** 2) / (n * d)))
     # Undo the normalisation: a·(x − c)/s + b̂ = (x' − c)/s  ⇒  x' = a·x + (s·b̂ + c·(1 − a)).
     b = scale * bn + centre * (1.0 - a)
     return LinearModel(a=a, b=b, residual=residual)
 
 
-def _fit_normalised(an: np.ndarray, apn: np.ndarray, w: Weights) -> tuple[np.ndarray, np.ndarray]:
-    """Solve Eq. 6 (corrected) per DOF on normalised data; an, apn are (pairs, frames, dofs)."""
+def _fit_normalised(an: np.ndarray, apn: np.ndarray, w: Weights, pw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solve Eq. 6 (corrected) per DOF on normalised data; an, apn and the pair weights pw
+    (summing to 1 over the pairs) are (pairs, frames, dofs)."""
     _, n, d = an.shape
     g0, g1, g2 = _smoothness_gram(n)
     lower = np.zeros((d, 2 * n, BAND + 1))
     singular = (an.std(axis=(0, 1)) < 1e-6) | (min(w.w_a, w.w_b) == 0.0)
     mu = np.where(singular, max(w.mu, MIN_PRIOR), w.mu)[:, None]  # (dofs, 1)
-    lower[:, 0::2, 0] = (an**2).mean(axis=0).T + mu + w.w_a * g0
+    lower[:, 0::2, 0] = (pw * an**2).sum(axis=0).T + mu + w.w_a * g0
     lower[:, 1::2, 0] = 1.0 + w.w_b * g0
-    lower[:, 1::2, 1] = an.mean(axis=0).T
+    lower[:, 1::2, 1] = (pw * an).sum(axis=0).T
     lower[:, 2::2, 2] = w.w_a * g1
     lower[:, 3::2, 2] = w.w_b * g1
     lower[:, 4::2, 4] = w.w_a * g2
     lower[:, 5::2, 4] = w.w_b * g2
     rhs = np.empty((d, 2 * n))
-    rhs[:, 0::2] = (an * apn).mean(axis=0).T + mu
-    rhs[:, 1::2] = apn.mean(axis=0).T
+    rhs[:, 0::2] = (pw * an * apn).sum(axis=0).T + mu
+    rhs[:, 1::2] = (pw * apn).sum(axis=0).T
     z = _solve_banded_spd(lower, rhs)
     return z[:, 0::2].T.copy(), z[:, 1::2].T.copy()

@@ -45,7 +45,7 @@ class Retiming:
 
 
 def timing_curve(
-    s_a: list[np.ndarray], s_a_prime: list[np.ndarray], weights: Weights
+    s_a: list[np.ndarray], s_a_prime: list[np.ndarray], weights: Weights, pair_weights: np.ndarray | None = None
 ) -> np.ndarray:
     """Eqs. 8–9: B' time of each B frame (unrefined), (b_frames,).
 
@@ -53,9 +53,13 @@ def timing_curve(
     ----------
     s_a, s_a_prime : lists of ndarray, each (b_frames,)
         Fractional A / A' frame matched to each B frame, one per example pair.
+    pair_weights : ndarray, (pairs, b_frames), optional
+        How much each pair counts at each B frame, summing to 1 over the pairs
+        (``relevance.py``); None: the same.
     """
     w = Weights(w_a=weights.w_a, w_b=weights.w_b, mu=0.0)
-    model = fit([s[:, None] for s in s_a], [s[:, None] for s in s_a_prime], w, floor=1.0)
+    pw = None if pair_weights is None else np.asarray(pair_weights, dtype=float)[:, :, None]
+    model = fit([s[:, None] for s in s_a], [s[:, None] for s in s_a_prime], w, floor=1.0, pair_weights=pw)
     j = np.arange(s_a[0].size, dtype=float)[:, None]
     return model.apply(j)[:, 0]
 
@@ -116,10 +120,15 @@ def invert(b_prime_of_b: np.ndarray) -> np.ndarray:
 
 
 def retime(
-    s_a: list[np.ndarray], s_a_prime: list[np.ndarray], weights: Weights, slope_limit: float
+    s_a: list[np.ndarray],
+    s_a_prime: list[np.ndarray],
+    weights: Weights,
+    slope_limit: float,
+    pair_weights: np.ndarray | None = None,
 ) -> Retiming:
-    """The whole of §3.6: analogise the timing curves, refine, invert."""
-    curve = timing_curve(s_a, s_a_prime, weights)
+    """The whole of §3.6: analogise the timing curves (``pair_weights``: ``timing_curve``),
+    refine, invert."""
+    curve = timing_curve(s_a, s_a_prime, weights, pair_weights)
     refined = monotone_quadratic_fit(curve, slope_limit)
     refined = refined - refined[0]
     return Retiming(b_prime_of_b=refined, b_of_b_prime=invert(refined))

@@ -61,7 +61,9 @@ def test_fragment_pair_is_excluded_and_b_prime_is_the_good_pairs(fragment_case):
     assert d.pair_scores[1]["length_ratio"] == pytest.approx(198 / 31)
     assert d.pair_scores[0]["length_ratio"] == pytest.approx(273 / 198)
     assert d.verdict.startswith("pair 1 excluded: A/A' lengths 31/198 frames")
-    assert set(d.alignment_costs) == {"A0->B", "A'0->A0", "A1->B", "A'1->A1"}  # every pair given is reported
+    # Every pair given is scored; a pair its own scores exclude is never aligned to a target.
+    assert set(d.alignment_costs) == {"A0->B", "A'0->A0", "A'1->A1"}
+    assert d.pair_weights == [1.0, 0.0] and d.left_out == [1]
     alone = analogize(a1, ap, b)
     assert alone.diagnostics.verdict == "" and alone.diagnostics.excluded_pairs == []
     assert both.motion.n_frames == alone.motion.n_frames
