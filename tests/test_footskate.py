@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,13 @@ def _leg_joints(feet, skeleton) -> set[int]:
     return out
 
 
+# A B' that slides: a walk's path and timing carried onto a run in full (the defaults trust a
+# walk little on a run, and keep the run's own path, which its legs agree with).
+SLIDING = AnalogyConfig(root="transfer", relevance="equal")
+# A B' that outruns its legs: the same without §3.6 and half-way to the offset.
+OUTRUNS = AnalogyConfig(root="transfer", relevance="equal", retime=False, shrink=0.5)
+
+
 @pytest.fixture(scope="module")
 def cleaned(clip):
     """label -> (B' without cleanup, B's contacts on B''s timeline, the cleanup of B')."""
@@ -38,7 +46,7 @@ def cleaned(clip):
     for quad in GAIT:
         a, ap, b = (clip(x) for x in quad[:3])
         # The paper's pipeline (full model, path transferred, retimed): B' clips that slide.
-        r = analogize(a, ap, b, AnalogyConfig(cleanup=False, shrink=0.0, root="transfer", retime=True))
+        r = analogize(a, ap, b, replace(SLIDING, cleanup=False))
         feet = find_feet(b.skeleton)
         contacts = retime_contacts(detect_contacts(b, feet, estimate_ground(b, feet)), r.retiming.b_of_b_prime)
         out[f"{quad[2]}->{quad[1].split('_')[1]}"] = (r.motion, contacts, cleanup(r.motion, contacts))
@@ -220,8 +228,8 @@ def test_no_contacts_means_no_change_but_lifts(clip):
 
 def test_analogize_cleans_and_reports(clip):
     a, ap, b = clip("walk_normal_001"), clip("walk_elderly_001"), clip("run_normal_001")
-    on = analogize(a, ap, b)
-    off = analogize(a, ap, b, AnalogyConfig(cleanup=False))
+    on = analogize(a, ap, b, SLIDING)
+    off = analogize(a, ap, b, replace(SLIDING, cleanup=False))
     d, d_off = on.diagnostics, off.diagnostics
     assert "cleanup" in d.stage_ms and "cleanup" in d_off.stage_ms
     assert d.contacts == d_off.contacts >= 4
@@ -257,7 +265,8 @@ def test_cli_no_cleanup_and_slide_report(tmp_path):
         [sys.executable, "-m", "mana.cli", "analogize", *map(str, args), "-o", str(tmp_path / "o.bvh"), *extra],
         capture_output=True, text=True, timeout=120,
     )
-    on, off = run(), run("--no-cleanup")
+    outruns = ("--root", "transfer", "--relevance", "equal", "--no-retime", "--shrink", "0.5")  # OUTRUNS
+    on, off = run(*outruns), run(*outruns, "--no-cleanup")
     assert on.returncode == 0 and off.returncode == 0, on.stderr + off.stderr
     assert "foot slide" in on.stdout and "cm per contact frame" in on.stdout and "cleanup changed" in on.stdout
     assert "no cleanup (--no-cleanup)" in off.stdout and "cleanup changed" not in off.stdout
@@ -328,14 +337,14 @@ def test_own_contact_sliding_is_not_measured_when_b_prime_has_no_contacts_of_its
     from engine.footskate import own_foot_sliding
 
     b = clip("run_normal_001")
-    raw = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b, AnalogyConfig(cleanup=False))
+    raw = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b, replace(OUTRUNS, cleanup=False))
     assert own_foot_sliding(raw.motion).contacts == 0
     d = raw.diagnostics
     assert d.contacts_own == 0
     assert d.foot_slide_own_before is None and d.foot_slide_own_after is None
     assert d.to_dict()["foot_slide_own_after"] is None
     # Where contacts are found the value is a number again (the cleaned B' has some).
-    cleaned = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b)
+    cleaned = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), b, OUTRUNS)
     own = own_foot_sliding(cleaned.motion)
     assert cleaned.diagnostics.foot_slide_own_before is None
     assert cleaned.diagnostics.contacts_own == own.contacts

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -30,8 +32,9 @@ def test_a_single_planted_foot_stands_still_and_the_rest_keeps_its_offset():
 
 
 def test_glide_moves_only_the_roots_ground_channels_and_stills_the_planted_feet(clip):
+    # On B's timeline, so that B's contacts are B''s.
     r = analogize(clip("walk_normal_001"), clip("walk_elderly_001"), clip("walk-turn-left_normal_001"),
-                  AnalogyConfig(cleanup=False))
+                  AnalogyConfig(cleanup=False, retime=False))
     bp = r.motion
     feet = find_feet(bp.skeleton)
     contacts = detect_contacts(clip("walk-turn-left_normal_001"), feet)
@@ -62,12 +65,19 @@ def test_cleanup_with_glide_keeps_the_turning_walks_pose_gain(clip):
 
 
 def test_a_kept_path_does_not_glide(clip):
-    """An in-place target keeps B's path (root "auto"), which B's legs agree with: no glide."""
+    """An in-place target keeps B's path, which B's legs agree with: no glide. With root "auto"
+    the path is kept as far as the walk examples are not trusted on a wave, which is all but
+    wholly; the glide takes the same share."""
     a, ap, b = clip("walk_normal_001"), clip("walk_elderly_001"), clip("wave-right-hand_normal_001")
-    on = analogize(a, ap, b, AnalogyConfig(cleanup_glide=1.0))
-    off = analogize(a, ap, b, AnalogyConfig(cleanup_glide=0.0))
-    assert on.diagnostics.root == "keep"
-    assert np.array_equal(on.motion.channels, off.motion.channels)
+    for config in (AnalogyConfig(root="keep"), AnalogyConfig()):
+        on = analogize(a, ap, b, replace(config, cleanup_glide=1.0))
+        off = analogize(a, ap, b, replace(config, cleanup_glide=0.0))
+        if config.root == "keep":
+            assert on.diagnostics.root == "keep"
+            assert np.array_equal(on.motion.channels, off.motion.channels)
+        else:
+            assert on.diagnostics.root == "trust" and on.diagnostics.trust["path"] < 0.01
+            assert np.abs(on.motion.channels - off.motion.channels).max() < 0.05  # cm, degrees
 
 
 @pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan"), "1", True])

@@ -57,7 +57,8 @@ KNOWN = [
 def test_gain_reproduces_the_definition(clip, quad, expected):
     a, ap, b, truth = (clip(x) for x in quad)
     config = AnalogyConfig(
-        weights=Weights(w_a=8.0, w_b=8.0, mu=0.1), shrink=0.0, root="transfer", retime=True, cleanup=False, model="full"
+        weights=Weights(w_a=8.0, w_b=8.0, mu=0.1), shrink=0.0, root="transfer", retime=True, cleanup=False,
+        model="full", relevance="equal",
     )
     g = gain(b, analogize(a, ap, b, config).motion, truth)
     print(f"\n{quad[2]} -> {quad[3]}: gain {g:.3f} (definition: {expected})")
