@@ -5,8 +5,9 @@ from .errors import EngineError
 # Part of every derivation key: bumped whenever the same inputs and parameters can give another
 # B' (2: the quality benchmark's defaults, unfit example pairs left out, cleanup on B''s own
 # contacts — bench/RESULTS.md; 3: the cleanup moves the root's path with the planted feet and
-# leaves its height, "Cleanup that keeps the poses"), so no cached result or derived row of the
-# old engine is reused.
+# leaves its height, "Cleanup that keeps the poses"; 4: example pairs weighted and trusted by
+# how well they match the target, engine/relevance.py), so no cached result or derived row of
+# the old engine is reused.
 ENGINE_VERSION = "4"
 
 __all__ = ["ENGINE_VERSION", "AnalogyConfig", "AnalogyError", "AnalogyResult", "EngineError", "Weights", "analogize"]

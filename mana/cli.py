@@ -189,12 +189,17 @@ def _analogize(args: argparse.Namespace) -> int:
         print(f"slope limit widened for: {', '.join(f'{k} (to {d.slopes[k]})' for k in d.widened)}")
     print(f"fit residual (normalised RMS): {d.fit_residual:.4f}")
     for ps in d.pair_scores:
-        state = "EXCLUDED" if ps["excluded"] else "fitted"
+        p = ps["pair"]
+        state = "EXCLUDED" if ps["excluded"] else ("left out (unlike B)" if p in d.left_out else "fitted")
+        weight = f", weight {d.pair_weights[p]:.2f}" if p < len(d.pair_weights) else ""
         print(
-            f"pair {ps['pair']}: {state}; A/A' {ps['frames_a']}/{ps['frames_a_prime']} frames "
+            f"pair {p}: {state}{weight}; A/A' {ps['frames_a']}/{ps['frames_a_prime']} frames "
             f"(length ratio {ps['length_ratio']:.2f}), A'->A cost per frame {ps['align_cost']:.3g}, "
             f"fit residual alone {ps['fit_residual']:.3f}"
         )
+    if d.trust:
+        print("trust in the examples (1: B moves as they do): "
+              + ", ".join(f"{k} {v:.2f}" for k, v in d.trust.items()))
     if d.verdict:
         print(f"verdict: {d.verdict}")
     if d.cleanup_note and not d.contacts:
