@@ -21,8 +21,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from engine.analogy import analogize
+from engine.analogy import transfer
 from engine.errors import EngineError
+from engine.examples import ExampleSet
+from engine.examples import prepare as prepare_examples
 from engine.motion import Motion, Skeleton
 from engine.pairs import PairLimits
 
@@ -160,7 +162,29 @@ def _read_target(catalog: Catalog, job: Job) -> Motion:
 
 _EXAMPLES: dict[tuple[str, str], Motion] = {}  # (catalog root, clip id) → Motion, per process
 _EXAMPLES_LOCK = threading.Lock()
-_EXAMPLES_MAX = 16
+# An example set holds a style for every kind of motion: ~10 pairs, 20 clips per recipe.
+_EXAMPLES_MAX = 64
+# (catalog root, pairs, config) → the examples prepared for every target (engine/examples.py).
+_PREPARED: dict[tuple, ExampleSet] = {}
+_PREPARED_MAX = 4
+
+
+def _prepared(catalog: Catalog, pairs: list[tuple[str, str]], config) -> ExampleSet:
+    """The recipe's examples read and prepared once per worker process (their A'→A alignments,
+    DOF matrices, features), then reused by every target of its later batches: with K pairs a
+    target then costs its own K alignments, not 2K."""
+    key = (str(catalog.root.resolve()), tuple(map(tuple, pairs)), config)
+    with _EXAMPLES_LOCK:
+        got = _PREPARED.get(key)
+    if got is not None:
+        return got
+    a, a_prime = _examples(catalog, pairs)
+    got = prepare_examples(a, a_prime, config)
+    with _EXAMPLES_LOCK:
+        if len(_PREPARED) >= _PREPARED_MAX:
+            _PREPARED.pop(next(iter(_PREPARED)))
+        _PREPARED[key] = got
+    return got
 
 
 def _examples(catalog: Catalog, pairs: list[tuple[str, str]]) -> tuple[list[Motion], list[Motion]]:
@@ -253,14 +277,14 @@ def _compute_one(
         o.skeleton, o.name = b.skeleton, b.name
         return o, b, Motion(b.skeleton, hit.channels, hit.frame_time, b.name)
     try:
-        ex = _examples(catalog, pairs)  # read once per process, then from its memo
+        _examples(catalog, pairs)  # read once per process, then from its memo
         b = _read_target(catalog, job)
     except Exception as e:  # never cached: a shard may be repaired, memory freed
         return Outcome(job, "failed", error=_reason(e)), None, None
     # A full disk is found before the engine works for a result the cache could not keep.
     check_room(cache.root, 2 * b.channels.nbytes, RUN_RESERVE)
     try:
-        r = analogize(ex[0], ex[1], b, config)
+        r = transfer(_prepared(catalog, pairs, config), b)
         check_motion(r.motion, f"B' of {job.target}")  # what the commit would refuse is a failure now
         why = b_prime_problem(r.motion.channels, r.motion.frame_time, _target(job, width, config))
         if why:
