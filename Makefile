@@ -1,10 +1,13 @@
 # Two entry points on a fresh machine (Python >= 3.11 with pip): `make demo`, `make test`.
-# Both create or refresh .venv from pyproject.toml first.
+# Both create or refresh .venv from pyproject.toml first, and compile the engine's numba kernels.
 
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# numba's kernels compiled into its on-disk cache (engine/compile.py), again when an engine file
+# changes: the first analogy loads them instead of compiling (~30 s).
+COMPILED := $(VENV)/.compiled
 SAMPLES := data_samples/bandai
 OUT := out/demo
 
@@ -17,7 +20,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+$(COMPILED): $(STAMP) $(wildcard engine/*.py)
+	$(BIN)/python -m engine.compile
+	touch $(COMPILED)
+
+demo: $(COMPILED)
 	@echo "== the pipeline on data_samples/: catalog, recipe, query, export"
 	$(BIN)/mana demo --catalog $(OUT)/catalog --export $(OUT)/export
 	@echo "== a one-off analogy from files: walk normal : walk elderly :: run normal"
@@ -25,11 +32,11 @@ demo: $(STAMP)
 		$(SAMPLES)/dataset-2_run_normal_001.bvh -o $(OUT)/run_elderly.bvh --report $(OUT)/run_elderly.json
 	@echo "== outputs in $(OUT)/"
 
-test: $(STAMP)
+test: $(COMPILED)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
-bench: $(STAMP)
+bench: $(COMPILED)
 	$(BIN)/python bench/bench_analogize.py
 
 clean:

@@ -37,8 +37,14 @@ import numpy as np
 
 from .errors import EngineError
 
-__all__ = ["Alignment", "AlignmentError", "band_rows", "dtw", "dtw_kernel", "required_slope"]
+__all__ = ["CONSTANT_SLOPES", "Alignment", "AlignmentError", "band_rows", "dtw", "dtw_kernel", "required_slope"]
 
+
+# The slope limits with a kernel of their own (max_run a compile-time constant, dtw_kernel):
+# the paper's 3 and the first widened one (NOTES 19). Every other slope runs the one kernel
+# that takes max_run at run time (_banded_dp), so no slope compiles anything on first use
+# once `python -m engine.compile` has run (engine/compile.py).
+CONSTANT_SLOPES = (3, 4)
 
 # Backpointers and run rows of one alignment; past this a long pair would end the process in
 # MemoryError (or the OOM killer) instead of a message. 2 GiB is two unbanded 50 000-frame clips.
@@ -182,24 +188,21 @@ def _row_distances(x: np.ndarray, i: int, yt: np.ndarray, lo: int, w: int, dd: n
         f += 1
 
 
-@functools.cache
-def dtw_kernel(max_run: int) -> Callable[..., float]:
-    """The banded DP kernel for ``max_run = slope - 1``, compiled with max_run as a constant.
-
-    With max_run fixed at compile time the per-cell loops over run lengths unroll and each row
-    becomes a few contiguous, branch-free passes that LLVM vectorises: 2-5x faster (1-D, slopes
-    3 and 4) than one kernel taking max_run at run time. numba's on-disk cache keys closures by the values they
-    capture, so every slope is compiled once per machine.
-
-    The returned kernel is ``kernel(x, yt, lo, hi, back) -> cost`` with
+@numba.njit(cache=True, nogil=True, inline="always")
+def _banded_dp(
+    x: np.ndarray, yt: np.ndarray, lo: np.ndarray, hi: np.ndarray, K: int, back: np.ndarray, code_t: type
+) -> float:
+    """The banded DP: cost at (n-1, m-1) of the slope-limited DTW, backpointers into ``back``.
 
     x : (n, k) float64, C-contiguous
     yt : (k, m) float64, C-contiguous; y transposed
     lo, hi : (n,) int64, the non-decreasing per-row column ranges of :func:`band_rows`
+    K : int, max_run = slope - 1
     back : (n, W) int8 (int16 for slope > 64), out
         back[i, j - lo[i]] = 0 for a diagonal move into (i, j), r for a diagonal + r horizontal
-        steps, max_run + r for a diagonal + r vertical steps; cells past hi[i] are not touched.
-    cost : accumulated cost at (n-1, m-1), inf if no path lies inside the band.
+        steps, K + r for a diagonal + r vertical steps; cells past hi[i] are not touched.
+    code_t : the type of ``back``'s elements (np.int8 or np.int16)
+    returns the accumulated cost at (n-1, m-1), inf if no path lies inside the band.
 
     A run move costs E(i, j-r) + d(i, j-r+1) + ... + d(i, j), where E(i, c) = D(i-1, c-1) +
     2 d(i, c) is "entered (i, c) by a diagonal". So with A_0 = B_0 = E, A_r(i, j) =
@@ -207,77 +210,99 @@ def dtw_kernel(max_run: int) -> Callable[..., float]:
     B_1..B_k), ties going to the first in that order. Each cell's distance is needed only at
     that cell, and costs only from the previous row, so the costs live in rolling rows of
     length m + 1 (index = column + 1: column -1 is an inf sentinel) instead of an (n, W) array.
+
+    Called from Python, K is a run-time value (any slope, one compiled function). Inlined into
+    :func:`dtw_kernel`'s kernels (``inline="always"``: at numba's IR level), K and code_t are
+    constants there, so the loops over run lengths unroll.
+    """
+    KB = max(K, 1)  # rows B_0..B_{K-1}; one (unused) row when K = 0
+    n = x.shape[0]
+    m = yt.shape[1]
+    width = back.shape[1]
+    inf = np.inf
+    d_prev = np.full(m + 1, inf)
+    d_cur = np.full(m + 1, inf)
+    b_prev = np.full((KB, m + 1), inf)
+    b_cur = np.full((KB, m + 1), inf)
+    dd = np.empty(width)
+    # A_r of the current row at offset K: the first K entries are never written and stay
+    # inf, so reads of column t - r at the row's left edge mean "outside the band".
+    a = np.full((K + 1, width + K), inf)
+
+    # The start cell is not entered by a diagonal, so no run may leave it: A_0 = B_0 = inf.
+    _row_distances(x, 0, yt, 0, 1, dd)
+    d_prev[1] = dd[0]
+    back[0, 0] = 0
+    for i in range(1, n):
+        lo_i = lo[i]
+        w = hi[i] - lo_i + 1
+        # Columns < lo_i - 1 may hold values from two rows back; the next row reads from
+        # column lo_{i+1} - 1 >= lo_i - 1 on, so one sentinel suffices. Columns > hi_i were
+        # never written (hi is non-decreasing) and are still inf.
+        d_cur[lo_i] = inf
+        _row_distances(x, i, yt, lo_i, w, dd)
+        dp = d_prev[lo_i : lo_i + w]  # D(i-1, j-1)
+        a0 = a[0, K : K + w]
+        for t in range(w):
+            a0[t] = dp[t] + 2.0 * dd[t]
+        for r in range(1, K + 1):
+            src = a[r - 1, K - 1 : K - 1 + w]
+            dst = a[r, K : K + w]
+            for t in range(w):
+                dst[t] = src[t] + dd[t]
+        av = a[:, K : K + w]
+        bp = b_prev[:, lo_i + 1 : lo_i + 1 + w]
+        bc = b_cur[:, lo_i + 1 : lo_i + 1 + w]
+        dc = d_cur[lo_i + 1 : lo_i + 1 + w]
+        row_back = back[i]
+        for t in range(w):
+            d = dd[t]
+            best = av[0, t]
+            code = code_t(0)
+            # Branch-free first minimum (selects, not jumps: the winner is unpredictable).
+            for r in range(1, K + 1):
+                v = av[r, t]
+                c = v < best
+                best = v if c else best
+                code = code_t(r) if c else code
+            for r in range(1, K + 1):
+                v = bp[r - 1, t] + d
+                c = v < best
+                best = v if c else best
+                code = code_t(K + r) if c else code
+                if r < K:
+                    bc[r, t] = v
+            bc[0, t] = av[0, t]
+            dc[t] = best
+            row_back[t] = code
+        d_prev, d_cur = d_cur, d_prev
+        b_prev, b_cur = b_cur, b_prev
+    return d_prev[m]
+
+
+@functools.cache
+def dtw_kernel(max_run: int) -> Callable[..., float]:
+    """The banded DP kernel for ``max_run = slope - 1``, compiled with max_run as a constant.
+
+    With max_run fixed at compile time the per-cell loops over run lengths unroll and each row
+    becomes a few contiguous, branch-free passes that LLVM vectorises: 1.3-3x faster (1-D,
+    slopes 3 and 4) than :func:`_banded_dp` taking max_run at run time. Each is a compilation
+    of its own (~3 s), so :func:`dtw` uses these only for ``CONSTANT_SLOPES`` (compiled at
+    install by ``python -m engine.compile``) and :func:`_banded_dp` for every other slope.
+    numba's on-disk cache keys closures by the values they capture, so every slope is compiled
+    once per machine.
+
+    The returned kernel is ``kernel(x, yt, lo, hi, back) -> cost``: :func:`_banded_dp` with K
+    and code_t fixed.
     """
     if max_run < 0:
         raise AlignmentError(f"max_run must be >= 0, got {max_run}")
     K = max_run  # a compile-time constant inside the kernel
-    KB = max(K, 1)  # rows B_0..B_{K-1}; one (unused) row when K = 0
     code_t = np.int8 if 2 * K <= np.iinfo(np.int8).max else np.int16
 
     @numba.njit(cache=True, nogil=True)
     def kernel(x: np.ndarray, yt: np.ndarray, lo: np.ndarray, hi: np.ndarray, back: np.ndarray) -> float:
-        n = x.shape[0]
-        m = yt.shape[1]
-        width = back.shape[1]
-        inf = np.inf
-        d_prev = np.full(m + 1, inf)
-        d_cur = np.full(m + 1, inf)
-        b_prev = np.full((KB, m + 1), inf)
-        b_cur = np.full((KB, m + 1), inf)
-        dd = np.empty(width)
-        # A_r of the current row at offset K: the first K entries are never written and stay
-        # inf, so reads of column t - r at the row's left edge mean "outside the band".
-        a = np.full((K + 1, width + K), inf)
-
-        # The start cell is not entered by a diagonal, so no run may leave it: A_0 = B_0 = inf.
-        _row_distances(x, 0, yt, 0, 1, dd)
-        d_prev[1] = dd[0]
-        back[0, 0] = 0
-        for i in range(1, n):
-            lo_i = lo[i]
-            w = hi[i] - lo_i + 1
-            # Columns < lo_i - 1 may hold values from two rows back; the next row reads from
-            # column lo_{i+1} - 1 >= lo_i - 1 on, so one sentinel suffices. Columns > hi_i were
-            # never written (hi is non-decreasing) and are still inf.
-            d_cur[lo_i] = inf
-            _row_distances(x, i, yt, lo_i, w, dd)
-            dp = d_prev[lo_i : lo_i + w]  # D(i-1, j-1)
-            a0 = a[0, K : K + w]
-            for t in range(w):
-                a0[t] = dp[t] + 2.0 * dd[t]
-            for r in range(1, K + 1):
-                src = a[r - 1, K - 1 : K - 1 + w]
-                dst = a[r, K : K + w]
-                for t in range(w):
-                    dst[t] = src[t] + dd[t]
-            av = a[:, K : K + w]
-            bp = b_prev[:, lo_i + 1 : lo_i + 1 + w]
-            bc = b_cur[:, lo_i + 1 : lo_i + 1 + w]
-            dc = d_cur[lo_i + 1 : lo_i + 1 + w]
-            row_back = back[i]
-            for t in range(w):
-                d = dd[t]
-                best = av[0, t]
-                code = code_t(0)
-                # Branch-free first minimum (selects, not jumps: the winner is unpredictable).
-                for r in range(1, K + 1):
-                    v = av[r, t]
-                    c = v < best
-                    best = v if c else best
-                    code = code_t(r) if c else code
-                for r in range(1, K + 1):
-                    v = bp[r - 1, t] + d
-                    c = v < best
-                    best = v if c else best
-                    code = code_t(K + r) if c else code
-                    if r < K:
-                        bc[r, t] = v
-                bc[0, t] = av[0, t]
-                dc[t] = best
-                row_back[t] = code
-            d_prev, d_cur = d_cur, d_prev
-            b_prev, b_cur = b_cur, b_prev
-        return d_prev[m]
+        return _banded_dp(x, yt, lo, hi, K, back, code_t)
 
     return kernel
 
@@ -412,7 +437,11 @@ def dtw(x: np.ndarray, y: np.ndarray, *, slope: int = 3, band: int | None = None
             f" (the limit is {MAX_DTW_BYTES / 2**30:g} GiB): trim the clips or give a band"
         )
     back = np.empty((n, int(width.max())), dtype=code_type)
-    cost = dtw_kernel(max_run)(xf, np.ascontiguousarray(yf.T), lo, hi, back)
+    yt = np.ascontiguousarray(yf.T)
+    if slope in CONSTANT_SLOPES:
+        cost = dtw_kernel(max_run)(xf, yt, lo, hi, back)
+    else:
+        cost = _banded_dp(xf, yt, lo, hi, max_run, back, code_type)
     if not np.isfinite(cost):
         if band is None:  # the parallelogram always holds a path, so the sums overflowed
             raise AlignmentError(

@@ -26,7 +26,7 @@ from .represent import Layout, make_layout, to_matrix
 from .stages import StageTimer
 
 # How far a pair's slope limit is widened for unequal lengths (NOTES 19) before the pair is
-# refused: each limit is its own compiled kernel, whose time and run rows grow with it.
+# refused: the DP's time and run rows grow with the limit.
 MAX_WIDENED_SLOPE = 32
 
 

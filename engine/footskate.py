@@ -542,8 +542,8 @@ def _solve_leg(
         w,
         lam,
         np.where(np.diff(frames, prepend=-2) == 1, np.arange(frames.size) - 1, -1),
-        params.iterations,
-        params.max_step,
+        int(params.iterations),  # the types engine/compile.py compiles for
+        float(params.max_step),
         UP,
         float(np.sqrt(params.w_below / params.w_vertical)),
     ).reshape(-1, 3, 3)

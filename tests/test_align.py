@@ -12,7 +12,16 @@ import itertools
 import numpy as np
 import pytest
 
-from engine.align import Alignment, AlignmentError, band_rows, dtw, dtw_kernel, required_slope
+from engine.align import (
+    CONSTANT_SLOPES,
+    Alignment,
+    AlignmentError,
+    _banded_dp,
+    band_rows,
+    dtw,
+    dtw_kernel,
+    required_slope,
+)
 
 
 def local_distances(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -338,6 +347,26 @@ def test_matches_reference_dp(n: int, m: int, k: int, slope: int, band: int | No
 def test_kernels_are_compiled_once_per_slope() -> None:
     assert dtw_kernel(2) is dtw_kernel(2)
     assert dtw_kernel(2) is not dtw_kernel(3)
+
+
+@pytest.mark.parametrize("slope", CONSTANT_SLOPES)
+@pytest.mark.parametrize("band", [None, 5])
+def test_the_any_slope_kernel_gives_the_constant_kernels_bits(slope: int, band: int | None) -> None:
+    """dtw() runs a kernel of its own at CONSTANT_SLOPES and one shared kernel at every other
+    slope: the same DP, so the same costs and backpointers to the bit (ties too)."""
+    rng = np.random.default_rng(slope)
+    for n, m, k in [(40, 55, 1), (60, 47, 7), (33, 33, 60)]:
+        x, y = random_walk(rng, n, k), random_walk(rng, m, k)
+        if k == 7:
+            x, y = np.round(x), np.round(y)  # many equal costs
+        lo, hi = band_rows(n, m, slope, band)
+        yt = np.ascontiguousarray(y.reshape(m, -1).T)
+        x = np.ascontiguousarray(x.reshape(n, -1))
+        backs = [np.zeros((n, int((hi - lo).max()) + 1), np.int8) for _ in range(2)]
+        own = dtw_kernel(slope - 1)(x, yt, lo, hi, backs[0])
+        shared = _banded_dp(x, yt, lo, hi, slope - 1, backs[1], np.int8)
+        assert np.float64(own).tobytes() == np.float64(shared).tobytes()
+        assert np.array_equal(backs[0], backs[1])
 
 
 def test_very_wide_slope_uses_wide_codes() -> None:
