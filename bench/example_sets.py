@@ -100,7 +100,7 @@ def _score(motion, b, truth, seconds: float, diag=None) -> dict:
 
 def run_target(job: tuple) -> dict:
     """Every row of one (target, style, protocol) case."""
-    content, take, style, half, protocol, kw = job
+    content, take, style, half, protocol, kw, only = job
     b_name, truth_name = Q.label(content, "normal", take), Q.label(content, style, take)
     b, truth = Q.clip(b_name), Q.clip(truth_name)
     pairs = example_set(content, take, style, half, protocol)
@@ -116,12 +116,19 @@ def run_target(job: tuple) -> dict:
            "group": Q.group_of(content) if content != "walk" else "walk", "pairs": pairs}
     rec["B"] = _score(b, b, truth, 0.0)
     rec["truth"] = {"gain": float("inf"), "features": Q.style_features(truth).tolist()}
-    rec["offset (walk pair)"] = _cached(_key("offset", wa, wap, b_name, truth_name), lambda: one(
-        [wa], [wap], AnalogyConfig(model="offset", retime=False, cleanup=False)))
-    rec["walk pair"] = _cached(_key("walk", wa, wap, b_name, truth_name, kw), lambda: one([wa], [wap], cfg))
+    def want(row: str) -> bool:
+        return not only or row in only
+
     names_a, names_ap = [p[0] for p in pairs], [p[1] for p in pairs]
-    rec["all pairs, unweighted"] = _cached(_key("equal", pairs, b_name, truth_name, kw), lambda: one(
-        names_a, names_ap, AnalogyConfig(**{**kw, "relevance": "equal"})))
+    if want("offset (walk pair)"):
+        offset = AnalogyConfig(model="offset", retime=False, cleanup=False)
+        rec["offset (walk pair)"] = _cached(_key("offset", wa, wap, b_name, truth_name),
+                                            lambda: one([wa], [wap], offset))
+    rec["walk pair"] = _cached(_key("walk", wa, wap, b_name, truth_name, kw), lambda: one([wa], [wap], cfg))
+    if want("all pairs, unweighted"):
+        equal = AnalogyConfig(**{**kw, "relevance": "equal"})
+        rec["all pairs, unweighted"] = _cached(_key("equal", pairs, b_name, truth_name, kw),
+                                               lambda: one(names_a, names_ap, equal))
     rec["mana (set)"] = _cached(_key("set", pairs, b_name, truth_name, kw), lambda: one(names_a, names_ap, cfg))
 
     def best():
@@ -132,13 +139,17 @@ def run_target(job: tuple) -> dict:
                 out = s
         return out
 
-    rec["best single pair"] = best()
+    rec["best single pair"] = best() if want("best single pair") else None
+    for row in ROWS:
+        rec.setdefault(row, None)
     return rec
 
 
 def summary(recs: list[dict], clf) -> list[dict]:
     rows = []
     for row in ROWS:
+        if any(r[row] is None for r in recs):
+            continue
         g = np.array([r[row]["gain"] for r in recs])
         walk = np.array([r["walk pair"]["gain"] for r in recs])
         hits = [clf.predict(r[row]["features"], r["content"], r["take"]) == r["style"] for r in recs]
@@ -167,7 +178,7 @@ def by_group(recs: list[dict]) -> str:
            "|---|---:|---:|---:|---:|---:|"]
     for grp in sorted({r["group"] for r in recs}):
         rs = [r for r in recs if r["group"] == grp]
-        med = [float(np.median([r[row]["gain"] for r in rs])) for row in ROWS[3:]]
+        med = [float(np.median([r[row]["gain"] for r in rs])) if rs[0][row] else float("nan") for row in ROWS[3:]]
         out.append(f"| {grp} | {len(rs)} | " + " | ".join(f"{m:.3f}" for m in med) + " |")
     return "\n".join(out)
 
@@ -180,12 +191,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", default="{}",
                    help="AnalogyConfig keywords as JSON (tuning), e.g. '{\"trust_width\": 0.8}'")
     p.add_argument("--write", action="store_true", help="write the tables into bench/RESULTS.md")
+    p.add_argument("--rows", default="", help="compute only these rows (comma-separated; B, the truth, the walk pair"
+                   " and mana always), e.g. for tuning")
     args = p.parse_args(argv)
     if not Q.DATA.is_dir():
         print(f"no data at {Q.DATA} (set MANA_QUALITY_DATA)", file=sys.stderr)
         return 2
     kw = json.loads(args.config)
-    jobs = [(c, u, s, args.half, proto, kw) for proto in args.protocols.split(",") for c, u in targets(args.half)
+    only = set(filter(None, args.rows.split(","))) | {"mana (set)"} if args.rows else set()
+    jobs = [(c, u, s, args.half, proto, kw, only) for proto in args.protocols.split(",") for c, u in targets(args.half)
             for s in Q.STYLES]
     t0 = time.perf_counter()
     recs = []
