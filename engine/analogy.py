@@ -83,9 +83,10 @@ class AnalogyConfig:
         model, the retiming and the path where B moves as they do, the offset, B's timing and
         B's path where it does not. ``"equal"``: every pair counts the same and is trusted
         fully (the paper).
-    relevance_width, trust_width : float
-        σ and τ of ``relevance.py``, body heights: how fast a pair's weight and the trust fall
-        with the mismatch.
+    relevance_width, spread_width, trust_width : float
+        σ, ζ and τ of ``relevance.py``: how fast a pair's weight falls with its A's pose
+        mismatch to B (body heights) and with how unlike B's its movement is, and how fast the
+        trust in the examples falls with the latter.
     slope : int
         DTW slope limit (the paper's 3), in [3, 10]. Pairs whose lengths differ by more get a
         wider limit, reported in the diagnostics (NOTES 19).
@@ -131,7 +132,12 @@ class AnalogyConfig:
     shrink: float = 0.0
     retime: bool = True
     relevance: Literal["match", "equal"] = "match"
-    relevance_width: float = 0.05
+    # Chosen on the tuning half of bench/example_sets.py, protocol (a) (bench/RESULTS.md,
+    # "Example sets"): σ 0.1 and ζ 1.5 raised the set's median gain from 1.25 (σ 0.05, ζ 0.6)
+    # to 1.33 and left a one-walk-pair recipe as it was; a wider τ raised the set's gain further
+    # (1.35 at 0.8) but cost the walk pair on in-place targets (1.005 -> 0.978) and style.
+    relevance_width: float = 0.1
+    spread_width: float = 1.5
     trust_width: float = 0.6
     slope: int = 3
     band: int | None = None
@@ -512,7 +518,8 @@ def _relevance(examples: ExampleSet, on_b: _OnB, b: Motion, height: float, diag:
         r = np.stack([mismatch(examples.points_a[p], t, pose_b, members, height, b.fps) for p, t in entries])
         speeds_b = point_speeds(pose_b, height, b.fps)
         z = np.stack([spread_mismatch(examples.speeds_a[p], speeds_b, members) for p, _ in entries])
-        rel = relevance(r, z, dof_joints(layout), layout.root, config.relevance_width, config.trust_width)
+        rel = relevance(r, z, dof_joints(layout), layout.root, config.relevance_width, config.spread_width,
+                        config.trust_width)
     share = rel.pair_weights
     per_pair = np.zeros(examples.n_pairs)
     mism = np.zeros(examples.n_pairs)

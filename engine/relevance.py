@@ -27,7 +27,7 @@ waves and raises 1.7–1.9, on the Bandai developer set).
 
 * Weights (Xia et al. 2015 build local models from the nearest examples of each pose; here
   the nearness is per frame and joint, and the paper's smooth a(t), b(t) is fitted on it):
-  w_k(t, j) ∝ exp(−(r_k(t, j) / σ)² − (z_k(j) / τ)²), normalised over the pairs. A pair whose
+  w_k(t, j) ∝ exp(−(r_k(t, j) / σ)² − (z_k(j) / ζ)²), normalised over the pairs. A pair whose
   mean weight stays below ``LEAVE_OUT`` is left out of the target's fit and named in its
   diagnostics.
 * Trust: c(t, j) = exp(−(z̄(t, j) / τ)²), z̄ = Σ_k w_k z_k: 1 when B is one of the A
@@ -175,7 +175,9 @@ def spread_mismatch(speeds_a: np.ndarray, speeds_b: np.ndarray, members: np.ndar
     return np.sqrt(members.astype(float) @ lz / np.maximum(members.sum(axis=1), 1))
 
 
-def relevance(r: np.ndarray, z: np.ndarray, columns: np.ndarray, root: int, sigma: float, tau: float) -> Relevance:
+def relevance(
+    r: np.ndarray, z: np.ndarray, columns: np.ndarray, root: int, sigma: float, zeta: float, tau: float
+) -> Relevance:
     """Weights and trust from the pairs' mismatches (module docstring).
 
     Parameters
@@ -188,12 +190,12 @@ def relevance(r: np.ndarray, z: np.ndarray, columns: np.ndarray, root: int, sigm
         ``dof_joints``: the joint each DOF column takes its mismatch from.
     root : int
         The travelling root joint.
-    sigma, tau : float
-        Widths of the kernels on r (body heights) and z (> 0).
+    sigma, zeta, tau : float
+        Widths of the weights' kernels on r (body heights) and z, and of the trust's on z (> 0).
     """
     rd = r[:, :, columns]  # (pairs, frames, dofs)
     zd = z[:, None, columns]  # (pairs, 1, dofs)
-    logits = -((rd / sigma) ** 2) - (zd / tau) ** 2
+    logits = -((rd / sigma) ** 2) - (zd / zeta) ** 2
     w = np.exp(logits - logits.max(axis=0, keepdims=True))
     w /= w.sum(axis=0, keepdims=True)
     share = w.mean(axis=(1, 2))

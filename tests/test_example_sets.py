@@ -90,7 +90,7 @@ def test_a_pair_that_does_not_match_is_left_out_and_named():
     rng = np.random.default_rng(0)
     r = np.concatenate([rng.uniform(0.0, 0.02, (1, 30, 4)), rng.uniform(0.3, 0.4, (1, 30, 4))])
     z = np.array([[0.1] * 4, [2.0] * 4])
-    rel = relevance(r, z, np.array([0, 1, 2, 3, 3]), root=0, sigma=0.05, tau=0.6)
+    rel = relevance(r, z, np.array([0, 1, 2, 3, 3]), root=0, sigma=0.05, zeta=0.6, tau=0.6)
     assert rel.left_out == [1] and rel.weights[1].max() == 0.0
     np.testing.assert_allclose(rel.weights.sum(axis=0), 1.0)
     assert rel.pair_weights[0] == pytest.approx(1.0) and LEAVE_OUT > 0
