@@ -46,6 +46,9 @@ class DerivedClip:
     derivation_key: str | None = None
     b_name: str | None = None  # B's readable name (its row's ``name``); B's clip id if it has none
     style_score: float | None = None  # catalog/style_score.py: None when there is none
+    # The example pairs by number, ids and names, each with the weight it had in B''s fit,
+    # heaviest first (catalog/examplesets.py, ``weighted_pairs``): kept in the provenance.
+    example_pairs: list[dict] = field(default_factory=list)
 
 
 def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[str]:
@@ -95,6 +98,7 @@ def stage_derived(item: DerivedClip) -> StagedClip:
     provenance["created_at"] = now.isoformat()
     provenance["params"] = item.params
     provenance["style_score_version"] = STYLE_SCORE_VERSION
+    provenance["example_pairs"] = item.example_pairs
     # A B' without a derivation key (made outside a recipe's plan) is not a derivation to record.
     derivation = {k: row[k] for k in DERIVATION_FIELDS} if item.derivation_key else None
     return StagedClip(row=row, motion=m, provenance=json.dumps(provenance, sort_keys=True), derivation=derivation)

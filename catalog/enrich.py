@@ -32,6 +32,7 @@ from .cache import RATIO_MARGIN, CachedResult, ResultCache, Target, b_prime_prob
 from .derived import DerivedClip, Parent, stage_all
 from .describe import captured_name
 from .errors import CatalogError, CatalogLocked
+from .examplesets import clip_name, pair_weights, weighted_pairs
 from .identity import check_motion, skeleton_id
 from .lock import lock_timeout
 from .recipes import Recipe, Resolved, resolve
@@ -73,7 +74,8 @@ class Plan:
 
     @cached_property
     def _names(self) -> dict[str, str]:
-        return {t["clip_id"]: _clip_name(t) for t in self.resolved.targets}
+        rows = [*self.resolved.targets, *(t for t, _ in self.resolved.counterparts)]
+        return {t["clip_id"]: clip_name(t) for t in rows}
 
     def name_of(self, target: str) -> str:
         """A target's readable name: its row's own, else the stem of the file it was ingested
@@ -100,12 +102,6 @@ class Outcome:
     skeleton: Skeleton | None = None  # B's (with its OFFSETs), when the worker read B: B' has it too
     name: str = ""
     fault: str | None = None  # a full disk stopped the batch here (one line): the run stops with it
-
-
-def _clip_name(row: dict) -> str:
-    if row.get("name"):
-        return str(row["name"])
-    return captured_name(row["source"]) if row.get("source") else row["clip_id"]
 
 
 def prepare(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
@@ -149,9 +145,11 @@ def prepare(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Pla
     return Plan(resolved=resolved, todo=todo, done=done, known_failures=failures)
 
 
-def _summary(diag: dict) -> dict:
+def _summary(diag: dict, n_pairs: int) -> dict:
     keep = (*QUALITY, "stage_ms", "widened", "cleanup_note")  # QUALITY has the pair scores and verdict
-    return {k: diag[k] for k in keep if k in diag}
+    out = {k: diag[k] for k in keep if k in diag}
+    out["pair_weights"] = pair_weights(diag, n_pairs)  # how much each example pair counted here
+    return out
 
 
 def _read_target(catalog: Catalog, job: Job) -> Motion:
@@ -162,7 +160,9 @@ def _read_target(catalog: Catalog, job: Job) -> Motion:
 
 _EXAMPLES: dict[tuple[str, str], Motion] = {}  # (catalog root, clip id) → Motion, per process
 _EXAMPLES_LOCK = threading.Lock()
-# An example set holds a style for every kind of motion: ~10 pairs, 20 clips per recipe.
+# An example set holds a style for every kind of motion: ~10 pairs, 20 clips per recipe. The
+# set in use is never evicted, however large, or each batch would read part of it again; this
+# many clips are kept in all, so a worker serving one recipe after another keeps the earlier's.
 _EXAMPLES_MAX = 64
 # (catalog root, pairs, config) → the examples prepared for every target (engine/examples.py).
 _PREPARED: dict[tuple, ExampleSet] = {}
@@ -206,10 +206,12 @@ def _examples(catalog: Catalog, pairs: list[tuple[str, str]]) -> tuple[list[Moti
             r = found.get(c) or catalog.row(c)  # row(): the catalog's own error for an unknown id
             got[c] = catalog.read_at(r["clip_id"], r["shard"], r["skeleton_id"])
         with _EXAMPLES_LOCK:
+            in_use = {(root, c) for c in got}
             for c in missing:
-                if len(_EXAMPLES) >= _EXAMPLES_MAX:
-                    _EXAMPLES.pop(next(iter(_EXAMPLES)))
                 _EXAMPLES[(root, c)] = got[c]
+            old = [k for k in _EXAMPLES if k not in in_use]
+            for k in old[: max(0, len(_EXAMPLES) - max(_EXAMPLES_MAX, len(in_use)))]:
+                del _EXAMPLES[k]
     return [got[a] for a, _ in pairs], [got[ap] for _, ap in pairs]
 
 
@@ -293,7 +295,7 @@ def _compute_one(
         if failure_is_permanent(e):
             cache.put_failure(job.key, _reason(e), job.digest)
         return Outcome(job, "failed", error=_reason(e)), b, None
-    diag = _summary(r.diagnostics.to_dict())
+    diag = _summary(r.diagnostics.to_dict(), len(pairs))
     kept = cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag), job.digest)
     o = Outcome(job, "computed", frame_time=r.motion.frame_time, diagnostics=diag, skeleton=b.skeleton, name=b.name)
     if not kept:  # then B' goes to the commit with the outcome (catalog/cache.py, ``put``)
@@ -370,8 +372,12 @@ def commit_outcomes(
     pair_parents = []
     for k, (a, ap) in enumerate(resolved.pairs):
         pair_parents += [Parent("a", a["clip_id"], a["digest"], k), Parent("a_prime", ap["clip_id"], ap["digest"], k)]
+    example_pairs = resolved.example_pairs()
     for o, motion in ok:
         o.diagnostics["style_score"] = _style_score(catalog, the_plan, o, motion)
+        # A result cached before the engine weighed its pairs: equal weights over those it kept.
+        weights = o.diagnostics.get("pair_weights") or pair_weights(o.diagnostics, len(example_pairs))
+        o.diagnostics["pair_weights"] = weights
         items.append(
             DerivedClip(
                 motion=motion,
@@ -385,6 +391,7 @@ def commit_outcomes(
                 derivation_key=o.job.key,
                 b_name=o.job.name,
                 style_score=o.diagnostics["style_score"],
+                example_pairs=weighted_pairs(example_pairs, weights),
             )
         )
     staged = stage_all(items)

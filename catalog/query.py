@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import math
 import os
 import re
 from collections.abc import Iterable
@@ -255,21 +256,32 @@ def lineage(catalog: Catalog, clip_id: str) -> dict:
     marked ``"missing": True``. ``also_derived``: the clip's derivation records, each
     ``{"recipe", "derivation_key", "flow_run_id", "flow_run_name", "created_at", "parents"}``
     — the same B' made again by another recipe or run, with its own parents. The clip's own
-    node also has ``tag_history``: its tag edits, oldest first (``tagedits.history``)."""
+    node also has ``tag_history``: its tag edits, oldest first (``tagedits.history``). A
+    derived clip's node has ``example_pairs``, from its provenance: each pair's number, A and
+    A' (ids and names) and ``weight`` in its fit, heaviest first; its A and A' parents carry
+    their pair's ``weight`` too."""
     ids = catalog.ids()
     later: dict[str, list[dict]] = {}
     for r in catalog.derivations().to_pylist():
         later.setdefault(r["clip_id"], []).append(r)
 
-    def parents(rows: list[dict] | None, depth: int) -> list[dict]:
+    def parents(rows: list[dict] | None, depth: int, weights: dict[int, float] | None = None) -> list[dict]:
         if depth >= 64:  # content ids cannot form cycles; the bound is only a guard
             return []
-        return [{**node(p["clip_id"], p["role"], depth + 1), "pair": p["pair"]} for p in rows or []]
+        out = []
+        for p in rows or []:
+            n = {**node(p["clip_id"], p["role"], depth + 1), "pair": p["pair"]}
+            if weights and p["role"] in ("a", "a_prime") and p["pair"] in weights:
+                n["weight"] = weights[p["pair"]]
+            out.append(n)
+        return out
 
     def node(cid: str, role: str | None, depth: int) -> dict:
         if cid not in ids:
             return {"clip_id": cid, "role": role, "missing": True, "parents": []}
         row = catalog.row(cid)
+        pairs = _example_pairs(catalog, cid) if row["kind"] == "derived" else []
+        weights = {p["pair"]: p["weight"] for p in pairs if "weight" in p}
         out = {
             "clip_id": cid,
             "name": row["name"],
@@ -277,7 +289,8 @@ def lineage(catalog: Catalog, clip_id: str) -> dict:
             "kind": row["kind"],
             "recipe": row["recipe"],
             "source": row["source"],
-            "parents": parents(row["parents"], depth),
+            "parents": parents(row["parents"], depth, weights),
+            **({"example_pairs": pairs} if pairs else {}),
             "also_derived": [
                 {
                     **{k: r[k] for k in ("recipe", "derivation_key", "flow_run_id", "flow_run_name")},
@@ -293,3 +306,25 @@ def lineage(catalog: Catalog, clip_id: str) -> dict:
 
     cid = catalog.resolve(clip_id)
     return {**node(cid, None, 0), "tag_history": history(catalog.tag_edits(), cid)}
+
+
+def _example_pairs(catalog: Catalog, clip_id: str) -> list[dict]:
+    """A derived clip's example pairs with their weights, as its provenance holds them
+    (``DerivedClip.example_pairs``); empty for a clip made before they were kept, or whose
+    provenance cannot be read (``mana fsck`` names a damaged shard). The provenance is a file's
+    content: only well-formed entries are taken."""
+    try:
+        prov = catalog.provenance(clip_id) or {}
+    except CatalogError:
+        return []
+    raw = prov.get("example_pairs") if isinstance(prov, dict) else None
+    out = []
+    for p in raw if isinstance(raw, list) else []:
+        if not (isinstance(p, dict) and isinstance(p.get("pair"), int) and not isinstance(p.get("pair"), bool)):
+            continue
+        entry = {k: p[k] for k in ("a", "a_prime", "a_name", "a_prime_name") if isinstance(p.get(k), str)}
+        w = p.get("weight")
+        if isinstance(w, int | float) and not isinstance(w, bool) and math.isfinite(w):
+            entry["weight"] = float(w)
+        out.append({"pair": p["pair"], **entry})
+    return out

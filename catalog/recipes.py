@@ -7,7 +7,10 @@ description = "an elderly version of every run"
 [examples]                             # one or several (A, A') pairs
 a = ["content:walk", "style:normal"]   # a tag query …
 a_prime = ["content:walk", "style:elderly"]
-pair_by = "take"                       # … paired by this tag's value (default "take")
+pair_by = "take"                       # … paired by this tag's value (default "take"),
+# or by several: pair_by = ["content", "take"] (an A and an A' pair when they agree on every
+# key: with a = ["style:normal"], a_prime = ["style:elderly"], every kind of motion held in both)
+exclude = ["take:002"]                 # example clips with any of these tags are left out
 # or explicit pairs by clip id:
 # pairs = [["c0123…", "c4567…"], ["c89ab…", "ccdef…"]]
 
@@ -71,11 +74,12 @@ from engine.errors import ConfigError, control_char, printable, shown
 from engine.files import FileRefused, read_regular
 
 from .errors import CatalogError
+from .examplesets import Unpaired, clip_name, counterparts, pair_rows
 from .query import select
 from .store import Catalog
 
 _TOP = {"name", "description", "examples", "targets", "output", "engine"}
-_EXAMPLES = {"a", "a_prime", "pair_by", "pairs"}
+_EXAMPLES = {"a", "a_prime", "pair_by", "pairs", "exclude"}
 _TARGETS = {"tags", "any_tags", "exclude", "kind"}
 _OUTPUT = {"set_tags"}
 # The [engine] table: AnalogyConfig's settings by name, each of the TOML type its Param says
@@ -109,8 +113,9 @@ class Recipe:
     description: str = ""
     a: tuple[str, ...] = ()
     a_prime: tuple[str, ...] = ()
-    pair_by: str = "take"
+    pair_by: tuple[str, ...] = ("take",)
     pairs: tuple[tuple[str, str], ...] = ()
+    example_exclude: tuple[str, ...] = ()
     target_tags: tuple[str, ...] = ()
     target_any: tuple[str, ...] = ()
     exclude: tuple[str, ...] = ()
@@ -145,6 +150,20 @@ def _tags(source: str, where: str, value) -> tuple[str, ...]:
         if control_char(t) is not None:  # tags are stored in the catalog and printed in tables
             raise _fail(source, where, f"tag {shown(t)} has a control character")
     return tuple(value)
+
+
+def _pair_by(source: str, value) -> tuple[str, ...]:
+    """``pair_by``: one tag key or a non-empty list of distinct ones."""
+    keys = [value] if isinstance(value, str) else value
+    rule = "must be a tag key such as 'take', or a list of them such as ['content', 'take']"
+    if not isinstance(keys, list) or not keys or not all(isinstance(k, str) and k for k in keys):
+        raise _fail(source, "examples.pair_by", rule)
+    for k in keys:
+        if ":" in k or control_char(k) is not None or k != k.strip():
+            raise _fail(source, "examples.pair_by", f"{shown(k)} is not a tag key (no ':', space or control character)")
+    if len(set(keys)) != len(keys):
+        raise _fail(source, "examples.pair_by", f"{shown(next(k for k in keys if keys.count(k) > 1))} is given twice")
+    return tuple(keys)
 
 
 def _unknown(source: str, where: str, table: dict, allowed: set) -> None:
@@ -188,9 +207,10 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
     ap = _tags(source, "examples.a_prime", ex["a_prime"]) if "a_prime" in ex else ()
     if "pairs" not in ex and (not a or not ap):
         raise _fail(source, "examples", "empty query")
-    pair_by = ex.get("pair_by", "take")
-    if not isinstance(pair_by, str) or not pair_by:
-        raise _fail(source, "examples.pair_by", "must be a tag key such as 'take'")
+    pair_by = _pair_by(source, ex.get("pair_by", "take"))
+    ex_exclude = _tags(source, "examples.exclude", ex.get("exclude", []))
+    if ex_exclude and "pairs" in ex:
+        raise _fail(source, "examples.exclude", "filters the a/a_prime queries; explicit pairs are given as they are")
 
     tg = data.get("targets")
     if not isinstance(tg, dict):
@@ -223,6 +243,7 @@ def parse_recipe(data: dict, source: str = "<recipe>") -> Recipe:
         a_prime=ap,
         pair_by=pair_by,
         pairs=pairs,
+        example_exclude=ex_exclude,
         target_tags=t_tags,
         target_any=t_any,
         exclude=_tags(source, "targets.exclude", tg.get("exclude", [])),
@@ -319,19 +340,35 @@ def load_recipe(path: str | Path) -> Recipe:
 
 @dataclass(frozen=True)
 class Resolved:
-    """A recipe against a catalog: example pairs and targets as index rows."""
+    """A recipe against a catalog: example pairs and targets as index rows.
+
+    ``targets`` are the targets to enrich; ``counterparts`` the targets the recipe selected that
+    are an example A themselves, each with its A' (a captured counterpart: not enriched, only
+    reported); ``unpaired`` the example clips its queries found no partner for."""
 
     recipe: Recipe
     pairs: tuple[tuple[dict, dict], ...]
     targets: tuple[dict, ...]
+    counterparts: tuple[tuple[dict, dict], ...] = ()
+    unpaired: tuple[Unpaired, ...] = ()
 
     @property
     def example_digests(self) -> list[list[str]]:
         return [[a["digest"], ap["digest"]] for a, ap in self.pairs]
 
+    def example_pairs(self) -> list[dict]:
+        """Each pair as provenance and reports name it: ``pair`` (its number), ``a``,
+        ``a_prime`` (clip ids) and ``a_name``, ``a_prime_name``."""
+        return [
+            {"pair": k, "a": a["clip_id"], "a_prime": ap["clip_id"], "a_name": clip_name(a),
+             "a_prime_name": clip_name(ap)}
+            for k, (a, ap) in enumerate(self.pairs)
+        ]
+
     def derivation_key(self, target: dict) -> str:
         """Content key of one B': recipe name, engine settings (every one of
-        ``engine.params``, see ``key_values``) and version, example and target digests. Same
+        ``engine.params``, see ``key_values``) and version, every example pair's digests (in
+        pair order: a changed example set is another key) and the target's digest. Same
         inputs → same key, whatever the files are called."""
         payload = {
             "recipe": self.recipe.name,
@@ -345,9 +382,11 @@ class Resolved:
 
 def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
     """Find the recipe's example pairs and targets; refuse empty queries and examples whose
-    skeletons differ (targets on another skeleton fail one by one, later)."""
+    skeletons differ (targets on another skeleton fail one by one, later). A target that is an
+    example A is set apart with its A' (``Resolved.counterparts``)."""
     table = catalog.clips()  # a clip is selected by the tags of all its derivations
     src = recipe.source
+    unpaired: list[Unpaired] = []
     if recipe.pairs:
         pairs = []
         for k, (a, ap) in enumerate(recipe.pairs):
@@ -359,23 +398,11 @@ def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
         # Examples found by tags are captures: a B' carries the tags its recipe sets, so a
         # recipe whose targets include takes of its examples' kind would otherwise find its own
         # B' among the A' of its next run, and never be done (a clip named by id may be derived).
-        rows_a = select(table, recipe.a, kind="captured").to_pylist()
-        rows_ap = select(table, recipe.a_prime, kind="captured").to_pylist()
-        if not rows_a:
-            raise _fail(src, "examples.a", f"query {list(recipe.a)} matches no clip")
-        if not rows_ap:
-            raise _fail(src, "examples.a_prime", f"query {list(recipe.a_prime)} matches no clip")
-
-        def key(row: dict) -> str | None:
-            hits = [t.partition(":")[2] for t in row["tags"] if t.startswith(recipe.pair_by + ":")]
-            return hits[0] if hits else None
-
-        by_key = {}
-        for r in rows_ap:
-            by_key.setdefault(key(r), r)
-        pairs = [(r, by_key[key(r)]) for r in sorted(rows_a, key=lambda r: str(key(r))) if key(r) in by_key]
+        rows_a, rows_ap = (_examples(table, recipe, side) for side in ("a", "a_prime"))
+        pairs, unpaired = pair_rows(rows_a, rows_ap, recipe.pair_by)
         if not pairs:
-            raise _fail(src, "examples.pair_by", f"no A and A' clips share a {recipe.pair_by!r} tag value")
+            keys = " and ".join(repr(k) for k in recipe.pair_by)
+            raise _fail(src, "examples.pair_by", f"no A and A' clips share a {keys} tag value")
     skeletons = {r["skeleton_id"] for p in pairs for r in p}
     if len(skeletons) > 1:
         raise _fail(src, "examples", f"example clips have {len(skeletons)} different skeletons")
@@ -384,4 +411,17 @@ def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
     rows = [r for r in targets.to_pylist() if not excluded & set(r["tags"])]
     if not rows:
         raise _fail(src, "targets", "query matches no clip")
-    return Resolved(recipe=recipe, pairs=tuple(pairs), targets=tuple(rows))
+    todo, have = counterparts(rows, pairs)
+    return Resolved(
+        recipe=recipe, pairs=tuple(pairs), targets=tuple(todo), counterparts=tuple(have), unpaired=tuple(unpaired)
+    )
+
+
+def _examples(table, recipe: Recipe, side: str) -> list[dict]:
+    """The captured clips of the recipe's ``a`` or ``a_prime`` query, less ``examples.exclude``."""
+    query, left_out = getattr(recipe, side), set(recipe.example_exclude)
+    rows = [r for r in select(table, query, kind="captured").to_pylist() if not left_out & set(r["tags"])]
+    if not rows:
+        less = f" (less examples.exclude {list(recipe.example_exclude)})" if left_out else ""
+        raise _fail(recipe.source, f"examples.{side}", f"query {list(query)} matches no clip{less}")
+    return rows

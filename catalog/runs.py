@@ -23,6 +23,7 @@ from engine.flags import NAMES as WARNING_NAMES
 from engine.flags import warning_names
 
 from .errors import CatalogError
+from .examplesets import clip_name, pair_weights, weighted_pairs
 from .runfolders import RunFolders
 from .store import Catalog
 
@@ -32,9 +33,11 @@ if TYPE_CHECKING:
 SCHEMA_VERSION = 2  # 1: the records before this module, which had no "schema_version"
 
 # A row's status: the engine ran, the result came from the cache, it failed in this run; or,
-# from the plan, B' was derived by an earlier run, or the engine failed on it before.
+# from the plan, B' was derived by an earlier run, the engine failed on it before, or the
+# target is an example A itself, whose A' is its captured counterpart (it is not enriched).
 COMPUTED, CACHED, FAILED = "computed", "cached", "failed"
 ALREADY_DERIVED, FAILED_BEFORE = "already derived", "failed before"
+COUNTERPART = "captured counterpart"
 
 # The diagnostics of a B' its row keeps (engine/metrics.py, engine/pairs.py).
 ROW_METRICS = (
@@ -67,6 +70,11 @@ class RunRow:
     reason: str | None = None
     warnings: list[str] = field(default_factory=list)  # engine/flags.py: the index's ``warnings``
     style_score: float | None = None  # catalog/style_score.py: the index's ``style_score``
+    # How much each example pair counted in B''s fit, by pair number (catalog/examplesets.py,
+    # ``pair_weights``): summing to 1 over the pairs used, 0.0 for a pair left out.
+    pair_weights: list[float] | None = None
+    counterpart: str | None = None  # status COUNTERPART: the target's A' (clip id) …
+    counterpart_name: str | None = None  # … and its readable name
 
     @classmethod
     def from_dict(cls, d: dict) -> RunRow:
@@ -99,6 +107,8 @@ class RunSummary:
     run_name: str | None = None
     recipe_params: dict = field(default_factory=dict)
     examples: list[list[str]] = field(default_factory=list)  # the example pairs' clip ids [a, a']
+    example_names: list[list[str]] = field(default_factory=list)  # … and their readable names
+    unpaired: list[dict] = field(default_factory=list)  # example clips without a partner (``Unpaired``)
     targets: int = 0  # how many the recipe selected
     task_runner: str | None = None
     rows: list[RunRow] = field(default_factory=list)
@@ -125,6 +135,11 @@ class RunSummary:
         recipe = plan.recipe
         rows = [RunRow(t, ALREADY_DERIVED, plan.name_of(t), b_prime=c) for t, c in plan.done.items()]
         rows += [RunRow(t, FAILED_BEFORE, plan.name_of(t), reason=r) for t, r in plan.known_failures.items()]
+        rows += [
+            RunRow(t["clip_id"], COUNTERPART, plan.name_of(t["clip_id"]), tags=list(t["tags"]),
+                   counterpart=ap["clip_id"], counterpart_name=clip_name(ap))
+            for t, ap in plan.resolved.counterparts
+        ]  # fmt: skip
         return cls(
             recipe=recipe.name,
             run_id=run_id,
@@ -136,7 +151,9 @@ class RunSummary:
                 **recipe.params(),
             },
             examples=[list(p) for p in plan.pair_ids()],
-            targets=len(plan.resolved.targets),
+            example_names=[[p["a_name"], p["a_prime_name"]] for p in plan.resolved.example_pairs()],
+            unpaired=[u.to_dict() for u in plan.resolved.unpaired],
+            targets=len(plan.resolved.targets) + len(plan.resolved.counterparts),
             rows=rows,
             would_compute=[j.target for j in plan.todo],
         )
@@ -155,6 +172,7 @@ class RunSummary:
             **{k: o.diagnostics.get(k) for k in ROW_METRICS},
             warnings=warning_names(o.diagnostics) if o.status != FAILED else [],
             style_score=o.diagnostics.get("style_score") if o.status != FAILED else None,
+            pair_weights=pair_weights(o.diagnostics, len(self.examples)) if o.status != FAILED else None,
         )
         self.rows.append(row)
         for p in o.diagnostics.get("excluded_pairs") or []:
@@ -203,6 +221,24 @@ class RunSummary:
         return self._count(FAILED, FAILED_BEFORE)
 
     @property
+    def with_counterpart(self) -> int:
+        """Targets that are an example A themselves (their A' is a captured counterpart)."""
+        return self._count(COUNTERPART)
+
+    def example_pairs(self) -> list[dict]:
+        """The example pairs as ``Resolved.example_pairs`` gives them (number, ids, names)."""
+        names = self.example_names if len(self.example_names) == len(self.examples) else self.examples
+        return [
+            {"pair": k, "a": a, "a_prime": ap, "a_name": n[0], "a_prime_name": n[1]}
+            for k, ((a, ap), n) in enumerate(zip(self.examples, names, strict=True))
+        ]
+
+    def weighted_pairs(self, row: RunRow) -> list[dict]:
+        """A target's example pairs with their weights, heaviest first (none for a target
+        without weights: failed, not computed by this run)."""
+        return weighted_pairs(self.example_pairs(), row.pair_weights) if row.pair_weights else []
+
+    @property
     def failures(self) -> list[dict]:
         """``{"target", "reason"}`` per failed target, with ``"known": True`` for a failure
         remembered from an earlier run (``--retry-failed`` tries it again)."""
@@ -244,10 +280,12 @@ class RunSummary:
         """The JSON form: the fields, with the counts, failures and new clips the rows make,
         in the order the records had before they were typed."""
         d = asdict(self)
-        head = {k: d.pop(k) for k in ("recipe", "run_id", "run_name", "recipe_params", "examples", "targets")}
+        head = {k: d.pop(k) for k in (
+            "recipe", "run_id", "run_name", "recipe_params", "examples", "example_names", "unpaired", "targets")}
         head["task_runner"] = d.pop("task_runner")
         counts = {k: getattr(self, k) for k in (
-            "computed", "cached", "skipped", "failed", "with_warnings", "warnings", "median_style_score")}
+            "computed", "cached", "skipped", "failed", "with_counterpart", "with_warnings", "warnings",
+            "median_style_score")}
         derived = {"failures": self.failures, "clips": self.clips}
         return head | counts | derived | {"excluded_pairs": d.pop("excluded_pairs"), "rows": d.pop("rows")} | d
 
