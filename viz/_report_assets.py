@@ -116,7 +116,7 @@ JS = r"""
   });
   tbody.addEventListener("click", (e) => {
     const tr = e.target.closest("tr");
-    if (tr) select(Number(tr.dataset.i));
+    if (tr) show(Number(tr.dataset.i));
   });
   renderRows();
 
@@ -208,6 +208,12 @@ JS = r"""
     const cursor = document.getElementById("cursor");
     if (cursor) { const x = curveX(u); cursor.setAttribute("x1", x); cursor.setAttribute("x2", x); }
     if (window.manaFirstDraw === undefined) window.manaFirstDraw = performance.now();
+  }
+  function show(i) {
+    // A target is shown with the example pair that counted most in its fit, if it says which.
+    const k = targets[i] && targets[i].pair;
+    if (Number.isInteger(k) && k >= 0 && k < examples.length) pairSel.value = String(k);
+    return select(i);
   }
   async function select(i) {
     selected = i;
@@ -351,7 +357,7 @@ JS = r"""
     draw();
   }, {passive: false});
   draw();
-  const start = () => { if (order.length) select(order[0]); };
+  const start = () => { if (order.length) show(order[0]); };
   if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", start); else start();
 })();
 """

@@ -45,8 +45,9 @@ from engine.motion import GROUND, ROTATION_CHANNELS, UP, Motion, from_ground
 from ._figure import SIDE_COLOURS, Camera, Stick, VizError, forward_direction, forward_of_points
 from ._report_page import legend_of, page, state_of, status_counts
 
-# A target's keys that are not table columns: its clips, and the player's heading for it.
-RESERVED = ("b", "b_prime", "title")
+# A target's keys that are not table columns: its clips, the player's heading for it, and the
+# example pair the player shows with it first (the one that counted most in its fit).
+RESERVED = ("b", "b_prime", "title", "pair")
 
 # Curves of Fig. 4 are drawn from this many points of each clip's normalised time.
 CURVE_SAMPLES = 101
@@ -376,6 +377,8 @@ class ReportWriter:
             encoded = encode_target(target.get("b"), target.get("b_prime"), self.max_fps)
         i = len(self._players)
         entry: dict[str, Any] = {"title": str(target.get("title") or target.get("target") or f"target {i + 1}")}
+        if isinstance(target.get("pair"), int):
+            entry["pair"] = target["pair"]
         for role in ("b", "bp"):
             entry[role] = self._block(encoded.get(role), f"c{i}{role}")
         row = {k: v for k, v in target.items() if k not in RESERVED}
@@ -467,7 +470,8 @@ def write_report(
         clips). ``"b"`` and ``"b_prime"`` are Motions or PlayerClips (``"b_prime"`` may be
         None, e.g. for a failed target); every other key is a table column, in the order keys
         first appear (JSON scalars as they are, other values as JSON text). ``"title"``, if
-        present, is the player's heading for that target.
+        present, is the player's heading for that target; ``"pair"``, if present, the number of
+        the example pair the player shows with it first (the one that counted most in its fit).
     max_fps : float
         Frame rate cap of the embedded clips.
     canvas_px : (width, height)

@@ -5,9 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from catalog import Catalog, CatalogError
+from catalog.examplesets import weighted_pairs, weights_text
 from catalog.recipes import NAME_RULE, is_name
 from catalog.runfolders import RunFolders
-from catalog.runs import ALREADY_DERIVED, RunRow, RunSummary
+from catalog.runs import ALREADY_DERIVED, COUNTERPART, RunRow, RunSummary
 from engine.motion import Motion
 
 from .report import EncodedClip, ReportWriter, encode_target
@@ -27,7 +28,9 @@ def report_path(catalog: Catalog, run: RunSummary) -> Path:
 def run_writer(catalog: Catalog, run: RunSummary, out: str | Path | None = None) -> ReportWriter:
     """A streaming writer for a run's report (recipe and examples from the run's summary);
     targets are added with ``add_target``. The example pairs' clips go in the page once, for
-    the player next to every target (a pair that cannot be read is listed without them)."""
+    the player next to every target (a pair that cannot be read is listed without them). The
+    targets the plan set apart as an example A themselves are in it already, each naming its
+    captured counterpart (its A')."""
     examples, clips = [], []
     for a, ap in run.examples:
         got = [m if isinstance(m, Motion) else None for m in catalog.read_motions([a, ap])]
@@ -36,21 +39,31 @@ def run_writer(catalog: Catalog, run: RunSummary, out: str | Path | None = None)
         clips.append((got[0], got[1]))
     title = f"mana enrich — {run.recipe} (run {run.run_name or run.run_id})"
     recipe = run.recipe_params or {"name": run.recipe}
-    return ReportWriter(Path(out) if out else report_path(catalog, run), title, recipe, examples, example_clips=clips)
+    writer = ReportWriter(Path(out) if out else report_path(catalog, run), title, recipe, examples, example_clips=clips)
+    for row in run.rows:
+        if row.status == COUNTERPART:
+            add_target(writer, run.recipe, row, {})
+    return writer
 
 
 def add_target(writer: ReportWriter, recipe: str, row: RunRow, encoded: dict[str, EncodedClip | None]) -> None:
     """One row of a run (target, tags, B', status, reason, metrics) with its encoded B and B'
     (``encode_target``; empty where there is nothing to show)."""
     b, bp = encoded.get("b"), encoded.get("bp")
-    name = (b.meta.get("name") if b else None) or row.target
+    name = (b.meta.get("name") if b else None) or row.name or row.target
+    status = row.status if not row.reason else f"failed: {row.reason}"
+    if row.status == COUNTERPART:
+        status = f"{COUNTERPART}: {row.counterpart_name or row.counterpart}"
+    # How much each example pair counted in this target's fit, heaviest first.
+    labels = [{"pair": k, "a_name": a, "a_prime_name": ap} for k, (a, ap) in enumerate(writer.examples)]
+    ranked = weighted_pairs(labels, row.pair_weights) if row.pair_weights and len(labels) > 1 else []
     writer.add(
         {
             "target": row.target,
             "name": name,
             "tags": " ".join(row.tags),
             "b_prime_id": row.b_prime or "",
-            "status": row.status if not row.reason else f"failed: {row.reason}",
+            "status": status,
             "frames": b.meta["source_frames"] if b else None,
             "frames_b_prime": bp.meta["source_frames"] if bp else None,
             "fit_residual": row.fit_residual,
@@ -60,7 +73,9 @@ def add_target(writer: ReportWriter, recipe: str, row: RunRow, encoded: dict[str
             "style_score": row.style_score,  # catalog/style_score.py: 0 like B's style, 1 like the target's
             # Which example pair was left out, and why (engine/pairs.py): "" when all were fit.
             "verdict": row.verdict or "",
+            **({"pair_weights": weights_text(ranked)} if len(labels) > 1 else {}),  # one pair: all of it
             "title": f"{name}  →  {recipe}",
+            "pair": ranked[0]["pair"] if ranked else None,
         },
         encoded,
     )
@@ -73,7 +88,7 @@ def write_run_report(catalog: Catalog, run: RunSummary, out: str | Path | None =
     Streams: the clips are read (one index lookup for all of them) and written one target at
     a time, so memory does not grow with the number of targets.
     """
-    rows = [r for r in run.rows if r.status != ALREADY_DERIVED]
+    rows = [r for r in run.rows if r.status not in (ALREADY_DERIVED, COUNTERPART)]  # counterparts: run_writer
     bs = catalog.read_motions([r.target for r in rows])
     bps = catalog.read_motions([r.b_prime or "" for r in rows])
     with run_writer(catalog, run, out) as w:
