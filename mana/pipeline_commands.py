@@ -226,7 +226,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="where to make the demo's new catalog (default: out/demo/catalog; $MANA_CATALOG is not used)",
     )
     p.add_argument("--samples", type=Path, default=ROOT / "data_samples")
-    p.add_argument("--recipe", type=Path, default=ROOT / "recipes" / "style-elderly.toml")
+    p.add_argument("--recipe", type=Path, default=ROOT / "recipes" / "set-elderly.toml")
     p.add_argument("--export", type=Path, default=Path("out/demo/export"))
     p.set_defaults(func=_demo)
 
@@ -400,6 +400,8 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
     readable name (``catalog.enrich.Plan.name_of``) for the targets a dry run would compute."""
     from catalog.runs import style_text, warnings_text
 
+    from .set_output import set_json, set_lines
+
     already = summary.skipped + summary.cached
     if fmt == "json":
         out = {
@@ -419,16 +421,19 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
         }
         if dry_run:
             out["would_compute"] = summary.would_compute
-        jsonout.emit(out)
+        jsonout.emit(out | set_json(summary))
         return
     con = tables.console()
     if dry_run:
         con.print(
             f"recipe {summary.recipe}: {len(summary.would_compute)} to compute, "
-            f"{summary.skipped} already derived, {len(summary.failures)} failed before"
+            f"{summary.skipped} already derived, {len(summary.failures)} failed before, "
+            f"{summary.with_counterpart} with a captured counterpart; {len(summary.examples)} example pair(s)"
         )
         for t in summary.would_compute:
             con.print(f"  would compute {_named(t, name_of(t) if name_of else None)}")
+        for line in set_lines(summary, dry_run=True):
+            con.print(line)
         return
     t = tables.Table(
         "target", "clip", "B'", "status", "fit residual", "length ratio", "foot slide", "verdict",
@@ -459,6 +464,8 @@ def _print_summary(summary, fmt: str, dry_run: bool = False, name_of=None) -> No
         )
     for e in summary.excluded_pairs:
         con.print(f"  example pair {e.pair} ({e.a}, {e.a_prime}) left out for {e.targets} target(s): {e.verdict}")
+    for line in set_lines(summary):
+        con.print(line)
     if summary.clips:
         con.print("new clips: " + " ".join(summary.clips))
     if summary.report:  # last: where to look next
@@ -471,8 +478,9 @@ def _named(clip: str, name: str | None) -> str:
 
 
 # What a nightly run lists target by target: what changed, failed or was left out; the targets
-# already derived before are only counted (most of them, most nights).
-_QUIET_STATUSES = {"already derived"}
+# already derived before are only counted (most of them, most nights), and so are those with a
+# captured counterpart (the same every night: `mana enrich --dry-run` names them).
+_QUIET_STATUSES = {"already derived", "captured counterpart"}
 
 
 def _print_recipe_line(summary) -> None:
@@ -484,6 +492,7 @@ def _print_recipe_line(summary) -> None:
         f"recipe {summary.recipe}: {summary.computed} computed, {summary.cached} from cache, "
         f"{summary.skipped} already derived, {summary.failed} failed, {warnings_text([summary])}"
         f"{style_text([summary])}"
+        + (f", {summary.with_counterpart} with a captured counterpart" if summary.with_counterpart else "")
     )
     print(counts + (f" · report {summary.report}" if summary.report else ""))
     for r in summary.rows:
@@ -729,7 +738,9 @@ def _demo(args: argparse.Namespace) -> int:
         from viz.preview import preview
 
         first = derived.iloc[0]
-        roles = {p["role"]: p["clip_id"] for p in first["parents"] if p["role"] != "a" or p["pair"] == 0}
+        # The example pair that counted most for it (its provenance ranks them), else the first.
+        pairs = (cat.provenance(first["clip_id"]) or {}).get("example_pairs") or [{"pair": 0}]
+        roles = {p["role"]: p["clip_id"] for p in first["parents"] if p["role"] == "b" or p["pair"] == pairs[0]["pair"]}
         clips = [cat.read_motion(c) for c in (roles["a"], roles["a_prime"], roles["b"], first["clip_id"])]
         png = args.export / "preview.png"  # in the folder the user named, next to the exports
         preview(clips, ["A", "A'", "B", "B'"], png)
