@@ -422,10 +422,12 @@ def test_demo_runs_twice_into_the_folder_it_made(tmp_path):
             env=env,
         )
         assert p.returncode == 0, p.stderr
-        assert "computed 5" in p.stdout
+        # The elderly example set: the 3 normal clips without an elderly take of their own.
+        assert "computed 3" in p.stdout
+        assert p.stdout.count("captured counterpart dataset-2_") == 4, p.stdout
         assert f"preview (A, A', B, B'): {export / 'preview.png'}" in p.stdout
     assert (export / "preview.png").read_bytes().startswith(b"\x89PNG")
     assert (tmp_path / "demo" / "preview.png").read_text() == "mine"
     rows = Catalog(cat).table().to_pylist()
-    assert sum(r["kind"] == "derived" for r in rows) == 5 and sum(r["kind"] == "captured" for r in rows) == 23
+    assert sum(r["kind"] == "derived" for r in rows) == 3 and sum(r["kind"] == "captured" for r in rows) == 23
     assert fsck(Catalog(cat)).clean

@@ -200,12 +200,20 @@ def test_shipped_recipes_resolve_on_the_samples(tmp_path):
     counts = {}
     for path in sorted((ROOT / "recipes").glob("*.toml")):
         resolved = resolve(cat, load_recipe(path))
-        counts[path.stem] = (len(resolved.pairs), len(resolved.targets))
+        counts[path.stem] = (len(resolved.pairs), len(resolved.targets), len(resolved.counterparts))
+    # An example set pairs every kind held in both styles; its targets that are an example A
+    # have a captured counterpart and are not enriched (tests/test_example_sets.py).
     assert counts == {
-        "content-run": (1, 6),
-        "multi-masculine": (1, 5),
-        "rhythm-exhausted": (1, 3),
-        "style-elderly": (1, 5),
+        "content-run": (1, 6, 0),
+        "multi-masculine": (1, 5, 0),
+        "rhythm-exhausted": (1, 3, 0),
+        "set-active": (2, 5, 2),
+        "set-elderly": (4, 3, 4),
+        "set-exhausted": (2, 5, 2),
+        "set-feminine": (2, 5, 2),
+        "set-masculine": (3, 4, 3),
+        "set-youthful": (2, 5, 2),
+        "style-elderly": (1, 5, 0),
     }
 
 
