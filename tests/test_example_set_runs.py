@@ -15,11 +15,12 @@ import pytest
 from prefect.testing.utilities import prefect_test_harness
 
 from catalog import Catalog
-from catalog.enrich import _examples
+from catalog.enrich import _examples, _prepared
 from catalog.ingest import ingest
 from catalog.query import lineage, query
 from catalog.recipes import load_recipe, resolve
 from catalog.runs import COMPUTED, COUNTERPART
+from engine.analogy import AnalogyConfig
 from flows.enrich import enrich, nightly, summary_of
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,3 +157,17 @@ def test_a_set_is_read_once_per_worker_and_kept_whole(tmp_path):
     assert len(first[0]) == len(first[1]) == 10
     assert all(x is y for x, y in zip(first[0] + first[1], again[0] + again[1], strict=True))
     assert [m.name for m in first[0]] == [cat.row(a)["name"] for a, _ in pairs]
+
+
+def test_a_set_is_prepared_once_per_worker(tmp_path):
+    """The work that depends on the examples alone (their A'->A alignments, scores) is done
+    once per worker and recipe, not once per target."""
+    cat = _catalog(tmp_path)
+    resolved = resolve(cat, load_recipe(SET))
+    pairs = [(a["clip_id"], ap["clip_id"]) for a, ap in resolved.pairs]
+    config = AnalogyConfig()
+    first = _prepared(cat, pairs, config)
+    assert first.n_pairs == 4 and [m.name for m in first.a_prime] == [ap["name"] for _, ap in resolved.pairs]
+    assert _prepared(Catalog(cat.root), pairs, config) is first
+    other = _prepared(cat, pairs, AnalogyConfig(root_mode="world"))  # other settings: prepared again
+    assert other is not first and other.n_pairs == 4
