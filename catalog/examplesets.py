@@ -55,6 +55,12 @@ def _shown(key: Key, keys: Sequence[str]) -> str:
     return ", ".join(f"{k}:{v}" if v is not None else f"no {k}" for k, v in zip(keys, key, strict=True))
 
 
+def _first(row: dict) -> tuple:
+    """Earlier ingested first, then by clip id (a row without the time: after those with it)."""
+    t = row.get("ingested_at")
+    return (t is None, t.timestamp() if t is not None else 0.0, row["clip_id"])
+
+
 def pair_rows(
     rows_a: list[dict], rows_ap: list[dict], keys: Sequence[str]
 ) -> tuple[list[tuple[dict, dict]], list[Unpaired]]:
@@ -63,18 +69,20 @@ def pair_rows(
     Returns the pairs, ordered by their key's values (a pair's position is its number in the
     derivation key, provenance and reports: for one key this is the order recipes always had),
     and the clips left unpaired: an A with no such A', an A' with no such A, and an A' with the
-    same values as an earlier one (each A takes the first A' of its values, in index order).
+    same values as an earlier one. Earlier is earlier ingested (then by clip id), whatever the
+    order of the index's parts: each A takes the first A' of its values, so a clip ingested
+    later does not change the pairs, or the keys of what they made.
     """
     by_key: dict[Key, dict] = {}
     unpaired = []
-    for r in rows_ap:
+    for r in sorted(rows_ap, key=_first):
         k = key_of(r, keys)
         if k in by_key:
             why = f"another A' ({clip_name(by_key[k])}) has the same {_shown(k, keys)}"
             unpaired.append(Unpaired(r, "a_prime", why))
         else:
             by_key[k] = r
-    keyed = sorted(((key_of(r, keys), r) for r in rows_a), key=lambda kr: tuple(str(v) for v in kr[0]))
+    keyed = sorted(((key_of(r, keys), r) for r in sorted(rows_a, key=_first)), key=lambda kr: tuple(map(str, kr[0])))
     pairs, used = [], set()
     for k, r in keyed:
         if k in by_key:
