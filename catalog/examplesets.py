@@ -128,12 +128,30 @@ def weighted_pairs(pairs: Sequence[dict], weights: Sequence[float] | None) -> li
     return sorted(out, key=lambda p: (-p["weight"], p["pair"]))
 
 
-def weights_text(pairs: Sequence[dict], limit: int | None = None) -> str:
+def short_labels(names: Sequence[str]) -> list[str]:
+    """What tells each name from the others: the ``_``-separated words all of them begin and
+    end with left out (``dataset-2_walk_normal_001``, ``dataset-2_run_normal_001`` → ``walk``,
+    ``run``); a name left with nothing (all alike) stays whole."""
+    words = [n.split("_") for n in names]
+    if len(words) < 2:
+        return list(names)
+    shortest = min(len(w) for w in words)
+    head = next((i for i in range(shortest) if len({w[i] for w in words}) > 1), shortest)
+    tail = next((i for i in range(shortest - head) if len({w[-1 - i] for w in words}) > 1), shortest - head)
+    out = ["_".join(w[head : len(w) - tail]) for w in words]
+    return [o or n for o, n in zip(out, names, strict=True)]
+
+
+def weights_text(pairs: Sequence[dict], limit: int | None = None, label: str | None = None) -> str:
     """Weighted pairs (``weighted_pairs``) as one line, heaviest first:
-    ``walk_normal_001 : walk_elderly_001 0.42, …``; pairs of weight 0 (left out) last, said so."""
+    ``walk_normal_001 : walk_elderly_001 0.42, …``, or with ``label`` (a key of each pair, such
+    as ``"label"``) by that name alone (``walk 0.42, …``); pairs of weight 0 (left out) last,
+    said so."""
     used = [p for p in pairs if p.get("weight", 0.0) > 0.0]
     shown = used if limit is None else used[:limit]
-    text = ", ".join(f"{p['a_name']} : {p['a_prime_name']} {p['weight']:.2f}" for p in shown)
+    text = ", ".join(
+        f"{p[label] if label else p['a_name'] + ' : ' + p['a_prime_name']} {p['weight']:.2f}" for p in shown
+    )
     if limit is not None and len(used) > limit:
         text += f", {len(used) - limit} more"
     left = len(pairs) - len(used)

@@ -5,7 +5,7 @@ captured counterpart, named: not enriched), and each target's pair weights, heav
 
 from __future__ import annotations
 
-from catalog.examplesets import weights_text
+from catalog.examplesets import short_labels, weighted_pairs, weights_text
 from catalog.runs import COUNTERPART, RunRow, RunSummary
 from engine.errors import printable
 
@@ -38,9 +38,13 @@ def set_lines(summary: RunSummary, dry_run: bool = False) -> list[str]:
             side = "A" if u["side"] == "a" else "A'"
             out.append(f"  unpaired {side} {named(u['clip_id'], u['name'])}: {printable(u['why'])}")
     if len(summary.examples) > 1:
+        # Each pair by what tells its A from the others' (its kind of motion, in an example set).
+        pairs = summary.example_pairs()
+        for p, label in zip(pairs, short_labels([p["a_name"] for p in pairs]), strict=True):
+            p["label"] = label
         for r in summary.rows:
-            if ranked := summary.weighted_pairs(r):
-                weights = printable(weights_text(ranked, SHOWN_PAIRS))
+            if r.pair_weights and (ranked := weighted_pairs(pairs, r.pair_weights)):
+                weights = printable(weights_text(ranked, SHOWN_PAIRS, "label"))
                 out.append(f"  pair weights of {named(r.target, r.name)}: {weights}")
     return out
 

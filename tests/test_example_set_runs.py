@@ -117,11 +117,13 @@ def test_enrich_and_nightly_run_an_example_set(tmp_path):
     for name in ENRICHED:
         ranked = sorted(enumerate(done[name].pair_weights), key=lambda kw: (-kw[1], kw[0]))
         top_k, top_w = ranked[0]
-        top = resolved.example_pairs()[top_k]
-        assert rows[name]["pair_weights"].startswith(f"{top['a_name']} : {top['a_prime_name']} {top_w:.2f}"), rows[name]
+        kind = _short(resolved.example_pairs()[top_k]["a_name"]).removesuffix("_normal_001")
+        assert rows[name]["pair_weights"].startswith(f"{kind} {top_w:.2f}"), rows[name]  # the pair by its kind
         assert players_pair(meta, name) == top_k
-    for target, a_prime in COUNTERPARTS.items():
+    for k, (target, a_prime) in enumerate(COUNTERPARTS.items()):
         assert rows[target]["status"] == f"captured counterpart: dataset-2_{a_prime}"
+        assert players_pair(meta, target) == k  # shown with its own pair: itself as A, its A'
+    assert meta["hidden"] == ["tags"]
 
     # The nightly: the same set is done (same derivation keys), another style's set is computed.
     recipes = tmp_path / "recipes"

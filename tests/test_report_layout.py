@@ -174,3 +174,84 @@ def test_run_report_column_chooser_hides_and_shows(browser, run_report):
         assert errors == []
     finally:
         pg.close()
+
+
+@pytest.fixture(scope="module")
+def set_report(tmp_path_factory) -> tuple[Path, dict[str, str]]:
+    """The report of an example set's run: three pairs, two targets computed with their pair
+    weights, one target that is an example A itself (its captured counterpart named)."""
+    root = tmp_path_factory.mktemp("set")
+    labels = ("walk_normal_001", "walk_elderly_001", "run_normal_001", "run_elderly_001",
+              "raise-up-left-hand_normal_001", "raise-up-left-hand_elderly_001", "wave-right-hand_normal_001",
+              "walk-turn-left_normal_001")  # fmt: skip
+    cat = sample_catalog(root, labels)
+    rows = {Path(r["source"]).stem.removeprefix("dataset-2_"): r for r in cat.table().to_pylist()}
+    ids = {k: r["clip_id"] for k, r in rows.items()}
+    kinds = ("raise-up-left-hand", "run", "walk")
+    s = RunSummary(recipe="set-elderly", run_id="5e7a11ed" * 4,
+                   examples=[[ids[f"{k}_normal_001"], ids[f"{k}_elderly_001"]] for k in kinds],
+                   example_names=[[rows[f"{k}_normal_001"]["name"], rows[f"{k}_elderly_001"]["name"]] for k in kinds])
+    metrics = {"fit_residual": 0.37, "length_ratio": 1.0, "foot_slide_after": 0.12, "cleanup_max_joint_change": 14.0}
+
+    def row(label: str, status: str, **kw) -> RunRow:
+        r = rows[label]
+        return RunRow(r["clip_id"], status, r["name"], tags=list(r["tags"]), **kw)
+
+    s.rows = [
+        row("wave-right-hand_normal_001", "computed", b_prime=ids["raise-up-left-hand_elderly_001"],
+            pair_weights=[0.7, 0.0, 0.3], **metrics),
+        row("walk-turn-left_normal_001", "computed", b_prime=ids["walk_elderly_001"],
+            pair_weights=[0.05, 0.15, 0.8], **metrics),
+        row("run_normal_001", "captured counterpart", counterpart=ids["run_elderly_001"],
+            counterpart_name=rows["run_elderly_001"]["name"]),
+    ]  # fmt: skip
+    s.start(pid=1, host="elsewhere")
+    s.finish()
+    save_run(cat, s)
+    out = root / "set.html"
+    cmd = [sys.executable, "-m", "mana.cli", "report", "--catalog", cat.root, "--run", "5e7a11ed", "-o", out]
+    p = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    return out, ids
+
+
+@pytest.mark.parametrize("width", [1280, 1920])
+def test_a_set_report_shows_each_targets_pair_weights(browser, set_report, width):
+    path, ids = set_report
+    pg, errors = _open(browser, path, width)
+    try:
+        view_w = pg.evaluate("document.documentElement.clientWidth")
+        assert pg.evaluate("document.documentElement.scrollWidth") <= view_w
+        assert pg.evaluate("(() => { const w = document.querySelector('.tablewrap');"
+                           " return w.scrollWidth - w.clientWidth; })()") <= 0
+        headers = pg.locator("#targets th").all_inner_texts()
+        # The weights take the tags' room at first; the columns menu still has the tags.
+        assert "pair_weights" in headers and "tags" not in headers and headers[-1] == "warnings"
+        assert pg.locator("#colmenu input").count() == len(headers) + 1
+        cells = pg.locator("#targets tbody tr").all()
+        texts = [tr.inner_text() for tr in cells]
+        weights = [tr.locator("td").nth(headers.index("pair_weights")).inner_text() for tr in cells]
+        # Heaviest first, each pair by its kind of motion; the counterpart row last, naming its A'.
+        assert [w.replace("\n", " ") for w in weights] == [
+            "raise-up-left-hand 0.70, walk 0.30 (1 left out)", "walk 0.80, run 0.15, raise-up-left-hand 0.05", ""]
+        assert "captured counterpart: dataset-2_run_elderly_001" in texts[2].replace("\n", " ")
+        # The player shows each target with its heaviest pair, the menu giving every pair's weight.
+        pg.wait_for_function("document.getElementById('view').dataset.shown === '0:4'")
+        assert pg.evaluate("document.getElementById('pair').value") == "0"
+        options = pg.locator("#pair option").all_inner_texts()
+        assert [o.rsplit("(", 1)[-1] for o in options] == ["weight 0.70)", "weight 0.00)", "weight 0.30)"]
+        cells[1].click()
+        pg.wait_for_function("document.getElementById('view').dataset.shown === '1:4'")
+        assert pg.evaluate("document.getElementById('pair').value") == "2"
+        caps = pg.locator("#caps .cap").all_inner_texts()
+        assert "dataset-2_walk_normal_001" in caps[0] and "dataset-2_walk_elderly_001" in caps[1]
+        # The counterpart: its own pair, the target as A and its captured A'; no B' of its own.
+        cells[2].click()
+        pg.wait_for_function("document.getElementById('view').dataset.shown === '2:2'")
+        assert pg.evaluate("document.getElementById('pair').value") == "1"
+        caps = pg.locator("#caps .cap").all_inner_texts()
+        assert "dataset-2_run_normal_001" in caps[0] and "dataset-2_run_elderly_001" in caps[1]
+        assert all("weight" not in o for o in pg.locator("#pair option").all_inner_texts())
+        assert errors == []
+    finally:
+        pg.close()

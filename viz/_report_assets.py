@@ -45,12 +45,13 @@ JS = r"""
     if (cols[k] === "status") return "st-" + (targets[i].state || "ok");
     return isId[k] ? "id" : "";
   }
-  // ---- which columns are shown: all at first; the chooser hides the ones a reader does not need
-  const shown = cols.map(() => true);
+  // ---- which columns are shown: all but the page's hidden ones at first; the chooser changes it
+  const hidden = meta.hidden || [];
+  const shown = cols.map((c) => !hidden.includes(c));
   const colMenu = document.getElementById("colmenu");
   cols.forEach((c, k) => {
     const label = document.createElement("label"), box = document.createElement("input");
-    box.type = "checkbox"; box.checked = true; box.dataset.k = String(k);
+    box.type = "checkbox"; box.checked = shown[k]; box.dataset.k = String(k);
     box.addEventListener("change", () => { shown[k] = box.checked; renderHead(); renderRows(); });
     label.append(box, " " + c);
     colMenu.append(label);
@@ -210,8 +211,13 @@ JS = r"""
     if (window.manaFirstDraw === undefined) window.manaFirstDraw = performance.now();
   }
   function show(i) {
-    // A target is shown with the example pair that counted most in its fit, if it says which.
-    const k = targets[i] && targets[i].pair;
+    // A target is shown with the example pair that counted most in its fit, if it says which,
+    // and the menu of pairs gives each pair's weight for it.
+    const t = targets[i] || {}, k = t.pair, w = t.weights;
+    examples.forEach((e, j) => {
+      const has = Array.isArray(w) && typeof w[j] === "number";
+      pairSel.options[j].text = e.label + (has ? `  (weight ${w[j].toFixed(2)})` : "");
+    });
     if (Number.isInteger(k) && k >= 0 && k < examples.length) pairSel.value = String(k);
     return select(i);
   }

@@ -55,9 +55,10 @@ def legend_of(fit_residual: float, length_ratio: tuple[float, float], joint_chan
          "B or the recipe has no style tag, or the catalog no captures of one of them."),
         ("verdict", "why an example pair was left out of the fit (too short, too far from its partner); "
          "empty when every pair was used. Always a warning."),
-        ("pair_weights", "with several example pairs: how much each pair counted in this target's fit "
-         "(A : A&prime; and its weight, heaviest first; the weights of the pairs used sum to 1, the pairs left "
-         "out are counted). The player shows the heaviest pair first."),
+        ("pair_weights", "with several example pairs: how much each pair counted in this target's fit, "
+         "heaviest first, each pair named by what tells its A from the others' (its kind of motion, in an "
+         "example set); the weights of the pairs used sum to 1, the pairs left out are counted. The player "
+         "shows the heaviest pair first; its example-pair menu gives every pair's weight."),
         ("frames", "frames of B (and B&prime;) as captured/derived; the player shows at most 15 fps."),
         ("status", "computed (or ok), cached (taken from an earlier run) or failed, with the reason; "
          "captured counterpart: the target is an example A itself, named with its A&prime; (not enriched). "

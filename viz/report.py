@@ -47,7 +47,7 @@ from ._report_page import legend_of, page, state_of, status_counts
 
 # A target's keys that are not table columns: its clips, the player's heading for it, and the
 # example pair the player shows with it first (the one that counted most in its fit).
-RESERVED = ("b", "b_prime", "title", "pair")
+RESERVED = ("b", "b_prime", "title", "pair", "weights")
 
 # Curves of Fig. 4 are drawn from this many points of each clip's normalised time.
 CURVE_SAMPLES = 101
@@ -317,8 +317,10 @@ class ReportWriter:
         example_clips: Sequence[tuple[Motion | PlayerClip | None, Motion | PlayerClip | None]] = (),
         max_fps: float = 15.0,
         canvas_px: tuple[int, int] = (1320, 360),
+        hidden_columns: Sequence[str] = (),
     ):
         self.path = Path(path)
+        self.hidden_columns = list(hidden_columns)
         self.title, self.recipe, self.examples = title, recipe, list(examples)
         self.max_fps, self.canvas_px = max_fps, canvas_px
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -379,6 +381,8 @@ class ReportWriter:
         entry: dict[str, Any] = {"title": str(target.get("title") or target.get("target") or f"target {i + 1}")}
         if isinstance(target.get("pair"), int):
             entry["pair"] = target["pair"]
+        if isinstance(target.get("weights"), list):
+            entry["weights"] = [float(w) for w in target["weights"]]
         for role in ("b", "bp"):
             entry[role] = self._block(encoded.get(role), f"c{i}{role}")
         row = {k: v for k, v in target.items() if k not in RESERVED}
@@ -400,6 +404,7 @@ class ReportWriter:
             "rows": [[_cell(t.get(k)) for k in columns] for t in self._targets],
             "targets": self._players,
             "examples": self._examples,
+            "hidden": [c for c in self.hidden_columns if c in columns],
             "skeletons": self._skeletons,
             "channel_sets": self._channel_sets,
             "colours": list(SIDE_COLOURS),
@@ -451,6 +456,7 @@ def write_report(
     example_clips: Sequence[tuple[Motion | PlayerClip | None, Motion | PlayerClip | None]] = (),
     max_fps: float = 15.0,
     canvas_px: tuple[int, int] = (1320, 360),
+    hidden_columns: Sequence[str] = (),
 ) -> Path:
     """Write the HTML report.
 
@@ -471,17 +477,21 @@ def write_report(
         None, e.g. for a failed target); every other key is a table column, in the order keys
         first appear (JSON scalars as they are, other values as JSON text). ``"title"``, if
         present, is the player's heading for that target; ``"pair"``, if present, the number of
-        the example pair the player shows with it first (the one that counted most in its fit).
+        the example pair the player shows with it first (the one that counted most in its fit),
+        ``"weights"`` each pair's weight in its fit (the example-pair menu shows them).
     max_fps : float
         Frame rate cap of the embedded clips.
     canvas_px : (width, height)
         The player canvas, in CSS pixels at its natural size.
+    hidden_columns : sequence of str
+        Columns hidden at first (the page's columns menu shows them).
 
     Returns
     -------
     Path
     """
-    opts = {"example_clips": example_clips, "max_fps": max_fps, "canvas_px": canvas_px}
+    opts = {"example_clips": example_clips, "max_fps": max_fps, "canvas_px": canvas_px,
+            "hidden_columns": hidden_columns}  # fmt: skip
     with ReportWriter(path, title, recipe, examples, **opts) as w:
         for t in targets:
             w.add(t)

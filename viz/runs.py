@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from catalog import Catalog, CatalogError
-from catalog.examplesets import weighted_pairs, weights_text
+from catalog.examplesets import short_labels, weighted_pairs, weights_text
 from catalog.recipes import NAME_RULE, is_name
 from catalog.runfolders import RunFolders
 from catalog.runs import ALREADY_DERIVED, COUNTERPART, RunRow, RunSummary
@@ -39,23 +39,52 @@ def run_writer(catalog: Catalog, run: RunSummary, out: str | Path | None = None)
         clips.append((got[0], got[1]))
     title = f"mana enrich — {run.recipe} (run {run.run_name or run.run_id})"
     recipe = run.recipe_params or {"name": run.recipe}
-    writer = ReportWriter(Path(out) if out else report_path(catalog, run), title, recipe, examples, example_clips=clips)
-    for row in run.rows:
-        if row.status == COUNTERPART:
-            add_target(writer, run.recipe, row, {})
-    return writer
+    path = Path(out) if out else report_path(catalog, run)
+    # With several pairs the pair weights take the tags' room at first: fifteen columns do not
+    # fit a 1,280 px window (the filter still finds tags; the columns menu shows them).
+    hidden = ("tags",) if len(examples) > 1 else ()
+    return _RunReport(path, title, recipe, examples, example_clips=clips, run=run, hidden_columns=hidden)
 
 
-def add_target(writer: ReportWriter, recipe: str, row: RunRow, encoded: dict[str, EncodedClip | None]) -> None:
-    """One row of a run (target, tags, B', status, reason, metrics) with its encoded B and B'
-    (``encode_target``; empty where there is nothing to show)."""
+# How many pairs a target's pair_weights cell names, heaviest first (the player's example-pair
+# menu gives every pair's weight for the target shown).
+SHOWN_PAIRS = 4
+
+
+class _RunReport(ReportWriter):
+    """A run's report: the targets set apart as an example A themselves (a captured
+    counterpart) go last, after the targets the run made, each shown with its own pair: the
+    target as A and its captured counterpart as A'."""
+
+    def __init__(self, *args, run: RunSummary, **kw):
+        super().__init__(*args, **kw)
+        self.run = run
+        # Each pair by what tells its A from the others' (its kind of motion, in an example set).
+        self.labels = short_labels([a for a, _ in self.examples])
+
+    def close(self) -> Path:
+        own = {a: k for k, (a, _) in enumerate(self.run.examples)}
+        for row in self.run.rows:
+            if row.status == COUNTERPART:
+                add_target(self, self.run.recipe, row, {}, pair=own.get(row.target))
+        return super().close()
+
+
+def add_target(
+    writer: ReportWriter, recipe: str, row: RunRow, encoded: dict[str, EncodedClip | None], pair: int | None = None
+) -> None:
+    """One row of a run (target, tags, B', status, reason, metrics, pair weights) with its
+    encoded B and B' (``encode_target``; empty where there is nothing to show). ``pair``: the
+    example pair the player shows it with first (default: the one that counted most for it)."""
     b, bp = encoded.get("b"), encoded.get("bp")
     name = (b.meta.get("name") if b else None) or row.name or row.target
     status = row.status if not row.reason else f"failed: {row.reason}"
     if row.status == COUNTERPART:
         status = f"{COUNTERPART}: {row.counterpart_name or row.counterpart}"
     # How much each example pair counted in this target's fit, heaviest first.
-    labels = [{"pair": k, "a_name": a, "a_prime_name": ap} for k, (a, ap) in enumerate(writer.examples)]
+    short = getattr(writer, "labels", None) or short_labels([a for a, _ in writer.examples])
+    labels = [{"pair": k, "a_name": a, "a_prime_name": ap, "label": short[k]}
+              for k, (a, ap) in enumerate(writer.examples)]  # fmt: skip
     ranked = weighted_pairs(labels, row.pair_weights) if row.pair_weights and len(labels) > 1 else []
     writer.add(
         {
@@ -73,9 +102,10 @@ def add_target(writer: ReportWriter, recipe: str, row: RunRow, encoded: dict[str
             "style_score": row.style_score,  # catalog/style_score.py: 0 like B's style, 1 like the target's
             # Which example pair was left out, and why (engine/pairs.py): "" when all were fit.
             "verdict": row.verdict or "",
-            **({"pair_weights": weights_text(ranked)} if len(labels) > 1 else {}),  # one pair: all of it
+            **({"pair_weights": weights_text(ranked, SHOWN_PAIRS, "label")} if len(labels) > 1 else {}),
             "title": f"{name}  →  {recipe}",
-            "pair": ranked[0]["pair"] if ranked else None,
+            "pair": pair if pair is not None else ranked[0]["pair"] if ranked else None,
+            "weights": [float(w) for w in row.pair_weights] if ranked else None,
         },
         encoded,
     )
