@@ -353,6 +353,8 @@ def _lineage(args: argparse.Namespace) -> int:
         if n.get("missing"):
             return f"{role}{n['clip_id']} (missing)"
         what = f"recipe {n['recipe']}" if n["kind"] == "derived" else (n["source"] or "captured")
+        if "weight" in n:  # an example pair's weight in its child's fit (the B''s provenance)
+            what += f"  weight {n['weight']:.2f}"
         return f"{role}{n['name']}  {n['clip_id']}  {what}" if n.get("name") else f"{role}{n['clip_id']}  {what}"
 
     def also(d: dict) -> str:  # a derivation record: the same clip made again (catalog/README.md)

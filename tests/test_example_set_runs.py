@@ -108,6 +108,12 @@ def test_enrich_and_nightly_run_an_example_set(tmp_path):
         tree = lineage(cat, row.b_prime)
         assert [p["weight"] for p in tree["example_pairs"]] == [p["weight"] for p in prov]
         assert all(p["weight"] == w[p["pair"]] for p in tree["parents"] if p["role"] in ("a", "a_prime"))
+    # `mana lineage` says each A's and A''s weight, as the provenance holds it.
+    wave = done["wave-right-hand_normal_001"]
+    p = _mana("lineage", "--catalog", cat.root, wave.b_prime)
+    assert p.returncode == 0, p.stderr
+    said = sorted(line.split()[0] + " " + line.rsplit(" ", 1)[-1] for line in p.stdout.splitlines() if "weight" in line)
+    assert said == sorted(f"[{role}{k}] {w:.2f}" for k, w in enumerate(wave.pair_weights) for role in ("a", "a_prime"))
     # The report: each computed target's pair weights, the counterparts named.
     html = Path(s.report).read_text(encoding="utf-8")
     meta = json.loads(html.split('<script type="application/json" id="mana-meta">')[1].split("</script>")[0])
