@@ -208,16 +208,16 @@ def _measure(fn) -> tuple[object, dict]:
 
 
 def child_flow(a: dict) -> dict:
-    from mana.pipeline_commands import prefect_environment
+    from flows.prefect_env import prefect_environment
 
     cat = Path(a["catalog"])
     prefect_environment(cat)
     from flows.enrich import enrich
     from flows.local_api import use_local_api
+    from flows.prefect_env import silence_shutdown_noise
     from flows.runners import task_runner
-    from mana.pipeline_commands import _silence_shutdown_noise
 
-    _silence_shutdown_noise()
+    silence_shutdown_noise()
     prof = _instrument()
     t0 = time.perf_counter()
     use_local_api()  # the temporary API starts before the clock of the phases starts

@@ -370,7 +370,7 @@ KILLED_RUN = textwrap.dedent(
     """
     import json, os, signal, sys
     from pathlib import Path
-    from mana.pipeline_commands import prefect_environment
+    from flows.prefect_env import prefect_environment
     cat = Path(sys.argv[1])
     prefect_environment(cat)
     from flows import enrich as flows

@@ -186,7 +186,7 @@ def test_the_cli_sees_both_derivations(two_recipes, tmp_path):
 
 
 def test_warnings_are_an_index_column_and_the_runs_count_them(two_recipes, capsys):
-    from mana.pipeline_commands import _print_recipe_line
+    from mana.run_output import print_recipe_line
 
     cat, first, second = two_recipes
     derived = cat.table().filter(pc.equal(cat.table().column("kind"), "derived")).to_pylist()
@@ -218,7 +218,7 @@ def test_warnings_are_an_index_column_and_the_runs_count_them(two_recipes, capsy
     text = "2 with warnings: fit_residual 2, cleanup_max_joint_change 1"
     assert warnings_text([summary]) == text
     assert warnings_text([summary, summary]) == text.replace("2", "4").replace("1", "2")
-    _print_recipe_line(summary)
+    print_recipe_line(summary)
     line = capsys.readouterr().out.splitlines()[0]
     assert line == f"recipe elderly-all: 2 computed, 0 from cache, {WIDE} already derived, 1 failed, {text}"
     assert warnings_text([second]).startswith(f"{second.with_warnings} with warnings")

@@ -311,14 +311,14 @@ def test_demo_refuses_a_folder_it_did_not_make(mixed, tmp_path):
 
 
 def test_demo_replaces_its_own_catalog_and_empty_folders(tmp_path):
+    from mana.demo_command import DEMO_MARK, DEMO_MARK_TEXT, replace_demo_catalog
     from mana.errors import UsageError
-    from mana.pipeline_commands import _DEMO_MARK_TEXT, DEMO_MARK, replace_demo_catalog
 
     demo = tmp_path / "demo"
     (demo / "index").mkdir(parents=True)
     (demo / "catalog.json").write_text("{}")
     (demo / "index" / "part-1.parquet").write_bytes(b"x")
-    (demo / DEMO_MARK).write_text(_DEMO_MARK_TEXT)
+    (demo / DEMO_MARK).write_text(DEMO_MARK_TEXT)
     replace_demo_catalog(demo)
     assert demo.is_dir() and list(demo.iterdir()) == []
     replace_demo_catalog(demo)  # empty: fine

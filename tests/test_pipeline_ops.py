@@ -89,7 +89,7 @@ def _by_target(rows: dict[str, dict]) -> dict[str, tuple[str, str]]:
 @pytest.fixture(scope="module")
 def prefect_server(tmp_path_factory):
     """A real `prefect server start` on 127.0.0.1 with its own PREFECT_HOME; its API URL."""
-    from mana.pipeline_commands import start_server
+    from flows.prefect_env import start_server
 
     home = tmp_path_factory.mktemp("prefect-server")
     port = _free_port()
@@ -330,7 +330,7 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
     assert _by_target(_derived(cat_dask)) == _by_target(_derived(cat_local))
     # The batches really ran on the cluster (ceil(N / default batch size) tasks), and its
     # worker started no temporary Prefect server of its own.
-    from flows.enrich import batch_size_for
+    from flows.scheduler import batch_size_for
 
     per_task = batch_size_for(N_TARGETS, os.cpu_count() or 2)  # the CLI's default --workers
     assert _analogize_tasks_on(address) - before == -(-N_TARGETS // per_task)

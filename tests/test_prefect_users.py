@@ -427,7 +427,7 @@ def test_serve_and_prefect_deploy_do_not_collide(base, prefect_server, procs, tm
 def test_local_timezone_is_an_iana_name(monkeypatch):
     from zoneinfo import ZoneInfo
 
-    from mana.pipeline_commands import local_timezone
+    from flows.prefect_env import local_timezone
 
     monkeypatch.setenv("TZ", "Asia/Tokyo")
     assert local_timezone() == "Asia/Tokyo"

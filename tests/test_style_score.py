@@ -28,7 +28,7 @@ from catalog.recipes import parse_recipe
 from catalog.runs import RunSummary, style_text
 from catalog.schema import INDEX_SCHEMA
 from catalog.style_score import fit, tag_value, train
-from mana.pipeline_commands import _print_summary
+from mana.run_output import print_summary
 from tests.catalogs import BANDAI
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,7 +101,7 @@ def test_the_run_summary_line_says_the_median_style_score(cat, capsys):
     assert summary.median_style_score == pytest.approx(row["style_score"])
     again = RunSummary.from_dict(json.loads(json.dumps(summary.to_dict())))
     assert again.rows[0].style_score == pytest.approx(row["style_score"])
-    _print_summary(summary, "table")
+    print_summary(summary, "table")
     assert f"median style score {row['style_score']:.2f}" in capsys.readouterr().out
     assert style_text([RunSummary.planned(row["plan"], "none")]) == ""
 
