@@ -27,7 +27,6 @@ from catalog.recipes import RecipeError, load_recipe, recipe_of
 from catalog.runs import FAILED_BEFORE, RunSummary, save_run
 from catalog.space import DiskFull, disk_full_message
 from engine.errors import printable
-from flows.local_api import use_local_api
 from flows.names import (
     catalog_key,
     enrich_flow_run_name,
@@ -56,7 +55,7 @@ def enrich(
 ) -> State:
     """Enrich a catalog with one recipe (a TOML path or the recipe as a dict).
 
-    ``plan_id``: the id under which ``run_enrich`` holds the recipe's plan
+    ``plan_id``: the id under which ``flows.scheduler.PLANS`` holds the recipe's plan
     (``catalog.enrich.prepare``) when the caller made it already (the CLI does, to answer a dry
     run and to choose the runner); else, or when this process holds no such plan, it is made
     here, once.
@@ -71,51 +70,26 @@ def enrich(
     """
     log = get_run_logger()
     the_plan = PLANS.get(plan_id or "") or plan_recipe(catalog, recipe_of(recipe), retry_failed)
-    name_subflow_task(f"enrich {the_plan.recipe.name}")
-    info = run_info()
-    summary = RunSummary.planned(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
-    summary.task_runner = type(FlowRunContext.get().task_runner).__name__
-    summary.prefect = prefect_used()
+    summary, info = _planned(the_plan)
     if dry_run:
         return Completed(message=f"dry run: {len(the_plan.todo)} to compute", data=summary)
-    n = len(the_plan.todo)
-    log.info(
-        "recipe %s: %d targets, %d already derived, %d failed before, %d to do",
-        summary.recipe, summary.targets, len(the_plan.done), len(the_plan.known_failures), n,
-    )  # fmt: skip
     cat = Catalog(catalog)
-    summary.start(os.getpid(), socket.gethostname())
-    save_run(cat, summary)
-    progress = Progress(summary.recipe, n)
+    _started(cat, summary, the_plan, log)
+    progress = Progress(summary.recipe, len(the_plan.todo))
     # The report streams: each batch's targets go to it as the batch is committed, with the
     # player data its worker encoded (so memory stays one batch's, and no clip is read twice).
-    writer = run_writer(cat, summary) if report and n else None
-    work = _batches(catalog, the_plan, batch_size or batch_size_for(n, workers), players=writer is not None)
+    writer = run_writer(cat, summary) if report and the_plan.todo else None
+    size = batch_size or batch_size_for(len(the_plan.todo), workers)
+    work = _batches(catalog, the_plan, size, players=writer is not None)
     try:
-        for row in summary.rows:
-            if row.status == FAILED_BEFORE:
-                log_row(log, row)
-                if writer is not None:
-                    add_target(writer, summary.recipe, row, {})
+        _failed_before(summary, log, writer)
         done: queue.SimpleQueue = queue.SimpleQueue()
         with ctrl_c_into(done):
             for fut in in_flight(work, workers, done):
-                outcomes = fut.result()
-                # A batch a full disk stopped: what it computed is committed, then the run stops.
-                fault = next((o.fault for o in outcomes if o.fault), None)
-                outcomes = [o for o in outcomes if not o.fault]
-                ids = commit_patiently(
-                    cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w)
-                )
-                for o in outcomes:
-                    row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
-                    log_row(log, row)
-                    if writer is not None:
-                        add_target(writer, summary.recipe, row, o.extra or {})
-                save_run(cat, summary)  # what is committed is on record, whatever happens next
-                release(fut, outcomes)
-                progress.advance(len(outcomes))
-                if fault is not None:
+                committed, fault = _commit(cat, the_plan, summary, fut.result(), info, log, writer)
+                release(fut, committed)
+                progress.advance(len(committed))
+                if fault is not None:  # what the batch computed is committed, then the run stops
                     raise DiskFull.said(fault)
     except BaseException as e:
         _abandon(cat, summary, writer, e)
@@ -124,6 +98,53 @@ def enrich(
     progress.advance(0, final=True)
     publish(cat, summary, catalog)
     return final_state(summary)
+
+
+def _planned(the_plan: Plan) -> tuple[RunSummary, dict]:
+    """The run's summary before any work (every target's row as planned), and what made this
+    run (``run_info``, which each derived row keeps)."""
+    name_subflow_task(f"enrich {the_plan.recipe.name}")
+    info = run_info()
+    summary = RunSummary.planned(the_plan, info["flow_run_id"] or uuid.uuid4().hex, info["flow_run_name"])
+    summary.task_runner = type(FlowRunContext.get().task_runner).__name__
+    summary.prefect = prefect_used()
+    return summary, info
+
+
+def _started(cat: Catalog, summary: RunSummary, the_plan: Plan, log) -> None:
+    """The run's counts in its log, and its record in CAT/runs/, saying it runs here."""
+    log.info(
+        "recipe %s: %d targets, %d already derived, %d failed before, %d to do",
+        summary.recipe, summary.targets, len(the_plan.done), len(the_plan.known_failures), len(the_plan.todo),
+    )  # fmt: skip
+    summary.start(os.getpid(), socket.gethostname())
+    save_run(cat, summary)
+
+
+def _failed_before(summary: RunSummary, log, writer) -> None:
+    """The targets that failed before with the same inputs: logged and in the report again."""
+    for row in summary.rows:
+        if row.status == FAILED_BEFORE:
+            log_row(log, row)
+            if writer is not None:
+                add_target(writer, summary.recipe, row, {})
+
+
+def _commit(cat: Catalog, the_plan: Plan, summary: RunSummary, outcomes: list, info: dict, log, writer):
+    """Commit a completed batch (patiently: another writer may hold the lock), its rows into
+    the summary, the log and the report, and the run's record saved (what is committed is on
+    record, whatever happens next). Returns the outcomes committed, and the fault of a full
+    disk that stopped the batch (None if none did)."""
+    fault = next((o.fault for o in outcomes if o.fault), None)
+    outcomes = [o for o in outcomes if not o.fault]
+    ids = commit_patiently(cat, the_plan, outcomes, info, on_wait=lambda w: log.warning("%s; trying again", w))
+    for o in outcomes:
+        row = summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
+        log_row(log, row)
+        if writer is not None:
+            add_target(writer, summary.recipe, row, o.extra or {})
+    save_run(cat, summary)
+    return outcomes, fault
 
 
 def _batches(catalog: str, the_plan: Plan, size: int, players: bool) -> list[Callable]:
@@ -149,32 +170,6 @@ def _abandon(cat: Catalog, summary: RunSummary, writer, e: BaseException) -> Non
         save_run(cat, summary)
     except OSError:
         pass  # the record stays "running": fsck lists it
-
-
-def run_enrich(catalog: Path, recipe: str | dict, runner, plan: Plan | None = None, **params) -> RunSummary:
-    """The enrich flow on ``runner`` (``flows.runners.task_runner``), from a command line:
-    its Prefect API and the runner's workers end with this process (``catalog.lifeline``), the
-    run is tagged ``enrich``. ``plan``: the recipe's plan, made already (the flow uses it as it
-    is); ``params``: the flow's other parameters."""
-    from catalog.lifeline import supervise
-
-    # Prefect's state lives in the catalog too: on a read-only one its API would not start.
-    Catalog(catalog).check_writable()
-    supervise()  # Prefect's temporary API and the runner's workers end with this process
-    name = plan.recipe.name if plan is not None else recipe_of(recipe).name
-    plan_id = None
-    if plan is not None:
-        plan_id = uuid.uuid4().hex
-        PLANS[plan_id] = plan
-    try:
-        use_local_api(runner)
-        with tags(*run_tags(name, catalog, "enrich")):
-            state = enrich.with_options(task_runner=runner)(
-                str(catalog), recipe, plan_id=plan_id, return_state=True, **params
-            )
-        return summary_of(state)
-    finally:
-        PLANS.pop(plan_id or "", None)
 
 
 # A deployment (``mana serve``, prefect.yaml) runs the flow as decorated: on processes, which

@@ -16,6 +16,7 @@ import itertools
 import queue
 import signal
 import threading
+import uuid
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
@@ -49,11 +50,22 @@ def tell_progress(done: int, total: int, recipe: str) -> None:
         fn(done, total, recipe)
 
 
-# Plans made by the caller of ``run_enrich``, by id, for the flow it runs in this process. A Plan
+# Plans made by the caller of ``flows.command.run_enrich``, by id, for the flow it runs in this process. A Plan
 # holds a row per target (~1.5 KB each) and flow parameters are posted to and stored by the
 # Prefect API, so a run of thousands of targets would send megabytes; the API sees only the id.
 # A flow run that finds no plan under its id (a retry started from the UI) plans again.
 PLANS: dict[str, Plan] = {}
+
+
+@contextlib.contextmanager
+def held(plan: Plan) -> Iterator[str]:
+    """``plan`` in ``PLANS`` under a new id, the id given to the flow, for as long as the block runs."""
+    plan_id = uuid.uuid4().hex
+    PLANS[plan_id] = plan
+    try:
+        yield plan_id
+    finally:
+        PLANS.pop(plan_id, None)
 
 
 _INTERRUPT = object()  # put among the completed batches by a Ctrl-C (``ctrl_c_into``)

@@ -5,10 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+from functools import partial
 from pathlib import Path
-
-from flows.prefect_env import prefect_environment, silence_shutdown_noise
-from flows.runners import task_runner
 
 from .errors import UsageError
 from .run_output import print_summary, progress_display
@@ -53,12 +51,11 @@ def demo(args: argparse.Namespace) -> int:
 
     check_output(args.export, folder=True)  # before anything is replaced
     replace_demo_catalog(args.catalog)
-    # The catalog first: Prefect makes its home (CAT/.prefect) when it is set up, and a folder
-    # holding that is no longer empty to `Catalog.create`.
+    # The catalog first: Prefect makes its home (CAT/.prefect) when it is set up (by the run,
+    # below), and a folder holding that is no longer empty to `Catalog.create`.
     cat = Catalog.create(args.catalog)
     check_output(args.export, folder=True)  # again: the new catalog may hold it
     (args.catalog / DEMO_MARK).write_text(DEMO_MARK_TEXT)
-    prefect_environment(args.catalog)
     from catalog.enrich import prepare
     from catalog.export import export
     from catalog.ingest import ingest
@@ -68,15 +65,13 @@ def demo(args: argparse.Namespace) -> int:
     report = ingest(cat, [args.samples])
     print(f"ingested {len(report.added)} clips from {args.samples} into {args.catalog}")
     recipe = load_recipe(args.recipe)
-    silence_shutdown_noise()
     workers = os.cpu_count() or 2
     the_plan = prepare(cat, recipe)
-    runner = task_runner("local", None, workers, len(the_plan.todo))
-    from flows.enrich import run_enrich
+    from flows.command import run_enrich
     from flows.scheduler import add_progress_listener
 
-    with progress_display(True, add_progress_listener):
-        summary = run_enrich(args.catalog, str(args.recipe), runner, the_plan, workers=workers)
+    display = partial(progress_display, True, add_progress_listener)
+    summary = run_enrich(args.catalog, str(args.recipe), the_plan, workers=workers, display=display)
     print_summary(summary, "table")
     tags = " ".join(f"--tag {t}" for t in recipe.set_tags)
     print(f"\nfind the results:  mana query --catalog {args.catalog} --kind derived --recipe {recipe.name} {tags}")

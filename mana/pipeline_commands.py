@@ -10,19 +10,18 @@ from __future__ import annotations
 
 import argparse
 import os
+from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 
-from flows.local_api import start_local_api, use_local_api
 from flows.prefect_env import (
     check_answers,
     configured_api,
     free_port,
     local_timezone,
-    prefect_environment,
-    silence_shutdown_noise,
     start_server,
 )
-from flows.runners import RUNNERS, task_runner
+from flows.runners import RUNNERS
 
 from . import jsonout
 from .demo_command import demo
@@ -155,13 +154,18 @@ def _runner_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _runner(args: argparse.Namespace, todo: int | None = None, check_only: bool = False):
-    from flows.runners import RunnerError, check_runner
+def _how(args: argparse.Namespace) -> dict:
+    """How a run of the command runs (``flows.command.own_run``'s keywords)."""
+    return {"runner": args.runner, "address": args.address, "workers": args.workers, "verbose": args.verbose}
+
+
+@contextmanager
+def _runner_errors():
+    """A runner asked for with options it does not take is the user's error, said in one line."""
+    from flows.runners import RunnerError
 
     try:
-        if check_only:
-            return check_runner(args.runner, args.address)
-        return task_runner(args.runner, args.address, args.workers, todo)
+        yield
     except RunnerError as e:
         raise UsageError(str(e)) from None
 
@@ -194,7 +198,6 @@ def _recipe_of(args: argparse.Namespace) -> str | dict:
 def _enrich(args: argparse.Namespace) -> int:
     from catalog import Catalog
     from catalog.enrich import prepare
-    from catalog.lifeline import supervise
     from catalog.recipes import recipe_of
     from catalog.runs import RunSummary
 
@@ -210,24 +213,17 @@ def _enrich(args: argparse.Namespace) -> int:
         summary = RunSummary.planned(the_plan, run_id=None)
         print_summary(summary, args.format, args.dry_run, the_plan.name_of)
         return 1 if summary.failed and not args.dry_run else 0
-    cat.check_writable()  # before anything imports Prefect, which may make its home in the catalog
-    _runner(args, check_only=True)  # a runner that cannot be made is said before Prefect is set up
-    prefect_environment(args.catalog, args.verbose)
-    supervise()  # before anything starts a process: all of them end with this one
-    start_local_api(args.address)  # it starts while the flow's modules load
-    runner = _runner(args, len(the_plan.todo))
-    silence_shutdown_noise()
-    from flows.enrich import run_enrich
+    from flows.command import run_enrich
     from flows.scheduler import add_progress_listener
 
-    with progress_display(args.format == "table", add_progress_listener):
+    with _runner_errors():
         summary = run_enrich(
             args.catalog,
             recipe,
-            runner,
             the_plan,
+            **_how(args),
+            display=partial(progress_display, args.format == "table", add_progress_listener),
             batch_size=args.batch_size,
-            workers=args.workers,
             retry_failed=args.retry_failed,
         )
     print_summary(summary, args.format)
@@ -235,31 +231,18 @@ def _enrich(args: argparse.Namespace) -> int:
 
 
 def _nightly(args: argparse.Namespace) -> int:
-    from catalog import Catalog
-    from catalog.lifeline import supervise
-
-    Catalog(args.catalog).check_writable()
-    _runner(args, check_only=True)
-    prefect_environment(args.catalog, args.verbose)
-    supervise()
-    start_local_api(args.address)  # it starts while the flow's modules load
-    from prefect import tags
-
-    from flows.enrich import nightly
-    from flows.publish import summary_of
+    from flows.command import run_nightly
     from flows.scheduler import add_progress_listener
 
-    silence_shutdown_noise()
-    runner = _runner(args)
-    with (
-        progress_display(args.format == "table", add_progress_listener),  # its label: before the API starts
-        tags(f"catalog:{args.catalog.resolve().name}", "nightly"),
-    ):
-        use_local_api(runner)
+    with _runner_errors():
         # Its state is Failed when a recipe failed: the summary is its data all the same.
-        params = {"workers": args.workers, "retry_failed": args.retry_failed, "return_state": True}
-        state = nightly.with_options(task_runner=runner)(str(args.catalog), str(args.recipes), **params)
-        result = summary_of(state)
+        result = run_nightly(
+            args.catalog,
+            args.recipes,
+            **_how(args),
+            display=partial(progress_display, args.format == "table", add_progress_listener),
+            retry_failed=args.retry_failed,
+        )
     if args.format == "json":
         out = {k: v for k, v in result.items() if k != "pid"}
         jsonout.emit(out | {"recipes": [s.to_dict() for s in result["recipes"]]}, default=str)
