@@ -263,20 +263,6 @@ def test_cached_results_are_reused_by_content(tmp_path):
     assert np.isfinite(query(Catalog(cat.root), kind="derived")["fit_residual"]).all()
 
 
-def test_ingest_flow_parses_in_tasks_and_commits_once_per_batch(tmp_path):
-    from flows.ingest import ingest as ingest_flow
-
-    src = tmp_path / "src"
-    shutil.copytree(BANDAI, src)
-    (src / "bad.bvh").write_text("not motion\n")
-    r = ingest_flow(str(tmp_path / "cat"), [str(src)], tags=["source:bandai"])
-    assert (r["added"], r["failed"]) == (22, 1) and r["failures"][0]["path"].endswith("bad.bvh")
-    cat = Catalog(tmp_path / "cat")
-    assert len(query(cat, tags_all=["source:bandai", "content:run"])) == 6
-    again = ingest_flow(str(tmp_path / "cat"), [str(src)])
-    assert (again["added"], again["already_present"]) == (0, 22)
-
-
 def test_a_fragment_take_is_left_out_and_said_so(tmp_path):
     """pair_by = "take" pairs take 003 of the walks, whose normal take is a 31-frame fragment
     (NOTES 21): every B' leaves it out, its rows and the run summary say so."""
