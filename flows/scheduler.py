@@ -50,10 +50,10 @@ def tell_progress(done: int, total: int, recipe: str) -> None:
         fn(done, total, recipe)
 
 
-# Plans made by the caller of ``flows.command.run_enrich``, by id, for the flow it runs in this process. A Plan
-# holds a row per target (~1.5 KB each) and flow parameters are posted to and stored by the
-# Prefect API, so a run of thousands of targets would send megabytes; the API sees only the id.
-# A flow run that finds no plan under its id (a retry started from the UI) plans again.
+# Plans made by the caller of ``flows.command.run_enrich``, by id, for the flow it runs in this
+# process. A Plan holds a row per target (~1.5 KB each) and flow parameters are posted to and
+# stored by the Prefect API, so a run of thousands of targets would send megabytes; the API sees
+# only the id. A flow run that finds no plan under its id (a retry started from the UI) plans again.
 PLANS: dict[str, Plan] = {}
 
 
