@@ -37,6 +37,7 @@ process; the sampled peak RSS of its worker processes (the Prefect API server ex
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -130,11 +131,12 @@ def fresh_copy(base: Path, dest: Path) -> Path:
 class TreeSampler:
     """CPU seconds and peak RSS of this process and its descendants, sampled in a thread."""
 
-    def __init__(self, interval: float = 0.1):
+    def __init__(self, interval: float = 0.1, extra: list[int] = ()):
         import psutil
 
         self.psutil = psutil
         self.me = psutil.Process()
+        self.extra = [psutil.Process(pid) for pid in extra]  # not ours, sampled as workers
         self.interval = interval
         self.base: dict[int, float] = {}
         self.cpu: dict[int, float] = {}
@@ -144,10 +146,13 @@ class TreeSampler:
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _procs(self):
-        try:
-            return [self.me, *self.me.children(recursive=True)]
-        except self.psutil.Error:
-            return [self.me]
+        out = [self.me]
+        for p in [self.me, *self.extra]:
+            try:
+                out += ([p] if p is not self.me else []) + p.children(recursive=True)
+            except self.psutil.Error:
+                pass
+        return out
 
     def _sample(self) -> None:
         for p in self._procs():
@@ -189,8 +194,8 @@ class TreeSampler:
         return (max(peaks), sum(peaks)) if peaks else (0, 0)
 
 
-def _measure(fn) -> tuple[object, dict]:
-    with TreeSampler() as s:
+def _measure(fn, extra: list[int] = ()) -> tuple[object, dict]:
+    with TreeSampler(extra=extra) as s:
         t0 = time.perf_counter()
         out = fn()
         wall = time.perf_counter() - t0
@@ -225,7 +230,7 @@ def child_flow(a: dict) -> dict:
     results = {"api_start": api_start}
 
     def run():
-        runner = task_runner(a["runner"], None, CORES)
+        runner = task_runner(a["runner"], a.get("address"), CORES)
         return enrich.with_options(task_runner=runner)(str(cat), a["recipe"], a["batch"], report=a["report"])
 
     if a.get("memory"):  # the memory mode: Python's heap traced in the flow's process
@@ -234,7 +239,7 @@ def child_flow(a: dict) -> dict:
         tracemalloc.start()
     for phase in ["cold", *(["warm"] if a.get("warm") else [])]:
         prof.clear()
-        summary, m = _measure(run)
+        summary, m = _measure(run, a.get("extra_pids", []))
         m |= {k: summary[k] for k in ("computed", "cached", "skipped", "failed")} | dict(prof)
         results[phase] = m
     if a.get("memory"):
@@ -244,27 +249,32 @@ def child_flow(a: dict) -> dict:
 
 
 def _instrument() -> dict:
-    """Time, in the flow's process, the commits and the run report, and count index refreshes
-    (``Catalog.table`` after new parts appeared: it reads only those)."""
+    """Time, in the flow's process, the commits, the run record and the run report, and count
+    index refreshes (``Catalog.table`` after new parts appeared: it reads only those). Per call
+    as well as in total (``<name>_ms``: a list, in call order), so that a cost growing with the
+    run shows as the last batches' times against the first ones'."""
     import catalog.enrich as ce
-    import flows.enrich as fe
+    import catalog.runfolders as rf
+    import catalog.runs as cr
     from catalog.store import Catalog
 
     prof: dict = {}
 
-    def timed(fn, name):
+    def timed(fn, name, each: bool = True):
         def wrapper(*args, **kw):
             t = time.perf_counter()
             try:
                 return fn(*args, **kw)
             finally:
-                prof[name + "_s"] = prof.get(name + "_s", 0.0) + time.perf_counter() - t
+                dt = time.perf_counter() - t
+                prof[name + "_s"] = prof.get(name + "_s", 0.0) + dt
                 prof[name + "_n"] = prof.get(name + "_n", 0) + 1
+                if each:
+                    prof.setdefault(name + "_ms", []).append(round(1000 * dt, 2))
 
         return wrapper
 
-    fe.commit_outcomes = timed(ce.commit_outcomes, "commit_outcomes")
-    commit = fe.commit_outcomes
+    commit = timed(ce.commit_outcomes, "commit_outcomes")  # what commit_patiently calls
 
     def sampled(*args, **kw):  # the flow process's RSS after each commit, bytes
         out = commit(*args, **kw)
@@ -272,8 +282,10 @@ def _instrument() -> dict:
         prof.setdefault("rss_after_commit", []).append(pages * os.sysconf("SC_PAGE_SIZE"))
         return out
 
-    fe.commit_outcomes = sampled
+    ce.commit_outcomes = sampled
     Catalog.commit = timed(Catalog.commit, "store_commit")
+    cr.RunSummary.to_json = timed(cr.RunSummary.to_json, "record_json")
+    rf.RunFolders.write_run_record = timed(rf.RunFolders.write_run_record, "record_write")
     table = Catalog.table
 
     def counted(self):
@@ -281,17 +293,18 @@ def _instrument() -> dict:
         if self._index_cache is None or self._index_cache[0] != key:
             prof["index_reads"] = prof.get("index_reads", 0) + 1
             prof["index_parts_read"] = prof.get("index_parts_read", 0) + len(key)
+            return timed(table, "index_refresh")(self)
         return table(self)
 
     Catalog.table = counted
-    ce.analogize = timed(ce.analogize, "engine")  # engine calls made in this process (threads)
-    try:
-        import viz.runs as vr
+    ce.analogize = timed(ce.analogize, "engine", each=False)  # engine calls made in this process (threads)
+    import flows.enrich as fe  # the streamed report: each target as its batch commits, then the page
+    from viz.report import ReportWriter
 
-        fe_report = vr.write_run_report
-        vr.write_run_report = timed(fe_report, "report")
-    except ImportError:
-        pass
+    if hasattr(fe, "add_target"):
+        fe.add_target = timed(fe.add_target, "report_target", each=False)
+    if hasattr(ReportWriter, "close"):
+        ReportWriter.close = timed(ReportWriter.close, "report_close")
     return prof
 
 
@@ -339,13 +352,12 @@ def child_loop(a: dict) -> dict:
             pool = ProcessPoolExecutor(
                 CORES, mp_context=get_context("forkserver"), initializer=_loop_init, initargs=(a["catalog"], pairs)
             )
-        with pool:
-            out = list(pool.map(_loop_one, targets, [config] * len(targets), chunksize=8))
-        return out
+        with pool:  # B' comes back (as a task's result once did) and is dropped: memory stays flat
+            return [isinstance(o, str) for o in pool.map(_loop_one, targets, [config] * len(targets), chunksize=8)]
 
     out, m = _measure(run)
     assert len(out) == len(targets)
-    m["failed"] = sum(isinstance(o, str) for o in out)
+    m["failed"] = sum(out)
     m["computed"] = len(out) - m["failed"]
     return {"cold": m, "maxrss_self": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
 
@@ -354,6 +366,103 @@ def child(argv: str) -> None:
     a = json.loads(argv)
     out = child_flow(a) if a["mode"] == "flow" else child_loop(a)
     print("BENCH-RESULT " + json.dumps(out), flush=True)
+
+
+def per_batch(r: dict, k: int = 10) -> str:
+    """One run's memory and its per-batch costs in the flow's process, the first ``k`` batches'
+    median against the last ``k``'s: a cost that grows with the run shows as end > start."""
+    parts = [f"maxrss {mib(r['maxrss_self'])} MiB, workers peak {mib(r['worker_rss_max'])} MiB"]
+    if "rss_after_commit" in r:
+        rss = r["rss_after_commit"]
+        parts.append(f"RSS after commit 1 {mib(rss[0])} → last {mib(rss[-1])} MiB")
+    for name in ("commit_outcomes", "store_commit", "index_refresh", "record_json", "record_write"):
+        ms = r.get(name + "_ms")
+        if ms:
+            head, tail = statistics.median(ms[:k]), statistics.median(ms[-k:])
+            parts.append(f"{name} {len(ms)}× {sum(ms) / 1000:.1f} s, {head:.1f} → {tail:.1f} ms")
+    if "tasks_per_worker" in r:
+        tasks = sorted(r["tasks_per_worker"].values())
+        parts.append(f"tasks per worker {tasks}, cluster up in {r['cluster_start']:.1f} s")
+    return "; ".join(parts)
+
+
+@contextlib.contextmanager
+def _nothing():
+    yield None
+
+
+class ExternalCluster:
+    """A dask.distributed cluster started as a user starts one: ``dask scheduler`` and two
+    ``dask worker`` processes (one thread each, each with its nanny), on 127.0.0.1, each in a
+    session of its own; ended (SIGTERM, then SIGKILL) on leaving."""
+
+    def __init__(self, work: Path, workers: int = CORES):
+        self.work, self.workers = work, workers
+        self.procs: list[subprocess.Popen] = []
+
+    def __enter__(self) -> ExternalCluster:
+        import socket
+
+        from distributed import Client
+
+        dask = shutil.which("dask", path=str(Path(sys.executable).parent)) or "dask"
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+        self.address = f"tcp://127.0.0.1:{port}"
+        env = _env() | {"PREFECT_HOME": str(self.work / "dask-prefect-home")}  # the tasks use the flow's API
+        t0 = time.perf_counter()
+        logs = self.work / "dask-logs"
+        logs.mkdir(exist_ok=True)
+
+        def start(name: str, args: list) -> None:
+            with open(logs / f"{name}.log", "w") as log:
+                self.procs.append(subprocess.Popen([dask, *args], cwd=self.work, env=env, stdout=log,
+                                                   stderr=subprocess.STDOUT, start_new_session=True))  # fmt: skip
+
+        try:
+            start("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"])
+            for i in range(self.workers):
+                start(f"worker-{i}", ["worker", self.address, "--host", "127.0.0.1", "--nthreads", "1",
+                                      "--no-dashboard", "--local-directory", str(self.work / f"dask-{i}")])  # fmt: skip
+            deadline = time.monotonic() + 120
+            while True:
+                try:
+                    with Client(self.address, timeout=10) as c:
+                        c.wait_for_workers(self.workers, timeout=max(1.0, deadline - time.monotonic()))
+                    break
+                except OSError:
+                    if time.monotonic() > deadline or any(p.poll() is not None for p in self.procs):
+                        raise SystemExit(f"the dask cluster did not start; see {logs}") from None
+                    time.sleep(0.5)
+        except BaseException:
+            self.__exit__()
+            raise
+        self.started_in = time.perf_counter() - t0
+        self.pids = [p.pid for p in self.procs]
+        return self
+
+    def tasks_per_worker(self) -> dict[str, int]:
+        """Tasks each worker has run (``WorkerState.executed_count``), by worker address."""
+        from distributed import Client
+
+        with Client(self.address, timeout=30) as c:
+            return c.run(lambda dask_worker: dask_worker.state.executed_count)
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        for p in reversed(self.procs):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in reversed(self.procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                pass
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
 
 
 # -- the parent -----------------------------------------------------------------------------
@@ -423,9 +532,17 @@ def main() -> int:
     ap.add_argument(
         "--against",
         default="loop",
-        choices=["loop", "threads", "dask"],
+        choices=["loop", "threads", "dask", "external-dask"],
         help="with --pairs: the baseline of each pair, the engine loop or the same flow on this runner "
-        "(its ratio is then processes ÷ that runner)",
+        "(its ratio is then processes ÷ that runner); external-dask: a `dask scheduler` and two "
+        "`dask worker` processes started as a user would, for each pair (killed after it), the "
+        "flow given the scheduler's address",
+    )
+    ap.add_argument(
+        "--report",
+        default="on",
+        choices=["on", "off"],
+        help="with --pairs: the flow's HTML run report (on: as `mana enrich` runs it)",
     )
     ap.add_argument(
         "--memory",
@@ -504,16 +621,23 @@ def main() -> int:
         return 0
     if a.pairs:
         base_args = {"mode": "loop", "pool": "processes", "recipe": str(recipe)}
-        flow_args = {"mode": "flow", "runner": "processes", "batch": None, "report": True, "recipe": str(recipe)}
+        flow_args = {"mode": "flow", "runner": "processes", "batch": None, "report": a.report == "on",
+                     "recipe": str(recipe)}  # fmt: skip
         if a.against != "loop":  # the flow on another runner as the baseline, same job
-            base_args = flow_args | {"runner": a.against}
+            base_args = flow_args | {"runner": a.against.removeprefix("external-")}
         pairs = []
         for k in range(a.pairs):
             runs = {}
             # Alternate which runs first, so that a load drifting over a series hits both sides.
             for name, args in (("baseline", base_args), ("flow", flow_args))[:: 1 if k % 2 == 0 else -1]:
                 args = args | {"catalog": str(fresh_copy(base, work / "run"))}
-                runs[name] = run_child(args, work / f"pair{k}-{name}.log")["cold"]
+                with ExternalCluster(work) if name == "baseline" and a.against == "external-dask" else _nothing() as c:
+                    if c is not None:
+                        args |= {"address": c.address, "extra_pids": c.pids}
+                    out = run_child(args, work / f"pair{k}-{name}.log")
+                    runs[name] = out["cold"] | {"maxrss_self": out["maxrss_self"]}
+                    if c is not None:
+                        runs[name] |= {"cluster_start": c.started_in, "tasks_per_worker": c.tasks_per_worker()}
             ref, flow = runs["baseline"], runs["flow"]
             pairs.append({"baseline": ref, "flow": flow, "wall_ratio": flow["wall"] / ref["wall"],
                           "cpu_ratio": flow["cpu"] / ref["cpu"]})  # fmt: skip
@@ -522,12 +646,14 @@ def main() -> int:
                   f"({flow['cpu']:.1f} CPU s, busy {100 * flow['busy']:.0f}%, load {flow['load']:.1f}): "
                   f"flow ÷ {a.against} {pairs[-1]['wall_ratio']:.3f} wall, {pairs[-1]['cpu_ratio']:.3f} CPU",
                   flush=True)  # fmt: skip
+            for name, r in runs.items():
+                print(f"  {name}: {per_batch(r)}", flush=True)
+            if a.json:  # after every pair: a long series killed half-way keeps what it measured
+                a.json.write_text(json.dumps({"meta": meta(), "pairs": pairs}, indent=1))
         for key in ("wall_ratio", "cpu_ratio"):
             r = sorted(p[key] for p in pairs)
             print(f"median flow ÷ {a.against} ({key.split('_')[0]}) over {a.pairs} pairs: {statistics.median(r):.3f} "
                   f"(all: {', '.join(f'{x:.3f}' for x in r)})")  # fmt: skip
-        if a.json:
-            a.json.write_text(json.dumps({"meta": meta(), "pairs": pairs}, indent=1))
         return 0
     first = batches[0]
     for _ in range(max(1, a.repeat)):  # interleaved passes: a burst of load hits one run, not a series

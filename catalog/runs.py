@@ -50,11 +50,12 @@ ROW_METRICS = (
 )
 
 
-@dataclass
+@dataclass(frozen=True)
 class RunRow:
     """One target of a run: its clip id and readable name, its B' (clip id), what happened and
     its quality metrics (fit residual, dimensionless; length ratio; foot slide after cleanup,
-    file units per frame; largest joint change of the cleanup, degrees)."""
+    file units per frame; largest joint change of the cleanup, degrees). Frozen: a row says
+    what happened, and its record's JSON line is made once (``RunSummary.to_json``)."""
 
     target: str
     status: str
@@ -80,11 +81,18 @@ class RunRow:
     def from_dict(cls, d: dict) -> RunRow:
         if not isinstance(d, dict) or not isinstance(d.get("target"), str) or not isinstance(d.get("status"), str):
             raise ValueError("a row without a target and status")
-        row = cls(**{f.name: d[f.name] for f in fields(cls) if f.name in d})
-        row.tags = list(row.tags or [])
-        row.warnings = list(row.warnings or [])
-        row.name = row.name or ""
-        return row
+        values = {f.name: d[f.name] for f in fields(cls) if f.name in d}
+        values |= {"tags": list(values.get("tags") or []), "warnings": list(values.get("warnings") or []),
+                   "name": values.get("name") or ""}  # fmt: skip
+        return cls(**values)
+
+    def to_dict(self) -> dict:
+        """The row as its record's JSON has it (a new dict; ``dataclasses.asdict`` deep-copies,
+        ten times slower)."""
+        return {name: getattr(self, name) for name in _ROW_FIELDS}
+
+
+_ROW_FIELDS = tuple(f.name for f in fields(RunRow))
 
 
 @dataclass
@@ -124,6 +132,17 @@ class RunSummary:
     report: str | None = None
     error: str | None = None
     schema_version: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        # Each row's JSON text, made once (rows are frozen): the record is written after every
+        # batch, and encoding all rows each time made a run's records quadratic in its targets.
+        self._row_json: dict[int, tuple[RunRow, str]] = {}
+
+    def __getstate__(self) -> dict:  # a pickled summary (a flow's result) leaves the text behind
+        return {k: v for k, v in self.__dict__.items() if k != "_row_json"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, _row_json={})
 
     # -- made from a plan, filled by outcomes ------------------------------------------------
 
@@ -279,7 +298,11 @@ class RunSummary:
     def to_dict(self) -> dict:
         """The JSON form: the fields, with the counts, failures and new clips the rows make,
         in the order the records had before they were typed."""
-        d = asdict(self)
+        return self._ordered([r.to_dict() for r in self.rows])
+
+    def _ordered(self, rows: list) -> dict:
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("rows", "excluded_pairs")}
+        d = {k: list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict) else v for k, v in d.items()}
         head = {k: d.pop(k) for k in (
             "recipe", "run_id", "run_name", "recipe_params", "examples", "example_names", "unpaired", "targets")}
         head["task_runner"] = d.pop("task_runner")
@@ -287,10 +310,29 @@ class RunSummary:
             "computed", "cached", "skipped", "failed", "with_counterpart", "with_warnings", "warnings",
             "median_style_score")}
         derived = {"failures": self.failures, "clips": self.clips}
-        return head | counts | derived | {"excluded_pairs": d.pop("excluded_pairs"), "rows": d.pop("rows")} | d
+        excluded = [asdict(e) for e in self.excluded_pairs]
+        return head | counts | derived | {"excluded_pairs": excluded, "rows": rows} | d
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, default=str) + "\n"
+        """The record's text: one key a line, one row a line (C's JSON encoder: an indented
+        dump takes Python's, 50 times slower), each row encoded once."""
+        cache = self._row_json
+        lines = []
+        for row in self.rows:
+            got = cache.get(id(row))
+            if got is None or got[0] is not row:
+                got = cache[id(row)] = (row, json.dumps(row.to_dict(), default=str))
+            lines.append(got[1])
+        if len(cache) > 2 * len(self.rows) + 64:  # rows replaced: forget those gone
+            keep = {id(r) for r in self.rows}
+            self._row_json = {k: v for k, v in cache.items() if k in keep}
+        out = []
+        for k, v in self._ordered([]).items():
+            text = json.dumps(v, default=str)
+            if k == "rows" and lines:
+                text = "[\n    " + ",\n    ".join(lines) + "\n  ]"
+            out.append(f"  {json.dumps(k)}: {text}")
+        return "{\n" + ",\n".join(out) + "\n}\n"
 
     @classmethod
     def from_dict(cls, d: dict) -> RunSummary:

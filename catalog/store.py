@@ -405,8 +405,12 @@ class Catalog:
                     seen.add(cid)
                     fresh.append(s)
             batch = f"{utc_now().strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:8]}"
-            known = set(table.column("derivation_key").drop_null().to_pylist())
-            known |= set(self.derivations().column("derivation_key").to_pylist())
+            # The batch's keys that a row or a record already holds, found in C: a set of every
+            # key in the index, made at each commit, grew with the catalog.
+            keys = pa.array([s.derivation["derivation_key"] for s in staged if s.derivation], type=pa.string())
+            held = pc.or_(pc.is_in(keys, value_set=table.column("derivation_key")),
+                          pc.is_in(keys, value_set=self.derivations().column("derivation_key")))  # fmt: skip
+            known = set(keys.filter(held).to_pylist())
             records = derivations.new_records(staged, fresh, known, batch)
             extra_bytes = [
                 (files, to_bytes([{**r, "batch": batch} for r in rows], files.schema)) for files, rows in extra if rows
