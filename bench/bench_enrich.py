@@ -240,7 +240,8 @@ def child_flow(a: dict) -> dict:
     for phase in ["cold", *(["warm"] if a.get("warm") else [])]:
         prof.clear()
         summary, m = _measure(run, a.get("extra_pids", []))
-        m |= {k: summary[k] for k in ("computed", "cached", "skipped", "failed")} | dict(prof)
+        counts = ("computed", "cached", "skipped", "failed")  # the flow returns its RunSummary
+        m |= {k: summary[k] if isinstance(summary, dict) else getattr(summary, k) for k in counts} | dict(prof)
         results[phase] = m
     if a.get("memory"):
         results["heap_after"], results["heap_peak"] = tracemalloc.get_traced_memory()
@@ -362,9 +363,82 @@ def child_loop(a: dict) -> dict:
     return {"cold": m, "maxrss_self": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
 
 
+def child_commits(a: dict) -> dict:
+    """The flow's per-batch work in its own process, without Prefect or the engine: each batch
+    of the plan's targets, B read from its shard and nudged (so every "B'" is a new clip), is
+    committed by ``commit_outcomes`` as the flow commits it, added to the run's summary and its
+    record saved; each step timed per batch. What grows with the catalog or the run shows as
+    the last batches' times against the first ones'."""
+    import numpy as np
+
+    from catalog.enrich import Outcome, batches, commit_outcomes, prepare
+    from catalog.recipes import load_recipe
+    from catalog.runs import RunSummary, save_run
+    from catalog.store import Catalog
+
+    prof = _instrument()
+    cat = Catalog(a["catalog"])
+    t0 = time.perf_counter()
+    the_plan = prepare(cat, load_recipe(a["recipe"]))
+    plan_s = time.perf_counter() - t0
+    summary = RunSummary.planned(the_plan, "bench-commits")
+    summary.start(os.getpid(), "bench")
+    info = {"flow_run_id": None, "flow_run_name": "bench", "mana_version": None, "git_commit": None}
+    read_s, add_ms, save_ms = 0.0, [], []
+    t0 = time.perf_counter()
+    for jobs in batches(the_plan.todo, 50):
+        t = time.perf_counter()
+        outcomes = []
+        for j in jobs:
+            b = cat.read_at(j.target, j.shard, j.skeleton_id)
+            ch = b.channels + np.float64(1e-4)  # a new clip, of B's shape and frame time
+            outcomes.append(Outcome(j, "computed", ch, b.frame_time, skeleton=b.skeleton, name=b.name))
+        read_s += time.perf_counter() - t
+        ids = commit_outcomes(cat, the_plan, outcomes, info)
+        t = time.perf_counter()
+        for o in outcomes:
+            summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
+        add_ms.append(1000 * (time.perf_counter() - t))
+        t = time.perf_counter()
+        save_run(cat, summary)
+        save_ms.append(round(1000 * (time.perf_counter() - t), 2))
+    total = time.perf_counter() - t0
+    assert summary.computed == len(the_plan.todo), (summary.computed, len(the_plan.todo))
+    return {"targets": len(the_plan.todo), "plan_s": plan_s, "total_s": total, "read_s": read_s,
+            "summary_add_ms": add_ms, "save_run_ms": save_ms, "maxrss_self": _maxrss(), **prof}  # fmt: skip
+
+
+def _maxrss() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def child_index(a: dict) -> dict:
+    """A cold read of the index (a new Catalog), with and without its snapshot, and the
+    snapshot's writing: each once, in a process of its own."""
+    from catalog.store import Catalog
+
+    root = Path(a["catalog"])
+    for old in (root / "cache").glob("index-*.arrow"):
+        old.unlink()
+    out = {}
+    t = time.perf_counter()
+    table = Catalog(root).table()  # no snapshot: every part read and checked, then the snapshot written
+    out["cold_no_snapshot_s"] = time.perf_counter() - t
+    out["rows"], out["parts"] = table.num_rows, len(list((root / "index").glob("part-*.parquet")))
+    t = time.perf_counter()
+    Catalog(root).table()
+    out["cold_from_snapshot_s"] = time.perf_counter() - t
+    cat = Catalog(root)
+    t = time.perf_counter()
+    cat.snapshots.write(tuple(p.name for p in cat.records.parts()), table, cat._records_of(cat.records.parts()))
+    out["snapshot_write_s"] = time.perf_counter() - t
+    return out
+
+
 def child(argv: str) -> None:
     a = json.loads(argv)
-    out = child_flow(a) if a["mode"] == "flow" else child_loop(a)
+    modes = {"flow": child_flow, "loop": child_loop, "commits": child_commits, "index": child_index}
+    out = modes[a["mode"]](a)
     print("BENCH-RESULT " + json.dumps(out), flush=True)
 
 
@@ -375,7 +449,9 @@ def per_batch(r: dict, k: int = 10) -> str:
     if "rss_after_commit" in r:
         rss = r["rss_after_commit"]
         parts.append(f"RSS after commit 1 {mib(rss[0])} → last {mib(rss[-1])} MiB")
-    for name in ("commit_outcomes", "store_commit", "index_refresh", "record_json", "record_write"):
+    names = ("commit_outcomes", "store_commit", "index_refresh", "record_json", "record_write", "summary_add",
+             "save_run")
+    for name in names:
         ms = r.get(name + "_ms")
         if ms:
             head, tail = statistics.median(ms[:k]), statistics.median(ms[-k:])
@@ -550,6 +626,12 @@ def main() -> int:
         help="only the flow's memory at --small and --targets targets (processes, default batches, report on): "
         "RSS after each commit, peak RSS, Python's heap (tracemalloc: slower, so no times)",
     )
+    ap.add_argument(
+        "--commits",
+        action="store_true",
+        help="only the flow's per-batch commit path at --targets targets, without Prefect or the engine "
+        "(B nudged as B'), each step timed per batch; and a cold read of the index with and without its snapshot",
+    )
     ap.add_argument("--json", type=Path, help="write all results here")
     ap.add_argument(
         "--merge", type=Path, nargs="+", metavar="JSON", help="report the fastest of several --json results"
@@ -569,7 +651,7 @@ def main() -> int:
     started = datetime.now(UTC)
     t0 = time.perf_counter()
     base = build(work, a.targets)
-    small = build(work, a.small)
+    small = build(work, a.small) if not (a.pairs or a.commits) else None  # these run at --targets only
     recipe = work / "bench-elderly.toml"
     print(f"built catalogs in {time.perf_counter() - t0:.1f} s ({len(pool_files())} source clips)", flush=True)
     res: dict = {}
@@ -604,6 +686,19 @@ def main() -> int:
         )
         return out
 
+    if a.commits:
+        cat = fresh_copy(base, work / "run")
+        r = run_child({"mode": "commits", "catalog": str(cat), "recipe": str(recipe)}, work / "commits.log")
+        ix = run_child({"mode": "index", "catalog": str(cat)}, work / "index.log")
+        r["worker_rss_max"] = 0  # no workers
+        print(f"{r['targets']} targets committed in {r['total_s']:.1f} s (B read in {r['read_s']:.1f} s)")
+        print("  " + per_batch(r))
+        print(f"  index of {ix['rows']} rows in {ix['parts']} parts, cold: {ix['cold_no_snapshot_s']:.2f} s "
+              f"without its snapshot (then written), {ix['cold_from_snapshot_s']:.2f} s from it; "
+              f"snapshot write {ix['snapshot_write_s']:.2f} s")  # fmt: skip
+        if a.json:
+            a.json.write_text(json.dumps({"meta": meta(), "commits": r, "index": ix}, indent=1))
+        return 0
     if a.memory:
         print("| targets | batches committed | flow RSS after 1st commit MiB | after last commit MiB "
               "| flow peak RSS MiB | Python heap after the run MiB | Python heap peak MiB |")  # fmt: skip
@@ -638,6 +733,9 @@ def main() -> int:
                     runs[name] = out["cold"] | {"maxrss_self": out["maxrss_self"]}
                     if c is not None:
                         runs[name] |= {"cluster_start": c.started_in, "tasks_per_worker": c.tasks_per_worker()}
+                print(f"  {name}: {runs[name]['wall']:.2f} s; {per_batch(runs[name])}", flush=True)
+                if a.json:  # after every run: a long series killed half-way keeps what it measured
+                    a.json.write_text(json.dumps({"meta": meta(), "pairs": pairs, "partial": runs}, indent=1))
             ref, flow = runs["baseline"], runs["flow"]
             pairs.append({"baseline": ref, "flow": flow, "wall_ratio": flow["wall"] / ref["wall"],
                           "cpu_ratio": flow["cpu"] / ref["cpu"]})  # fmt: skip
@@ -646,9 +744,7 @@ def main() -> int:
                   f"({flow['cpu']:.1f} CPU s, busy {100 * flow['busy']:.0f}%, load {flow['load']:.1f}): "
                   f"flow ÷ {a.against} {pairs[-1]['wall_ratio']:.3f} wall, {pairs[-1]['cpu_ratio']:.3f} CPU",
                   flush=True)  # fmt: skip
-            for name, r in runs.items():
-                print(f"  {name}: {per_batch(r)}", flush=True)
-            if a.json:  # after every pair: a long series killed half-way keeps what it measured
+            if a.json:
                 a.json.write_text(json.dumps({"meta": meta(), "pairs": pairs}, indent=1))
         for key in ("wall_ratio", "cpu_ratio"):
             r = sorted(p[key] for p in pairs)

@@ -3,8 +3,9 @@
 - SIGKILL a `mana enrich` mid-run: the catalog stays consistent, the rerun finishes exactly
   the rest (reusing the results it finds in CAT/cache/results) and ends with the same B'
   clips, bit for bit, as a clean run in another catalog.
-- A real dask cluster (scheduler + one worker on 127.0.0.1) gives the same clips as the local
-  thread runner.
+- A real dask cluster (`dask scheduler` and two `dask worker` processes on 127.0.0.1) shares
+  the catalog's path, both workers compute, every B' is committed once, and the clips are the
+  process pool's.
 - The nightly deployment carries its schedule and parameters; `mana serve` against a real
   `prefect server` runs it on schedule and the catalog gets the derived clips.
 
@@ -284,59 +285,105 @@ def _temporary_servers_under(pid: int) -> list[int]:
     return out
 
 
-def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefect_server, procs, tmp_path):
+def _start_cluster(procs, tmp_path: Path, workers: int) -> tuple[str, list[subprocess.Popen]]:
+    """``dask scheduler`` and ``workers`` separate ``dask worker`` processes (one thread each, with
+    their nannies) on 127.0.0.1, as a user starts them; the scheduler's address and the workers,
+    once all of them have joined."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     # The cluster knows no Prefect API: the tasks use the one their flow's settings name.
-    cluster_env = child_env(PREFECT_HOME=str(tmp_path / "worker-prefect-home"))
-    sched = procs.start(
-        "scheduler", [DASK, "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard"], cluster_env
-    )
-    worker = procs.start(
-        "worker",
-        [DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-         "--local-directory", tmp_path / "dask-worker"],
-        cluster_env,
-    )  # fmt: skip
+    env = child_env(PREFECT_HOME=str(tmp_path / "worker-prefect-home"))
+    sched = procs.start("scheduler", [DASK, "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard"], env)
+    started = [
+        procs.start(f"worker-{i}", [DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                    "--no-dashboard", "--local-directory", tmp_path / f"dask-worker-{i}"], env)
+        for i in range(workers)
+    ]  # fmt: skip
     from distributed import Client
 
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 90
     while True:  # the scheduler may not listen yet
         assert sched.poll() is None, procs.output("scheduler")[1][-3000:]
         try:
             with Client(address, timeout=5) as client:
-                client.wait_for_workers(1, timeout=max(1.0, deadline - time.monotonic()))
-                assert len(client.scheduler_info()["workers"]) == 1
+                client.wait_for_workers(workers, timeout=max(1.0, deadline - time.monotonic()))
+                assert len(client.scheduler_info()["workers"]) == workers
             break
         except OSError:
-            assert time.monotonic() < deadline, "the dask scheduler did not answer within 60 s"
+            assert time.monotonic() < deadline, f"the dask cluster did not have {workers} workers within 90 s"
             time.sleep(0.5)
     procs.note_family()
-    assert worker.poll() is None
+    assert all(w.poll() is None for w in started)
+    return address, started
 
-    cat_local = copy_catalog(base_catalog, tmp_path / "local")
-    cat_dask = copy_catalog(base_catalog, tmp_path / "dask")
-    local_env = child_env(PREFECT_API_URL=prefect_server, PREFECT_HOME=str(tmp_path / "local-prefect-home"))
-    local = procs.json(procs.start("local", [*_enrich_args(cat_local), "--runner", "local"], local_env), "local")
-    before = _analogize_tasks_on(address)
+
+def _tasks_per_worker(address: str) -> dict[str, int]:
+    """Tasks each worker of the cluster has run, by worker address."""
+    from distributed import Client
+
+    with Client(address, timeout=30) as c:
+        return c.run(lambda dask_worker: dask_worker.state.executed_count)
+
+
+def _part_rows(cat: Path) -> list[dict]:
+    """Every row of every committed index part, as the files hold them (``Catalog.table``
+    keeps the first of a repeated clip id: a clip committed twice would not show there)."""
+    import pyarrow.parquet as pq
+
+    return [r for p in sorted((cat / "index").glob("part-*.parquet")) for r in pq.read_table(p).to_pylist()]
+
+
+def test_a_dask_cluster_of_two_worker_processes_commits_every_result_once(base_catalog, procs, tmp_path):
+    """`dask scheduler` and two `dask worker` processes, started as a user starts them: `mana
+    enrich --address` shares the catalog's path with them, both work, every target's B' is
+    committed once, and the clips are the process pool's, bit for bit."""
+    address, workers = _start_cluster(procs, tmp_path, 2)
+    # The run normal clip and its copies: 7 targets, in 4 batches of 2 (two per worker at a time).
+    recipe = tmp_path / "runs-elderly.toml"
+    recipe.write_text(RECIPE.read_text().replace('tags = ["style:normal"]', 'tags = ["style:normal", "content:run"]'))
+    cats = {r: copy_catalog(base_catalog, tmp_path / r) for r in ("processes", "dask")}
+    plan = prepare(Catalog(cats["dask"]), load_recipe(recipe))
+    keys = {j.key: j.target for j in plan.todo}
+    assert len(keys) == COPIES + 1
+
+    def enrich(cat: Path, *extra) -> list:
+        return [MANA, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json", "--batch-size", "2", *extra]
+
+    pool = procs.start("processes", enrich(cats["processes"], "--runner", "processes"), child_env())
+    local = procs.json(pool, "processes")
+    before = _tasks_per_worker(address)
     # Embedded Prefect (no PREFECT_API_URL anywhere): the workers report to the flow's own API.
     remote = procs.json(
-        procs.start("dask", [*_enrich_args(cat_dask), "--runner", "dask", "--address", address], child_env()), "dask"
+        procs.start("dask", enrich(cats["dask"], "--runner", "dask", "--address", address), child_env()), "dask"
     )
+    after = _tasks_per_worker(address)
     for s in (local, remote):
-        assert s["computed"] == N_TARGETS and s["failed"] == 0 and s["cached"] == 0
-    assert len(set(remote["clips"])) == N_TARGETS
-    assert set(remote["clips"]) == set(local["clips"])
-    assert _by_target(_derived(cat_dask)) == _by_target(_derived(cat_local))
-    # The batches really ran on the cluster (ceil(N / default batch size) tasks), and its
-    # worker started no temporary Prefect server of its own.
-    from flows.enrich import batch_size_for
-
-    per_task = batch_size_for(N_TARGETS, os.cpu_count() or 2)  # the CLI's default --workers
-    assert _analogize_tasks_on(address) - before == -(-N_TARGETS // per_task)
+        assert (s["computed"], s["failed"], s["cached"]) == (len(keys), 0, 0), s
+    assert remote["task_runner"] == "DaskTaskRunner" and local["task_runner"] == "ProcessPoolTaskRunner"
+    # Both workers ran batches, and the cluster ran the run's 4 batches, no more.
+    ran = {w: after[w] - before.get(w, 0) for w in after}
+    assert len(ran) == 2 and min(ran.values()) >= 1 and sum(ran.values()) == 4, ran
+    # Every B' committed once: one row in all the index parts for each target, under its
+    # derivation key; no derivation record (no B' was found there already); one part per batch.
+    rows = _part_rows(cats["dask"])
+    derived = [r for r in rows if r["kind"] == "derived"]
+    assert len({r["clip_id"] for r in rows}) == len(rows)
+    assert sorted(r["derivation_key"] for r in derived) == sorted(keys)
+    assert {r["clip_id"] for r in derived} == set(remote["clips"]) and len(remote["clips"]) == len(keys)
+    assert len({r["batch"] for r in derived}) == 4
+    assert Catalog(cats["dask"]).derivations().num_rows == 0
+    # The same clips as the process pool's, bit for bit (digests), each made from its own target.
+    assert _by_target(_derived(cats["dask"])) == _by_target(_derived(cats["processes"]))
+    assert all(_b_of(r) == keys[r["derivation_key"]] for r in derived)
     procs.note_family()
-    assert _temporary_servers_under(worker.pid) == []
-    assert fsck(Catalog(cat_dask)).clean
+    for w in workers:  # the workers started no temporary Prefect server of their own
+        assert _temporary_servers_under(w.pid) == []
+    assert fsck(Catalog(cats["dask"])).clean
+
+
+def _b_of(row: dict) -> str:
+    (b,) = [p["clip_id"] for p in row["parents"] if p["role"] == "b"]
+    return b
 
 
 def test_process_pool_gives_the_same_clips_as_threads(base_catalog, procs, tmp_path):
