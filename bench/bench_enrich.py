@@ -371,7 +371,8 @@ def child_commits(a: dict) -> dict:
     the last batches' times against the first ones'."""
     import numpy as np
 
-    from catalog.enrich import Outcome, batches, commit_outcomes, prepare
+    import catalog.enrich as ce  # its commit_outcomes, as _instrument times it
+    from catalog.enrich import Outcome, batches, prepare
     from catalog.recipes import load_recipe
     from catalog.runs import RunSummary, save_run
     from catalog.store import Catalog
@@ -394,7 +395,7 @@ def child_commits(a: dict) -> dict:
             ch = b.channels + np.float64(1e-4)  # a new clip, of B's shape and frame time
             outcomes.append(Outcome(j, "computed", ch, b.frame_time, skeleton=b.skeleton, name=b.name))
         read_s += time.perf_counter() - t
-        ids = commit_outcomes(cat, the_plan, outcomes, info)
+        ids = ce.commit_outcomes(cat, the_plan, outcomes, info)
         t = time.perf_counter()
         for o in outcomes:
             summary.add(o, ids.get(o.job.target), the_plan.name_of(o.job.target))
@@ -425,6 +426,7 @@ def child_index(a: dict) -> dict:
     table = Catalog(root).table()  # no snapshot: every part read and checked, then the snapshot written
     out["cold_no_snapshot_s"] = time.perf_counter() - t
     out["rows"], out["parts"] = table.num_rows, len(list((root / "index").glob("part-*.parquet")))
+    out["snapshot"] = bool(list((root / "cache").glob("index-*.arrow")))  # only from SNAPSHOT_ROWS rows
     t = time.perf_counter()
     Catalog(root).table()
     out["cold_from_snapshot_s"] = time.perf_counter() - t
@@ -693,8 +695,9 @@ def main() -> int:
         r["worker_rss_max"] = 0  # no workers
         print(f"{r['targets']} targets committed in {r['total_s']:.1f} s (B read in {r['read_s']:.1f} s)")
         print("  " + per_batch(r))
+        snap = "from its snapshot" if ix["snapshot"] else "again (no snapshot below Catalog.snapshot_rows)"
         print(f"  index of {ix['rows']} rows in {ix['parts']} parts, cold: {ix['cold_no_snapshot_s']:.2f} s "
-              f"without its snapshot (then written), {ix['cold_from_snapshot_s']:.2f} s from it; "
+              f"from the parts, {ix['cold_from_snapshot_s']:.2f} s {snap}; "
               f"snapshot write {ix['snapshot_write_s']:.2f} s")  # fmt: skip
         if a.json:
             a.json.write_text(json.dumps({"meta": meta(), "commits": r, "index": ix}, indent=1))
