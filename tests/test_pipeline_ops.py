@@ -349,13 +349,14 @@ def test_a_dask_cluster_of_two_worker_processes_commits_every_result_once(base_c
     def enrich(cat: Path, *extra) -> list:
         return [MANA, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json", "--batch-size", "2", *extra]
 
+    # Each run starts its own temporary Prefect API and workers that import Prefect: on a loaded
+    # machine that alone took more than WAIT_S.
     pool = procs.start("processes", enrich(cats["processes"], "--runner", "processes"), child_env())
-    local = procs.json(pool, "processes")
+    local = procs.json(pool, "processes", timeout=2 * WAIT_S)
     before = _tasks_per_worker(address)
     # Embedded Prefect (no PREFECT_API_URL anywhere): the workers report to the flow's own API.
-    remote = procs.json(
-        procs.start("dask", enrich(cats["dask"], "--runner", "dask", "--address", address), child_env()), "dask"
-    )
+    dask_run = procs.start("dask", enrich(cats["dask"], "--runner", "dask", "--address", address), child_env())
+    remote = procs.json(dask_run, "dask", timeout=2 * WAIT_S)
     after = _tasks_per_worker(address)
     for s in (local, remote):
         assert (s["computed"], s["failed"], s["cached"]) == (len(keys), 0, 0), s

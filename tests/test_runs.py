@@ -60,7 +60,7 @@ def test_a_summary_round_trips_through_its_record(cat):
     assert find_run(cat, s.run_id[:8]).rows[0].name == "dataset-2_run_normal_001"
     # Saved again after more rows (as after each batch): each row's line is made once, and the
     # record is what the summary is now, whatever was written before.
-    s.rows.append(RunRow(ids["raise-up-left-hand_normal_001"], "failed", "raise", reason="no alignment"))
+    s.rows.append(RunRow("e" * 17, "failed", "another", reason="no alignment"))
     s.rows[0] = RunRow(ids["run_normal_001"], "cached", "run", b_prime="d" * 17)
     again = load_run(save_run(cat, s))
     assert again == s and [r.status for r in again.rows] == ["cached", "failed before", "failed"]
