@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import statistics
+from collections import Counter
 from dataclasses import asdict, dataclass, field, fields
 from datetime import UTC, datetime
 from pathlib import Path
@@ -273,9 +274,9 @@ class RunSummary:
     def warnings(self) -> dict[str, int]:
         """How many of the B' this run made (computed or from the cache) have each warning
         (engine/flags.py), in ``NAMES`` order, warnings no B' has left out."""
-        made = [r for r in self.rows if r.status in (COMPUTED, CACHED)]
-        counts = {n: sum(n in r.warnings for r in made) for n in WARNING_NAMES}
-        return {n: c for n, c in counts.items() if c}
+        # One pass over the rows (the record is saved after every batch), each row's names once.
+        counts = Counter(n for r in self.rows if r.status in (COMPUTED, CACHED) for n in set(r.warnings))
+        return {n: counts[n] for n in WARNING_NAMES if counts[n]}
 
     @property
     def with_warnings(self) -> int:
