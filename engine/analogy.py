@@ -669,14 +669,15 @@ def _judge_pairs(
     diag: Diagnostics,
     b_name: str,
 ) -> list[int]:
-    """Score each pair's own fit, judge every pair (``pairs.py``) and return the pairs to fit.
+    """Score each pair's own fit (where a limit asks for it), judge every pair (``pairs.py``)
+    and return the pairs to fit.
 
     Raises AnalogyError, one line naming B, when every pair is unfit: a B' made from them
     falls apart (NOTES 21), and an error says why where a broken clip would not.
     """
-    for s in scores:
-        p = s.pair
-        s.fit_residual = fit(wa[p], wap[p], SCORE_WEIGHTS, floor=floor).residual
+    if config.pair_limits is not None and config.pair_limits.fit_residual is not None:
+        for s in scores:
+            s.fit_residual = fit(wa[s.pair], wap[s.pair], SCORE_WEIGHTS, floor=floor).residual
     if config.pair_limits is not None:
         judge(scores, config.pair_limits)
     diag.pair_scores = [s.to_dict() for s in scores]

@@ -84,8 +84,10 @@ class PairScore:
         Longer over shorter of A and A', >= 1.
     align_cost : float
         A'→A DTW cost per path step (feature units², z-normalised for ``align="auto"``).
-    fit_residual : float
-        RMS misfit of the pair fitted alone on B's timeline, normalised units.
+    fit_residual : float or None
+        RMS misfit of the pair fitted alone on B's timeline, normalised units; None when no
+        limit is set on it (``PairLimits.fit_residual``): a fit per pair and target costs as
+        much as the target's own fit, for a number nothing then reads.
     excluded : bool
         Left out of the fit.
     reasons : list of str
@@ -97,7 +99,7 @@ class PairScore:
     frames_a_prime: int
     length_ratio: float
     align_cost: float
-    fit_residual: float = 0.0
+    fit_residual: float | None = None
     excluded: bool = False
     reasons: list[str] = field(default_factory=list)
 
@@ -129,10 +131,10 @@ def judge(scores: list[PairScore], limits: PairLimits) -> list[PairScore]:
         )
         for key, value, what in checks:
             limit = getattr(limits, key)
-            if limit is not None and value > limit:
+            if limit is not None and value is not None and value > limit:
                 s.excluded = True
                 s.reasons.append(f"{what} {value:.3g} > {limit:g}")
-            elif key in WARN and value > WARN[key]:
+            elif key in WARN and value is not None and value > WARN[key]:
                 s.reasons.append(f"{what} {value:.3g} is high (usual <= {WARN[key]:g})")
     return scores
 

@@ -194,8 +194,8 @@ def _analogize(args: argparse.Namespace) -> int:
         weight = f", weight {d.pair_weights[p]:.2f}" if p < len(d.pair_weights) else ""
         print(
             f"pair {p}: {state}{weight}; A/A' {ps['frames_a']}/{ps['frames_a_prime']} frames "
-            f"(length ratio {ps['length_ratio']:.2f}), A'->A cost per frame {ps['align_cost']:.3g}, "
-            f"fit residual alone {ps['fit_residual']:.3f}"
+            f"(length ratio {ps['length_ratio']:.2f}), A'->A cost per frame {ps['align_cost']:.3g}"
+            + ("" if ps["fit_residual"] is None else f", fit residual alone {ps['fit_residual']:.3f}")
         )
     if d.trust:
         print("trust in the examples (1: B moves as they do): "

@@ -75,16 +75,20 @@ def test_user_errors_are_one_line_and_fail(tmp_path):
 
 
 def test_in_place_target_keeps_its_path_by_default(tmp_path):
-    """root = auto: a wave stays where it is; the report says what auto chose."""
+    """root = auto: a walk example is all but untrusted on a wave, which stays where it is and
+    keeps its own length; the report says how the path was made and how far it was trusted."""
     out = tmp_path / "wave.bvh"
     p = _mana(
         "analogize", _s("walk_normal_001"), _s("walk_elderly_001"), _s("wave-right-hand_normal_001"),
         "-o", out, "--format", "json", "--no-cleanup",
     )
     assert p.returncode == 0, p.stderr
-    config = json.loads(p.stdout)["config"]
-    assert (config["root"], config["root_used"], config["shrink"], config["retime"]) == ("auto", "keep", 0.5, False)
+    report = json.loads(p.stdout)
+    config = report["config"]
+    assert (config["root"], config["root_used"], config["shrink"], config["retime"]) == ("auto", "trust", 0.0, True)
+    assert report["diagnostics"]["trust"]["path"] < 0.01
     b = read_bvh(_s("wave-right-hand_normal_001"))
+    assert read_bvh(out).n_frames == b.n_frames
     hips = b.skeleton.index("Hips")
     assert np.allclose(K.positions(read_bvh(out))[:, hips, [0, 2]], K.positions(b)[:, hips, [0, 2]], atol=0.01)
 
