@@ -22,7 +22,9 @@ from pathlib import Path
 TMP_SUFFIX = ".tmp"
 ATOMIC_TMP = re.compile(r"\.tmp-[0-9a-f]+-.+")  # atomic_write: shards, parts, records, skeletons, runs, snapshots
 CACHE_TMP = re.compile(r"\.tmp-[0-9a-f]+\.(npz|failed)(\.tmp)?")  # ResultCache entries
-REPORT_TMP = re.compile(r"\..+\.html(\.blocks)?\.tmp")  # ReportWriter's page and its streamed blocks
+# ReportWriter's folder while it is written (and an earlier report it replaces, on its way out);
+# the page and streamed blocks of a mana before, when a report was one file.
+REPORT_TMP = re.compile(r"\..+\.report\.tmp|\..+\.html(\.blocks)?\.tmp")
 
 
 def temp_name(final: str) -> str:

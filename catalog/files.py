@@ -13,9 +13,11 @@ command writes into a catalog's folders except through the catalog. Each refusal
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import secrets
+import shutil
 import stat
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,7 +29,16 @@ from .atomic import fsync_dir, open_nofollow
 from .creation import FORMAT
 from .errors import CatalogError
 
-__all__ = ["PathRefused", "atomic_output", "check_output", "open_nofollow", "temp_path"]
+__all__ = [
+    "PathRefused",
+    "atomic_output",
+    "check_output",
+    "folder_target",
+    "open_nofollow",
+    "publish_folder",
+    "staged_folder",
+    "temp_path",
+]
 
 CATALOG_MARKER = "catalog.json"
 _MARKER_LIMIT = 1 << 16  # bytes of a catalog.json read to tell its format: the real one is ~100
@@ -165,4 +176,49 @@ def atomic_output(path: PathLike, *, binary: bool = False) -> Iterator[IO]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    fsync_dir(final.parent)
+
+
+def folder_target(path: PathLike) -> Path:
+    """The folder a write of a folder output lands on (``path``, or where a link to a folder
+    points), checked as by :func:`check_output` ``(folder=True)`` without the catalog check."""
+    return _target(Path(path), folder=True)
+
+
+def staged_folder(path: PathLike, tag: str = ".folder") -> tuple[Path, Path]:
+    """A new, empty, hidden folder next to ``path`` to write a folder output in, before
+    ``publish_folder`` puts it in place: ``(final, staged)``. The staged name is
+    ``temp_path(final, tag)`` (``.<name>.<random><tag>.tmp``). ``path`` is checked as a folder
+    output (a folder, a link to one, or nothing; without the catalog check, as ``atomic_output``)."""
+    final = _target(Path(path), folder=True)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    staged = temp_path(final, tag)
+    staged.mkdir()  # not exist_ok: the random name is ours alone
+    return final, staged
+
+
+def publish_folder(staged: Path, final: Path, old: Path | None = None) -> None:
+    """Put the folder ``staged`` in place of ``final``, whole: its files are flushed to disk,
+    then one rename makes it ``final`` (an empty folder there is replaced by the rename
+    itself). A folder ``final`` that is not empty is first renamed to ``old`` (a temporary name
+    the caller gives, which its own temporary-file pattern matches) and removed after, so that
+    no moment shows a mixture of the two. The caller decides beforehand whether ``final`` may
+    be replaced."""
+    for dirpath, _, names in os.walk(staged):
+        for name in names:
+            fd = open_nofollow(Path(dirpath) / name, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        fsync_dir(Path(dirpath))
+    _target(final, folder=True)  # something put there meanwhile is not replaced
+    try:
+        os.rename(staged, final)
+    except OSError as e:
+        if e.errno not in (errno.ENOTEMPTY, errno.EEXIST) or old is None:
+            raise
+        os.rename(final, old)
+        os.rename(staged, final)
+        shutil.rmtree(old, ignore_errors=True)
     fsync_dir(final.parent)

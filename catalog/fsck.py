@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import socket
 import time
 from dataclasses import dataclass, field
@@ -118,7 +119,10 @@ def fsck(catalog: Catalog, repair: bool = False, recompute: bool = False, sample
                     if live and not _written_under_lock(catalog, p):
                         report.kept.append(f"{rel(p)} (run {live[0]} is still running)")
                         continue
-                    p.unlink(missing_ok=True)
+                    if p.is_dir() and not p.is_symlink():  # a report's folder, half written
+                        shutil.rmtree(p, ignore_errors=True)
+                    else:
+                        p.unlink(missing_ok=True)
                     report.removed.append(rel(p))
             report.orphans = [o for o in report.orphans if o not in report.removed]
         report.cannot_repair = [

@@ -168,5 +168,7 @@ def temp_files(catalog: Catalog) -> list[Path]:
     found = [p for d in atomic for p in listdir(d) if ATOMIC_TMP.fullmatch(p.name)]
     results = catalog.cache_dir / "results"
     found += [p for d in [results, *listdir(results)] for p in listdir(d) if CACHE_TMP.fullmatch(p.name)]
-    found += [p for p in listdir(runs.reports_dir) if REPORT_TMP.fullmatch(p.name)]
-    return [p for p in found if p.is_file() and not p.is_symlink()]
+    found = [p for p in found if p.is_file() and not p.is_symlink()]
+    # A report is a folder: the one a writer is filling (or a report it is replacing) is too.
+    reports = [p for p in listdir(runs.reports_dir) if REPORT_TMP.fullmatch(p.name)]
+    return found + [p for p in reports if (p.is_file() or p.is_dir()) and not p.is_symlink()]

@@ -488,9 +488,9 @@ def _publish(cat: Catalog, summary: RunSummary, catalog: str) -> None:
     if summary.report:
         create_link_artifact(
             link=Path(summary.report).resolve().as_uri(),
-            link_text=f"report of {summary.recipe} ({Path(summary.report).name})",
+            link_text=f"report of {summary.recipe} ({Path(summary.report).parent.name})",
             key=key + "-report",
-            description="the run's HTML report (one offline file, on the machine that ran it)",
+            description="the run's HTML report (a folder that opens offline, on the machine that ran it)",
         )
     create_markdown_artifact(
         markdown=(

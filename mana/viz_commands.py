@@ -65,14 +65,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "report-files",
-        help="analogise each B with (A, A') and write one self-contained HTML report",
-        description="Make B' for every B from the example pair (A, A') and write an HTML file with the "
-        "recipe, a sortable table of the targets, and a 3D player of B and B' (no network needed).",
+        help="analogise each B with (A, A') and write an HTML report (a folder that opens offline)",
+        description="Make B' for every B from the example pair (A, A') and write a report folder, DIR/index.html "
+        "and DIR/clips/, with the recipe, a sortable table of the targets, and a 3D player of B and B' "
+        "(no network needed; each target's clips load when it is shown).",
     )
     p.add_argument("a", metavar="A.bvh", type=Path)
     p.add_argument("a_prime", metavar="A_PRIME.bvh", type=Path)
     p.add_argument("targets", metavar="B.bvh", type=Path, nargs="+")
-    p.add_argument("-o", "--output", metavar="REPORT.html", type=Path, required=True)
+    p.add_argument("-o", "--output", metavar="REPORT_DIR", type=Path, required=True,
+                   help="the report's folder (its page: REPORT_DIR/index.html)")
     p.add_argument("--title", help="page title (default: A : A')")
     _analogy_args(p)
     p.set_defaults(func=_one_line(_report_files))
@@ -80,12 +82,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report",
         help="the HTML report of an enrich run",
-        description="Write the HTML report of an enrich run from its record in CAT/runs/ (enrich writes it "
-        "to CAT/reports/ by itself; this makes it again, anywhere).",
+        description="Write the HTML report of an enrich run from its record in CAT/runs/, as a folder "
+        "(DIR/index.html and DIR/clips/; enrich writes it to CAT/reports/ by itself; this makes it again, "
+        "anywhere).",
     )
     catalog_option(p)
     p.add_argument("--run", metavar="RUN_ID", default="latest", help="a run id or unique prefix (default: latest)")
-    p.add_argument("-o", "--output", metavar="REPORT.html", type=Path, required=True)
+    p.add_argument("-o", "--output", metavar="REPORT_DIR", type=Path, required=True,
+                   help="the report's folder (its page: REPORT_DIR/index.html)")
     p.set_defaults(func=_run_report)
 
     p = sub.add_parser(
@@ -203,13 +207,12 @@ def _plot_dof(args: argparse.Namespace) -> int:
 
 
 def _report_files(args: argparse.Namespace) -> int:
-    from catalog.files import check_output
     from engine.analogy import analogize
     from engine.errors import EngineError
     from engine.params import values
-    from viz.report import write_report
+    from viz.report import check_report_output, write_report
 
-    check_output(args.output)
+    check_report_output(args.output)
     a, ap = _load([args.a, args.a_prime], None)
     bs = _load(args.targets, None)
     config = _config(args)
@@ -232,19 +235,20 @@ def _report_files(args: argparse.Namespace) -> int:
         targets.append(row)
     recipe = {"a": str(args.a), "a_prime": str(args.a_prime), **values(config)}
     title = args.title or f"{args.a.stem} : {args.a_prime.stem}"
-    write_report(args.output, title, recipe, [(args.a.stem, args.a_prime.stem)], targets, example_clips=[(a, ap)])
+    page = write_report(args.output, title, recipe, [(args.a.stem, args.a_prime.stem)], targets,
+                        example_clips=[(a, ap)])  # fmt: skip
     failed = sum(1 for t in targets if t["status"] != "ok")
-    print(f"report: {args.output}  ({len(targets)} target(s), {failed} failed)")
+    print(f"report: {page}  ({len(targets)} target(s), {failed} failed)")
     return 0
 
 
 def _run_report(args: argparse.Namespace) -> int:
     from catalog import Catalog
-    from catalog.files import check_output
     from catalog.runs import find_run
+    from viz.report import check_report_output
     from viz.runs import write_run_report
 
-    check_output(args.output)
+    check_report_output(args.output)
     cat = Catalog(args.catalog)
     path = write_run_report(cat, find_run(cat, args.run), args.output)
     print(path)

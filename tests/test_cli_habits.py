@@ -208,7 +208,7 @@ def test_mana_catalog_is_every_command_s_default(tmp_path):
     q = _mana("query", "-c", tmp_path / "other", "--format", "json", env=env)
     assert json_rows(q.stdout) == []
     # neither: one line, naming both ways
-    for verb in (["query"], ["ingest", FILES[0]], ["runs"], ["report", "-o", tmp_path / "r.html"], ["init"]):
+    for verb in (["query"], ["ingest", FILES[0]], ["runs"], ["report", "-o", tmp_path / "r"], ["init"]):
         p = _mana(*verb)
         assert p.returncode == 2 and "no catalog: give --catalog CAT or set MANA_CATALOG" in p.stderr, p.stderr
         assert len(p.stderr.strip().splitlines()) == 1
@@ -235,7 +235,7 @@ def test_runs_lists_the_real_runs_newest_first(cat, tmp_path):
     assert [r["recipe"] for r in runs] == ["habits-pipe", "habits-tty"]
     for r in runs:
         assert r["status"] == "completed" and (r["computed"], r["failed"], r["targets"]) == (1, 0, 1)
-        assert Path(r["report"]).is_file() and Path(r["report"]).parent == root / "reports"
+        assert Path(r["report"]).is_file() and Path(r["report"]).parent.parent == root / "reports"
         assert (root / "runs" / f"{r['run_id']}.json").is_file()
         assert r["started_at"] <= r["finished_at"]
     table = _mana("runs", "-c", root)
@@ -377,5 +377,6 @@ def test_enrich_ends_saying_where_its_report_went(cat):
         last = out.splitlines()[-1]
         assert last.startswith("report: "), out
         report = Path(last.removeprefix("report: "))
-        assert report.is_file() and report.parent == cat["root"] / "reports" and report.name.startswith(name)
+        assert report.is_file() and report.name == "index.html" and report.parent.parent == cat["root"] / "reports"
+        assert report.parent.name.startswith(name)
         assert "<html" in report.read_text()[:200]

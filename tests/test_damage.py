@@ -411,9 +411,10 @@ def test_a_run_killed_after_its_last_commit_keeps_its_record(cat, tmp_path):
     assert "never finished" in notes[0] and _lines(f.stdout, "problem: ") == []
     leftovers = _lines(f.stdout, "orphan: ")
     assert leftovers and all(ln.startswith("orphan: reports/.elderly-") and ln.endswith(".tmp") for ln in leftovers)
-    r = _mana("report", "--catalog", cat.root, "--run", run["run_id"][:8], "-o", tmp_path / "r.html")
+    r = _mana("report", "--catalog", cat.root, "--run", run["run_id"][:8], "-o", tmp_path / "r")
     assert r.returncode == 0, r.stderr
-    assert all(c in (tmp_path / "r.html").read_text() for c in run["clips"])
+    assert all(c in (tmp_path / "r" / "index.html").read_text() for c in run["clips"])
+    assert not list((cat.root / "reports").glob("elderly-*"))  # no report of the killed run looks whole
     fixed = _mana("fsck", "--catalog", cat.root, "--repair")
     assert sorted(_lines(fixed.stdout, "removed: ")) == sorted(ln.replace("orphan: ", "removed: ") for ln in leftovers)
     again = _mana("fsck", "--catalog", cat.root)
@@ -438,6 +439,7 @@ def test_fsck_lists_and_repair_removes_every_temp_file_and_nothing_else(cat):
         f"runs/.tmp-{hexid}-{hexid}.json",
         "reports/.elderly-01234567.html.tmp",
         "reports/.elderly-01234567.html.blocks.tmp",
+        "reports/.elderly-01234567.1a2b3c4d.report.tmp",  # a report's folder being written (a file here)
         # the names this mana writes (the ones above without ".tmp" are a mana's from before)
         f".tmp-{hexid}-catalog.json.tmp",
         f"shards/.tmp-{hexid}-shard-20260101T000000-00000001.h5.tmp",

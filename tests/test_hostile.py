@@ -285,7 +285,7 @@ def test_a_report_path_is_built_from_a_checked_name_only(mixed):
 
     cat, _, _ = mixed
     good = report_path(cat, RunSummary(recipe="style-elderly", run_id="0123abcd-ef"))
-    assert good == cat.root / "reports" / "style-elderly-0123abcd.html"
+    assert good == cat.root / "reports" / "style-elderly-0123abcd"  # the report's folder
     for recipe, run_id in (("../../escaped", "0123abcd"), ("ok", "../../x"), ("ok", "ü1")):
         with pytest.raises(CatalogError):
             report_path(cat, RunSummary(recipe=recipe, run_id=run_id))

@@ -32,12 +32,16 @@ FILE_COMMANDS = {
     "analogize --report": (".json", ["analogize", A, AP, B, "-o", "TMP/b_prime.bvh", "--report", "OUT"]),
     "preview": (".png", ["preview", A, "-o", "OUT"]),
     "plot-dof": (".png", ["plot-dof", A, AP, B, "--dof", "Hips.Xrotation", "-o", "OUT"]),
-    "report-files": (".html", ["report-files", A, AP, B, "-o", "OUT"]),
-    "report": (".html", ["report", "--catalog", "CAT", "-o", "OUT"]),
+}
+# A report is a folder (index.html and clips/, viz/report.py).
+REPORT_COMMANDS = {
+    "report-files": ["report-files", A, AP, B, "-o", "OUT"],
+    "report": ["report", "--catalog", "CAT", "-o", "OUT"],
 }
 FOLDER_COMMANDS = {
     "export": ["export", "--catalog", "CAT", "ID", "-o", "OUT"],
     "demo": ["demo", "--catalog", "TMP/demo-cat", "--export", "OUT"],
+    **REPORT_COMMANDS,
 }
 
 
@@ -120,6 +124,18 @@ def test_a_folder_output_is_a_folder_outside_every_catalog(cat, tmp_path, comman
     assert str(out) in line and why in line, line
     assert _state(out) == before and _tree(c.root) == before_cat
     assert not (tmp_path / "demo-cat").exists(), "the demo made its catalog for a refused --export"
+
+
+@pytest.mark.parametrize("command", list(REPORT_COMMANDS))
+def test_a_report_replaces_no_folder_of_someone_elses(cat, tmp_path, command):
+    c, _ = cat
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    line = _one_line_error(_mana(*_args(REPORT_COMMANDS[command], out, tmp_path, cat)), command)
+    assert str(out) in line and "is a folder with files of its own, not a report" in line, line
+    assert [p.name for p in out.iterdir()] == ["notes.txt"] and (out / "notes.txt").read_text() == "mine"
+    assert [p.name for p in tmp_path.iterdir()] == ["mine"], "a temporary folder was left"
 
 
 def test_export_writes_only_regular_files_in_its_folder(cat, tmp_path):

@@ -184,7 +184,7 @@ def test_every_setting_is_an_option_of_each_command(p):
     commands = {
         "analogize": ["analogize", "a.bvh", "ap.bvh", "b.bvh", "-o", "out.bvh"],
         "plot-dof": ["plot-dof", "A", "AP", "B", "--dof", "Hips.Xrotation", "-o", "x.png"],
-        "report-files": ["report-files", "a.bvh", "ap.bvh", "b.bvh", "-o", "r.html"],
+        "report-files": ["report-files", "a.bvh", "ap.bvh", "b.bvh", "-o", "r"],
         "enrich": ["enrich", "--catalog", "cat", "--name", "n", "--a", "x", "--a-prime", "y"],
     }
     for name, argv in commands.items():

@@ -4,7 +4,6 @@ incremental reruns by content, per-target failures, broken recipes."""
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import subprocess
 import sys
@@ -15,6 +14,7 @@ import numpy as np
 import pytest
 from catalogs import ELDERLY
 from prefect.testing.utilities import prefect_test_harness
+from report_files import page_meta, target_clips
 
 from catalog import Catalog
 from catalog.ingest import ingest
@@ -76,7 +76,7 @@ def test_enrich_end_to_end_with_provenance(tmp_path):
     run = json.loads((cat.root / "runs" / f"{s.run_id}.json").read_text())
     assert run["computed"] == 5 and len(run["rows"]) == 5
     html = Path(s.report).read_text()
-    assert Path(s.report).parent == cat.root / "reports"
+    assert Path(s.report).name == "index.html" and Path(s.report).parent.parent == cat.root / "reports"
     assert all(t in html for t in b_rows) and "http://" not in html.replace("http://www.w3.org", "")
     again = subprocess.run(
         [
@@ -89,23 +89,27 @@ def test_enrich_end_to_end_with_provenance(tmp_path):
             "--run",
             s.run_id[:8],
             "-o",
-            str(tmp_path / "r.html"),
+            str(tmp_path / "r"),
         ],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert again.returncode == 0, again.stderr
-    assert all(t in (tmp_path / "r.html").read_text() for t in b_rows)
+    assert all(t in (tmp_path / "r" / "index.html").read_text() for t in b_rows)
     # The flow's report (streamed, players encoded in the workers) shows the same frames as
     # one written afterwards from the catalog.
-    blocks = re.compile(r'<script type="application/x-mana-clip" id="(c\d+b?p?)">([^<]*)</script>')
-    streamed, rewritten = dict(blocks.findall(html)), dict(blocks.findall((tmp_path / "r.html").read_text()))
+    def blocks(page: Path) -> dict[str, str]:
+        return {c[r]["id"]: c[r]["data"] for c in target_clips(page) for r in ("b", "bp") if c[r]}
+
+    streamed, rewritten = blocks(Path(s.report)), blocks(tmp_path / "r" / "index.html")
     assert len(streamed) == 10 and streamed == rewritten
     # The recipe's example pair is in the page once, for the player next to every target; each
     # target's row carries its tags (for the page's filter).
-    assert html.count('id="e0a"') == 1 and html.count('id="e0ap"') == 1 and html.count("x-mana-curves") == 12
-    meta = json.loads(re.search(r'id="mana-meta">(.*?)</script>', html).group(1))
+    meta = page_meta(Path(s.report))
+    assert [(e["a"]["id"], e["ap"]["id"]) for e in meta["examples"]] == [("e0a", "e0ap")]
+    assert html.count('"id":"e0a"') == 1
+    assert all(c[r]["curves"] for c in target_clips(Path(s.report)) for r in ("b", "bp"))
     tags = meta["rows"][0][meta["columns"].index("tags")]
     assert "content:" in tags and set(tags.split()) == set(cat.row(meta["rows"][0][0])["tags"])
 

@@ -161,7 +161,7 @@ def test_enrich_reports_to_the_server_of_the_users_profile(served_run, prefect_s
     assert {a["key"] for a in arts if a["key"]} == {key, key + "-report", key + "-summary"}
     (link,) = [a for a in arts if a["key"] == key + "-report"]  # Prefect stores links as markdown
     report = Path(record["report"])
-    assert report.is_file() and report.parent == cat.resolve() / "reports"
+    assert report.is_file() and report.name == "index.html" and report.parent.parent == cat.resolve() / "reports"
     assert f"({report.resolve().as_uri()})" in link["data"]
 
 

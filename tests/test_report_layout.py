@@ -55,10 +55,12 @@ def run_report(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     s.start(pid=1, host="elsewhere")  # a finished run: who ran it does not matter here
     s.finish()
     save_run(cat, s)
-    out = root / "report.html"
+    out = root / "report"
     cmd = [sys.executable, "-m", "mana.cli", "report", "--catalog", cat.root, "--run", "5eed1a7e", "-o", out]
     p = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == str(out / "index.html")
+    out = out / "index.html"
     colours = {ids["run_normal_001"]: PLAIN, ids["wave-right-hand_normal_001"]: PLAIN,
                ids["walk-turn-left_normal_001"]: AMBER, ids["raise-up-left-hand_normal_001"]: RED}  # fmt: skip
     return out, colours

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from browser import CHROMIUM, CHROMIUM_ARGS, sync_playwright
 from PIL import Image
+from report_files import page_meta, target_clips
 
 from engine.analogy import analogize
 from engine.kinematics import positions
@@ -233,9 +234,9 @@ def report(quad, clip, cmu_clip, tmp_path_factory):
          "frames": None, "fit_residual": None, "length_ratio": None, "cleanup_max_joint_change": None,
          "verdict": "", "b": cmu_clip, "b_prime": None}
     )
-    path = tmp_path_factory.mktemp("report") / "report.html"
-    write_report(path, "walk : elderly walk", {"a": "walk_normal_001", "weights": {"w_a": 8}},
-                 [("walk_normal_001", "walk_elderly_001")], targets, example_clips=[(a, ap)])
+    path = write_report(tmp_path_factory.mktemp("report") / "report", "walk : elderly walk",
+                        {"a": "walk_normal_001", "weights": {"w_a": 8}}, [("walk_normal_001", "walk_elderly_001")],
+                        targets, example_clips=[(a, ap)])  # fmt: skip
     return path, targets
 
 
@@ -262,13 +263,19 @@ def _canvas(pg) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(pg.locator("#view").screenshot())).convert("RGB")).astype(int)
 
 
+def _own_files(log: dict, page: Path) -> None:
+    """Every request was for the page or its first clip file (the report's five targets)."""
+    assert set(log["requests"]) == {log["url"], (page.parent / "clips" / "00000.js").resolve().as_uri()}
+
+
 def test_report_loads_offline_without_errors(page, report):
     pg, log = page
     assert [c for c in log["console"] if c[0] in ("error", "pageerror", "warning")] == []
-    assert set(log["requests"]) == {log["url"]}
     path, targets = report
-    text = path.read_text()
-    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)
+    _own_files(log, path)
+    assert path.name == "index.html" and sorted(p.name for p in path.parent.iterdir()) == ["clips", "index.html"]
+    for text in [path.read_text(), *(f.read_text() for f in (path.parent / "clips").iterdir())]:
+        assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)
 
 
 def test_report_player_draws_and_plays(page):
@@ -338,10 +345,10 @@ def test_report_four_clips_play_in_step(page, report):
     pg, _ = page
     _show(pg, "run_normal_001", 4)
     assert pg.get_attribute("#view", "data-roles") == "A,A\u2032,B,B\u2032"
-    meta = json.loads(pg.text_content("#mana-meta"))
+    meta, own = json.loads(pg.text_content("#mana-meta")), target_clips(report[0])
     i = int(pg.get_attribute("#targets tbody tr.selected", "data-i"))
     n = np.array([meta["examples"][0]["a"]["frames"], meta["examples"][0]["ap"]["frames"],
-                  meta["targets"][i]["b"]["frames"], meta["targets"][i]["bp"]["frames"]])
+                  own[i]["b"]["frames"], own[i]["bp"]["frames"]])
     assert len(set(n)) >= 3  # clips of different lengths, on one timeline
     for u in (0, 250, 500, 1000):
         pg.evaluate(f"(() => {{ const s = document.getElementById('scrub'); s.value = '{u}';"
@@ -447,9 +454,9 @@ def test_report_legend_and_1400px_layout(page):
         pg.set_viewport_size({"width": 1280, "height": 1000})
 
 
-def test_report_made_no_requests_while_used(page):
+def test_report_made_no_requests_while_used(page, report):
     _, log = page
-    assert set(log["requests"]) == {log["url"]}
+    _own_files(log, report[0])
     assert [c for c in log["console"] if c[0] in ("error", "pageerror", "warning")] == []
 
 
@@ -469,31 +476,75 @@ def test_curve_block_round_trip(quad):
     assert hi[enc.channels.index("Hips.Xrotation")] - lo[enc.channels.index("Hips.Xrotation")] > 1.0
 
 
+def _folder_size(page: Path) -> int:
+    return sum(p.stat().st_size for p in page.parent.rglob("*") if p.is_file())
+
+
 def test_report_holds_the_examples_once(quad, tmp_path):
     a, ap, b, result = quad
     bp = result.motion
     sizes = []
     for n in (1, 2, 3):
-        path = tmp_path / f"r{n}.html"
         targets = [{"target": f"t{i}", "b": b, "b_prime": bp} for i in range(n)]
-        write_report(path, "t", {}, [("a", "ap")], targets, example_clips=[(a, ap)])
-        sizes.append(path.stat().st_size)
-        text = path.read_text()
-    blocks = dict(re.findall(r'<script type="application/x-mana-(?:clip|curves)" id="([^"]+)">([^<]*)</script>', text))
-    assert text.count('id="e0a"') == 1 and text.count('id="e0ap"') == 1
-    examples = sum(len(blocks[k]) for k in ("e0a", "e0ap", "qe0a", "qe0ap"))
-    one_target = sum(len(blocks[k]) for k in ("c1b", "c1bp", "qc1b", "qc1bp"))
+        page = write_report(tmp_path / f"r{n}", "t", {}, [("a", "ap")], targets, example_clips=[(a, ap)])
+        sizes.append(_folder_size(page))
+    meta, own = page_meta(page), target_clips(page)
+    # The examples in the page, once; each target's clips in its clip file, with its curves.
+    assert [(e["a"]["id"], e["ap"]["id"]) for e in meta["examples"]] == [("e0a", "e0ap")]
+    assert page.read_text().count('"id":"e0a"') == 1 and len(own) == 3
+    examples = sum(len(e[r]["data"]) + len(e[r]["curves"]["data"]) for e in meta["examples"] for r in ("a", "ap"))
+    one_target = sum(len(own[1][r]["data"]) + len(own[1][r]["curves"]["data"]) for r in ("b", "bp"))
     step1, step2 = sizes[1] - sizes[0], sizes[2] - sizes[1]
     assert abs(step2 - step1) < 0.01 * step1
     # A target adds its own blocks and a little metadata, not the examples again.
     assert one_target < step1 < one_target + 3000 < one_target + examples
     # Two pairs: both in the page once each, for the page's choice of pair.
-    path = tmp_path / "two.html"
-    write_report(path, "t", {}, [("a", "ap"), ("b", "bp")], [{"target": "t", "b": b, "b_prime": bp}],
-                 example_clips=[(a, ap), (b, bp)])
-    meta = json.loads(re.search(r'id="mana-meta">(.*?)</script>', path.read_text()).group(1))
+    page = write_report(tmp_path / "two", "t", {}, [("a", "ap"), ("b", "bp")], [{"target": "t", "b": b, "b_prime": bp}],
+                        example_clips=[(a, ap), (b, bp)])  # fmt: skip
+    meta = page_meta(page)
     assert [e["label"] for e in meta["examples"]] == ["a : ap", "b : bp"]
     assert [e["a"]["id"] for e in meta["examples"]] == ["e0a", "e1a"]
+
+
+def test_report_is_a_folder_put_in_place_whole(quad, tmp_path):
+    """Clip files of ``targets_per_file`` targets, written as they fill, in a hidden folder
+    that becomes the report at the end; a report that stops on the way leaves nothing, and a
+    report replaces the one before it (not a folder of someone else's)."""
+    from catalog.files import PathRefused
+    from viz.report import ReportWriter
+
+    a, ap, b, result = quad
+    out = tmp_path / "r"
+    w = ReportWriter(out, "t", {}, [("a", "ap")], example_clips=[(a, ap)], targets_per_file=2)
+    for i in range(5):
+        w.add({"target": f"t{i}", "b": b if i != 3 else None, "b_prime": result.motion})
+    (staged,) = tmp_path.glob(".r.*.report.tmp")
+    assert sorted(p.name for p in (staged / "clips").iterdir()) == ["00000.js", "00001.js"]  # the full ones
+    assert not out.exists()
+    page = w.close()
+    assert page == out / "index.html" and list(tmp_path.glob(".*")) == []
+    own = target_clips(page)
+    assert [c["b"] is None for c in own] == [False, False, False, True, False]
+    assert [c["bp"]["id"] for c in own] == [f"c{i}bp" for i in range(5)]
+    assert page_meta(page)["per_file"] == 2 and page_meta(page)["files"] == 3
+    # Written again over itself: replaced whole (one clip file now).
+    write_report(out, "t", {}, [], [{"target": "x", "b": b, "b_prime": None}])
+    assert sorted(p.name for p in (out / "clips").iterdir()) == ["00000.js"] and len(target_clips(page)) == 1
+    # A report that fails on the way leaves what was there.
+    def boom():
+        yield {"target": "y", "b": b, "b_prime": None}
+        raise RuntimeError("stop")
+
+    with pytest.raises(RuntimeError):
+        write_report(out, "t", {}, [], boom())
+    assert [r[0] for r in page_meta(page)["rows"]] == ["x"] and list(tmp_path.glob(".*")) == []
+    # A folder with files of its own is not a report's to replace.
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    with pytest.raises(PathRefused, match="files of its own"):
+        write_report(mine, "t", {}, [], [{"target": "x", "b": b}])
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"] and list(tmp_path.glob(".*")) == []
 
 
 # ---- CLI -------------------------------------------------------------------------------------
@@ -516,15 +567,14 @@ def test_cli_preview_plot_dof_and_report_files(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "root.tilt_x" in p.stdout and Image.open(tmp_path / "c.png").size == (900, 720)
     cmu = SAMPLES / "cmu" / "131_01.bvh"
-    p = _mana("report-files", a, ap, b, _s("run_normal_001"), cmu, "-o", tmp_path / "r.html")
+    p = _mana("report-files", a, ap, b, _s("run_normal_001"), cmu, "-o", tmp_path / "r")
     assert p.returncode == 0, p.stderr
-    assert "3 target(s), 1 failed" in p.stdout
-    text = (tmp_path / "r.html").read_text()
-    data = json.loads(re.search(r'id="mana-meta">(.*?)</script>', text, re.S).group(1))
+    assert f"report: {tmp_path / 'r' / 'index.html'}  (3 target(s), 1 failed)" in p.stdout
+    data, own = page_meta(tmp_path / "r" / "index.html"), target_clips(tmp_path / "r" / "index.html")
     assert [r[0] for r in data["rows"]] == ["dataset-2_walk-turn-left_normal_001", "dataset-2_run_normal_001", "131_01"]
     status = data["columns"].index("status")
     assert [r[status] for r in data["rows"]][:2] == ["ok", "ok"] and data["rows"][2][status].startswith("failed")
-    assert data["targets"][2]["bp"] is None and data["targets"][0]["bp"]["frames"] > 0
+    assert own[2]["bp"] is None and own[0]["bp"]["frames"] > 0
     # The example pair is in the page once, with its curves, for the player next to every target.
     ex = data["examples"]
     assert len(ex) == 1 and ex[0]["a"]["frames"] > 0 and ex[0]["ap"]["curves"]["samples"] == 101

@@ -12,7 +12,6 @@ BROWSE_CSS = r"""
 #targets td.name { white-space: nowrap; overflow: hidden; text-overflow: ellipsis; max-width: 24ch; }
 #targets td.list { overflow-wrap: anywhere; min-width: 24ch; }  /* tags wrap at spaces, not per letter */
 #filters input[type=search] { min-width: 10ch; }
-.pager { margin-left: auto; display: flex; gap: 6px; align-items: center; }
 #clip { align-items: start; }
 #detail { min-width: 0; overflow-wrap: anywhere; font-size: 13px; }
 #detail h2 { font-size: 16px; margin: 8px 0 4px; }

@@ -1,5 +1,8 @@
-"""The JavaScript inlined into every HTML report (no network, no CDN); its CSS is ``_report_css``, and
-the clip player's decoding and drawing, shared with the catalog browser, ``_player_assets``.
+"""The JavaScript inlined into every report's page (no network, no CDN); its CSS is ``_report_css``, and
+the clip player's decoding and drawing, shared with the catalog browser, ``_player_assets``. The
+table is drawn a page of rows at a time; a target's clips come from its clip file
+(``clips/NNNNN.js``, which calls ``manaReportClips``), added as a ``<script>`` when the target
+is shown.
 
 Kept as Python strings rather than package data files so that the report works from an
 installed package and a source tree alike, with nothing to configure.
@@ -11,6 +14,7 @@ JS = r"""
   const meta = JSON.parse(document.getElementById("mana-meta").textContent);
   const cols = meta.columns, rows = meta.rows, targets = meta.targets, skels = meta.skeletons;
   const examples = meta.examples || [], chsets = meta.channel_sets || [];
+  const perFile = meta.per_file || 1, pageRows = meta.page_rows || 100;
   const COLOURS = meta.colours;
   const canvas = document.getElementById("view");
   const ctx = canvas.getContext("2d");
@@ -24,9 +28,12 @@ JS = r"""
   const filterBox = document.getElementById("filter"), metricSel = document.getElementById("metric");
   const opSel = document.getElementById("op"), thrBox = document.getElementById("threshold");
   const onlyWarn = document.getElementById("onlywarn"), nshown = document.getElementById("nshown");
+  const pager = document.getElementById("pager"), pageNo = document.getElementById("pageno");
+  const prevBtn = document.getElementById("prev"), nextBtn = document.getElementById("next");
 
   // ---- table -------------------------------------------------------------------------
-  let order = rows.map((_, i) => i), sortCol = -1, sortDir = 1, selected = -1;
+  // order: every row, sorted; passing: those the filters keep, of which the table shows one page.
+  let order = rows.map((_, i) => i), passing = order, page = 0, sortCol = -1, sortDir = 1, selected = -1;
   const esc = ManaPlayer.esc;
   function fmt(v) {
     if (v === null || v === undefined) return "";
@@ -77,12 +84,16 @@ JS = r"""
     for (const w of filterBox.value.toLowerCase().split(/\s+/)) if (w && !haystack[i].includes(w)) return false;
     return true;
   }
-  for (const el of [filterBox, metricSel, opSel, thrBox, onlyWarn]) el.addEventListener("input", () => renderRows());
+  function refilter() { passing = order.filter(passes); page = 0; renderRows(); }
+  for (const el of [filterBox, metricSel, opSel, thrBox, onlyWarn]) el.addEventListener("input", refilter);
+  prevBtn.addEventListener("click", () => { page--; renderRows(); });
+  nextBtn.addEventListener("click", () => { page++; renderRows(); });
   function renderRows() {
-    const html = [];
-    for (let n = 0; n < order.length; n++) {
-      const i = order[n], r = rows[i];
-      if (!passes(i)) continue;
+    const pages = Math.max(1, Math.ceil(passing.length / pageRows));
+    page = Math.min(Math.max(page, 0), pages - 1);
+    const html = [], first = page * pageRows, end = Math.min(passing.length, first + pageRows);
+    for (let n = first; n < end; n++) {
+      const i = passing[n], r = rows[i];
       let tds = "";
       for (let k = 0; k < cols.length; k++) {
         if (!shown[k]) continue;
@@ -93,7 +104,11 @@ JS = r"""
       html.push(`<tr data-i="${i}" class="${cls.join(" ").trim()}">${tds}</tr>`);
     }
     tbody.innerHTML = html.join("");
-    nshown.textContent = `${html.length} of ${rows.length} shown`;
+    nshown.textContent = `${passing.length} of ${rows.length} shown`;
+    pager.hidden = pages < 2;
+    pageNo.textContent = `rows ${passing.length ? first + 1 : 0}\u2013${end} \u00b7 page ${page + 1} of ${pages}`;
+    prevBtn.disabled = page === 0;
+    nextBtn.disabled = page >= pages - 1;
   }
   function compare(a, b) {
     const x = rows[a][sortCol], y = rows[b][sortCol];
@@ -112,22 +127,44 @@ JS = r"""
     sortCol = k;
     order.sort(compare);
     renderHead();
-    renderRows();
+    refilter();
   });
   tbody.addEventListener("click", (e) => {
     const tr = e.target.closest("tr");
     if (tr) select(Number(tr.dataset.i));
   });
-  renderRows();
+  refilter();
 
-  // ---- clip data: decoded only when a target is shown -----------------------------------
+  // ---- clip data: a target's clip file loaded, and its clips decoded, when it is shown -----
+  const files = new Map(), waiting = new Map();
+  window.manaReportClips = (k, list) => { const done = waiting.get(k); waiting.delete(k); if (done) done(list); };
+  function clipFile(k) {
+    if (!files.has(k)) {
+      files.set(k, new Promise((resolve, reject) => {
+        waiting.set(k, resolve);
+        const s = document.createElement("script"), name = `clips/${String(k).padStart(5, "0")}.js`;
+        s.src = name;
+        s.onerror = () => {
+          files.delete(k); waiting.delete(k);
+          reject(new Error(`cannot load ${name} (the report is its folder: index.html and clips/)`));
+        };
+        s.onload = () => s.remove();  // its data is in the promise now
+        document.head.append(s);
+      }));
+      if (files.size > 8) files.delete(files.keys().next().value);  // a few files' clips, not all
+    }
+    return files.get(k);
+  }
+  async function clipsOf(i) {
+    const list = await clipFile(Math.floor(i / perFile));
+    return list[i % perFile] || {};
+  }
   const cache = new Map();
-  async function inflate(id) { return ManaPlayer.inflate(document.getElementById(id).textContent.trim()); }
   async function loadCurves(cv) {
     // [lo float32 (C)][hi float32 (C)][uint8 (C, S)]: each channel's steps above lo,
     // differenced along time modulo 256.
     if (cache.has(cv.id)) return cache.get(cv.id);
-    const buf = await inflate(cv.id), names = chsets[cv.channels], C = names.length, S = cv.samples;
+    const buf = await ManaPlayer.inflate(cv.data), names = chsets[cv.channels], C = names.length, S = cv.samples;
     const lo = new Float32Array(buf, 0, C), hi = new Float32Array(buf, 4 * C, C);
     const q = new Uint8Array(buf, 8 * C, C * S);
     const index = new Map(names.map((n, k) => [n, k]));
@@ -144,8 +181,7 @@ JS = r"""
   }
   async function loadClip(cm) {
     if (cache.has(cm.id)) return cache.get(cm.id);
-    const text = document.getElementById(cm.id).textContent.trim();
-    const clip = await ManaPlayer.decodeClip(text, cm, skels[cm.skeleton]);
+    const clip = await ManaPlayer.decodeClip(cm.data, cm, skels[cm.skeleton]);
     cache.set(cm.id, clip);
     if (cm.curves) clip.curves = await loadCurves(cm.curves);
     if (cache.size > 64) cache.delete(cache.keys().next().value);
@@ -184,12 +220,14 @@ JS = r"""
         `frame ${Math.round(frameOf(c) * c.step)} of ${c.source_frames} \u00b7 ${c.source_fps.toPrecision(3)} fps`;
     });
   }
+  let note = "";  // why nothing is drawn: a clip file that cannot be loaded
   function draw() {
     const W = canvas.width, H = canvas.height;
     ctx.fillStyle = "#ffffff"; ctx.fillRect(0, 0, W, H);
+    canvas.dataset.note = note;
     if (!views.length) {
       ctx.fillStyle = "#6b6b70"; ctx.font = "14px system-ui, sans-serif";
-      ctx.fillText(selected < 0 ? "select a target" : "no motion to show for this target", 20, 30);
+      ctx.fillText(selected < 0 ? "select a target" : note || "no motion to show for this target", 20, 30);
       return;
     }
     const vw = W / views.length;
@@ -217,14 +255,24 @@ JS = r"""
     const t = targets[i], my = ++ticket;
     title.textContent = t.title;
     pwarn.textContent = t.warn && t.warn.length ? "\u26A0 " + t.warn.join("; ") : "";
+    let own;
+    try {
+      own = await clipsOf(i);
+    } catch (e) {
+      if (my !== ticket) return;
+      views = []; note = e.message; caps.replaceChildren(); draw();
+      return;
+    }
+    if (my !== ticket) return;  // another row was clicked meanwhile
     const parts = [], ex = examples[Number(pairSel.value) || 0];
     const role = (cm, r) => loadClip(cm).then((c) => Object.assign({}, c, {role: r}));
     if (ex && ex.a) parts.push(role(ex.a, "A"));
     if (ex && ex.ap) parts.push(role(ex.ap, "A\u2032"));
-    if (t.b) parts.push(role(t.b, "B"));
-    if (t.bp) parts.push(role(t.bp, "B\u2032"));
+    if (own.b) parts.push(role(own.b, "B"));
+    if (own.bp) parts.push(role(own.bp, "B\u2032"));
     const got = await Promise.all(parts);
-    if (my !== ticket) return;  // another row was clicked meanwhile
+    if (my !== ticket) return;
+    note = "";
     views = got;
     buildCaps();
     const b = views.find((c) => c.role === "B") || views[0];

@@ -30,6 +30,8 @@ dl#legend dd { margin: 0 0 5px 14px; color: var(--muted); }
 #pwarn { font-size: 13px; }
 #curves { width: 100%; height: 230px; background: #fff; border: 1px solid var(--line); display: block; }
 #filters input[type=number] { width: 9ch; }
+.pager { margin-left: auto; display: flex; gap: 6px; align-items: center; }
+.pager[hidden] { display: none; }
 table.kv { border-collapse: collapse; font-size: 13px; }
 table.kv td { border-bottom: 1px solid var(--line); padding: 3px 12px 3px 0; vertical-align: top; }
 table.kv td:first-child { color: var(--muted); white-space: nowrap; }

@@ -1,6 +1,7 @@
-"""The HTML around the report's data: the summary and the results table first (what a curator
-opens the page for), then the player and the curves of the selected target, and last the
-recipe's parameters, collapsed, with the legend of the table's numbers.
+"""The HTML of the report's page (``index.html``) around its data: the summary and the results
+table first (what a curator opens the page for, a page of rows at a time), then the player and
+the curves of the selected target, and last the recipe's parameters, collapsed, with the
+legend of the table's numbers.
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ def page(
     verdicts: dict[str, int] | None = None,
     n_warned: int = 0,
 ) -> tuple[str, str]:
-    """The page before the clips' data blocks, and after them. ``statuses``: how many targets
+    """The page before its data (the ``mana-meta`` JSON), and after it. ``statuses``: how many targets
     ended with each status word (``status_counts``); ``verdicts``: each distinct verdict of the
     targets (an unfit input) and how many targets it concerns; ``n_warned``: how many targets
     have a warning; ``legend``: the ``<dt>``/``<dd>`` items of the numbers' legend."""
@@ -125,7 +126,7 @@ def page(
 <body>
 <header>
 <h1>{html.escape(title)}</h1>
-<p class="sub">written {when} · self-contained: opens offline</p>
+<p class="sub">written {when} · one folder: opens offline; a target&rsquo;s clips load when it is shown</p>
 </header>
 <section id="summary">
 {_summary(n_targets, statuses or {}, n_warned, verdicts or {})}
@@ -140,6 +141,8 @@ def page(
 <label><input id="onlywarn" type="checkbox"> only with warnings</label>
 <details id="colpick"><summary>columns</summary><div id="colmenu"></div></details>
 <span id="nshown" class="hint"></span>
+<span class="pager" id="pager"><button id="prev" type="button" aria-label="previous rows">&larr;</button>
+<span id="pageno" class="hint"></span><button id="next" type="button" aria-label="next rows">&rarr;</button></span>
 </div>
 <div class="tablewrap"><table id="targets"><thead></thead><tbody></tbody></table></div>
 </section>

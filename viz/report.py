@@ -1,23 +1,27 @@
-"""One self-contained HTML file: a summary line and a filterable, sortable table of targets
-with warnings on suspect numbers first, then an in-page 3D player showing A, A', B and B' of
-the selected target side by side on one timeline, the DOF curves of the paper's Fig. 4 for a
-chosen channel, and the recipe's parameters, collapsed (the page itself: ``_report_page``).
+"""The run's report: one folder that opens offline from ``file://`` — a summary line and a
+filterable, sortable table of targets with warnings on suspect numbers first, then a 3D player
+showing A, A', B and B' of the selected target side by side on one timeline, the DOF curves of
+the paper's Fig. 4 for a chosen channel, and the recipe's parameters, collapsed (the page
+itself: ``_report_page``).
 
-Nothing is fetched: the CSS, the JavaScript and the motion data are all inline, so the file
-can be mailed, archived or opened from a catalog folder as it is.
+Nothing is fetched from a network: the CSS and JavaScript are inline, and the motion data is
+in the folder::
 
-Why it opens fast with a thousand targets: the page holds the table as one JSON array, and
-each clip's positions as its own ``<script type="application/x-mana-clip">`` block, which the
-browser's HTML parser skips over as plain text and the JavaScript engine never parses. Only
-the selected target's two blocks are decoded, when it is shown (one shared player canvas).
-Each clip is kept at no more than ``max_fps`` frames per second, positions relative to the
-root's first ground position are quantised (about 0.1 cm for a human-size skeleton in cm:
-1/1500 of the body height) to int16, differenced frame to frame, deflated, and base64-coded;
-the browser reverses that with its built-in ``DecompressionStream``.
+    REPORT/index.html        the page: the table as one JSON array, the example pairs' clips
+    REPORT/clips/00000.js    the clips of targets 0 .. TARGETS_PER_FILE - 1, and so on
 
-The example pairs A, A' are the same for every target, so their blocks are written once per
-page, not per target. The curves come from a compact block per clip: every BVH channel
-resampled to ``CURVE_SAMPLES`` points of normalised time (``encode_curves``).
+Why it opens fast with 10,000 targets: the page holds only the table (rendered ``PAGE_ROWS``
+rows at a time) and the examples; a target's B and B' are in its clip file, loaded — as a
+``<script src>``, since Chromium refuses ``fetch`` of local files — when one of its targets is
+shown, and only that target's clips are decoded. Each clip is kept at no more than
+``max_fps`` frames per second, positions relative to the root's first ground position are
+quantised (about 0.1 cm for a human-size skeleton in cm: 1/1500 of the body height) to int16,
+differenced frame to frame, deflated, and base64-coded; the browser reverses that with its
+built-in ``DecompressionStream``. The curves come from a compact block per clip: every BVH
+channel resampled to ``CURVE_SAMPLES`` points of normalised time (``encode_curves``).
+
+The example pairs A, A' are the same for every target, so they are in the page once, not per
+target.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import shutil
 import zlib
 from collections.abc import Iterable, Sequence
@@ -36,7 +41,15 @@ from typing import Any
 
 import numpy as np
 
-from catalog.files import atomic_output, open_nofollow, temp_path
+from catalog.files import (
+    PathRefused,
+    check_output,
+    folder_target,
+    open_nofollow,
+    publish_folder,
+    staged_folder,
+    temp_path,
+)
 from engine import flags
 from engine.flags import FIT_RESIDUAL_WARN, JOINT_CHANGE_WARN, LENGTH_RATIO_WARN
 from engine.kinematics import vertical_extent
@@ -297,12 +310,53 @@ def _encode_source(src: Motion | PlayerClip, max_fps: float, yaw: float | None) 
     return meta, data, clip
 
 
-class ReportWriter:
-    """Writes the HTML report one target at a time, so that memory stays that of one target's
-    clips whatever the number of targets: each clip's data block goes to a temporary file at
-    once, and only the table rows and the players' small metadata are kept. ``close`` writes
-    the page (header, blocks, metadata, script) and renames it into place.
+# The report's folder: the page, and the targets' clips in files of ``TARGETS_PER_FILE``
+# consecutive targets, each loaded when one of its targets is shown.
+INDEX = "index.html"
+CLIP_DIR = "clips"
+CLIP_FILE = "{:05d}.js"
+_CLIP_FILE = re.compile(r"\d{5}\.js")
+# ~1.7 MB a file at the bench's 35 KiB a target: a row's clips show in well under 100 ms, and
+# 10,000 targets are 200 files.
+TARGETS_PER_FILE = 50
+PAGE_ROWS = 100  # rows the table shows at a time (rendering 10,000 rows would cost ~2 s)
 
+
+def _is_report_folder(path: Path) -> bool:
+    """Whether ``path`` is a folder a report may replace: empty, or a report mana wrote (only
+    ``index.html`` and ``clips/`` of clip files)."""
+    names = {p.name for p in path.iterdir()}
+    if not names <= {INDEX, CLIP_DIR}:
+        return False
+    clips = path / CLIP_DIR
+    return not clips.exists() or (
+        clips.is_dir() and not clips.is_symlink() and all(_CLIP_FILE.fullmatch(p.name) for p in clips.iterdir())
+    )
+
+
+def check_report_output(path: str | Path, *, in_catalog: bool = False) -> Path:
+    """Check the folder a report is to be written to, before any work is done for it: as
+    ``check_output(folder=True)`` (without the catalog check when ``in_catalog``: the catalog
+    writes its own reports), and, if it exists, empty or a report mana wrote (which the new one
+    replaces whole). Returns the folder a write lands on."""
+    final = folder_target(path) if in_catalog else check_output(path, folder=True)
+    if final.is_dir() and not _is_report_folder(final):
+        raise PathRefused(
+            f"{path}: is a folder with files of its own, not a report; give a new or empty folder "
+            f"(a report is a folder: {INDEX} and {CLIP_DIR}/)"
+        )
+    return final
+
+
+class ReportWriter:
+    """Writes the report one target at a time, so that memory stays that of one clip file's
+    targets whatever the number of targets: the report is a folder, ``index.html`` (the table,
+    the summary, the examples' clips) and ``clips/NNNNN.js`` (the clips of ``targets_per_file``
+    consecutive targets), built in a hidden temporary folder beside ``path`` (a clip file as
+    soon as it is full) and renamed into place by ``close``: a run killed on the way leaves
+    that temporary folder (``fsck`` lists it), never a report that looks whole.
+
+    ``path`` is the report's folder: nothing, an empty folder, or an earlier report (replaced).
     Parameters are those of ``write_report``; use as a context manager or call ``close``.
     """
 
@@ -316,21 +370,22 @@ class ReportWriter:
         example_clips: Sequence[tuple[Motion | PlayerClip | None, Motion | PlayerClip | None]] = (),
         max_fps: float = 15.0,
         canvas_px: tuple[int, int] = (1320, 360),
+        targets_per_file: int = TARGETS_PER_FILE,
     ):
-        self.path = Path(path)
         self.title, self.recipe, self.examples = title, recipe, list(examples)
-        self.max_fps, self.canvas_px = max_fps, canvas_px
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._blocks_path = temp_path(self.path, ".blocks")
-        fd = open_nofollow(self._blocks_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        self._blocks = os.fdopen(fd, "w", encoding="utf-8")
+        self.max_fps, self.canvas_px, self.per_file = max_fps, canvas_px, max(1, int(targets_per_file))
+        check_report_output(path, in_catalog=True)
+        self.path, self._staged = staged_folder(path, ".report")
+        (self._staged / CLIP_DIR).mkdir()
         self._targets: list[dict] = []
         self._players: list[dict] = []
+        self._chunk: list[dict] = []  # the clips of the targets since the last clip file
+        self._files = 0
         self._skeletons: list[dict] = []
         self._skeleton_index: dict[tuple, int] = {}
         self._channel_sets: list[list[str]] = []
         self._channel_index: dict[tuple[str, ...], int] = {}
-        # The example pairs are the same for every target: their blocks are written once.
+        # The example pairs are the same for every target: in the page, once.
         self._examples: list[dict] = []
         try:
             for k, (a, ap) in enumerate(example_clips):
@@ -339,32 +394,31 @@ class ReportWriter:
                 self._examples.append(
                     {
                         "label": f"{label[0]} : {label[1]}",
-                        "a": self._block(enc.get("b"), f"e{k}a"),
-                        "ap": self._block(enc.get("bp"), f"e{k}ap"),
+                        "a": self._clip(enc.get("b"), f"e{k}a"),
+                        "ap": self._clip(enc.get("bp"), f"e{k}ap"),
                     }
                 )
         except BaseException:
             self.abort()
             raise
 
-    def _block(self, clip: EncodedClip | None, cid: str) -> dict | None:
-        """Write a clip's player block (and curve block) now; its metadata for the page."""
+    def _clip(self, clip: EncodedClip | None, cid: str) -> dict | None:
+        """A clip as the page reads it: the player's metadata with its data block (and curve
+        block), its stick figure and channel names as indices into the page's shared lists."""
         if clip is None:
             return None
         sk_key = (clip.parents, clip.sides)
         if sk_key not in self._skeleton_index:
             self._skeleton_index[sk_key] = len(self._skeletons)
             self._skeletons.append({"parents": list(clip.parents), "sides": list(clip.sides)})
-        meta = {**clip.meta, "id": cid, "skeleton": self._skeleton_index[sk_key]}
-        self._blocks.write(f'<script type="application/x-mana-clip" id="{cid}">{clip.data}</script>\n')
+        meta = {**clip.meta, "id": cid, "skeleton": self._skeleton_index[sk_key], "data": clip.data}
         if clip.curves is not None:
             names = clip.curves.channels
             if names not in self._channel_index:
                 self._channel_index[names] = len(self._channel_sets)
                 self._channel_sets.append(list(names))
             meta["curves"] = {"id": f"q{cid}", "channels": self._channel_index[names], "samples": clip.curves.samples,
-                              "levels": CURVE_LEVELS}
-            self._blocks.write(f'<script type="application/x-mana-curves" id="q{cid}">{clip.curves.data}</script>\n')
+                              "levels": CURVE_LEVELS, "data": clip.curves.data}  # fmt: skip
         return meta
 
     def add(self, target: dict, encoded: dict[str, EncodedClip | None] | None = None) -> None:
@@ -375,18 +429,47 @@ class ReportWriter:
         if encoded is None:
             encoded = encode_target(target.get("b"), target.get("b_prime"), self.max_fps)
         i = len(self._players)
-        entry: dict[str, Any] = {"title": str(target.get("title") or target.get("target") or f"target {i + 1}")}
-        for role in ("b", "bp"):
-            entry[role] = self._block(encoded.get(role), f"c{i}{role}")
+        self._chunk.append({role: self._clip(encoded.get(role), f"c{i}{role}") for role in ("b", "bp")})
         row = {k: v for k, v in target.items() if k not in RESERVED}
         warn = warnings_of(row)
-        entry["warn"] = warn
-        entry["state"] = state_of(row.get("status"), warn)
-        self._players.append(entry)
+        title = str(target.get("title") or target.get("target") or f"target {i + 1}")
+        self._players.append({"title": title, "warn": warn, "state": state_of(row.get("status"), warn)})
         self._targets.append(row | {"warnings": "; ".join(warn)})
+        if len(self._chunk) == self.per_file:
+            self._flush()
+
+    def _flush(self) -> None:
+        """The clip file of the targets added since the last: ``manaReportClips(k, [...])``, the
+        k-th file's targets in order, each ``{"b": clip, "bp": clip}``."""
+        if not self._chunk:
+            return
+        path = self._staged / CLIP_DIR / CLIP_FILE.format(self._files)
+        fd = open_nofollow(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(f"manaReportClips({self._files}, {_script_json(self._chunk)});\n")
+        self._files += 1
+        self._chunk = []
 
     def close(self) -> Path:
-        self._blocks.close()
+        """Write the last clip file and the page, and put the folder in place; the page's path."""
+        try:
+            self._flush()
+            fd = open_nofollow(self._staged / INDEX, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            with os.fdopen(fd, "w", encoding="utf-8") as out:
+                self._write_page(out)
+            check_report_output(self.path, in_catalog=True)  # nothing of someone else's put there meanwhile
+            publish_folder(self._staged, self.path, temp_path(self.path, ".report"))
+        except BaseException:
+            self.abort()
+            raise
+        return self.page
+
+    @property
+    def page(self) -> Path:
+        """The report's page, ``index.html`` in its folder (there once ``close`` has run)."""
+        return self.path / INDEX
+
+    def _write_page(self, out) -> None:
         columns: list[str] = []
         for t in self._targets:
             for k in t:
@@ -400,6 +483,9 @@ class ReportWriter:
             "skeletons": self._skeletons,
             "channel_sets": self._channel_sets,
             "colours": list(SIDE_COLOURS),
+            "per_file": self.per_file,
+            "files": self._files,
+            "page_rows": PAGE_ROWS,
         }
         # The inputs' verdicts (an example pair left out as unfit) go in the summary too: a
         # curator reading the page should not have to find them in a column.
@@ -412,21 +498,13 @@ class ReportWriter:
         statuses = status_counts([t.get("status") for t in self._targets])
         head, tail = page(self.title, self.recipe, self.examples, len(self._players), self.canvas_px, legend,
                           statuses, verdicts, n_warn)
-        try:
-            blocks_fd = open_nofollow(self._blocks_path, os.O_RDONLY)
-            with atomic_output(self.path) as out, os.fdopen(blocks_fd, encoding="utf-8") as blocks:
-                out.write(head)
-                shutil.copyfileobj(blocks, out, 1 << 20)
-                # The metadata after the blocks: the script below runs once the page is parsed.
-                out.write(f'<script type="application/json" id="mana-meta">{_script_json(page_meta)}</script>\n')
-                out.write(tail)
-        finally:
-            self._blocks_path.unlink(missing_ok=True)
-        return self.path
+        out.write(head)
+        # The data after the markup: the script below runs once the page is parsed.
+        out.write(f'<script type="application/json" id="mana-meta">{_script_json(page_meta)}</script>\n')
+        out.write(tail)
 
     def abort(self) -> None:
-        self._blocks.close()
-        self._blocks_path.unlink(missing_ok=True)
+        shutil.rmtree(self._staged, ignore_errors=True)
 
     def __enter__(self) -> ReportWriter:
         return self
@@ -448,12 +526,13 @@ def write_report(
     example_clips: Sequence[tuple[Motion | PlayerClip | None, Motion | PlayerClip | None]] = (),
     max_fps: float = 15.0,
     canvas_px: tuple[int, int] = (1320, 360),
+    targets_per_file: int = TARGETS_PER_FILE,
 ) -> Path:
-    """Write the HTML report.
+    """Write the report, a folder (see the module's docstring).
 
     Parameters
     ----------
-    path : path of the .html file
+    path : the report's folder: nothing yet, an empty folder, or a report written before
     title : str
     recipe : dict
         Shown as a key/value table and as JSON.
@@ -472,13 +551,18 @@ def write_report(
         Frame rate cap of the embedded clips.
     canvas_px : (width, height)
         The player canvas, in CSS pixels at its natural size.
+    targets_per_file : int
+        Targets whose clips share a clip file (loaded together when one of them is shown).
 
     Returns
     -------
     Path
+        The report's page, ``path/index.html``.
     """
-    opts = {"example_clips": example_clips, "max_fps": max_fps, "canvas_px": canvas_px}
-    with ReportWriter(path, title, recipe, examples, **opts) as w:
+    opts = {"example_clips": example_clips, "max_fps": max_fps, "canvas_px": canvas_px,
+            "targets_per_file": targets_per_file}  # fmt: skip
+    w = ReportWriter(path, title, recipe, examples, **opts)
+    with w:
         for t in targets:
             w.add(t)
-    return w.path
+    return w.page

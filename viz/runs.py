@@ -14,14 +14,15 @@ from .report import EncodedClip, ReportWriter, encode_target
 
 
 def report_path(catalog: Catalog, run: RunSummary) -> Path:
-    """``CAT/reports/<recipe>-<run id prefix>.html``, built only from a checked recipe name and
-    run id (a run record is a file on disk: it may have been edited)."""
+    """``CAT/reports/<recipe>-<run id prefix>/``, the report's folder (its page ``index.html``),
+    built only from a checked recipe name and run id (a run record is a file on disk: it may
+    have been edited)."""
     recipe, run_id = run.recipe, str(run.run_id)[:8]
     if not is_name(recipe):
         raise CatalogError(f"run {run_id}: recipe {recipe!r} is not a recipe name: {NAME_RULE}")
     if not (run_id.isascii() and run_id.isalnum()):
         raise CatalogError(f"run {run_id!r}: a run id is ASCII letters and digits")
-    return RunFolders(catalog.root).reports_dir / f"{recipe}-{run_id}.html"
+    return RunFolders(catalog.root).reports_dir / f"{recipe}-{run_id}"
 
 
 def run_writer(catalog: Catalog, run: RunSummary, out: str | Path | None = None) -> ReportWriter:
@@ -68,7 +69,8 @@ def add_target(writer: ReportWriter, recipe: str, row: RunRow, encoded: dict[str
 
 def write_run_report(catalog: Catalog, run: RunSummary, out: str | Path | None = None) -> Path:
     """Write the report of a run: its recipe, example pairs, and the targets it computed, took
-    from the cache or failed on (targets derived by earlier runs are in their own reports).
+    from the cache or failed on (targets derived by earlier runs are in their own reports), to
+    the folder ``out`` (default ``report_path``); returns its page, ``index.html``.
 
     Streams: the clips are read (one index lookup for all of them) and written one target at
     a time, so memory does not grow with the number of targets.
@@ -76,9 +78,10 @@ def write_run_report(catalog: Catalog, run: RunSummary, out: str | Path | None =
     rows = [r for r in run.rows if r.status != ALREADY_DERIVED]
     bs = catalog.read_motions([r.target for r in rows])
     bps = catalog.read_motions([r.b_prime or "" for r in rows])
-    with run_writer(catalog, run, out) as w:
+    w = run_writer(catalog, run, out)
+    with w:
         for r, b, bp in zip(rows, bs, bps, strict=True):
             b = b if isinstance(b, Motion) else None  # a failed target's B may be what failed (a damaged shard)
             bp = bp if isinstance(bp, Motion) and r.b_prime else None
             add_target(w, run.recipe, r, encode_target(b, bp))
-    return w.path
+    return w.page
