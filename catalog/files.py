@@ -185,7 +185,7 @@ def folder_target(path: PathLike) -> Path:
     return _target(Path(path), folder=True)
 
 
-def staged_folder(path: PathLike, tag: str = ".folder") -> tuple[Path, Path]:
+def staged_folder(path: PathLike, tag: str) -> tuple[Path, Path]:
     """A new, empty, hidden folder next to ``path`` to write a folder output in, before
     ``publish_folder`` puts it in place: ``(final, staged)``. The staged name is
     ``temp_path(final, tag)`` (``.<name>.<random><tag>.tmp``). ``path`` is checked as a folder

@@ -316,10 +316,12 @@ INDEX = "index.html"
 CLIP_DIR = "clips"
 CLIP_FILE = "{:05d}.js"
 _CLIP_FILE = re.compile(r"\d{5}\.js")
-# ~1.7 MB a file at the bench's 35 KiB a target: a row's clips show in well under 100 ms, and
-# 10,000 targets are 200 files.
+# ~1.7 MB a file at the bench's 33 KiB a target, loaded and parsed in a fraction of a second
+# (bench/RESULTS.md, "HTML report at 10,000 targets"); 10,000 targets are 200 files.
 TARGETS_PER_FILE = 50
-PAGE_ROWS = 100  # rows the table shows at a time (rendering 10,000 rows would cost ~2 s)
+# Rows the table draws at a time: drawing 1,000 rows took ~170 ms (bench/RESULTS.md, "HTML
+# report"), so 10,000 at once would take most of the page's time to open.
+PAGE_ROWS = 100
 
 
 def _is_report_folder(path: Path) -> bool:
