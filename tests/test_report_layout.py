@@ -210,11 +210,11 @@ def set_report(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     s.start(pid=1, host="elsewhere")
     s.finish()
     save_run(cat, s)
-    out = root / "set.html"
+    out = root / "set-report"  # a folder: its page is index.html
     cmd = [sys.executable, "-m", "mana.cli", "report", "--catalog", cat.root, "--run", "5e7a11ed", "-o", out]
     p = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert p.returncode == 0, p.stderr
-    return out, ids
+    return out / "index.html", ids
 
 
 @pytest.mark.parametrize("width", [1280, 1920])
