@@ -5,7 +5,8 @@ files, `--runner dask` without prefect-dask says what to install, and the progre
 what it waits for while Prefect starts.
 
 One small catalog per module (four sample clips and two real enrich runs of one short target
-each, one with stderr on a pseudo-terminal): the Prefect start is paid twice, not per test.
+each, one with stderr on a pseudo-terminal): the Prefect start is paid twice, not per test,
+and on a migrated Prefect database.
 """
 
 from __future__ import annotations
@@ -118,13 +119,16 @@ def _ids(cat: Path, *selection: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def cat(tmp_path_factory) -> dict:
+def cat(tmp_path_factory, warm_prefect) -> dict:
     """A catalog of four sample clips (all tagged LONG_TAG), enriched by two real runs: the run
-    clip with stderr on a terminal, then the raise-up-left-hand clip with stderr on a pipe."""
+    clip with stderr on a terminal, then the raise-up-left-hand clip with stderr on a pipe.
+    Prefect's state in the catalog is a migrated one (conftest's ``warm_prefect``): the progress
+    line says what it waits for however long the start takes."""
     root = tmp_path_factory.mktemp("habits") / "cat"
     env = _env(MANA_CATALOG=str(root))
     p = _mana("ingest", *FILES, "--tag", LONG_TAG, env=env)
     assert p.returncode == 0, p.stderr
+    warm_prefect(root)
     [walk], [elderly] = _examples(root)
     runs = {}
     for name, on_tty, target in (("habits-tty", True, "run"), ("habits-pipe", False, "raise-up-left-hand")):

@@ -385,9 +385,10 @@ KILLED_RUN = textwrap.dedent(
 )
 
 
-def test_a_run_killed_after_its_last_commit_keeps_its_record(cat, tmp_path):
+def test_a_run_killed_after_its_last_commit_keeps_its_record(cat, warm_prefect, tmp_path):
     script = tmp_path / "killed.py"
     script.write_text(KILLED_RUN)
+    warm_prefect(cat.root)  # a first run's Prefect start is not what is tested here
     recipe = {**RECIPE_DICT, "targets": {"tags": ["content:run", "style:active"]}}  # one target: cheap
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen(

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from catalogs import BANDAI, RECIPE, crowded_catalog
+from catalogs import BANDAI, RECIPE, copy_catalog
 from subprocs import MANA, child_env
 
 from catalog.fsck import fsck
@@ -112,14 +112,12 @@ def test_enrich_on_a_full_disk_says_so_at_once(small_disk):
     assert _readable(cat) == 22
 
 
-def test_a_disk_that_fills_mid_run_stops_each_recipe_of_a_nightly_in_one_line(small_disk, tmp_path):
+def test_a_disk_that_fills_mid_run_stops_each_recipe_of_a_nightly_in_one_line(small_disk, crowded, tmp_path):
     """A nightly whose disk fills during its first recipe: that run commits what it can and
     stops with one line; the nightly goes on to the next recipe, which stops too (nothing
     fits), and ends with status 1, no traceback; what was committed stays."""
     disk = small_disk(40)
-    base = crowded_catalog(tmp_path / "base")
-    cat = disk / "cat"
-    shutil.copytree(base, cat, ignore=shutil.ignore_patterns(".prefect*", "lock"))
+    cat = copy_catalog(crowded, disk / "cat")
     before = _readable(cat)
     recipes = tmp_path / "recipes"
     recipes.mkdir()

@@ -517,13 +517,14 @@ def test_recipe_files_that_are_not_text_files_are_refused_in_one_line(small_cata
         _one_line_error(p, f"recipe {path}: {what}")
 
 
-def test_a_broken_recipe_file_stops_only_itself_in_a_nightly(tmp_path):
+def test_a_broken_recipe_file_stops_only_itself_in_a_nightly(tmp_path, warm_prefect):
     folder = tmp_path / "in"
     folder.mkdir()
     for label in ("walk_normal_001", "walk_elderly_001", "run_normal_001"):
         shutil.copy(_s(label), folder)
     cat = tmp_path / "cat"
     assert _mana("ingest", "-c", cat, folder, timeout=90).returncode == 0
+    warm_prefect(cat)  # a first run's Prefect start is not what is tested here
     recipes = tmp_path / "recipes"
     recipes.mkdir()
     runs = RECIPE.replace('tags = ["style:normal"]\nexclude = ["content:walk"]', 'tags = ["content:run"]')

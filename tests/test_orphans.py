@@ -37,7 +37,6 @@ from catalogs import (
     RECIPE,
     TARGET_CLIPS,
     copy_catalog,
-    crowded_catalog,
     perturbed,
 )
 from subprocs import MANA, WAIT_S, Procs, child_env
@@ -143,11 +142,11 @@ def _uvicorn(kids: list[psutil.Process]) -> list[psutil.Process]:
 
 
 @pytest.fixture(scope="module")
-def base_catalog(tmp_path_factory) -> Path:
-    """The sample clips plus perturbed copies of the five the recipe targets."""
-    cat = crowded_catalog(tmp_path_factory.mktemp("orphans"))
-    assert len(prepare(Catalog(cat), load_recipe(RECIPE)).todo) == N_TARGETS
-    return cat
+def base_catalog(crowded) -> Path:
+    """The sample clips plus perturbed copies of the five the recipe targets (conftest's
+    ``crowded``: copied before anything is run on it)."""
+    assert len(prepare(Catalog(crowded), load_recipe(RECIPE)).todo) == N_TARGETS
+    return crowded
 
 
 def _results(cat: Path) -> set[str]:
@@ -183,8 +182,8 @@ def _adhoc_args(recipe: dict) -> list[str]:
 # -- children die with their parent ---------------------------------------------------------
 
 
-def test_killed_enrich_leaves_no_server_and_no_worker(base_catalog, procs, tmp_path):
-    cat = copy_catalog(base_catalog, tmp_path / "cat")
+def test_killed_enrich_leaves_no_server_and_no_worker(base_catalog, warm_prefect, procs, tmp_path):
+    cat = warm_prefect(copy_catalog(base_catalog, tmp_path / "cat"))
     args = [MANA, "enrich", "--catalog", cat, "--recipe", RECIPE, "--format", "json"]
     p = procs.start("enrich", [*args, "--runner", "processes", "--workers", "2", "--batch-size", "1"], child_env())
 
@@ -387,8 +386,8 @@ def _hold_lock(procs: Procs, cat: Path, tmp_path: Path) -> tuple[subprocess.Pope
     return holder, release
 
 
-def test_locked_catalog_names_the_holder_and_enrich_waits_for_it(base_catalog, procs, tmp_path):
-    cat = copy_catalog(base_catalog, tmp_path / "cat")
+def test_locked_catalog_names_the_holder_and_enrich_waits_for_it(base_catalog, warm_prefect, procs, tmp_path):
+    cat = warm_prefect(copy_catalog(base_catalog, tmp_path / "cat"))
     holder, release = _hold_lock(procs, cat, tmp_path)
     env = child_env(MANA_LOCK_TIMEOUT_S="2")
 

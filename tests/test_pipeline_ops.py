@@ -30,17 +30,17 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
-from catalogs import BANDAI, COPIES, N_SAMPLES, N_TARGETS, RECIPE, TARGET_CLIPS, copy_catalog, crowded_catalog
-from subprocs import BIN, MANA, WAIT_S, child_env, signal_group
+from catalogs import COPIES, N_SAMPLES, N_TARGETS, RECIPE, TARGET_CLIPS, copy_catalog, sample_catalog
+from subprocs import BIN, MANA, WAIT_S, Procs, child_env, signal_group
 
 from catalog.enrich import prepare
 from catalog.fsck import fsck
 from catalog.identity import motion_digest
-from catalog.ingest import ingest
 from catalog.recipes import load_recipe
 from catalog.store import Catalog
 
 DASK = shutil.which("dask", path=str(BIN)) or "dask"
+SERVED = ("walk_normal_001", "walk_elderly_001", "wave-right-hand_normal_001", "raise-up-right-hand_normal_001")
 
 
 # -- processes ------------------------------------------------------------------------------
@@ -60,12 +60,12 @@ def _enrich_args(cat: Path, *extra) -> list:
 
 
 @pytest.fixture(scope="module")
-def base_catalog(tmp_path_factory) -> Path:
-    """The sample clips plus perturbed copies of the five the recipe targets."""
-    cat = crowded_catalog(tmp_path_factory.mktemp("pipeline"))
-    the_plan = prepare(Catalog(cat), load_recipe(RECIPE))
+def base_catalog(crowded) -> Path:
+    """The sample clips plus perturbed copies of the five the recipe targets (conftest's
+    ``crowded``: copied before anything is run on it)."""
+    the_plan = prepare(Catalog(crowded), load_recipe(RECIPE))
     assert len(the_plan.todo) == N_TARGETS and not the_plan.done
-    return cat
+    return crowded
 
 
 def _derived(cat: Path) -> dict[str, dict]:
@@ -83,40 +83,28 @@ def _by_target(rows: dict[str, dict]) -> dict[str, tuple[str, str]]:
     return out
 
 
-# -- the Prefect server ---------------------------------------------------------------------
-
-
 @pytest.fixture(scope="module")
-def prefect_server(tmp_path_factory):
-    """A real `prefect server start` on 127.0.0.1 with its own PREFECT_HOME; its API URL."""
-    from mana.pipeline_commands import start_server
-
-    home = tmp_path_factory.mktemp("prefect-server")
-    port = _free_port()
-    with pytest.MonkeyPatch.context() as mp:  # start_server copies os.environ: scrub it for the child
-        for k in [k for k in os.environ if k.startswith("PREFECT_")]:
-            mp.delenv(k)
-        mp.setenv("PREFECT_LOGGING_LEVEL", "WARNING")
-        server = start_server(port, home)
-    family = []
+def reference(base_catalog, prefect_server, tmp_path_factory) -> tuple[Path, dict]:
+    """A clean run of the recipe on a copy of the base catalog, as a user with a server runs it
+    (default runner: threads at this size; default batch size), that the killed, dask and
+    process-pool runs are compared with: (its catalog, its JSON summary). Read only."""
+    tmp = tmp_path_factory.mktemp("reference")
+    ref = copy_catalog(base_catalog, tmp / "catalog")
+    env = child_env(PREFECT_API_URL=prefect_server, PREFECT_HOME=str(tmp / "prefect-home"))
+    ps = Procs(tmp)
     try:
-        yield f"http://127.0.0.1:{port}/api"
+        clean = ps.json(ps.start("clean", _enrich_args(ref), env), "clean")
     finally:
-        try:
-            family = psutil.Process(server.pid).children(recursive=True)
-        except psutil.NoSuchProcess:
-            pass
-        server.terminate()  # the server shares pytest's process group: end it by pid
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait(timeout=WAIT_S)
-        for c in family:
-            try:
-                c.kill()
-            except psutil.Error:
-                pass
+        ps.close()
+    assert clean["computed"] == N_TARGETS and clean["failed"] == 0 and clean["cached"] == 0
+    assert clean["task_runner"] == "ThreadPoolTaskRunner"  # `--runner local` on a small job
+    assert clean["prefect"]["api"] == prefect_server
+    assert len(_derived(ref)) == N_TARGETS  # every B' is a distinct clip
+    assert fsck(Catalog(ref)).clean
+    return ref, clean
+
+
+# -- the Prefect server (``prefect_server``, conftest.py) ------------------------------------
 
 
 def _api(url: str, path: str, body: dict | None = None):
@@ -137,15 +125,21 @@ def _cache_keys(cat: Path) -> set[str]:
     return {p.stem for p in (cat / "cache" / "results").rglob("*.npz") if not p.name.startswith(".tmp-")}
 
 
-@pytest.mark.parametrize("runner, load", [("local", 0), ("processes", 0), ("processes", 4)])
-def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, procs, tmp_path, runner, load):
+# Threads and a process pool are told of the Ctrl-C differently (the pool's workers leave it to
+# the command and must be stopped mid-batch), so each is run; the pool under a load of 4 busy
+# processes only: that is where its workers were once joined on their batches (16 s on 2
+# cores), and an idle machine exercises the same code with a timing easier to meet.
+@pytest.mark.parametrize("runner, load", [("threads", 0), ("processes", 4)])
+def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(
+    base_catalog, warm_prefect, procs, tmp_path, runner, load
+):
     """A Ctrl-C in the terminal (SIGINT to the command's process group): the command ends with one
     line and status 130, not tracebacks of a temporary Prefect API that the same Ctrl-C stopped
     nor Prefect's "Crash detected!"; at once, even with ``load`` busy processes on the machine
     (its pool's workers, which leave Ctrl-C to the command, were joined on their batches: 16 s at a
     load of 4 on 2 cores); its record says so; nothing of its family is left; the catalog is
     whole; a rerun does the rest."""
-    cat = copy_catalog(base_catalog, tmp_path / runner)
+    cat = warm_prefect(copy_catalog(base_catalog, tmp_path / runner))
     ingest_parts = _parts(cat)
     args = _enrich_args(cat, "--batch-size", "2", "--runner", runner)
     p = procs.start("interrupted", args, child_env(), ctrl_c=True)
@@ -185,8 +179,8 @@ def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, p
     assert rerun["computed"] + rerun["cached"] == N_TARGETS - len(done)
 
 
-def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_server, procs, tmp_path):
-    cat = copy_catalog(base_catalog, tmp_path / "killed")
+def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, reference, warm_prefect, procs, tmp_path):
+    cat = warm_prefect(copy_catalog(base_catalog, tmp_path / "killed"))
     keys = {j.key: j.target for j in prepare(Catalog(cat), load_recipe(RECIPE)).todo}
     assert len(keys) == N_TARGETS
     ingest_parts = _parts(cat)
@@ -237,12 +231,9 @@ def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_ser
     print(f"\nkilled after {len(done)} of {N_TARGETS} committed; rerun: {rerun['computed']} computed, "
           f"{rerun['cached']} from the cache")  # fmt: skip
 
-    # A clean single run in a second catalog built the same way (other batch size, via a server).
-    ref = copy_catalog(base_catalog, tmp_path / "reference")
-    clean = procs.json(procs.start("clean", _enrich_args(ref), child_env(PREFECT_API_URL=prefect_server)), "clean")
-    assert clean["computed"] == N_TARGETS and clean["failed"] == 0
+    # The clean single run in a second catalog built the same way (other batch size, via a server).
+    ref, _ = reference
     resumed, reference = _derived(cat), _derived(ref)
-    assert len(reference) == N_TARGETS  # every B' is a distinct clip
     assert {c: r["digest"] for c, r in resumed.items()} == {c: r["digest"] for c, r in reference.items()}
     assert _by_target(resumed) == _by_target(reference)
     assert set(rerun["clips"]) | set(done) == set(reference)
@@ -284,7 +275,7 @@ def _temporary_servers_under(pid: int) -> list[int]:
     return out
 
 
-def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefect_server, procs, tmp_path):
+def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, reference, warm_prefect, procs, tmp_path):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     # The cluster knows no Prefect API: the tasks use the one their flow's settings name.
@@ -314,10 +305,8 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
     procs.note_family()
     assert worker.poll() is None
 
-    cat_local = copy_catalog(base_catalog, tmp_path / "local")
-    cat_dask = copy_catalog(base_catalog, tmp_path / "dask")
-    local_env = child_env(PREFECT_API_URL=prefect_server, PREFECT_HOME=str(tmp_path / "local-prefect-home"))
-    local = procs.json(procs.start("local", [*_enrich_args(cat_local), "--runner", "local"], local_env), "local")
+    cat_local, local = reference  # local threads, reporting to a server
+    cat_dask = warm_prefect(copy_catalog(base_catalog, tmp_path / "dask"))
     before = _analogize_tasks_on(address)
     # Embedded Prefect (no PREFECT_API_URL anywhere): the workers report to the flow's own API.
     remote = procs.json(
@@ -339,24 +328,22 @@ def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefec
     assert fsck(Catalog(cat_dask)).clean
 
 
-def test_process_pool_gives_the_same_clips_as_threads(base_catalog, procs, tmp_path):
-    # Embedded Prefect: the spawned workers report to the flow's temporary API.
-    cats = {r: copy_catalog(base_catalog, tmp_path / r) for r in ("threads", "processes", "local")}
-    out = {r: procs.json(procs.start(r, [*_enrich_args(c), "--runner", r], child_env()), r) for r, c in cats.items()}
-    assert out["processes"]["task_runner"] == "ProcessPoolTaskRunner"
-    assert out["threads"]["task_runner"] == "ThreadPoolTaskRunner"
-    assert out["local"]["task_runner"] == "ThreadPoolTaskRunner"  # a small job: threads start faster
-    for s in out.values():
-        assert s["computed"] == N_TARGETS and s["failed"] == 0
-    assert _by_target(_derived(cats["processes"])) == _by_target(_derived(cats["threads"]))
-    assert _by_target(_derived(cats["local"])) == _by_target(_derived(cats["threads"]))
+def test_process_pool_gives_the_same_clips_as_threads(base_catalog, reference, warm_prefect, procs, tmp_path):
+    # Embedded Prefect: the spawned workers report to the flow's temporary API. The threads run
+    # it is compared with is ``reference`` (`--runner local`, threads at this size).
+    cat = warm_prefect(copy_catalog(base_catalog, tmp_path / "processes"))
+    out = procs.json(procs.start("processes", [*_enrich_args(cat), "--runner", "processes"], child_env()), "processes")
+    assert out["task_runner"] == "ProcessPoolTaskRunner" and out["prefect"]["api"] == "temporary"
+    assert out["computed"] == N_TARGETS and out["failed"] == 0
+    ref, threads = reference
+    assert _by_target(_derived(cat)) == _by_target(_derived(ref))
     # Nothing left to do: answered from the plan, no flow run (no new run record), exit 0.
-    runs = sorted((cats["local"] / "runs").glob("*.json"))
-    again = subprocess.run([*map(str, _enrich_args(cats["local"]))], env=child_env(), capture_output=True, text=True)
+    runs = sorted((cat / "runs").glob("*.json"))
+    again = subprocess.run([*map(str, _enrich_args(cat))], env=child_env(), capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     noop = json.loads(again.stdout)
     assert (noop["computed"], noop["skipped"], noop["run_id"], noop["clips"]) == (0, N_TARGETS, None, [])
-    assert sorted((cats["local"] / "runs").glob("*.json")) == runs
+    assert sorted((cat / "runs").glob("*.json")) == runs
     dry = copy_catalog(base_catalog, tmp_path / "dry")
     listed = subprocess.run(
         [*map(str, _enrich_args(dry, "--dry-run"))], env=child_env(), capture_output=True, text=True
@@ -419,13 +406,14 @@ def test_nightly_deployment_carries_schedule_and_parameters(tmp_path):
 
 
 def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tmp_path):
-    cat = tmp_path / "served"
-    assert not ingest(Catalog.create(cat), [BANDAI], workers=1).failed
+    # The recipe's example pair and two of its targets: what is served does not depend on how
+    # many targets a run has, and each scheduled run computes two, not five.
+    cat = sample_catalog(tmp_path, SERVED).root
     recipes = tmp_path / "recipes"
     recipes.mkdir()
     shutil.copy(RECIPE, recipes / RECIPE.name)
     targets = len(prepare(Catalog(cat), load_recipe(RECIPE)).todo)
-    assert targets == len(TARGET_CLIPS)
+    assert targets == 2
     name = f"ops-{uuid.uuid4().hex[:8]}"
     env = child_env(
         PREFECT_API_URL=prefect_server,
@@ -475,4 +463,4 @@ def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tm
     records = [json.loads(p.read_text()) for p in (cat / "runs").glob("*.json") if not p.name.startswith(".tmp-")]
     assert records and all(r["recipe"] == "style-elderly" and r["failed"] == 0 for r in records)
     report = fsck(Catalog(cat))  # a run stopped mid-commit may leave an orphan, nothing worse
-    assert report.problems == [] and report.rows == 22 + targets
+    assert report.problems == [] and report.rows == len(SERVED) + targets

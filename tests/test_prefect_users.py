@@ -1,4 +1,4 @@
-"""Prefect as its users run it, against a real `prefect server` process (one for the module).
+"""Prefect as its users run it, against a real `prefect server` process (one for the session, conftest.py).
 
 - A server named in the user's Prefect profile (PREFECT_HOME/profiles.toml, not the
   environment) gets `mana enrich`'s run: a flow run named for the recipe and the time, tagged,
@@ -30,7 +30,7 @@ from pathlib import Path
 import pytest
 from catalogs import BANDAI
 from subprocs import MANA, ROOT, WAIT_S, Procs, child_env
-from test_pipeline_ops import _api, prefect_server  # noqa: F401 (a fixture)
+from test_pipeline_ops import _api
 
 from catalog.ingest import ingest
 from catalog.query import query
@@ -104,7 +104,7 @@ def _profile_home(tmp: Path, url: str) -> Path:
 
 
 @pytest.fixture(scope="module")
-def served_run(base, prefect_server, tmp_path_factory):  # noqa: F811
+def served_run(base, prefect_server, tmp_path_factory):
     """`mana enrich` with the server in the user's profile: (catalog, JSON summary, stderr, env)."""
     tmp = tmp_path_factory.mktemp("profile")
     cat = tmp / "catalog"
@@ -120,7 +120,7 @@ def served_run(base, prefect_server, tmp_path_factory):  # noqa: F811
     return cat, json.loads(out), err, env
 
 
-def test_enrich_reports_to_the_server_of_the_users_profile(served_run, prefect_server):  # noqa: F811
+def test_enrich_reports_to_the_server_of_the_users_profile(served_run, prefect_server):
     cat, summary, err, _ = served_run
     assert f"prefect: server {prefect_server} (profile team)" in err.splitlines()
     assert summary["computed"] == 2 and summary["failed"] == 0
@@ -165,7 +165,7 @@ def test_enrich_reports_to_the_server_of_the_users_profile(served_run, prefect_s
     assert f"({report.resolve().as_uri()})" in link["data"]
 
 
-def test_without_a_profile_the_temporary_api_is_used_and_named(base, prefect_server, procs, tmp_path):  # noqa: F811
+def test_without_a_profile_the_temporary_api_is_used_and_named(base, prefect_server, procs, tmp_path):
     cat = tmp_path / "catalog"
     shutil.copytree(base / "catalog", cat)
     recipe = tmp_path / "one.toml"  # one target: the wave
@@ -186,7 +186,7 @@ def test_without_a_profile_the_temporary_api_is_used_and_named(base, prefect_ser
         _api(prefect_server, f"/flow_runs/{summary['run_id']}")
 
 
-def test_a_profile_naming_a_server_that_is_down_is_one_line(base, procs, tmp_path):  # noqa: F811
+def test_a_profile_naming_a_server_that_is_down_is_one_line(base, procs, tmp_path):
     import socket
 
     with socket.socket() as sock:  # a port nothing listens on
@@ -202,7 +202,7 @@ def test_a_profile_naming_a_server_that_is_down_is_one_line(base, procs, tmp_pat
     assert not (cat / "runs").exists() and not (cat / ".prefect").exists()
 
 
-def test_nightly_with_nothing_to_do_prints_a_line_per_recipe(served_run, base, prefect_server, procs):  # noqa: F811
+def test_nightly_with_nothing_to_do_prints_a_line_per_recipe(served_run, base, prefect_server, procs):
     cat, summary, _, env = served_run
     args = [MANA, "nightly", "--catalog", cat, "--recipes", base / "recipes", "--runner", "threads"]
     rc, out, err = procs.run("nightly", args, env)
@@ -229,7 +229,7 @@ def test_nightly_with_nothing_to_do_prints_a_line_per_recipe(served_run, base, p
 
 @contextmanager
 def _client(url: str):
-    """Prefect's own client, on the module's server."""
+    """Prefect's own client, on the session's server."""
     from prefect.client.orchestration import get_client
     from prefect.settings import PREFECT_API_URL, temporary_settings
 
@@ -262,7 +262,7 @@ def _catalog_key(cat: Path) -> str:
     return f"{cat.name}-{hashlib.sha256(str(cat.resolve()).encode()).hexdigest()[:8]}"
 
 
-def test_failed_targets_fail_the_enrich_run_by_name(base, prefect_server, procs, tmp_path):  # noqa: F811
+def test_failed_targets_fail_the_enrich_run_by_name(base, prefect_server, procs, tmp_path):
     cat = tmp_path / "feet-cat"
     shutil.copytree(base / "catalog", cat)
     (tmp_path / "bad-feet.toml").write_text(BAD_FEET)
@@ -286,7 +286,7 @@ def test_failed_targets_fail_the_enrich_run_by_name(base, prefect_server, procs,
         }
 
 
-def test_nightly_state_says_which_recipes_failed(base, prefect_server, procs, tmp_path):  # noqa: F811
+def test_nightly_state_says_which_recipes_failed(base, prefect_server, procs, tmp_path):
     cat = tmp_path / "nightly-cat"
     shutil.copytree(base / "catalog", cat)
     ids = dict(query(Catalog(cat)).loc[:, ["name", "clip_id"]].itertuples(index=False))
@@ -354,7 +354,7 @@ def _deployment(url: str, name: str) -> dict | None:
         return None
 
 
-def test_serve_and_prefect_deploy_do_not_collide(base, prefect_server, procs, tmp_path):  # noqa: F811
+def test_serve_and_prefect_deploy_do_not_collide(base, prefect_server, procs, tmp_path):
     cat = tmp_path / "catalog"
     shutil.copytree(base / "catalog", cat)
     env = _user_env(tmp_path, PREFECT_HOME=str(_profile_home(tmp_path, prefect_server)), MANA_HOME=str(ROOT))

@@ -86,13 +86,15 @@ def _check(text: str, columns: int, headings: list[str], ids: list[str]) -> list
 
 
 @pytest.fixture(scope="module")
-def cat(tmp_path_factory) -> dict:
+def cat(tmp_path_factory, warm_prefect) -> dict:
     """Four sample clips tagged with a long tag, and one real enrich run (of the run clip) with
-    its table printed on an 80-column terminal."""
+    its table printed on an 80-column terminal (on a migrated Prefect database: conftest's
+    ``warm_prefect``)."""
     root = tmp_path_factory.mktemp("terminal") / "cat"
     env = _env(MANA_CATALOG=str(root))
     p = _mana("ingest", *(BANDAI / f"dataset-2_{x}.bvh" for x in LABELS), "--tag", LONG_TAG, env=env)
     assert p.returncode == 0, p.stderr
+    warm_prefect(root)
     walk, elderly = (json_rows(_mana("query", "--tag", "content:walk", "--tag", f"style:{s}", "--format", "json",
                                      env=env).stdout)[0]["clip_id"] for s in ("normal", "elderly"))  # fmt: skip
     enrich = ["enrich", "--name", "terminal", "--a", walk, "--a-prime", elderly, "--target-tag", "content:run",
