@@ -166,7 +166,10 @@ def test_own_contact_sliding_not_measured_is_null_in_the_catalog(tmp_path):
     assert ingest(cat, [src], workers=1).ok
     ids = {lbl: _id_of(cat, lbl) for lbl in labels}
     a, ap, b = (cat.read_motion(ids[x]) for x in labels)
-    r = analogize(a, ap, b, AnalogyConfig(cleanup=False))
+    # The walk's path carried onto the run in full, half-way to the offset, on B's timeline
+    # (the defaults trust a walk little on a run and keep the run's own path).
+    outruns = AnalogyConfig(cleanup=False, retime=False, root="transfer", relevance="equal", shrink=0.5)
+    r = analogize(a, ap, b, outruns)
     d = r.diagnostics.to_dict()
     assert d["foot_slide_own_after"] is None and d["contacts_own"] == 0
     roles = zip(("a", "a_prime", "b"), labels, strict=True)
@@ -189,7 +192,8 @@ def test_derived_clips_provenance_and_two_layer_lineage(tmp_path):
     digest = {k: cat.row(v)["digest"] for k, v in ids.items()}
 
     def make(target_id: str, target, recipe: str):
-        r = analogize(a, ap, target, AnalogyConfig(retime=True))  # retimed: length_ratio is queried
+        # Retimed in full (every pair trusted, the paper's pipeline): length_ratio is queried.
+        r = analogize(a, ap, target, AnalogyConfig(retime=True, relevance="equal"))
         parents = [
             Parent("a", ids["walk_normal_001"], digest["walk_normal_001"]),
             Parent("a_prime", ids["walk_elderly_001"], digest["walk_elderly_001"]),
