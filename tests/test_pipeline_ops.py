@@ -161,7 +161,9 @@ def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(
     for b in busy:
         procs.stop(b, grace=5)
     assert rc == 130, err[-3000:]
-    lines = err.strip().splitlines()
+    # A target's warning (the run's one line per target with warnings) may come before the
+    # Ctrl-C: it is the run's own output, not noise of the interruption.
+    lines = [line for line in err.strip().splitlines() if "| WARNING | Flow run" not in line]
     assert lines[0].startswith("prefect: temporary local API"), err[-3000:]  # said before the run
     interrupted = "mana enrich: interrupted; what was committed stays, the same command does the rest"
     assert lines[1:] == [interrupted], err[-3000:]
