@@ -125,7 +125,7 @@ def test_a_record_without_a_schema_version_still_reads(cat, tmp_path):
         out = tmp_path / "old.html"
         p = _mana("report", "--catalog", cat.root, "--run", run_id[:8], "-o", out)
         assert p.returncode == 0, p.stderr
-        html = out.read_text()
+        html = (out / "index.html").read_text()  # the report is a folder
         assert ids["run_normal_001"] in html and "failed: cannot read from shard" in html
         p = _mana("runs", "--catalog", cat.root, "--format", "json")
         assert p.returncode == 0, p.stderr

@@ -41,6 +41,9 @@ def _recipe(set_tags: list[str], name: str = "elderly"):
             "examples": {"a": ["content:walk", "style:normal"], "a_prime": ["content:walk", "style:elderly"]},
             "targets": {"tags": ["content:run", "style:normal"]},
             "output": {"set_tags": set_tags},
+            # A walk pair carried onto a run in full: the defaults trust a walk little on a run
+            # (its change pulled toward the offset), and this test is about the score, not that.
+            "engine": {"relevance": "equal"},
         },
         "test",
     )
