@@ -374,12 +374,13 @@ KILLED_RUN = textwrap.dedent(
     cat = Path(sys.argv[1])
     prefect_environment(cat)
     from flows import enrich as flows
+    from flows.scheduler import add_progress_listener
 
     def die(done, total, recipe):
         if total and done == total:  # the last batch is committed and on record: a kill now
             os.killpg(os.getpgid(0), signal.SIGKILL)
 
-    flows.add_progress_listener(die)
+    add_progress_listener(die)
     flows.enrich(str(cat), json.loads(sys.argv[2]), batch_size=1, workers=1)
     """
 )
