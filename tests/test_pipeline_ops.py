@@ -419,12 +419,15 @@ def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tm
         PREFECT_API_URL=prefect_server,
         PREFECT_HOME=str(tmp_path / "prefect-home"),
         PREFECT_RUNNER_POLL_FREQUENCY="2",
-        PREFECT_RUNNER_PROCESS_LIMIT="2",
+        # One run at a time: a second one at once would only wait for the first's catalog lock
+        # while taking half of the 2 cores from it (five minutes to the first completed run
+        # under load, with two).
+        PREFECT_RUNNER_PROCESS_LIMIT="1",
     )
     serve = procs.start(
         "serve", [MANA, "serve", "--catalog", cat, "--recipes", recipes, "--interval", "5", "--name", name], env
     )
-    # Runs are scheduled every 5 s, two at a time: on a loaded 2-core machine the first one
+    # Runs are scheduled every 5 s, one at a time: on a loaded 2-core machine the first one
     # to complete has taken over two minutes, so this wait is longer than the others.
     deadline = time.monotonic() + 3 * WAIT_S
     deployment = None
