@@ -49,6 +49,7 @@ class DerivedClip:
     # The example pairs by number, ids and names, each with the weight it had in B''s fit,
     # heaviest first (catalog/examplesets.py, ``weighted_pairs``): kept in the provenance.
     example_pairs: list[dict] = field(default_factory=list)
+    described: dict | None = None  # the motion's ``columns_of``, when its maker already has them
 
 
 def derived_tags(b_tags: list[str], set_tags: list[str], recipe: str) -> list[str]:
@@ -89,7 +90,7 @@ def stage_derived(item: DerivedClip) -> StagedClip:
         "name": derived_name(item.b_name or _b_id(item), item.recipe),
         "frame_time": float(m.frame_time),
         "style_score": item.style_score,
-        **columns_of(m),
+        **(item.described if item.described is not None else columns_of(m)),
     }
     row["warnings"] = warning_names(row)  # decided once, at commit (engine/flags.py): queryable
     if row["pair_scores"] is not None and not isinstance(row["pair_scores"], str):

@@ -31,6 +31,7 @@ from engine.pairs import PairLimits
 from .cache import RATIO_MARGIN, CachedResult, ResultCache, Target, b_prime_problem
 from .derived import DerivedClip, Parent, stage_all
 from .describe import captured_name
+from .descriptors import columns_of
 from .errors import CatalogError, CatalogLocked
 from .examplesets import clip_name, pair_weights, weighted_pairs
 from .identity import check_motion, skeleton_id
@@ -102,6 +103,10 @@ class Outcome:
     skeleton: Skeleton | None = None  # B's (with its OFFSETs), when the worker read B: B' has it too
     name: str = ""
     fault: str | None = None  # a full disk stopped the batch here (one line): the run stops with it
+    # B''s descriptor columns (catalog/descriptors.py, ``columns_of``), made by the worker from the
+    # B' it holds, its kinematics already computed: the flow's one process then does not redo
+    # them serially at commit. None where the worker did not make B' (a cache hit, a failure).
+    described: dict | None = None
 
 
 def prepare(catalog: Catalog, recipe: Recipe, retry_failed: bool = False) -> Plan:
@@ -297,7 +302,8 @@ def _compute_one(
         return Outcome(job, "failed", error=_reason(e)), b, None
     diag = _summary(r.diagnostics.to_dict(), len(pairs))
     kept = cache.put(job.key, CachedResult(r.motion.channels, r.motion.frame_time, diag), job.digest)
-    o = Outcome(job, "computed", frame_time=r.motion.frame_time, diagnostics=diag, skeleton=b.skeleton, name=b.name)
+    o = Outcome(job, "computed", frame_time=r.motion.frame_time, diagnostics=diag, skeleton=b.skeleton, name=b.name,
+                described=columns_of(r.motion))
     if not kept:  # then B' goes to the commit with the outcome (catalog/cache.py, ``put``)
         o.channels = r.motion.channels
     return o, b, r.motion
@@ -392,6 +398,7 @@ def commit_outcomes(
                 b_name=o.job.name,
                 style_score=o.diagnostics["style_score"],
                 example_pairs=weighted_pairs(example_pairs, weights),
+                described=o.described,
             )
         )
     staged = stage_all(items)

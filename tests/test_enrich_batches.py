@@ -11,6 +11,7 @@ import pytest
 
 from catalog import Catalog
 from catalog.cache import ResultCache
+from catalog.descriptors import columns_of
 from catalog.enrich import commit_outcomes, compute_batch, prepare
 from catalog.ingest import ingest
 from catalog.query import query
@@ -53,6 +54,13 @@ def test_batch_results_travel_through_the_cache(cat):
     fresh = Catalog(cat.root)
     for target, cid in ids.items():
         np.testing.assert_array_equal(fresh.read_motion(cid).channels, expected[target])
+    # The workers describe B' (their kinematics at hand); the index holds what B' read back gives.
+    assert all(o.described is not None for o in outcomes)
+    by_id = {r["clip_id"]: r for r in query(fresh, kind="derived").to_dict("records")}
+    for cid in ids.values():
+        again = columns_of(fresh.read_motion(cid))
+        assert by_id[cid]["descriptor_version"] == again["descriptor_version"]
+        np.testing.assert_array_equal(np.array(by_id[cid]["descriptor"]), np.array(again["descriptor"]))
 
 
 def test_a_result_lost_before_the_commit_fails_alone(cat):
