@@ -15,9 +15,10 @@ data_samples/bandai when that set is absent, written as BVH and ingested with th
 
 What it measures, each configuration in a fresh process on a fresh copy of the catalog:
 
-- loop: ``engine.analogy.analogize`` over the same targets with the same example pair and
-  recipe config, in a pool of 2 threads or 2 processes (B read from its shard as the plan names it, B' returned
-  to the parent: what the pipeline's tasks do, minus Prefect and the commits).
+- loop: ``engine.analogy.transfer`` over the same targets with the same example pair and
+  recipe config, prepared once per process (``engine.examples.prepare``, as the flow's workers
+  keep it), in a pool of 2 threads or 2 processes (B read from its shard as the plan names it,
+  B' returned to the parent: what the pipeline's tasks do, minus Prefect and the commits).
 - flow: ``flows.enrich.enrich`` on each runner of ``flows.runners`` (``processes``: Prefect's
   ProcessPoolTaskRunner, ``threads``: its ThreadPoolTaskRunner, ``dask``: a LocalCluster of 2
   worker processes), 2 workers, report off; then processes and threads with the HTML run report
@@ -298,7 +299,7 @@ def _instrument() -> dict:
         return table(self)
 
     Catalog.table = counted
-    ce.analogize = timed(ce.analogize, "engine", each=False)  # engine calls made in this process (threads)
+    ce.transfer = timed(ce.transfer, "engine", each=False)  # engine calls made in this process (threads)
     import flows.enrich as fe  # the streamed report: each target as its batch commits, then the page
     from viz.report import ReportWriter
 
@@ -309,23 +310,26 @@ def _instrument() -> dict:
     return prof
 
 
-_CAT = None  # the loop's per-process catalog and example motions (set by _loop_init)
-_EX: tuple[list, list] = ([], [])
+_CAT = None  # the loop's per-process catalog and prepared examples (set by _loop_init)
+_EX = None
 
 
-def _loop_init(catalog: str, pairs: list[tuple[str, str]]) -> None:
+def _loop_init(catalog: str, pairs: list[tuple[str, str]], config) -> None:
+    """The examples read and prepared once per process (``engine.examples.prepare``), as the
+    flow's workers keep them: the loop's engine work per target is ``transfer`` alone."""
     from catalog.store import Catalog
+    from engine.examples import prepare
 
     global _CAT, _EX
     _CAT = Catalog(catalog)
-    _EX = ([_CAT.read_motion(x) for x, _ in pairs], [_CAT.read_motion(y) for _, y in pairs])
+    _EX = prepare([_CAT.read_motion(x) for x, _ in pairs], [_CAT.read_motion(y) for _, y in pairs], config)
 
 
-def _loop_one(target: tuple[str, str, str], config):
-    from engine.analogy import analogize
+def _loop_one(target: tuple[str, str, str]):
+    from engine.analogy import transfer
 
     try:  # B read as the pipeline's workers read it: straight from the shard its plan names
-        r = analogize(_EX[0], _EX[1], _CAT.read_at(*target), config)
+        r = transfer(_EX, _CAT.read_at(*target))
     except (ValueError, OSError) as e:  # as compute_batch: a failed target is reported, not raised
         return str(e).splitlines()[0] if str(e) else type(e).__name__
     return r.motion.channels
@@ -347,14 +351,14 @@ def child_loop(a: dict) -> dict:
 
     def run():
         if a["pool"] == "threads":
-            _loop_init(a["catalog"], pairs)  # one catalog for both threads: reads are per call
+            _loop_init(a["catalog"], pairs, config)  # one catalog for both threads: reads are per call
             pool = ThreadPoolExecutor(CORES)
         else:
             pool = ProcessPoolExecutor(
-                CORES, mp_context=get_context("forkserver"), initializer=_loop_init, initargs=(a["catalog"], pairs)
+                CORES, mp_context=get_context("forkserver"), initializer=_loop_init, initargs=(a["catalog"], pairs, config)
             )
         with pool:  # B' comes back (as a task's result once did) and is dropped: memory stays flat
-            return [isinstance(o, str) for o in pool.map(_loop_one, targets, [config] * len(targets), chunksize=8)]
+            return [isinstance(o, str) for o in pool.map(_loop_one, targets, chunksize=8)]
 
     out, m = _measure(run)
     assert len(out) == len(targets)
