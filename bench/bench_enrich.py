@@ -355,7 +355,10 @@ def child_loop(a: dict) -> dict:
             pool = ThreadPoolExecutor(CORES)
         else:
             pool = ProcessPoolExecutor(
-                CORES, mp_context=get_context("forkserver"), initializer=_loop_init, initargs=(a["catalog"], pairs, config)
+                CORES,
+                mp_context=get_context("forkserver"),
+                initializer=_loop_init,
+                initargs=(a["catalog"], pairs, config),
             )
         with pool:  # B' comes back (as a task's result once did) and is dropped: memory stays flat
             return [isinstance(o, str) for o in pool.map(_loop_one, targets, chunksize=8)]
