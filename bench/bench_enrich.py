@@ -617,11 +617,11 @@ def main() -> int:
     ap.add_argument(
         "--against",
         default="loop",
-        choices=["loop", "threads", "dask", "external-dask"],
+        choices=["loop", "threads", "dask", "external-dask", "none"],
         help="with --pairs: the baseline of each pair, the engine loop or the same flow on this runner "
         "(its ratio is then processes ÷ that runner); external-dask: a `dask scheduler` and two "
         "`dask worker` processes started as a user would, for each pair (killed after it), the "
-        "flow given the scheduler's address",
+        "flow given the scheduler's address; none: the flow alone (its wall, CPU, memory and per-batch times)",
     )
     ap.add_argument(
         "--report",
@@ -734,7 +734,8 @@ def main() -> int:
         for k in range(a.pairs):
             runs = {}
             # Alternate which runs first, so that a load drifting over a series hits both sides.
-            for name, args in (("baseline", base_args), ("flow", flow_args))[:: 1 if k % 2 == 0 else -1]:
+            sides = (("baseline", base_args), ("flow", flow_args))[:: 1 if k % 2 == 0 else -1]
+            for name, args in sides if a.against != "none" else [("flow", flow_args)]:
                 args = args | {"catalog": str(fresh_copy(base, work / "run"))}
                 with ExternalCluster(work) if name == "baseline" and a.against == "external-dask" else _nothing() as c:
                     if c is not None:
@@ -746,6 +747,9 @@ def main() -> int:
                 print(f"  {name}: {runs[name]['wall']:.2f} s; {per_batch(runs[name])}", flush=True)
                 if a.json:  # after every run: a long series killed half-way keeps what it measured
                     a.json.write_text(json.dumps({"meta": meta(), "pairs": pairs, "partial": runs}, indent=1))
+            if a.against == "none":
+                pairs.append({"flow": runs["flow"]})
+                continue
             ref, flow = runs["baseline"], runs["flow"]
             pairs.append({"baseline": ref, "flow": flow, "wall_ratio": flow["wall"] / ref["wall"],
                           "cpu_ratio": flow["cpu"] / ref["cpu"]})  # fmt: skip
@@ -756,7 +760,7 @@ def main() -> int:
                   flush=True)  # fmt: skip
             if a.json:
                 a.json.write_text(json.dumps({"meta": meta(), "pairs": pairs}, indent=1))
-        for key in ("wall_ratio", "cpu_ratio"):
+        for key in ("wall_ratio", "cpu_ratio") if a.against != "none" else ():
             r = sorted(p[key] for p in pairs)
             print(f"median flow ÷ {a.against} ({key.split('_')[0]}) over {a.pairs} pairs: {statistics.median(r):.3f} "
                   f"(all: {', '.join(f'{x:.3f}' for x in r)})")  # fmt: skip
