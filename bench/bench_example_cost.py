@@ -23,8 +23,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from engine.analogy import AnalogyConfig, transfer  # noqa: E402
+from engine.analogy import transfer  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
+from engine.config import AnalogyConfig  # noqa: E402
 from engine.examples import prepare  # noqa: E402
 
 DATA = Path(os.environ.get("MANA_QUALITY_DATA", ROOT.parent / "shared" / "data_samples_src" / "bandai_namco_dataset2"))

@@ -34,8 +34,9 @@ sys.path.insert(0, str(ROOT / "bench"))
 from bench_analogize import machine  # noqa: E402
 from quadruples import sample_path  # noqa: E402
 
-from engine.analogy import AnalogyConfig, analogize  # noqa: E402
+from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
+from engine.config import AnalogyConfig  # noqa: E402
 from engine.contacts import detect_contacts, estimate_ground, find_feet, retime_contacts  # noqa: E402
 from engine.footskate import cleanup  # noqa: E402
 

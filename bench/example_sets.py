@@ -41,7 +41,8 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import quality as Q  # noqa: E402
 
-from engine.analogy import AnalogyConfig, analogize  # noqa: E402
+from engine.analogy import analogize  # noqa: E402
+from engine.config import AnalogyConfig  # noqa: E402
 from engine.metrics import pose_distance  # noqa: E402
 
 CACHE = ROOT / "out" / "example_sets"

@@ -30,8 +30,9 @@ sys.path.insert(0, str(ROOT / "bench"))
 from machine import cpu_model, publish  # noqa: E402
 from quadruples import QUADRUPLES, sample_path  # noqa: E402
 
-from engine.analogy import AnalogyConfig, analogize  # noqa: E402
+from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
+from engine.config import AnalogyConfig  # noqa: E402
 from engine.contacts import detect_contacts, estimate_ground, find_feet, retime_contacts  # noqa: E402
 from engine.footskate import CleanupParams, cleanup, cleanup_own, own_foot_sliding  # noqa: E402
 from engine.metrics import foot_sliding, gain  # noqa: E402

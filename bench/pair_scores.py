@@ -28,8 +28,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.machine import cpu_model, publish  # noqa: E402
-from engine.analogy import AnalogyConfig, analogize  # noqa: E402
+from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
+from engine.config import AnalogyConfig  # noqa: E402
 from engine.metrics import gain  # noqa: E402
 from engine.pairs import PairLimits  # noqa: E402
 

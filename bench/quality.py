@@ -55,8 +55,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from engine import descriptor  # noqa: E402
-from engine.analogy import AnalogyConfig, analogize  # noqa: E402
+from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
+from engine.config import AnalogyConfig  # noqa: E402
 from engine.descriptor import cadence  # noqa: E402
 from engine.kinematics import local_rotations, positions  # noqa: E402
 from engine.metrics import pose_distance  # noqa: E402

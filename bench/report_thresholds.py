@@ -22,8 +22,9 @@ sys.path.insert(0, str(ROOT))
 
 from machine import cpu_model  # noqa: E402
 
-from engine.analogy import AnalogyError, analogize  # noqa: E402
+from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
+from engine.errors import AnalogyError  # noqa: E402
 from engine.flags import FIT_RESIDUAL_WARN, JOINT_CHANGE_WARN, LENGTH_RATIO_WARN  # noqa: E402
 
 SAMPLES = ROOT / "data_samples" / "bandai"

@@ -24,8 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from quadruples import QUADRUPLES, sample_path  # noqa: E402
 
-from engine.analogy import AnalogyConfig, analogize  # noqa: E402
+from engine.analogy import analogize  # noqa: E402
 from engine.bvh import read_bvh  # noqa: E402
+from engine.config import AnalogyConfig  # noqa: E402
 
 SETTINGS = {
     "defaults": {},

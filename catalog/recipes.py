@@ -69,7 +69,7 @@ from pathlib import Path
 
 from engine import ENGINE_VERSION
 from engine import params as engine_params
-from engine.analogy import AnalogyConfig
+from engine.config import AnalogyConfig
 from engine.errors import ConfigError, control_char, printable, shown
 from engine.files import FileRefused, read_regular
 

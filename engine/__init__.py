@@ -15,10 +15,18 @@ __all__ = ["ENGINE_VERSION", "AnalogyConfig", "AnalogyError", "AnalogyResult", "
 
 def __getattr__(name: str):
     # Lazy, so `import engine` (and the CLI's startup) does not pay for scipy and numba.
-    if name in {"AnalogyConfig", "AnalogyError", "AnalogyResult", "analogize"}:
+    if name in {"AnalogyResult", "analogize"}:
         from . import analogy
 
         return getattr(analogy, name)
+    if name == "AnalogyConfig":
+        from .config import AnalogyConfig
+
+        return AnalogyConfig
+    if name == "AnalogyError":
+        from .errors import AnalogyError
+
+        return AnalogyError
     if name == "Weights":
         from .model import Weights
 

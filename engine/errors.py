@@ -46,7 +46,7 @@ class AnalogyError(EngineError):
 
 
 class ConfigError(AnalogyError):
-    """An :class:`~engine.analogy.AnalogyConfig` setting out of its range (see ``engine.params``).
+    """An :class:`~engine.config.AnalogyConfig` setting out of its range (see ``engine.params``).
 
     Attributes
     ----------

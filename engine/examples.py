@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .align import Alignment, dtw, required_slope
+from .config import AnalogyConfig
 from .contacts import FootError, find_feet
 from .cycles import Strikes, foot_strikes
 from .errors import AnalogyError
@@ -82,7 +83,7 @@ class ExampleSet:
     scores: list[PairScore]
     aligned: Aligned
     strikes: list[Strikes] | None
-    config: object
+    config: AnalogyConfig
     ms: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -157,7 +158,7 @@ def check_match(m: Motion, b: Motion) -> None:
 def prepare(
     a: Motion | list[Motion],
     a_prime: Motion | list[Motion],
-    config,
+    config: AnalogyConfig,
     *,
     range_a: tuple[int | None, int | None] | list | None = None,
     range_a_prime: tuple[int | None, int | None] | list | None = None,
@@ -216,7 +217,7 @@ def prepare(
     )
 
 
-def _strikes(a_list: list[Motion], config) -> list[Strikes] | None:
+def _strikes(a_list: list[Motion], config: AnalogyConfig) -> list[Strikes] | None:
     if config.cycles == "off":
         return None
     try:

@@ -1,4 +1,4 @@
-"""What ``analogize`` can be told: every setting of :class:`~engine.analogy.AnalogyConfig`,
+"""What ``analogize`` can be told: every setting of :class:`~engine.config.AnalogyConfig`,
 declared once.
 
 Each :class:`Param` says a setting's name (the key recipes and reports use), where it lives in
@@ -6,7 +6,7 @@ the config, its type, its choices or range and a one-line help; recipe validatio
 derivation key, the command-line options and the report's parameter table are made from
 ``PARAMS``, and :class:`AnalogyConfig` checks its values against it. A new config field is one
 more entry here (``tests/test_params.py`` fails until it has one). Its default stays with the
-field, in ``engine/analogy.py``.
+field, in ``engine/config.py``.
 
 This module imports nothing heavy: the command line builds its options from it at start-up,
 before (and usually without) loading numpy, scipy and numba.
@@ -446,7 +446,7 @@ def make_config(settings: dict[str, object]):
     """
     from dataclasses import replace
 
-    from .analogy import AnalogyConfig
+    from .config import AnalogyConfig
 
     for name in settings:
         if name not in BY_NAME:

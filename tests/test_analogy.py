@@ -9,7 +9,9 @@ from test_represent import _turn_and_shift
 from engine import kinematics as K
 from engine import quat
 from engine import represent as R
-from engine.analogy import AnalogyConfig, AnalogyError, analogize
+from engine.analogy import analogize
+from engine.config import AnalogyConfig
+from engine.errors import AnalogyError
 from engine.metrics import pose_distance
 from engine.model import Weights
 from engine.motion import travelling_root

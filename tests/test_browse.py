@@ -23,8 +23,9 @@ from catalog import Catalog
 from catalog.derived import DerivedClip, Parent, add_derived
 from catalog.ingest import ingest
 from catalog.schema import QUALITY
-from engine.analogy import AnalogyConfig, analogize
+from engine.analogy import analogize
 from engine.bvh import read_bvh, write_bvh
+from engine.config import AnalogyConfig
 from engine.motion import Motion
 from viz.browse import PAGE_ROWS, browse_index, write_browse
 

@@ -20,8 +20,9 @@ from catalog.fsck import fsck
 from catalog.ingest import ingest, label_regex, label_tags
 from catalog.query import lineage, query, sql
 from engine import kinematics as K
-from engine.analogy import AnalogyConfig, analogize
+from engine.analogy import analogize
 from engine.bvh import read_bvh, write_bvh
+from engine.config import AnalogyConfig
 from engine.motion import Motion
 
 ROOT = Path(__file__).resolve().parents[1]

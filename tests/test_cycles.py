@@ -8,7 +8,8 @@ from test_analogy import _retimed
 
 from engine import kinematics as K
 from engine import represent as R
-from engine.analogy import AnalogyConfig, analogize
+from engine.analogy import analogize
+from engine.config import AnalogyConfig
 from engine.cycles import a_cycles, cycle_map, follow, foot_strikes, is_cyclic, unwrap
 
 

@@ -16,8 +16,8 @@ import engine
 from catalog import CatalogError
 from catalog.recipes import RecipeError, load_recipe, parse_recipe
 from engine.align import dtw
-from engine.analogy import AnalogyConfig
 from engine.bvh import read_bvh, write_bvh
+from engine.config import AnalogyConfig
 from engine.errors import EngineError
 from engine.motion import Motion
 

@@ -20,7 +20,7 @@ from catalog.ingest import ingest
 from catalog.query import lineage, query
 from catalog.recipes import load_recipe, resolve
 from catalog.runs import COMPUTED, COUNTERPART
-from engine.analogy import AnalogyConfig
+from engine.config import AnalogyConfig
 from flows.enrich import enrich, nightly, summary_of
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,7 +8,8 @@ import pytest
 from test_analogy import _retimed
 
 from engine import represent as R
-from engine.analogy import AnalogyConfig, analogize, transfer
+from engine.analogy import analogize, transfer
+from engine.config import AnalogyConfig
 from engine.examples import prepare
 from engine.metrics import pose_distance
 from engine.relevance import LEAVE_OUT, relevance

@@ -13,7 +13,8 @@ import pytest
 from quadruples import QUADRUPLES
 
 from engine import kinematics as K
-from engine.analogy import AnalogyConfig, analogize
+from engine.analogy import analogize
+from engine.config import AnalogyConfig
 from engine.contacts import Contacts, detect_contacts, estimate_ground, find_feet, retime_contacts
 from engine.footskate import CleanupParams, cleanup
 from engine.metrics import foot_sliding, jerk, penetration, penetration_depths
@@ -247,7 +248,7 @@ def test_analogize_cleans_and_reports(clip):
 
 
 def test_analogize_with_named_feet_and_bad_names(clip):
-    from engine.analogy import AnalogyError
+    from engine.errors import AnalogyError
 
     a, ap, b = clip("walk_normal_001"), clip("walk_elderly_001"), clip("walk-turn-left_normal_001")
     r = analogize(a, ap, b, AnalogyConfig(feet=(("Foot_L",), ("Foot_R",))))

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engine.analogy import AnalogyConfig, ConfigError, analogize
+from engine.analogy import analogize
+from engine.config import AnalogyConfig
+from engine.errors import ConfigError
 from engine.gate import mismatch, shares
 from engine.represent import make_layout, to_matrix
 

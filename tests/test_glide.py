@@ -7,8 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from engine.analogy import AnalogyConfig, ConfigError, analogize
+from engine.analogy import analogize
+from engine.config import AnalogyConfig
 from engine.contacts import detect_contacts, find_feet
+from engine.errors import ConfigError
 from engine.glide import glide_offsets, glide_root
 from engine.metrics import foot_sliding, gain
 

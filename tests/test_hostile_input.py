@@ -27,8 +27,10 @@ from catalog.ingest import parse_in_processes
 from catalog.recipes import MAX_RECIPE_BYTES, MAX_RECIPE_DEPTH, RecipeError, load_recipe, parse_recipe
 from engine import kinematics as K
 from engine.align import AlignmentError, dtw
-from engine.analogy import AnalogyConfig, AnalogyError, ConfigError, analogize
+from engine.analogy import analogize
 from engine.bvh import MAX_DEPTH, MAX_FILE_BYTES, MAX_JOINTS, BvhError, format_bvh, parse_bvh, read_bvh
+from engine.config import AnalogyConfig
+from engine.errors import AnalogyError, ConfigError
 from engine.model import Weights
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.analogy import AnalogyConfig, AnalogyError, analogize
+from engine.analogy import analogize
+from engine.config import AnalogyConfig
+from engine.errors import AnalogyError
 from engine.pairs import PairLimits, PairScore, judge, length_ratio, verdict
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data_samples" / "bandai"

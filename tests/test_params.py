@@ -16,7 +16,7 @@ import pytest
 
 from catalog.recipes import RecipeError, Resolved, parse_recipe
 from engine import ENGINE_VERSION
-from engine.analogy import AnalogyConfig
+from engine.config import AnalogyConfig
 from engine.params import BY_NAME, PARAMS, Param, get, values
 from mana.cli import _parser
 from mana.engine_options import engine_config, engine_settings

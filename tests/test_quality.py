@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import quality
 
-from engine.analogy import AnalogyConfig, analogize
+from engine.analogy import analogize
+from engine.config import AnalogyConfig
 from engine.metrics import gain
 
 pytestmark = pytest.mark.quality

@@ -10,7 +10,8 @@ from __future__ import annotations
 import pytest
 from quadruples import QUADRUPLES
 
-from engine.analogy import AnalogyConfig, analogize
+from engine.analogy import analogize
+from engine.config import AnalogyConfig
 from engine.metrics import gain, pose_distance
 from engine.model import Weights
 
