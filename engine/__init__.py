@@ -15,14 +15,18 @@ __all__ = ["ENGINE_VERSION", "AnalogyConfig", "AnalogyError", "AnalogyResult", "
 
 def __getattr__(name: str):
     # Lazy, so `import engine` (and the CLI's startup) does not pay for scipy and numba.
-    if name in {"AnalogyResult", "analogize"}:
-        from . import analogy
+    if name == "analogize":
+        from .analogy import analogize
 
-        return getattr(analogy, name)
+        return analogize
     if name == "AnalogyConfig":
         from .config import AnalogyConfig
 
         return AnalogyConfig
+    if name == "AnalogyResult":
+        from .diagnostics import AnalogyResult
+
+        return AnalogyResult
     if name == "AnalogyError":
         from .errors import AnalogyError
 

@@ -1,5 +1,6 @@
 """A : A' :: B → B', end to end (paper §3.1–3.6), in five stages (``Diagnostics.stage_ms``
-times each under these names). What it is told is an ``AnalogyConfig`` (``config.py``).
+times each under these names). What it is told is an ``AnalogyConfig`` (``config.py``), what it
+reports an ``AnalogyResult`` with its ``Diagnostics`` (``diagnostics.py``).
 
 1. ``represent``: every clip as a DOF matrix (§3.1, ``represent.py``).
 2. ``align_warp``: align A' to A and A to B by slope-limited DTW and compose them (§3.2,
@@ -24,13 +25,14 @@ each A matches B (``relevance.py``). What depends on the examples alone is prepa
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .config import AnalogyConfig
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
 from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
+from .diagnostics import AnalogyResult, Diagnostics
 from .errors import AnalogyError
 from .examples import ExampleSet, align, check_frames, check_match, features_of, prepare, trimmed
 from .features import pose_features
@@ -46,99 +48,6 @@ from .represent import Layout, from_matrix, make_layout, to_matrix
 from .stages import StageTimer
 from .timing import Retiming, invert, retime
 from .warp import compose, resample, source_times, warp
-
-
-@dataclass
-class Diagnostics:
-    """What happened, for reports and provenance.
-
-    ``alignment_costs``: DTW cost per frame of path, per alignment (feature units², z-normalised
-    for ``align="auto"``). ``slopes``: the limit each alignment used; ``widened`` lists those
-    beyond ``config.slope``. ``fit_residual``: RMS misfit of the examples (normalised units).
-    ``length_ratio``: len(B') / len(B). ``stage_ms``: wall time per stage.
-
-    Footskate (§3.7), on B's foot contacts carried onto B''s timeline; lengths in skeleton
-    units ("cm": centimetres for the Bandai files, ~5.64 cm for CMU's):
-    ``contacts``: number of contacts (per foot joint). ``foot_slide_before`` /
-    ``foot_slide_after``: ground distance planted joints slide, units per contact frame, before
-    and after cleanup; ``foot_slide_total_before`` / ``_after``: the same summed over the clip,
-    units. ``penetration_before`` / ``_after``: the deepest a foot joint goes below its rest
-    height on B's floor, units. ``cleanup_max_joint_change``: the largest rotation change
-    cleanup made to any joint on any frame, degrees; ``cleanup_max_root_shift``: its largest
-    vertical root shift, units. Without cleanup the "after" values equal the "before" ones.
-    ``cleanup_note``: why nothing was measured or cleaned (no foot joints found), else "".
-    ``contacts_own`` (on the final B'), ``foot_slide_own_before`` / ``_after``: the sliding
-    measured the other way, on contacts detected on B' itself (height and speed, its own
-    floor: the detector and measure a captured clip is judged by,
-    ``footskate.own_foot_sliding``), before and after cleanup (after: detected again on the
-    cleaned clip). A B' that slides fast before cleanup may show no contacts of its own: then the
-    value is None ("not measured"), never 0.
-
-    ``alignment``: "dtw" (§3.2) or "cycles" (``cycles.py``); ``steps``: alternating steps found
-    on each A and on B (and ``a_cycles``, the A cycles each pair contributed), when looked for.
-    With cycles, ``alignment_costs`` holds only the A'->A alignments.
-
-    Example pairs (``pairs.py``): ``pair_scores``, one dict per pair given (``PairScore``:
-    length ratio, A'->A alignment cost per frame, fit residual alone, excluded, reasons);
-    ``excluded_pairs``: the pairs left out of the fit; ``verdict``: one line when an input
-    looks unfit, else "".
-
-    ``root``: how B''s path was made, "transfer", "keep" or "trust" (``root = "auto"``: as far
-    as the examples are trusted).
-
-    Relevance (``relevance.py``): ``pair_weights``, each pair's share of the fit (summing to 1,
-    0 for a pair left out); ``left_out``: the pairs whose A matched B too poorly to count;
-    ``pair_mismatch``: each pair's median mismatch to B, body heights; ``pair_spread``: how
-    unlike B's its A's movement is over the whole body (dimensionless); ``trust``: the mean
-    trust in the examples for the poses, the timing and the path, in [0, 1].
-    """
-
-    frames: dict[str, list[int] | int]
-    alignment_costs: dict[str, float]
-    slopes: dict[str, int]
-    widened: list[str]
-    fit_residual: float
-    length_ratio: float
-    stage_ms: dict[str, float]
-    contacts: int = 0
-    foot_slide_before: float = 0.0
-    foot_slide_after: float = 0.0
-    foot_slide_total_before: float = 0.0
-    foot_slide_total_after: float = 0.0
-    penetration_before: float = 0.0
-    penetration_after: float = 0.0
-    cleanup_max_joint_change: float = 0.0
-    cleanup_max_root_shift: float = 0.0
-    cleanup_note: str = ""
-    contacts_own: int = 0
-    foot_slide_own_before: float | None = None
-    foot_slide_own_after: float | None = None
-    alignment: str = "dtw"
-    steps: dict = field(default_factory=dict)
-    pair_scores: list[dict] = field(default_factory=list)
-    excluded_pairs: list[int] = field(default_factory=list)
-    verdict: str = ""
-    root: str = ""
-    pair_weights: list[float] = field(default_factory=list)
-    left_out: list[int] = field(default_factory=list)
-    pair_mismatch: list[float] = field(default_factory=list)
-    pair_spread: list[float] = field(default_factory=list)
-    trust: dict[str, float] = field(default_factory=dict)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-@dataclass(eq=False)
-class AnalogyResult:
-    """B' and how it was made: the layout of DOFs, the fitted model a(t), b(t) on B's
-    timeline, the retiming, and diagnostics."""
-
-    motion: Motion
-    layout: Layout
-    model: LinearModel
-    retiming: Retiming
-    diagnostics: Diagnostics
 
 
 def analogize(

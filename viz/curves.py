@@ -24,8 +24,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from catalog.files import atomic_output
-from engine.analogy import AnalogyResult, analogize
+from engine.analogy import analogize
 from engine.config import AnalogyConfig
+from engine.diagnostics import AnalogyResult
 from engine.errors import EngineError
 from engine.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, channel_curve
 from engine.represent import Layout, to_matrix
