@@ -32,7 +32,7 @@ import numpy as np
 from .config import AnalogyConfig
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
 from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
-from .diagnostics import AnalogyResult, Diagnostics
+from .diagnostics import AnalogyResult, Diagnostics, renumbered
 from .errors import AnalogyError
 from .examples import ExampleSet, align, check_frames, check_match, features_of, prepare, trimmed
 from .features import pose_features
@@ -44,7 +44,7 @@ from .model import LinearModel, fit
 from .motion import Motion, travelling_root
 from .pairs import SCORE_WEIGHTS, PairScore, judge, verdict
 from .relevance import Relevance, below, dof_joints, mismatch, point_joints, point_speeds, relevance, spread_mismatch
-from .represent import Layout, from_matrix, make_layout, to_matrix
+from .represent import Layout, from_matrix, to_matrix
 from .stages import StageTimer
 from .timing import Retiming, invert, retime
 from .warp import compose, resample, source_times, warp
@@ -125,16 +125,7 @@ def transfer(examples: ExampleSet, b: Motion, *, range_b: tuple[int | None, int 
         xb = to_matrix(b, layout)
 
     with timer("align_warp"):
-        diag = Diagnostics(
-            frames={"a": [m.n_frames for m in examples.a], "a_prime": [m.n_frames for m in examples.a_prime],
-                    "b": b.n_frames},
-            alignment_costs=dict(examples.aligned.costs),
-            slopes=dict(examples.aligned.slopes),
-            widened=list(examples.aligned.widened),
-            fit_residual=0.0,
-            length_ratio=1.0,
-            stage_ms={},
-        )
+        diag = _begun(examples, b.n_frames)
         height = body_height(b)
         floor = np.where(layout.angular, 1e-2, 1e-3 * height)
         on_b = _examples_on_b(examples, b, feet, diag)
@@ -164,62 +155,36 @@ def transfer(examples: ExampleSet, b: Motion, *, range_b: tuple[int | None, int 
 def _again(
     examples: ExampleSet, keep: list[int], b: Motion, timer: StageTimer, diag: Diagnostics | None = None
 ) -> AnalogyResult:
-    """The analogy made again from the kept pairs alone, on a layout that includes B's root
-    choice, carrying the scores of every pair given (their alignments, slopes, verdict) and the
-    time spent scoring them."""
-    config = replace(examples.config, pair_limits=None)
-    a = [examples.a[p] for p in keep]
-    ap = [examples.a_prime[p] for p in keep]
-    sub = prepare(a, ap, config)
-    if travelling_root(b.skeleton, [*a, *ap, b]) != sub.layout.root:
-        sub.layout = make_layout(b.skeleton, [*a, *ap, b], reference_motions=a, root_mode=config.root_mode)
-        sub.xa = [to_matrix(m, sub.layout) for m in a]
-        sub.xap = [to_matrix(m, sub.layout) for m in ap]
-        sub.feats_a = [features_of(m, sub.layout, config.align) for m in a]
-        sub.feats_ap = [features_of(m, sub.layout, config.align) for m in ap]
-        sub.points_a = [pose_features(m, sub.layout.root) for m in a]
-        sub.speeds_a = [point_speeds(pt, body_height(m), m.fps) for pt, m in zip(sub.points_a, a, strict=True)]
-    result = transfer(sub, b)
-    d = result.diagnostics
+    """The analogy made again from the kept pairs alone (``ExampleSet.subset``), its diagnostics
+    told for every pair given (``diagnostics.renumbered``: their scores, alignments, slopes and
+    verdict) with the time spent scoring them. ``diag``: what the first try found, if it got as
+    far as judging the pairs on B."""
+    result = transfer(examples.subset(keep, b), b)
+    rerun = result.diagnostics
     if diag is None:
-        diag = Diagnostics(frames=d.frames, alignment_costs=dict(examples.aligned.costs),
-                           slopes=dict(examples.aligned.slopes), widened=list(examples.aligned.widened),
-                           fit_residual=0.0, length_ratio=1.0, stage_ms={},
-                           pair_scores=[s.to_dict() for s in examples.scores],
-                           excluded_pairs=[s.pair for s in examples.scores if s.excluded],
-                           verdict=verdict(examples.scores))
-        diag.frames = {"a": [m.n_frames for m in examples.a], "a_prime": [m.n_frames for m in examples.a_prime],
-                       "b": d.frames["b"]}
-    # (alignment and steps are the rerun's own: it decides again, on the kept pairs). The
-    # rerun's pair i is pair keep[i] as given.
-    def renamed(name: str) -> str:
-        for i, p in enumerate(keep):
-            if name in (f"A{i}->B", f"A'{i}->A{i}"):
-                return name.replace(str(i), str(p))
-        return name
-
-    own = {"alignment_costs": {renamed(k): v for k, v in d.alignment_costs.items() if k.endswith("->B")},
-           "slopes": {renamed(k): v for k, v in d.slopes.items() if k.endswith("->B")},
-           "widened": [renamed(k) for k in d.widened if k.endswith("->B")]}
-    for name in ("frames", "pair_scores", "excluded_pairs", "verdict"):
-        setattr(d, name, getattr(diag, name))
-    d.alignment_costs = {**{k: v for k, v in diag.alignment_costs.items() if not k.endswith("->B")},
-                         **own["alignment_costs"]}
-    d.slopes = {**{k: v for k, v in diag.slopes.items() if not k.endswith("->B")}, **own["slopes"]}
-    d.widened = [k for k in diag.widened if not k.endswith("->B")] + own["widened"]
-    weights = [0.0] * examples.n_pairs
-    for i, p in enumerate(keep):
-        weights[p] = d.pair_weights[i]
-    d.pair_weights = weights
-    d.left_out = sorted({keep[i] for i in d.left_out} | (set(range(examples.n_pairs)) - set(keep)))
-    for name in ("pair_mismatch", "pair_spread"):
-        values = [float("nan")] * examples.n_pairs
-        for i, p in enumerate(keep):
-            values[p] = getattr(d, name)[i]
-        setattr(d, name, values)
+        diag = _begun(examples, rerun.frames["b"])
+        diag.pair_scores = [s.to_dict() for s in examples.scores]
+        diag.excluded_pairs = [s.pair for s in examples.scores if s.excluded]
+        diag.verdict = verdict(examples.scores)
+    d = renumbered(rerun, diag, keep, examples.n_pairs)
     timer.add(d.stage_ms)
     d.stage_ms = timer.ms
+    result.diagnostics = d
     return result
+
+
+def _begun(examples: ExampleSet, n_b: int) -> Diagnostics:
+    """A target's diagnostics before its own alignments: the clips' lengths (``n_b``: B's
+    frames) and the examples' A'->A alignments."""
+    return Diagnostics(
+        frames={"a": [m.n_frames for m in examples.a], "a_prime": [m.n_frames for m in examples.a_prime], "b": n_b},
+        alignment_costs=dict(examples.aligned.costs),
+        slopes=dict(examples.aligned.slopes),
+        widened=list(examples.aligned.widened),
+        fit_residual=0.0,
+        length_ratio=1.0,
+        stage_ms={},
+    )
 
 
 def _find_feet(b: Motion, config: AnalogyConfig) -> Feet | None:

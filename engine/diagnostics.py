@@ -1,9 +1,10 @@
 """What an analogy reports: :class:`Diagnostics` (for reports and provenance) and
-:class:`AnalogyResult`, B' with how it was made."""
+:class:`AnalogyResult`, B' with how it was made; and ``renumbered``, the diagnostics of an
+analogy made again from some of its example pairs told in the numbering of the pairs given."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 from .model import LinearModel
 from .motion import Motion
@@ -103,3 +104,59 @@ class AnalogyResult:
     retiming: Retiming
     diagnostics: Diagnostics
 
+
+def renumbered(rerun: Diagnostics, given: Diagnostics, keep: list[int], n_pairs: int) -> Diagnostics:
+    """The diagnostics of an analogy made again from the kept pairs alone, told for the pairs
+    as given: the rerun's pair i is pair ``keep[i]``.
+
+    Parameters
+    ----------
+    rerun : Diagnostics
+        The analogy made from the kept pairs; its own alignments to B, its choice of alignment
+        and steps (it decides again, on the kept pairs), fit, retiming and footskate stay.
+    given : Diagnostics
+        What was known of every pair given: the clips' frames, the A'->A alignments, the pairs'
+        scores, exclusions and verdict; these are taken from it.
+    keep : list of int
+        The pairs kept, in the numbering of those given, in the rerun's order.
+    n_pairs : int
+        How many pairs were given. A pair left out has weight 0 and NaN mismatch and spread,
+        and is among ``left_out``.
+
+    Returns
+    -------
+    Diagnostics
+        A new one; ``rerun`` and ``given`` are left as they were.
+    """
+
+    def renamed(name: str) -> str:
+        for i, p in enumerate(keep):
+            if name in (f"A{i}->B", f"A'{i}->A{i}"):
+                return name.replace(str(i), str(p))
+        return name
+
+    def on_b(d: dict) -> dict:
+        return {renamed(k): v for k, v in d.items() if k.endswith("->B")}
+
+    def per_pair(values: list, missing: float) -> list:
+        out = [missing] * n_pairs
+        for i, p in enumerate(keep):
+            out[p] = values[i]
+        return out
+
+    return replace(
+        rerun,
+        frames=given.frames,
+        pair_scores=given.pair_scores,
+        excluded_pairs=given.excluded_pairs,
+        verdict=given.verdict,
+        alignment_costs={**{k: v for k, v in given.alignment_costs.items() if not k.endswith("->B")},
+                         **on_b(rerun.alignment_costs)},
+        slopes={**{k: v for k, v in given.slopes.items() if not k.endswith("->B")}, **on_b(rerun.slopes)},
+        widened=[k for k in given.widened if not k.endswith("->B")]
+        + [renamed(k) for k in rerun.widened if k.endswith("->B")],
+        pair_weights=per_pair(rerun.pair_weights, 0.0),
+        left_out=sorted({keep[i] for i in rerun.left_out} | (set(range(n_pairs)) - set(keep))),
+        pair_mismatch=per_pair(rerun.pair_mismatch, float("nan")),
+        pair_spread=per_pair(rerun.pair_spread, float("nan")),
+    )

@@ -9,7 +9,7 @@ target adds is its own alignments A_k→B, the relevance of each pair to it
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from .cycles import Strikes, foot_strikes
 from .errors import AnalogyError
 from .features import pose_features, standardise
 from .kinematics import body_height
-from .motion import Motion, channel_curve
+from .motion import Motion, channel_curve, travelling_root
 from .pairs import PairScore, judge, length_ratio
 from .relevance import point_speeds
 from .represent import Layout, make_layout, to_matrix
@@ -89,6 +89,29 @@ class ExampleSet:
     @property
     def n_pairs(self) -> int:
         return len(self.a)
+
+    def subset(self, keep: list[int], b: Motion) -> ExampleSet:
+        """The kept pairs alone, prepared again as if only they had been given (their pair i
+        is pair ``keep[i]`` here), for target ``b``.
+
+        The excluded pairs leave no trace, not even in the layout's reference rotations; the
+        pair limits are off (the kept pairs passed them). Where B's root choice differs from
+        the kept pairs' own (``motion.travelling_root``), the layout is made with B among the
+        clips and every matrix and feature is made again on it.
+        """
+        config = replace(self.config, pair_limits=None)
+        a = [self.a[p] for p in keep]
+        ap = [self.a_prime[p] for p in keep]
+        sub = prepare(a, ap, config)
+        if travelling_root(b.skeleton, [*a, *ap, b]) != sub.layout.root:
+            sub.layout = make_layout(b.skeleton, [*a, *ap, b], reference_motions=a, root_mode=config.root_mode)
+            sub.xa = [to_matrix(m, sub.layout) for m in a]
+            sub.xap = [to_matrix(m, sub.layout) for m in ap]
+            sub.feats_a = [features_of(m, sub.layout, config.align) for m in a]
+            sub.feats_ap = [features_of(m, sub.layout, config.align) for m in ap]
+            sub.points_a = [pose_features(m, sub.layout.root) for m in a]
+            sub.speeds_a = [point_speeds(pt, body_height(m), m.fps) for pt, m in zip(sub.points_a, a, strict=True)]
+        return sub
 
 
 def align(fx: np.ndarray, fy: np.ndarray, slope_min: int, band: int | None, name: str, into: Aligned) -> Alignment:
