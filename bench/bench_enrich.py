@@ -336,7 +336,7 @@ def child_loop(a: dict) -> dict:
     from multiprocessing import get_context
 
     from catalog.enrich import prepare
-    from catalog.recipes import load_recipe
+    from catalog.recipe_parse import load_recipe
     from catalog.store import Catalog
 
     recipe = load_recipe(a["recipe"])
@@ -373,7 +373,7 @@ def child_commits(a: dict) -> dict:
 
     import catalog.enrich as ce  # its commit_outcomes, as _instrument times it
     from catalog.enrich import Outcome, batches, prepare
-    from catalog.recipes import load_recipe
+    from catalog.recipe_parse import load_recipe
     from catalog.runs import RunSummary, save_run
     from catalog.store import Catalog
 

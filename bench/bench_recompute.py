@@ -20,7 +20,7 @@ from catalog import Catalog
 from catalog.enrich import commit_outcomes, compute_batch, prepare
 from catalog.fsck import fsck
 from catalog.ingest import ingest
-from catalog.recipes import load_recipe
+from catalog.recipe_parse import load_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -23,7 +23,8 @@ from prefect.states import Completed, Failed, State
 
 from catalog import Catalog
 from catalog.enrich import Plan, batches, commit_patiently
-from catalog.recipes import RecipeError, load_recipe, recipe_of
+from catalog.recipe_parse import load_recipe, recipe_of
+from catalog.recipes import RecipeError
 from catalog.runs import FAILED_BEFORE, RunSummary, save_run
 from catalog.space import DiskFull, disk_full_message
 from engine.errors import printable

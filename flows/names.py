@@ -15,7 +15,8 @@ from pathlib import Path
 from prefect import get_client, runtime
 from prefect.context import FlowRunContext
 
-from catalog.recipes import RecipeError, recipe_of
+from catalog.recipe_parse import recipe_of
+from catalog.recipes import RecipeError
 from flows.scheduler import PLANS
 
 

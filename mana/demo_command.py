@@ -60,7 +60,7 @@ def demo(args: argparse.Namespace) -> int:
     from catalog.export import export
     from catalog.ingest import ingest
     from catalog.query import query
-    from catalog.recipes import load_recipe
+    from catalog.recipe_parse import load_recipe
 
     report = ingest(cat, [args.samples])
     print(f"ingested {len(report.added)} clips from {args.samples} into {args.catalog}")

@@ -198,7 +198,7 @@ def _recipe_of(args: argparse.Namespace) -> str | dict:
 def _enrich(args: argparse.Namespace) -> int:
     from catalog import Catalog
     from catalog.enrich import prepare
-    from catalog.recipes import recipe_of
+    from catalog.recipe_parse import recipe_of
     from catalog.runs import RunSummary
 
     recipe = _recipe_of(args)
@@ -267,7 +267,7 @@ def _nightly(args: argparse.Namespace) -> int:
 def _serve(args: argparse.Namespace) -> int:
     from catalog import Catalog
     from catalog.lifeline import supervise
-    from catalog.recipes import load_recipe
+    from catalog.recipe_parse import load_recipe
     from catalog.runfolders import RunFolders
 
     Catalog(args.catalog).check_writable()

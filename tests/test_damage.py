@@ -27,7 +27,7 @@ from catalog.enrich import commit_outcomes, compute_batch, prepare
 from catalog.fsck import fsck
 from catalog.ingest import ingest, stage
 from catalog.query import query
-from catalog.recipes import parse_recipe
+from catalog.recipe_parse import parse_recipe
 from catalog.runs import process_started
 from catalog.schema import INDEX_SCHEMA
 from engine.motion import Motion, Skeleton

@@ -24,7 +24,8 @@ from catalog.derivations import DIGEST_ATTR, file_name
 from catalog.enrich import Job, Outcome, commit_outcomes, compute_batch, prepare
 from catalog.fsck import fsck
 from catalog.query import lineage, query, sql
-from catalog.recipes import Recipe, parse_recipe
+from catalog.recipe_parse import parse_recipe
+from catalog.recipes import Recipe
 from catalog.runs import RunSummary, warnings_text
 from catalog.schema import DERIVATION_SCHEMA
 from engine.flags import NAMES, warning_names

@@ -15,7 +15,7 @@ from catalog.descriptors import columns_of
 from catalog.enrich import commit_outcomes, compute_batch, prepare
 from catalog.ingest import ingest
 from catalog.query import query
-from catalog.recipes import parse_recipe
+from catalog.recipe_parse import parse_recipe
 
 BANDAI = Path(__file__).resolve().parents[1] / "data_samples" / "bandai"
 RECIPE = parse_recipe(

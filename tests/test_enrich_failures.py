@@ -19,7 +19,7 @@ from catalogs import ELDERLY
 from catalog import Catalog
 from catalog.enrich import compute_batch, failure_is_permanent, prepare
 from catalog.ingest import ingest
-from catalog.recipes import parse_recipe
+from catalog.recipe_parse import parse_recipe
 from catalog.runs import FAILED_BEFORE, RunSummary
 from engine.align import AlignmentError
 from engine.bvh import read_bvh, write_bvh
@@ -78,7 +78,7 @@ OUT_OF_MEMORY = textwrap.dedent(
     import json, resource, sys
     from catalog import Catalog
     from catalog.enrich import compute_batch, prepare
-    from catalog.recipes import parse_recipe
+    from catalog.recipe_parse import parse_recipe
 
     recipe = parse_recipe(json.loads(sys.argv[2]), "test")
     cat = Catalog(sys.argv[1])

@@ -14,7 +14,8 @@ import pytest
 import catalog
 import engine
 from catalog import CatalogError
-from catalog.recipes import RecipeError, load_recipe, parse_recipe
+from catalog.recipe_parse import load_recipe, parse_recipe
+from catalog.recipes import RecipeError
 from engine.align import dtw
 from engine.bvh import read_bvh, write_bvh
 from engine.config import AnalogyConfig

@@ -18,7 +18,8 @@ from catalog import Catalog
 from catalog.enrich import _examples, _prepared
 from catalog.ingest import ingest
 from catalog.query import lineage, query
-from catalog.recipes import load_recipe, resolve
+from catalog.recipe_parse import load_recipe
+from catalog.recipes import resolve
 from catalog.runs import COMPUTED, COUNTERPART
 from engine.config import AnalogyConfig
 from flows.enrich import enrich, nightly, summary_of

@@ -22,7 +22,8 @@ from catalog.derived import DerivedClip, Parent, add_derived
 from catalog.fsck import fsck
 from catalog.ingest import ingest
 from catalog.query import query, sql
-from catalog.recipes import RecipeError, is_name, load_recipe, parse_recipe
+from catalog.recipe_parse import is_name, load_recipe, parse_recipe
+from catalog.recipes import RecipeError
 from engine.motion import Motion
 
 ROOT = Path(__file__).resolve().parents[1]

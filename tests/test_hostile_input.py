@@ -24,7 +24,8 @@ from catalogs import sample_catalog
 
 from catalog import Catalog
 from catalog.ingest import parse_in_processes
-from catalog.recipes import MAX_RECIPE_BYTES, MAX_RECIPE_DEPTH, RecipeError, load_recipe, parse_recipe
+from catalog.recipe_parse import MAX_RECIPE_BYTES, MAX_RECIPE_DEPTH, load_recipe, parse_recipe
+from catalog.recipes import RecipeError
 from engine import kinematics as K
 from engine.align import AlignmentError, dtw
 from engine.analogy import analogize

@@ -21,7 +21,7 @@ from catalog.cache import ResultCache, Target, _binding, _digest
 from catalog.enrich import commit_outcomes, compute_batch, prepare
 from catalog.fsck import fsck
 from catalog.identity import StagedClip, motion_digest
-from catalog.recipes import parse_recipe
+from catalog.recipe_parse import parse_recipe
 from engine.motion import Motion
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -43,7 +43,7 @@ from subprocs import MANA, WAIT_S, Procs, child_env
 
 from catalog.enrich import CommitAbandoned, commit_patiently, compute_batch, prepare
 from catalog.fsck import fsck
-from catalog.recipes import load_recipe, parse_recipe
+from catalog.recipe_parse import load_recipe, parse_recipe
 from catalog.store import Catalog
 from engine.bvh import read_bvh, write_bvh
 from engine.motion import Motion

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from catalog.recipes import RecipeError, Resolved, parse_recipe
+from catalog.recipe_parse import parse_recipe
+from catalog.recipes import RecipeError, Resolved
 from engine import ENGINE_VERSION
 from engine.config import AnalogyConfig
 from engine.params import BY_NAME, PARAMS, Param, get, values

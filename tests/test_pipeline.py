@@ -19,7 +19,8 @@ from report_files import page_meta, target_clips
 from catalog import Catalog
 from catalog.ingest import ingest
 from catalog.query import query
-from catalog.recipes import RecipeError, load_recipe, parse_recipe, resolve
+from catalog.recipe_parse import load_recipe, parse_recipe
+from catalog.recipes import RecipeError, resolve
 from engine.bvh import read_bvh, write_bvh
 from engine.motion import Motion
 from flows.enrich import enrich, nightly, summary_of

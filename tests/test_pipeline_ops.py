@@ -37,7 +37,7 @@ from subprocs import BIN, MANA, WAIT_S, Procs, child_env, signal_group
 from catalog.enrich import prepare
 from catalog.fsck import fsck
 from catalog.identity import motion_digest
-from catalog.recipes import load_recipe
+from catalog.recipe_parse import load_recipe
 from catalog.store import Catalog
 
 DASK = shutil.which("dask", path=str(BIN)) or "dask"

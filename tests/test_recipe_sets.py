@@ -1,7 +1,7 @@
 """Example sets in recipes: ``pair_by`` over several tag keys, ``[examples] exclude``, the
 clips left unpaired, targets that are an example A themselves (a captured counterpart), and
-the pair weights a run keeps (catalog/examplesets.py, catalog/recipes.py), on real catalogs
-of the sample clips."""
+the pair weights a run keeps (catalog/examplesets.py, catalog/recipe_parse.py,
+catalog/recipes.py), on real catalogs of the sample clips."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import pytest
 from catalog import Catalog
 from catalog.examplesets import pair_rows, pair_weights, weighted_pairs, weights_text
 from catalog.ingest import ingest
-from catalog.recipes import RecipeError, load_recipe, parse_recipe, resolve
+from catalog.recipe_parse import load_recipe, parse_recipe
+from catalog.recipes import RecipeError, resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 BANDAI = ROOT / "data_samples" / "bandai"

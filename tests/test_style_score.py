@@ -24,7 +24,7 @@ from catalog.fsck import fsck
 from catalog.ingest import ingest
 from catalog.integrity import PART_DIGEST_ATTR
 from catalog.query import sql
-from catalog.recipes import parse_recipe
+from catalog.recipe_parse import parse_recipe
 from catalog.runs import RunSummary, style_text
 from catalog.schema import INDEX_SCHEMA
 from catalog.style_score import fit, tag_value, train

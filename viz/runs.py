@@ -6,7 +6,7 @@ from pathlib import Path
 
 from catalog import Catalog, CatalogError
 from catalog.examplesets import short_labels, weighted_pairs, weights_text
-from catalog.recipes import NAME_RULE, is_name
+from catalog.recipe_parse import NAME_RULE, is_name
 from catalog.runfolders import RunFolders
 from catalog.runs import ALREADY_DERIVED, COUNTERPART, RunRow, RunSummary
 from engine.motion import Motion
