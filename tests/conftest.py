@@ -2,7 +2,8 @@
 ``procs``, the real processes a test starts (``subprocs.py``); and what is costly to make and
 the same for every test, made once per session: a real `prefect server` (``prefect_server``),
 the crowded catalog (``crowded``, copied by each test that writes) and a Prefect home that the
-temporary API has already set up (``warm_prefect``)."""
+temporary API has already set up (``warm_prefect``); and ``browser``, a headless Chromium per
+test module (``browser.py``)."""
 
 from __future__ import annotations
 
@@ -28,6 +29,14 @@ def _load(path: Path):
     from engine.bvh import read_bvh
 
     return read_bvh(path)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Headless Chromium (``browser.py``), one per test module; skipped where it is missing."""
+    from browser import launched
+
+    yield from launched()
 
 
 @pytest.fixture(scope="session")

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pytest
-from browser import CHROMIUM, CHROMIUM_ARGS, sync_playwright
+from browser import open_page
 from catalogs import BANDAI
 
 from catalog import Catalog
@@ -89,25 +89,13 @@ def folder(catalog, tmp_path_factory) -> Path:
     return out
 
 
-@pytest.fixture(scope="module")
-def browser():
-    start = sync_playwright()
-    with start() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        yield b
-        b.close()
-
-
 def _open(browser, index: Path, width: int = 1280):
-    pg = browser.new_page(viewport={"width": width, "height": 900})
-    errors: list[str] = []
-    pg.on("console", lambda m: errors.append(m.text) if m.type in ("error", "warning") else None)
-    pg.on("pageerror", lambda e: errors.append(str(e)))
     requested: list[str] = []  # the clip files the page asked for, as the browser saw them
-    pg.on("request", lambda r: requested.append(r.url.rsplit("/", 1)[-1]) if "/clips/" in r.url else None)
+    pg, errors = open_page(
+        browser, index.resolve().as_uri(), width=width, ready="window.manaFirstRender !== undefined", timeout=30000,
+        on_request=lambda r: requested.append(r.url.rsplit("/", 1)[-1]) if "/clips/" in r.url else None,
+    )
     pg.requested_clips = requested
-    pg.goto(index.resolve().as_uri())
-    pg.wait_for_function("window.manaFirstRender !== undefined", timeout=30000)
     return pg, errors
 
 

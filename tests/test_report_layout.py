@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from browser import CHROMIUM, CHROMIUM_ARGS, sync_playwright
+from browser import open_page
 from catalogs import sample_catalog
 
 from catalog.runs import RunRow, RunSummary, save_run
@@ -66,23 +66,9 @@ def run_report(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     return out, colours
 
 
-@pytest.fixture(scope="module")
-def browser():
-    start = sync_playwright()
-    with start() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        yield b
-        b.close()
-
-
 def _open(browser, path: Path, width: int):
-    pg = browser.new_page(viewport={"width": width, "height": 900})
-    errors: list[str] = []
-    pg.on("console", lambda m: errors.append(m.text) if m.type in ("error", "warning") else None)
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.goto(path.resolve().as_uri())
-    pg.wait_for_function("window.manaFirstDraw !== undefined", timeout=15000)
-    return pg, errors
+    return open_page(browser, path.resolve().as_uri(), width=width, ready="window.manaFirstDraw !== undefined",
+                     timeout=15000)
 
 
 def _box(pg, selector: str) -> dict:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from browser import CHROMIUM, CHROMIUM_ARGS, sync_playwright
+from browser import open_page
 from report_files import page_meta
 
 from viz.report import PAGE_ROWS, TARGETS_PER_FILE, PlayerClip, ReportWriter, encode_player
@@ -49,15 +49,6 @@ def big_report(clip, tmp_path_factory):
     return w.close()
 
 
-@pytest.fixture(scope="module")
-def browser():
-    start = sync_playwright()
-    with start() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        yield b
-        b.close()
-
-
 def _wait_shown(pg, i: int) -> None:
     pg.wait_for_function(f"document.getElementById('view').dataset.shown === '{i}:4'", timeout=20000)
 
@@ -67,13 +58,10 @@ def test_a_report_of_10000_targets_pages_and_loads_each_targets_clips(big_report
     meta = page_meta(page)
     assert len(meta["rows"]) == N and meta["files"] == N // TARGETS_PER_FILE
     assert "data" not in meta["targets"][0] and page.stat().st_size < 4 * 2**20  # the clips are not in the page
-    pg = browser.new_page(viewport={"width": 1280, "height": 1000})
-    errors, requests = [], []
-    pg.on("console", lambda m: errors.append(m.text) if m.type in ("error", "warning") else None)
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.on("request", lambda r: requests.append(r.url.removeprefix(page.parent.as_uri() + "/")))
+    requests = []
+    pg, errors = open_page(browser, page.as_uri(), height=1000,
+                           on_request=lambda r: requests.append(r.url.removeprefix(page.parent.as_uri() + "/")))
     try:
-        pg.goto(page.as_uri())
         _wait_shown(pg, 0)  # the first target, drawn with its clips
         assert requests == ["index.html", "clips/00000.js"]
         assert "B of t00000" in pg.inner_text("#caps")
@@ -118,10 +106,9 @@ def test_a_clip_file_that_is_missing_is_said_on_the_canvas(big_report, browser, 
 
     lone = tmp_path / "index.html"
     shutil.copy(big_report, lone)
-    pg = browser.new_page(viewport={"width": 1280, "height": 1000})
+    pg, _ = open_page(browser, lone.as_uri(), height=1000, ready="document.getElementById('view').dataset.note",
+                      timeout=20000)
     try:
-        pg.goto(lone.as_uri())
-        pg.wait_for_function("document.getElementById('view').dataset.note", timeout=20000)
         assert "cannot load clips/00000.js" in pg.get_attribute("#view", "data-note")
         assert pg.locator("#targets tbody tr").count() == PAGE_ROWS
     finally:
