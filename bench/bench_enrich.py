@@ -91,7 +91,8 @@ def build(work: Path, n: int) -> Path:
 
     from catalog.ingest import ingest
     from catalog.store import Catalog
-    from engine.bvh import read_bvh, write_bvh
+    from engine.bvh import read_bvh
+    from engine.bvh_write import write_bvh
     from engine.motion import Motion
 
     base = work / f"base-{n}"

@@ -6,7 +6,7 @@ import os
 import re
 from pathlib import Path
 
-from engine.bvh import format_bvh
+from engine.bvh_write import format_bvh
 
 from .describe import NAME_SEP, captured_name
 from .files import atomic_output, check_output

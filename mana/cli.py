@@ -118,7 +118,7 @@ def _own_slide(value: float | None) -> str:
 def _analogize(args: argparse.Namespace) -> int:
     from catalog.files import atomic_output, check_output
     from engine.analogy import analogize
-    from engine.bvh import format_bvh
+    from engine.bvh_write import format_bvh
     from engine.params import values
 
     config = engine_config(engine_settings(args))

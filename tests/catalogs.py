@@ -8,7 +8,8 @@ from pathlib import Path
 
 from catalog.ingest import ingest
 from catalog.store import Catalog
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.motion import Motion
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -24,7 +24,8 @@ from catalog.derived import DerivedClip, Parent, add_derived
 from catalog.ingest import ingest
 from catalog.schema import QUALITY
 from engine.analogy import analogize
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.config import AnalogyConfig
 from engine.motion import Motion
 from viz.browse import PAGE_ROWS, browse_index, write_browse

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from engine.bvh import BvhError, format_bvh, parse_bvh, read_bvh, write_bvh
+from engine.bvh import BvhError, parse_bvh, read_bvh
+from engine.bvh_write import format_bvh, write_bvh
 from engine.kinematics import body_height, forward_kinematics, local_rotations, motion_from_local, positions
 from engine.motion import Motion, Skeleton
 

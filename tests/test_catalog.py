@@ -21,7 +21,8 @@ from catalog.ingest import ingest, label_regex, label_tags
 from catalog.query import lineage, query, sql
 from engine import kinematics as K
 from engine.analogy import analogize
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.config import AnalogyConfig
 from engine.motion import Motion
 

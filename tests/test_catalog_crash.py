@@ -35,7 +35,8 @@ from catalog.identity import motion_digest
 from catalog.ingest import ingest, stage
 from catalog.schema import INDEX_SCHEMA
 from catalog.store import Catalog
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.motion import Motion
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -480,7 +480,7 @@ def test_fsck_lists_and_repair_removes_every_temp_file_and_nothing_else(cat):
 
 
 def test_ingest_fails_a_file_the_commit_would_refuse_and_commits_the_rest(tmp_path, clip):
-    from engine.bvh import write_bvh
+    from engine.bvh_write import write_bvh
 
     src = tmp_path / "src"
     src.mkdir()

@@ -22,7 +22,8 @@ from catalog.ingest import ingest
 from catalog.recipe_parse import parse_recipe
 from catalog.runs import FAILED_BEFORE, RunSummary
 from engine.align import AlignmentError
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.contacts import FootError
 from engine.motion import Motion, SkeletonMismatch
 

@@ -17,7 +17,8 @@ from catalog import CatalogError
 from catalog.recipe_parse import load_recipe, parse_recipe
 from catalog.recipes import RecipeError
 from engine.align import dtw
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.config import AnalogyConfig
 from engine.errors import EngineError
 from engine.motion import Motion

@@ -29,7 +29,8 @@ from catalog.recipes import RecipeError
 from engine import kinematics as K
 from engine.align import AlignmentError, dtw
 from engine.analogy import analogize
-from engine.bvh import MAX_DEPTH, MAX_FILE_BYTES, MAX_JOINTS, BvhError, format_bvh, parse_bvh, read_bvh
+from engine.bvh import MAX_DEPTH, MAX_FILE_BYTES, MAX_JOINTS, BvhError, parse_bvh, read_bvh
+from engine.bvh_write import format_bvh
 from engine.config import AnalogyConfig
 from engine.errors import AnalogyError, ConfigError
 from engine.model import Weights

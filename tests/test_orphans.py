@@ -45,7 +45,8 @@ from catalog.enrich import CommitAbandoned, commit_patiently, compute_batch, pre
 from catalog.fsck import fsck
 from catalog.recipe_parse import load_recipe, parse_recipe
 from catalog.store import Catalog
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.motion import Motion
 
 GONE_S = 10.0  # how long a killed command's descendants may outlive it

@@ -21,7 +21,8 @@ from catalog.ingest import ingest
 from catalog.query import query
 from catalog.recipe_parse import load_recipe, parse_recipe
 from catalog.recipes import RecipeError, resolve
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.motion import Motion
 from flows.enrich import enrich, nightly, summary_of
 
