@@ -26,6 +26,9 @@ the result is a plain BVH on the same skeleton (the paper's point against Kovar'
 bones). Frames on which no target is imposed and the root is not shifted are returned bit for
 bit unchanged (with ``glide`` on, the root's ground channels may differ on every frame after a
 contact).
+
+The targets are made in ``foot_targets.py``, the root's vertical shift in ``root_height.py``;
+this module solves the legs and writes the channels.
 """
 
 from __future__ import annotations
@@ -34,15 +37,16 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from . import quat
-from .contacts import Contacts, Feet, FootError, detect_contacts, find_feet, runs
+from .contacts import Contacts, Feet, FootError, detect_contacts, find_feet
+from .foot_targets import contact_targets, lift_targets
 from .glide import glide_root
 from .ik import solve_legs
 from .kinematics import local_rotations, local_translations, world_transforms
 from .metrics import foot_sliding
-from .motion import GROUND, UP, Motion, Skeleton, travelling_root
+from .motion import UP, Motion, Skeleton, travelling_root
+from .root_height import root_height
 
 
 @dataclass(frozen=True)
@@ -161,110 +165,6 @@ class Cleanup:
         return float(np.abs(self.root_shift).max(initial=0.0))
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def _fade(edge: int, ease: int, before: bool, n: int) -> tuple[slice, np.ndarray]:
-    """Frames next to ``edge`` (the ``ease`` before it, or after it) and smoothstep weights on
-    them that approach 1 toward the edge."""
-    if before:
-        lo, hi = max(edge - ease, 0), edge
-        x = (np.arange(lo, hi) - (edge - ease - 1)) / (ease + 1.0)
-    else:
-        lo, hi = edge + 1, min(edge + 1 + ease, n)
-        x = ((edge + ease + 1) - np.arange(lo, hi)) / (ease + 1.0)
-    return slice(lo, hi), _smoothstep(x)
-
-
-def contact_targets(
-    pos: np.ndarray, contacts: Contacts, ease_frames: int, hover: float = 0.0, radius: float = 0.0
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Targets of the foot joints: pinned in contacts, eased around them.
-
-    Per leg, a *foot contact* is a run of frames in which any of its foot joints is planted.
-    Inside it, a planted joint is held at its contact's mean ground position (NOTES: "hold it at
-    the contact's mean position"), or within ``radius`` of it, on the floor: between its rest
-    height and ``hover`` above it; a joint of the same foot that is not
-    planted (the toe before it touches down, the heel after it lifts) is carried along by the
-    planted one's correction, so the foot moves as a whole, and the small difference between
-    the two is eased in over the frames before its own contact and out after it. Before and
-    after the foot contact, its correction fades in and out over ``ease_frames`` (a smoothstep);
-    where the fades of two contacts overlap they are averaged.
-
-    Parameters
-    ----------
-    pos : ndarray, (frames, points, 3)
-        Original world positions of the foot joints, skeleton units.
-    contacts : Contacts
-    ease_frames : int
-    hover : float
-        Skeleton units a planted joint may stay above its rest height.
-    radius : float
-        Skeleton units a planted joint may stray from its contact's mean along the ground.
-
-    Returns
-    -------
-    targets : ndarray, (frames, points, 3)
-        World positions asked for, skeleton units; ``pos`` where not active.
-    active : ndarray of bool, (frames, points)
-    pinned : ndarray, (frames, points)
-        How much each target is held (1 in the foot's contacts, the fade weight around them,
-        0 elsewhere).
-    """
-    n, k = pos.shape[:2]
-    disp = np.zeros_like(pos)  # target - original
-    fade = np.zeros((n, k))  # summed fade weights, to average overlapping fades
-    active = np.zeros((n, k), dtype=bool)
-    rest = contacts.ground.rest
-    for leg in range(len(contacts.feet.sides)):  # a few legs, a few contacts each
-        pts = np.flatnonzero(contacts.feet.leg == leg)
-        on = contacts.mask[:, pts]
-        foot = on.any(axis=1)
-        for s, e in runs(foot):
-            inside = on[s:e]  # (len, q)
-            own = np.zeros((e - s, pts.size, 3))
-            for c, p in enumerate(pts):
-                for a, b in runs(inside[:, c]):
-                    seg = pos[s + a : s + b, p]
-                    # Along the ground: within ``radius`` of the contact's mean (the ankle and toe
-                    # joints of a rolling foot move a little even when the sole does not slide).
-                    off = seg - seg.mean(axis=0)
-                    off[:, UP] = 0.0
-                    norm = np.linalg.norm(off, axis=1, keepdims=True)
-                    pin = seg - off + off * np.minimum(1.0, radius / np.maximum(norm, 1e-300))
-                    # On the floor: raised to the rest height if below it, lowered to within
-                    # ``hover`` of it if above (a heel starting to roll off keeps that much).
-                    pin[:, UP] = np.clip(seg[:, UP], rest[p], rest[p] + hover)
-                    own[a:b, c] = pin - seg
-            carried = (own * inside[..., None]).sum(axis=1) / inside.sum(axis=1)[:, None]
-            d = np.where(inside[..., None], own, carried[:, None])
-            for c in range(pts.size):
-                for a, b in runs(~inside[:, c]):
-                    pull = np.zeros((b - a, 3))
-                    wsum = np.zeros(b - a)
-                    for edge, before in ((b, True), (a - 1, False)):
-                        if 0 <= edge < e - s:  # the joint's own contact borders the gap here
-                            sl, w = _fade(edge, ease_frames, before, e - s)
-                            lo, hi = max(sl.start, a), min(sl.stop, b)
-                            w = w[lo - sl.start : hi - sl.start]
-                            pull[lo - a : hi - a] += w[:, None] * (own[edge, c] - carried[edge])
-                            wsum[lo - a : hi - a] += w
-                    d[a:b, c] += pull / np.maximum(wsum, 1.0)[:, None]
-            disp[s:e, pts] = d
-            active[s:e, pts] = True
-            for edge, before, row in ((s, True, 0), (e - 1, False, -1)):
-                sl, w = _fade(edge, ease_frames, before, n)
-                w = w * ~foot[sl]  # fades stop at the leg's neighbouring contacts
-                disp[sl, pts] += w[:, None, None] * d[row][None]
-                fade[sl, pts] += w[:, None]
-    over = fade > 1.0
-    disp[over] /= fade[over][:, None]
-    pinned = np.where(active, 1.0, np.minimum(fade, 1.0))
-    return pos + disp, active | (fade > 0), pinned
-
-
 def _knee_axes(rot: np.ndarray) -> np.ndarray:
     """Main rotation axis of each of some joints in their own frames, (joints, 3).
 
@@ -282,89 +182,6 @@ def _knee_axes(rot: np.ndarray) -> np.ndarray:
     v = np.stack([r[..., 2, 1], r[..., 0, 2], r[..., 1, 0]], axis=-1)
     _, vecs = np.linalg.eigh(np.einsum("fji,fjk->jik", v, v))
     return vecs[:, :, -1]
-
-
-def _root_shift(targets: np.ndarray, active: np.ndarray, hip: np.ndarray, reach: np.ndarray) -> np.ndarray:
-    """Smallest vertical root shift (frames,) that brings every active target within reach.
-
-    Parameters
-    ----------
-    targets : (frames, points, 3); active : (frames, points) bool
-    hip : (frames, points, 3)
-        Position of the hip of each point's leg.
-    reach : (frames, points) or (points,)
-        Largest hip-to-point distance allowed.
-
-    For each point, shifting the hip by h along +Y keeps |target - hip - h ŷ| <= reach for h in
-    [d_y - s, d_y + s], s = sqrt(reach² - |d_xz|²); the shift nearest 0 in the intersection of
-    these intervals is taken (their midpoint when they do not meet). Points out of reach
-    along the ground (|d_xz| > reach) do not count.
-    """
-    d = targets - hip
-    dx, dz = d[..., GROUND[0]], d[..., GROUND[1]]
-    s2 = reach**2 - dx**2 - dz**2
-    # A target out of reach along the ground cannot be helped by moving the hip up or down
-    # (the nearest it could come is with the hip at the target's height): leave it to the IK.
-    use = active & (s2 > 0.0)
-    s = np.sqrt(np.maximum(s2, 0.0))
-    lo = np.where(use, d[..., UP] - s, -np.inf).max(axis=1)
-    hi = np.where(use, d[..., UP] + s, np.inf).min(axis=1)
-    h = np.clip(0.0, lo, hi)
-    clash = lo > hi
-    h[clash] = 0.5 * (lo[clash] + hi[clash])
-    return np.where(np.isfinite(h), h, 0.0)
-
-
-def _envelope(need: np.ndarray, half: int) -> np.ndarray:
-    """A smooth curve at least as far from 0 as ``need`` (frames,), of the same sign.
-
-    The largest need within ``half`` frames, averaged over the same window: each frame's own
-    need lies in every window averaged at it, so the result never falls short, and the root
-    glides instead of following the per-frame need's kinks.
-    """
-    if half <= 0 or not need.any():
-        return need
-    size = 2 * half + 1
-    out = np.zeros_like(need)
-    for sign in (-1.0, 1.0):
-        part = np.maximum(sign * need, 0.0)
-        if part.any():
-            out += sign * uniform_filter1d(maximum_filter1d(part, size, mode="nearest"), size, mode="nearest")
-    # Where lowering and raising needs meet they cancel in part; keep each frame's own need.
-    return np.where(np.abs(out) >= np.abs(need), out, need)
-
-
-def _lift(
-    pos: np.ndarray,
-    targets: np.ndarray,
-    active: np.ndarray,
-    shift: np.ndarray,
-    contacts: Contacts,
-    usable: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Targets kept off the floor: no foot joint is asked to be below its rest height.
-
-    Inside a foot contact each joint is clamped on its own (the planted one is on the floor
-    already). Elsewhere (the fades, and frames where the clip itself, or the root shift, puts
-    a foot below the floor) the whole foot is raised by its deepest joint's depth, so the ankle
-    and toe targets keep their distance (the bone between them cannot stretch).
-    """
-    rest = contacts.ground.rest
-    # Where each joint would be: its target, or where the root shift alone takes it.
-    where = np.where(active[..., None], targets, pos + np.eye(3)[UP] * shift[:, None, None])
-    depth = np.maximum(rest - where[..., UP], 0.0) * usable
-    targets = where
-    for leg in range(len(contacts.feet.sides)):
-        pts = np.flatnonzero(contacts.feet.leg == leg)
-        planted = contacts.mask[:, pts].any(axis=1)
-        raise_by = np.where(planted, 0.0, depth[:, pts].max(axis=1))
-        targets[:, pts, UP] += raise_by[:, None]
-        active[:, pts] |= (raise_by > 0)[:, None]
-        inside = planted[:, None] & active[:, pts]
-        targets[:, pts, UP] = np.where(inside, np.maximum(targets[:, pts, UP], rest[pts]), targets[:, pts, UP])
-    # Untouched joints keep their original positions as (unused) targets.
-    targets[~active] = pos[~active]
-    return targets, active
 
 
 def _euler_near(order: str, mats: np.ndarray, near: np.ndarray) -> np.ndarray:
@@ -396,10 +213,11 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     -------
     Cleanup
 
-    The stages: targets for the planted joints (``contact_targets``), the legs that can be
-    solved (``_legs``), the root height where a target is out of reach (``_root_height``),
-    lifting joints out of the floor (``_lift``), the IK per leg (``_solve_leg``), and the new
-    rotations and root height written into the channels (``_write_channels``).
+    The stages: targets for the planted joints (``foot_targets.contact_targets``), the legs
+    that can be solved (``_legs``), the root height where a target is out of reach
+    (``root_height.root_height``), lifting joints out of the floor
+    (``foot_targets.lift_targets``), the IK per leg (``_solve_leg``), and the new rotations and
+    root height written into the channels (``_write_channels``).
     """
     params = params or CleanupParams()
     sk = motion.skeleton
@@ -418,9 +236,9 @@ def cleanup(motion: Motion, contacts: Contacts, params: CleanupParams | None = N
     legs = _legs(sk, feet)
     usable = np.isin(feet.leg, [i for i, *_ in legs])
     active &= usable[None, :]
-    shift, up_local = _root_height(motion, contacts, legs, targets, active, pinned, ease, params)
+    shift, up_local = root_height(motion, contacts, legs, targets, active, pinned, ease, params)
     if params.lift:
-        targets, active = _lift(pos, targets, active, shift, contacts, usable)
+        targets, active = lift_targets(pos, targets, active, shift, contacts, usable)
 
     change = np.zeros((n, sk.n_joints))
     edits: dict[str, list[tuple[np.ndarray, int, np.ndarray]]] = {}
@@ -447,54 +265,6 @@ def _legs(sk: Skeleton, feet: Feet) -> list[tuple[int, int, int, int]]:
         if all(len(sk.rotation_orders[j]) == 3 for j in (h, k, a)):
             legs.append((i, h, k, int(a)))
     return legs
-
-
-def _root_height(
-    motion: Motion,
-    contacts: Contacts,
-    legs: list[tuple[int, int, int, int]],
-    targets: np.ndarray,
-    active: np.ndarray,
-    pinned: np.ndarray,
-    ease: int,
-    params: CleanupParams,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The root's vertical shift (frames,), skeleton units, where a planted joint is out of its
-    leg's reach (0 where none is, or without ``params.root``), and the world up axis in the
-    root's parent frame (frames, 3), where its translation lives. Moves ``targets`` of the
-    joints that are not held with the root, in place."""
-    sk, feet, n = motion.skeleton, contacts.feet, motion.n_frames
-    wr, wp = world_transforms(motion)
-    ltr = local_translations(motion)
-    hip_of = np.zeros(feet.n_points, dtype=np.int64)
-    reach = np.full((n, feet.n_points), np.inf)
-    for i, h, k, a in legs:
-        straight = np.linalg.norm(ltr[0, k]) + np.linalg.norm(ltr[0, a])
-        for p in np.flatnonzero(feet.leg == i):
-            j = feet.joints[p]
-            hip_of[p] = h
-            # The toe's reach adds the foot (the ankle's angle is free).
-            limit = straight + (np.linalg.norm(ltr[0, j]) if j != a else 0.0)
-            ext = np.linalg.norm(wp[:, j] - wp[:, h], axis=-1)
-            # Near a straight knee a small reach costs a large bend: each frame may extend only
-            # part of the way it has left, and never beyond the clip's own largest extension.
-            reach[:, p] = np.minimum(ext.max(), ext + params.reach * (limit - ext))
-    root = travelling_root(sk, [motion])
-    up_local = np.zeros((n, 3))
-    up_local[:, UP] = 1.0
-    if sk.parents[root] >= 0:
-        up_local = np.einsum("fba,fb->fa", wr[:, sk.parents[root]], up_local)
-    cols = sk.position_columns[root]
-    needed_axes = np.abs(up_local).max(axis=0) > 1e-12
-    shift = np.zeros(n)
-    if params.root and legs and np.all(cols[needed_axes] >= 0):
-        limit = params.max_root_shift * contacts.ground.scale
-        need = np.clip(_root_shift(targets, active, wp[:, hip_of], reach), -limit, limit)
-        shift = _envelope(need, ease)
-        # A foot that is not held follows the root down (or up), in proportion: otherwise a
-        # straight swing leg would have to bend a lot to keep its foot where it was.
-        targets[..., UP] += np.where(active, (1.0 - pinned) * shift[:, None], 0.0)
-    return shift, up_local
 
 
 def _solve_leg(
