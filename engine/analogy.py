@@ -4,8 +4,8 @@ reports an ``AnalogyResult`` with its ``Diagnostics`` (``diagnostics.py``).
 
 1. ``represent``: every clip as a DOF matrix (§3.1, ``represent.py``).
 2. ``align_warp``: align A' to A and A to B by slope-limited DTW and compose them (§3.2,
-   NOTES 13), so both examples are sampled once per B frame; warp them onto B's timeline
-   (``warp.py``).
+   NOTES 13), or step to step by foot strikes (``cycles.py``), so both examples are sampled
+   once per B frame; warp them onto B's timeline (``on_b.py``, ``warp.py``).
 3. ``fit_transform``: judge the example pairs (``pairs.py``), fit a(t), b(t) per DOF
    (§3.3–3.4, ``model.py``) and transform B (§3.5, Eq. 7).
 4. ``retime``: analogise the timing curves, refine and invert them, and resample B̃' onto
@@ -25,16 +25,15 @@ each A matches B (``relevance.py``). What depends on the examples alone is prepa
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
 from .config import AnalogyConfig
 from .contacts import Feet, FootError, detect_contacts, estimate_ground, find_feet, retime_contacts
-from .cycles import Strikes, a_cycles, cycle_map, follow, foot_strikes, is_cyclic, sample, unwrap
 from .diagnostics import AnalogyResult, Diagnostics, renumbered
 from .errors import AnalogyError
-from .examples import ExampleSet, align, check_frames, check_match, features_of, prepare, trimmed
+from .examples import ExampleSet, check_frames, check_match, prepare, trimmed
 from .features import pose_features
 from .footskate import CleanupParams, OwnSliding, cleanup_own, own_foot_sliding
 from .gate import shares
@@ -42,12 +41,13 @@ from .kinematics import body_height
 from .metrics import foot_sliding, penetration
 from .model import LinearModel, fit
 from .motion import Motion, travelling_root
+from .on_b import OnB, examples_on_b
 from .pairs import SCORE_WEIGHTS, PairScore, judge, verdict
 from .relevance import Relevance, below, dof_joints, mismatch, point_joints, point_speeds, relevance, spread_mismatch
 from .represent import Layout, from_matrix, to_matrix
 from .stages import StageTimer
 from .timing import Retiming, invert, retime
-from .warp import compose, resample, source_times, warp
+from .warp import resample
 
 
 def analogize(
@@ -128,7 +128,7 @@ def transfer(examples: ExampleSet, b: Motion, *, range_b: tuple[int | None, int 
         diag = _begun(examples, b.n_frames)
         height = body_height(b)
         floor = np.where(layout.angular, 1e-2, 1e-3 * height)
-        on_b = _examples_on_b(examples, b, feet, diag)
+        on_b = examples_on_b(examples, b, feet, diag)
         rel = _relevance(examples, on_b, b, height, diag)
 
     with timer("fit_transform"):
@@ -197,60 +197,7 @@ def _find_feet(b: Motion, config: AnalogyConfig) -> Feet | None:
         return None  # a skeleton without recognisable feet: no cleanup, said in the diagnostics
 
 
-@dataclass
-class _OnB:
-    """The example pairs on B's timeline, per pair: a list with one entry per A cycle used (one
-    entry without cycles). ``wa``, ``wap``: A and A' DOF matrices sampled once per B frame;
-    ``sa``, ``sap``: their timing curves S_A, S_A' (§3.6); ``at``: the A frame (fractional,
-    within A) each B frame sees; ``slopes``: the slope limits the timing fit needs (B side, A'
-    side)."""
-
-    wa: list[list[np.ndarray]] = field(default_factory=list)
-    wap: list[list[np.ndarray]] = field(default_factory=list)
-    sa: list[list[np.ndarray]] = field(default_factory=list)
-    sap: list[list[np.ndarray]] = field(default_factory=list)
-    at: list[list[np.ndarray]] = field(default_factory=list)
-    slopes: list[tuple[int, int]] = field(default_factory=list)
-
-
-def _examples_on_b(examples: ExampleSet, b: Motion, feet: Feet | None, diag: Diagnostics) -> _OnB:
-    """§3.2: align each A to B (or cycle to cycle) and warp both examples onto B's timeline
-    through the prepared A'→A alignments."""
-    config, layout = examples.config, examples.layout
-    fb = features_of(b, layout, config.align)
-    n_b = b.n_frames
-    out = _OnB()
-    strikes = _strikes(examples, b, feet, diag)
-    for p, (ma, map_) in enumerate(zip(examples.a, examples.a_prime, strict=True)):
-        al_apa = examples.apa[p]
-        xa, xap = examples.xa[p], examples.xap[p]
-        if strikes is not None:
-            ap_of_a = source_times(al_apa.path_x, al_apa.path_y, map_.n_frames, ma.n_frames)[0]
-            got, need = _by_cycles(xa, xap, ap_of_a, strikes[p], strikes[-1], n_b, layout.delta, config)
-            for lst, per_pair in zip(got, (out.wa, out.wap, out.sa, out.sap, out.at), strict=True):
-                per_pair.append(lst)
-            out.slopes.append((need, al_apa.slope))
-        else:
-            al_ab = align(examples.feats_a[p], fb, config.slope, config.band, f"A{p}->B", _Into(diag))
-            ap_b = compose((al_apa.path_x, al_apa.path_y), (al_ab.path_x, al_ab.path_y))
-            out.wa.append([warp(xa, al_ab.path_x, al_ab.path_y, n_b, layout.delta)])
-            out.wap.append([warp(xap, ap_b[0], ap_b[1], n_b, layout.delta)])
-            times = source_times(al_ab.path_x, al_ab.path_y, ma.n_frames, n_b)[0]
-            out.sa.append([times])
-            out.at.append([times])
-            out.sap.append([source_times(ap_b[0], ap_b[1], map_.n_frames, n_b)[0]])
-            out.slopes.append((al_ab.slope, al_apa.slope))
-    return out
-
-
-class _Into:
-    """Lets ``examples.align`` write a target's alignment costs straight into its diagnostics."""
-
-    def __init__(self, diag: Diagnostics):
-        self.costs, self.slopes, self.widened = diag.alignment_costs, diag.slopes, diag.widened
-
-
-def _relevance(examples: ExampleSet, on_b: _OnB, b: Motion, height: float, diag: Diagnostics) -> Relevance:
+def _relevance(examples: ExampleSet, on_b: OnB, b: Motion, height: float, diag: Diagnostics) -> Relevance:
     """Each example entry's weight and the trust in the examples (``relevance.py``), on B's
     timeline per DOF column; said in the diagnostics per pair."""
     config, layout = examples.config, examples.layout
@@ -294,7 +241,7 @@ def _relevance(examples: ExampleSet, on_b: _OnB, b: Motion, height: float, diag:
 
 
 def _transform(
-    on_b: _OnB,
+    on_b: OnB,
     rel: Relevance,
     xa: list[np.ndarray],
     xb: np.ndarray,
@@ -335,7 +282,7 @@ def _transform(
 
 
 def _retime(
-    on_b: _OnB, rel: Relevance, bt: np.ndarray, n_b: int, layout: Layout, config: AnalogyConfig, diag: Diagnostics
+    on_b: OnB, rel: Relevance, bt: np.ndarray, n_b: int, layout: Layout, config: AnalogyConfig, diag: Diagnostics
 ) -> tuple[Retiming, np.ndarray]:
     """§3.6 when ``config.retime``: B̃ resampled onto B''s own timeline; else B's timeline.
 
@@ -359,54 +306,6 @@ def _retime(
         curve = np.concatenate([[0.0], np.cumsum(mid * rate + (1.0 - mid))])
         retiming = Retiming(b_prime_of_b=curve, b_of_b_prime=invert(curve))
     return retiming, resample(bt, retiming.b_of_b_prime, layout.delta)
-
-
-def _by_cycles(
-    xa: np.ndarray,
-    xap: np.ndarray,
-    ap_of_a: np.ndarray,
-    st_a: Strikes,
-    st_b: Strikes,
-    n_b: int,
-    delta: np.ndarray,
-    config: AnalogyConfig,
-) -> tuple[tuple[list[np.ndarray], ...], int]:
-    """One pair on B's timeline by cycles (``cycles.py``): per A cycle used, A and A' sampled
-    once per B frame, their timing curves S_A, S_A' (§3.6) and the A frame of each B frame;
-    and the slope limit the timing
-    fit needs (the largest local A'/A rate ratio, at least ``config.slope``)."""
-    got: tuple[list[np.ndarray], ...] = ([], [], [], [], [])
-    need = config.slope
-    for c in a_cycles(st_a, config.cycles_per_pair):
-        ta, ra = cycle_map(st_b, n_b, st_a, c, xa.shape[0])
-        tap, rap = follow(ta, ra, ap_of_a)
-        values = (sample(xa, ta, ra, delta), sample(xap, tap, rap, delta), unwrap(ta, ra), unwrap(tap, rap), ta)
-        for lst, v in zip(got, values, strict=True):
-            lst.append(v)
-        ratio = rap / ra
-        need = max(need, int(np.ceil(max(ratio.max(), 1.0 / max(ratio.min(), 1e-9)))))
-    return got, need
-
-
-def _strikes(examples: ExampleSet, b: Motion, feet: Feet | None, diag: Diagnostics) -> list[Strikes] | None:
-    """Foot strikes of every A (prepared) and of B (last) when the analogy aligns cycle to
-    cycle, else None.
-
-    ``config.cycles == "auto"``: when B and every A show at least ``cycles.MIN_STEPS``
-    alternating steps (locomotion); otherwise, and for skeletons without recognised feet, the
-    DTW of §3.2. The choice and the step counts are in the diagnostics.
-    """
-    config = examples.config
-    diag.alignment = "dtw"
-    if config.cycles == "off" or feet is None or examples.strikes is None:
-        return None
-    found = [*examples.strikes, foot_strikes(b, feet)]
-    diag.steps = {"a": [s.n_steps for s in found[:-1]], "b": found[-1].n_steps}
-    if not all(is_cyclic(s) for s in found):
-        return None
-    diag.alignment = "cycles"
-    diag.steps["a_cycles"] = [len(a_cycles(s, config.cycles_per_pair)) for s in found[:-1]]
-    return found
 
 
 def _judge_pairs(
