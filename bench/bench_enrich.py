@@ -92,7 +92,8 @@ def build(work: Path, n: int) -> Path:
 
     from catalog.ingest import ingest
     from catalog.store import Catalog
-    from engine.bvh import read_bvh, write_bvh
+    from engine.bvh import read_bvh
+    from engine.bvh_write import write_bvh
     from engine.motion import Motion
 
     base = work / f"base-{n}"
@@ -340,7 +341,7 @@ def child_loop(a: dict) -> dict:
     from multiprocessing import get_context
 
     from catalog.enrich import prepare
-    from catalog.recipes import load_recipe
+    from catalog.recipe_parse import load_recipe
     from catalog.store import Catalog
 
     recipe = load_recipe(a["recipe"])
@@ -380,7 +381,7 @@ def child_commits(a: dict) -> dict:
 
     import catalog.enrich as ce  # its commit_outcomes, as _instrument times it
     from catalog.enrich import Outcome, batches, prepare
-    from catalog.recipes import load_recipe
+    from catalog.recipe_parse import load_recipe
     from catalog.runs import RunSummary, save_run
     from catalog.store import Catalog
 

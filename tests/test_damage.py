@@ -27,7 +27,7 @@ from catalog.enrich import commit_outcomes, compute_batch, prepare
 from catalog.fsck import fsck
 from catalog.ingest import ingest, stage
 from catalog.query import query
-from catalog.recipes import parse_recipe
+from catalog.recipe_parse import parse_recipe
 from catalog.runs import process_started
 from catalog.schema import INDEX_SCHEMA
 from engine.motion import Motion, Skeleton
@@ -480,7 +480,7 @@ def test_fsck_lists_and_repair_removes_every_temp_file_and_nothing_else(cat):
 
 
 def test_ingest_fails_a_file_the_commit_would_refuse_and_commits_the_rest(tmp_path, clip):
-    from engine.bvh import write_bvh
+    from engine.bvh_write import write_bvh
 
     src = tmp_path / "src"
     src.mkdir()

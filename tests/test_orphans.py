@@ -43,9 +43,10 @@ from subprocs import MANA, WAIT_S, Procs, child_env
 
 from catalog.enrich import CommitAbandoned, commit_patiently, compute_batch, prepare
 from catalog.fsck import fsck
-from catalog.recipes import load_recipe, parse_recipe
+from catalog.recipe_parse import load_recipe, parse_recipe
 from catalog.store import Catalog
-from engine.bvh import read_bvh, write_bvh
+from engine.bvh import read_bvh
+from engine.bvh_write import write_bvh
 from engine.motion import Motion
 
 GONE_S = 10.0  # how long a killed command's descendants may outlive it
