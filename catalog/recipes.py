@@ -98,6 +98,9 @@ class Resolved:
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
+PLAN_LEAVES = ("descriptor",)
+
+
 def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
     """Find the recipe's example pairs and targets; refuse empty queries and examples whose
     skeletons differ (targets on another skeleton fail one by one, later). A target that is an
@@ -125,6 +128,9 @@ def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
     if len(skeletons) > 1:
         raise recipe_error(src, "examples", f"example clips have {len(skeletons)} different skeletons")
     targets = select(table, recipe.target_tags, recipe.target_any, kind=recipe.target_kind)
+    # A target's row as the plan keeps it, without its descriptor: 423 numbers a clip that no
+    # step of a run reads, and as Python floats 26 KiB a target (260 MiB at 10,000 targets).
+    targets = targets.drop_columns([c for c in PLAN_LEAVES if c in targets.column_names])
     excluded = set(recipe.exclude)
     rows = [r for r in targets.to_pylist() if not excluded & set(r["tags"])]
     if not rows:
