@@ -3,14 +3,19 @@
 The descriptor is two parts, each a flat float vector:
 
 * **content** — what the body does, whatever the style: per point below the travelling root
-  (joints, then End Sites), the spread over time of its position relative to the root in the
-  root's heading frame (x y z) and the amplitude of that motion in four frequency bands
-  (``BANDS_HZ``: a wave and a raise of the hand move it as far, at different rates); then the
-  root's forward, sideways and vertical speed, its turning rate and |turning rate| (rad/s), and
-  its height above the clip's lowest point. Lengths are divided by the body's
-  height (``kinematics.body_height``), so an actor's size does not count; positions are
-  relative to the root in a frame that turns with it, so where the clip stands and which way
-  it faces do not count; statistics over time, so its length and phase do not count either.
+  (joints, then End Sites), its share of the body's motion along each axis of the root's
+  heading frame (x y z: the point's RMS velocity along the axis over the whole body's,
+  ``velocity_shares``) and the amplitude of its motion relative to the root in four frequency
+  bands (``BANDS_HZ``: a wave and a raise of the hand move it as far, at different rates); then
+  the root's forward, sideways and vertical speed, how far it turns over the clip (its net
+  change of heading, rad), its |turning rate| (rad/s), and its height above the clip's lowest
+  point. Lengths are divided by the body's height (``kinematics.body_height``), so an actor's
+  size does not count; positions are relative to the root in a frame that turns with it, so
+  where the clip stands and which way it faces do not count; statistics over time, so its
+  phase does not count either. The shares say which parts move which way, not how far or how
+  fast — the style's business: a tired wave and a brisk one both move the hand sideways, a
+  raise moves it up (in the spirit of the relational features of Müller, Röder & Clausen 2005,
+  which compare motions by what the limbs do, not by their numeric trajectories).
 * **style** — how it does it (``style_features``): per joint below the root, the mean and
   spread of its local rotation as a rotation vector (radians) relative to a reference, then the
   cadence (steps/s). Local rotations below the root carry no heading or position.
@@ -32,10 +37,10 @@ from .contacts import ContactParams, FootError, detect_contacts
 from .kinematics import body_height, local_rotations, positions, world_transforms
 from .motion import GROUND, UP, Motion, travelling_root
 
-DESCRIPTOR_VERSION = "1"
+DESCRIPTOR_VERSION = "2"
 SLOTS = 32  # points (content) and joints (style) per descriptor
-POINT_FEATURES = 3 + 4  # position spread (x y z), amplitude in each of 4 frequency bands
-ROOT_FEATURES = 6  # forward, lateral, vertical speed; turning rate; |turning rate|; root height
+POINT_FEATURES = 3 + 4  # share of the body's motion (x y z), amplitude in each of 4 frequency bands
+ROOT_FEATURES = 6  # forward, lateral, vertical speed; net heading change; |turning rate|; root height
 CONTENT_LENGTH = SLOTS * POINT_FEATURES + ROOT_FEATURES
 STYLE_LENGTH = SLOTS * 6 + 1
 LENGTH = CONTENT_LENGTH + STYLE_LENGTH
@@ -48,10 +53,10 @@ _S = CONTENT_LENGTH
 # (bench/bench_similar.py); weight 0 keeps a block stored but out of the distance.
 BLOCKS: dict[str, tuple[tuple[str, np.ndarray, float, bool], ...]] = {
     "content": (
-        ("position spread", (np.arange(_P).reshape(SLOTS, -1)[:, :3]).ravel(), 1.0, False),
+        ("motion shares", (np.arange(_P).reshape(SLOTS, -1)[:, :3]).ravel(), 1.5, False),
         ("frequency bands", (np.arange(_P).reshape(SLOTS, -1)[:, 3:]).ravel(), 0.5, False),
         ("root speed", _P + np.arange(3), 0.0, False),
-        ("turning rate", _P + np.array([3]), 1.0, False),
+        ("heading change", _P + np.array([3]), 1.0, False),
         ("turning, absolute", _P + np.array([4]), 0.0, False),
         ("root height", _P + np.array([5]), 0.0, False),
     ),
@@ -108,6 +113,7 @@ def _slots(x: np.ndarray) -> np.ndarray:
 
 
 BANDS_HZ = (0.0, 1.0, 2.0, 4.0, 8.0)
+SMOOTH_S = 0.1  # s, the moving average before velocities (``velocity_shares``)
 
 
 def bands(x: np.ndarray, frame_time: float) -> np.ndarray:
@@ -121,6 +127,25 @@ def bands(x: np.ndarray, frame_time: float) -> np.ndarray:
     ok = (which >= 0) & (which < len(BANDS_HZ) - 1)
     np.add.at(out, which[ok], spec[ok].sum(axis=-1))
     return np.sqrt(2 * out.T) / n
+
+
+def velocity_shares(x: np.ndarray, frame_time: float) -> np.ndarray:
+    """Each point's share of the body's motion along each axis: x (frames, points, 3), returns
+    (points, 3), dimensionless, of unit Euclidean norm over all points and axes (zeros when
+    nothing moves): the RMS velocity of each coordinate over the whole body's.
+
+    Velocities are differences of x smoothed by a moving average over ``SMOOTH_S`` (the
+    capture's jitter, which differencing amplifies, does not count; the frame rate does not
+    matter). Not from the spectrum: a clip that ends elsewhere than it starts has a jump in its
+    periodic extension, whose leakage the (2πf)² weight of a derivative would make dominate.
+    """
+    k = int(np.clip(round(SMOOTH_S / frame_time), 1, len(x)))
+    c = np.cumsum(np.concatenate([np.zeros((1, *x.shape[1:])), x]), axis=0)
+    smooth = (c[k:] - c[:-k]) / k
+    if len(smooth) < 2:
+        return np.zeros(x.shape[1:])
+    rms = np.sqrt((np.diff(smooth, axis=0) ** 2).mean(axis=0)) / frame_time
+    return rms / max(float(np.sqrt((rms**2).sum())), 1e-12)
 
 
 def heading(m: Motion, root: int) -> np.ndarray:
@@ -151,17 +176,16 @@ def content_features(m: Motion) -> np.ndarray:
     rot[:, gx, gx], rot[:, gx, gz] = c, -s
     rot[:, gz, gx], rot[:, gz, gz] = s, c
     rel = np.einsum("fab,fpb->fpa", rot, p[:, keep] - p[:, root : root + 1]) / size
-    # The quick part of each point's motion: what a moving average over SMOOTH_S leaves. A wave
-    # and a raise of the hand move it as far; only the wave moves it quickly.
-    per_point = np.concatenate([rel.std(axis=0), bands(rel, m.frame_time)], axis=1)
+    per_point = np.concatenate([velocity_shares(rel, m.frame_time), bands(rel, m.frame_time)], axis=1)
     if m.n_frames > 1:
         v_root = np.einsum("fab,fb->fa", rot[:-1], np.diff(p[:, root], axis=0)) / m.frame_time / size
         turn = np.angle(np.exp(1j * np.diff(yaw))) / m.frame_time
     else:
         v_root, turn = np.zeros((1, 3)), np.zeros(1)
     height = (p[:, root, UP] - p[:, keep, UP].min()) / size
-    root_part = [v_root[:, gz].mean(), v_root[:, gx].mean(), np.abs(v_root[:, UP]).mean(), turn.mean(),
-                 np.abs(turn).mean(), height.mean()]
+    # How far it turns, not how fast: a slow (elderly) turn and a brisk one turn as far.
+    root_part = [v_root[:, gz].mean(), v_root[:, gx].mean(), np.abs(v_root[:, UP]).mean(),
+                 turn.sum() * m.frame_time, np.abs(turn).mean(), height.mean()]
     return np.concatenate([_slots(per_point), root_part])
 
 
