@@ -21,7 +21,7 @@ from catalog.ingest import stage
 from catalog.similar import neighbours
 from catalog.store import Catalog
 from engine.bvh import read_bvh
-from engine.descriptor import CONTENT_LENGTH, LENGTH, PARTS, describe, part_points
+from engine.descriptor import CONTENT_LENGTH, DESCRIPTOR_VERSION, LENGTH, PARTS, describe, nearest, part_points
 from engine.motion import Motion
 from tests.catalogs import BANDAI, sample_catalog
 
@@ -81,7 +81,7 @@ def test_ingest_stores_the_descriptor(cat):
     row = clips.filter(pa.compute.equal(clips.column("name"), "dataset-2_run_normal_001")).to_pylist()[0]
     want = describe(read_bvh(BANDAI / "dataset-2_run_normal_001.bvh"))
     np.testing.assert_array_equal(np.array(row["descriptor"], dtype=np.float32), want)
-    assert row["descriptor_version"] == "1"
+    assert row["descriptor_version"] == DESCRIPTOR_VERSION == "2"
 
 
 def test_neighbours_by_content_and_style(cat):
@@ -171,6 +171,60 @@ def test_fsck_repairs_a_missing_descriptor_with_a_record_and_names_a_damaged_one
     assert sound.tolist().count(False) == 2
 
 
+def test_fsck_replaces_a_descriptor_of_an_older_version_with_a_record(tmp_path):
+    """A row from before a change of definition is not damage: readers leave it out, fsck names
+    no problem, and --repair computes the current one as a record (the row stays as it was)."""
+    cat = Catalog.create(tmp_path / "cat")
+    staged = []
+    for name in ("walk_normal_001", "wave-right-hand_normal_001"):
+        path = BANDAI / f"dataset-2_{name}.bvh"
+        s = stage(path, read_bvh(path), [f"content:{name.rsplit('_', 2)[0]}"], {})
+        staged.append(s)
+    old = StagedClip({**staged[0].row, "descriptor_version": "1"}, staged[0].motion)
+    cat.commit([old, StagedClip(staged[1].row, staged[1].motion)])
+    oid = staged[0].row["clip_id"]
+    _, sound = descriptors.matrix(Catalog(cat.root).clips())
+    assert sound.tolist() == [c != oid for c in Catalog(cat.root).clips().column("clip_id").to_pylist()]
+    assert descriptors.missing(Catalog(cat.root)) == [oid]
+    assert not [p for p in fsck(Catalog(cat.root)).problems if oid in p]
+    with pytest.raises(Exception, match="has no descriptor"):
+        neighbours(Catalog(cat.root), oid, 1)
+    repaired = fsck(Catalog(cat.root), repair=True)
+    assert [r.split(":")[0] for r in repaired.repaired] == [oid]
+    fresh = Catalog(cat.root)
+    clips = fresh.clips()
+    row = clips.filter(pa.compute.equal(clips.column("clip_id"), oid)).to_pylist()[0]
+    assert row["descriptor_version"] == DESCRIPTOR_VERSION
+    np.testing.assert_array_equal(np.array(row["descriptor"], dtype=np.float32), describe(staged[0].motion))
+    assert neighbours(fresh, oid, 1)[0].clip_id == staged[1].row["clip_id"]
+    assert fsck(fresh, repair=True).repaired == []
+
+
+def _content_precision(points: np.ndarray, labels: np.ndarray, which: str, k: int = 5) -> float:
+    """Mean share of the k nearest others of the clips labelled ``which`` that share its label."""
+    hits = []
+    for i in np.flatnonzero(labels == which):
+        order = nearest(points, points[i], k + 1)
+        hits.append(np.mean(labels[order[order != i][:k]] == which))
+    return float(np.mean(hits))
+
+
+@pytest.mark.skipif(not DATASET2.is_dir(), reason="the developer set is not here")
+def test_one_hand_waves_and_raises_find_their_own_content():
+    """On the held-out half (none of it tuned on): a left-hand wave's nearest are left-hand
+    waves, not left-hand raises, and the other way round (version 1 of the descriptor: 0.77 and
+    0.51, bench/RESULTS.md)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from bench_similar import labelled
+
+    x, content, _, half = labelled()
+    held = half == "held"
+    points, labels = part_points(x[held], "content"), content[held]
+    assert _content_precision(points, labels, "wave-left-hand") >= 0.9
+    assert _content_precision(points, labels, "raise-up-left-hand") >= 0.85
+    assert _content_precision(points, labels, "wave-right-hand") >= 0.85
+
+
 @pytest.mark.skipif(not DATASET2.is_dir(), reason="the developer set is not here")
 def test_precision_on_the_held_out_half_of_dataset2():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
@@ -178,5 +232,5 @@ def test_precision_on_the_held_out_half_of_dataset2():
 
     x, content, style, half = labelled()
     held = half == "held"
-    assert precision_at(part_points(x[held], "content"), content[held]) >= 0.8
+    assert precision_at(part_points(x[held], "content"), content[held]) >= 0.9
     assert precision_at(part_points(x[held], "style", content[held]), style[held]) >= 0.75
