@@ -49,18 +49,21 @@ _P = SLOTS * POINT_FEATURES
 _S = CONTENT_LENGTH
 # The blocks of each part and their weights in a distance (``scaled``): a block is centred
 # and divided by its RMS spread over the clips compared (``columnwise``: each column by its
-# own spread, z-scores), then weighted. Chosen on the tuning half of the Bandai developer set
-# (bench/bench_similar.py); weight 0 keeps a block stored but out of the distance.
-BLOCKS: dict[str, tuple[tuple[str, np.ndarray, float, bool], ...]] = {
+# own spread, z-scores), but by no less than its floor (in the block's units), then weighted.
+# Chosen on the tuning half of the Bandai developer set (bench/bench_similar.py); weight 0
+# keeps a block stored but out of the distance. The heading change's floor: a drift of less
+# than π/8 (22.5°) over a clip is not a turn, and in a catalog where nothing turns, z-scores
+# would make such drift the largest difference of all (dataset-2's spread is 0.66 rad).
+BLOCKS: dict[str, tuple[tuple[str, np.ndarray, float, bool, float], ...]] = {
     "content": (
-        ("motion shares", (np.arange(_P).reshape(SLOTS, -1)[:, :3]).ravel(), 1.5, False),
-        ("frequency bands", (np.arange(_P).reshape(SLOTS, -1)[:, 3:]).ravel(), 0.5, False),
-        ("root speed", _P + np.arange(3), 0.0, False),
-        ("heading change", _P + np.array([3]), 1.0, False),
-        ("turning, absolute", _P + np.array([4]), 0.0, False),
-        ("root height", _P + np.array([5]), 0.0, False),
+        ("motion shares", (np.arange(_P).reshape(SLOTS, -1)[:, :3]).ravel(), 1.5, False, 0.0),
+        ("frequency bands", (np.arange(_P).reshape(SLOTS, -1)[:, 3:]).ravel(), 0.5, False, 0.0),
+        ("root speed", _P + np.arange(3), 0.0, False, 0.0),
+        ("heading change", _P + np.array([3]), 1.0, False, np.pi / 8),
+        ("turning, absolute", _P + np.array([4]), 0.0, False, 0.0),
+        ("root height", _P + np.array([5]), 0.0, False, 0.0),
     ),
-    "style": (("rotations and cadence", np.arange(_S, LENGTH), 1.0, True),),
+    "style": (("rotations and cadence", np.arange(_S, LENGTH), 1.0, True, 0.0),),
 }
 
 # Contacts for cadence by height alone: a sliding foot fails the speed test, so a B' that slides
@@ -200,18 +203,18 @@ def describe(m: Motion) -> np.ndarray:
 def scaled(x: np.ndarray, part: str) -> np.ndarray:
     """One part of descriptors x (n, ``LENGTH``) as points whose Euclidean distances compare
     clips (n, columns of the part's weighted blocks): each block of ``BLOCKS[part]`` centred
-    and divided by its RMS spread over the n clips (for a block of one column: z-scored), times
-    its weight. A block that does not vary stays 0."""
+    and divided by its RMS spread over the n clips (for a block of one column: z-scored) or its
+    floor, whichever is larger, times its weight. A block that does not vary stays 0."""
     x = np.asarray(x, dtype=np.float64)
     if not len(x):
-        return np.zeros((0, sum(len(c) for _, c, w, _ in BLOCKS[part] if w)))
+        return np.zeros((0, sum(len(c) for _, c, w, _, _ in BLOCKS[part] if w)))
     out = []
-    for _, cols, weight, columnwise in BLOCKS[part]:
+    for _, cols, weight, columnwise, floor in BLOCKS[part]:
         if weight == 0:
             continue
         b = x[:, cols] - x[:, cols].mean(axis=0)
         rms = np.sqrt((b**2).mean(axis=0)) if columnwise else np.sqrt((b**2).sum(axis=1).mean())
-        out.append(b * (weight / np.maximum(rms, 1e-9)))
+        out.append(b * (weight / np.maximum(rms, max(floor, 1e-9))))
     return np.concatenate(out, axis=1)
 
 
