@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -84,8 +85,26 @@ def synthetic(n: int, seed: int = 0) -> pa.Table:
         clip_id=pa.array(ids), name=pa.array(ids), skeleton_id=pa.array(["s0"] * n), tags=tags,
         descriptor=pa.FixedSizeListArray.from_arrays(pa.array(x.ravel()), LENGTH),
         descriptor_version=pa.array([DESCRIPTOR_VERSION] * n),
+        digest=pa.array([f"{i:064x}" for i in range(n)]), kind=pa.array(["captured"] * n),
+        shard=pa.array(["shard-synthetic.h5"] * n), batch=pa.array(["synthetic"] * n),
+        joints=pa.array([22] * n, pa.int32()), channels=pa.array([132] * n, pa.int32()),
+        frames=pa.array([300] * n, pa.int32()), fps=pa.array([30.0] * n), duration=pa.array([10.0] * n),
+        ingested_at=pa.array([0] * n, pa.timestamp("us", tz="UTC")),
     )
-    return pa.table({name: cols[name] for name in INDEX_SCHEMA.names})
+    return pa.table({name: cols[name] for name in INDEX_SCHEMA.names}).cast(INDEX_SCHEMA)
+
+
+def synthetic_catalog(root: Path, n: int, parts: int = 10) -> list[str]:
+    """A catalog at root whose index is ``synthetic(n)`` in ``parts`` parts (no shards: `mana
+    similar` reads only the index), as a catalog from before commit records reads; its clip ids."""
+    from catalog import Catalog
+
+    cat = Catalog.create(root)
+    table = synthetic(n)
+    step = -(-n // parts)
+    for k in range(parts):
+        pq.write_table(table.slice(k * step, step), cat.index_dir / f"part-20260101T{k:06d}-synthetic.parquet")
+    return table.column("clip_id").to_pylist()
 
 
 def speed(n: int, queries: int) -> dict[str, float]:

@@ -65,7 +65,7 @@ def damage(values: pa.Array) -> np.ndarray:
     lengths = pc.fill_null(pc.list_value_length(values), 0).to_numpy(zero_copy_only=False)
     wrong = valid & (lengths != LENGTH)
     why[wrong] = [f"has {k} values, not {LENGTH}" for k in lengths[wrong]]
-    flat = pc.list_flatten(values).to_numpy(zero_copy_only=False).astype(np.float64)
+    flat = pc.list_flatten(values).to_numpy(zero_copy_only=False)
     owner = pc.list_parent_indices(values).to_numpy(zero_copy_only=False)
     bad = np.zeros(n, dtype=bool)
     bad[owner[~np.isfinite(flat)]] = True
@@ -86,10 +86,12 @@ def belonging(index: pa.Table, records: pa.Table) -> pa.Table:
 def joined(table: pa.Table, records: pa.Table) -> pa.Table:
     """The clips' table with ``descriptor`` (and its version) taken from the newest sound
     record of the current version where the row's own is not sound and current."""
+    if not records.num_rows:  # nothing to take (and a check of every row's values is not free)
+        return table
     own_ok = (damage(table.column("descriptor").combine_chunks()) == "") & np.asarray(
         pc.fill_null(pc.equal(table.column("descriptor_version"), DESCRIPTOR_VERSION), False)
     )
-    if own_ok.all() or not records.num_rows:
+    if own_ok.all():
         return table
     recs = records.filter(pc.equal(records.column("descriptor_version"), DESCRIPTOR_VERSION))
     recs = recs.filter(pa.array(damage(recs.column("descriptor").combine_chunks()) == ""))

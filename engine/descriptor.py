@@ -212,10 +212,25 @@ def scaled(x: np.ndarray, part: str) -> np.ndarray:
     for _, cols, weight, columnwise, floor in BLOCKS[part]:
         if weight == 0:
             continue
-        b = x[:, cols] - x[:, cols].mean(axis=0)
-        rms = np.sqrt((b**2).mean(axis=0)) if columnwise else np.sqrt((b**2).sum(axis=1).mean())
-        out.append(b * (weight / np.maximum(rms, max(floor, 1e-9))))
+        b = x[:, cols]  # a copy, centred and scaled in place: at 100,000 clips each pass counts
+        b -= b.mean(axis=0)
+        ss = np.einsum("ij,ij->j", b, b) if columnwise else np.einsum("ij,ij->", b, b)
+        b *= weight / np.maximum(np.sqrt(ss / len(b)), max(floor, 1e-9))
+        out.append(b)
     return np.concatenate(out, axis=1)
+
+
+def group_means(v: np.ndarray, which: np.ndarray, n_groups: int) -> np.ndarray:
+    """The mean row of v (n, d) over each group (n_groups, d): ``which`` (n,) the group of each
+    row, in [0, n_groups); an empty group's mean is 0. By sorted runs (``np.add.at`` is an
+    unbuffered loop: seconds at 100,000 rows)."""
+    out = np.zeros((n_groups, v.shape[1]))
+    if not len(v):
+        return out
+    order = np.argsort(which, kind="stable")
+    present, starts, count = np.unique(which[order], return_index=True, return_counts=True)
+    out[present] = np.add.reduceat(v[order], starts, axis=0) / count[:, None]
+    return out
 
 
 def part_points(x: np.ndarray, by: str, groups: np.ndarray | None = None) -> np.ndarray:
@@ -227,29 +242,23 @@ def part_points(x: np.ndarray, by: str, groups: np.ndarray | None = None) -> np.
     its own; a group of one clip is centred by the mean of all). Without any group named, the
     style part is compared as it is.
     """
-    x = np.asarray(x, dtype=np.float64)
     if by == "content":
         return scaled(x, "content")
+    x = np.array(x, dtype=np.float64)  # a copy: the style part is centred in place below
     g = np.full(len(x), "", dtype=object) if groups is None else np.asarray(groups, dtype=object)
     names, which = np.unique(g.astype(str), return_inverse=True)
     known = names != ""
     if known.any():
-        c = scaled(x, "content")
-        count = np.bincount(which, minlength=len(names)).astype(float)
-        centres = np.zeros((len(names), c.shape[1]))
-        np.add.at(centres, which, c)
-        centres /= np.maximum(count, 1)[:, None]
         lost = ~known[which]
         if lost.any():  # n x groups distances: a few groups, however many clips
+            c = scaled(x, "content")
+            centres = group_means(c, which, len(names))
             d2 = ((c[lost, None, :] - centres[None, known, :]) ** 2).sum(axis=-1)
             which[lost] = np.flatnonzero(known)[np.argmin(d2, axis=1)]
         style = x[:, PARTS["style"]]
-        means = np.zeros((len(names), style.shape[1]))
-        np.add.at(means, which, style)
+        means = group_means(style, which, len(names))
         size = np.bincount(which, minlength=len(names))
-        means /= np.maximum(size, 1)[:, None]
         means[size < 2] = style.mean(axis=0)  # a clip alone in its group: nothing to centre it by
-        x = x.copy()
         x[:, PARTS["style"]] -= means[which]
     return scaled(x, "style")
 
