@@ -11,14 +11,17 @@ and raise-up-left-hand held out). The descriptor's blocks and weights were chose
 "held" is reported. Style is centred by the clips' content labels (their ``content:`` tags).
 
 Speed: a synthetic index of N clips (random descriptors, N/20 content groups), ``Space.of``
-once (the preparation a browser keeps), then queries by content and by style.
+once (the preparation a browser keeps), then queries by content and by style; then the whole
+`mana similar` command on a catalog of that index, with its search space cached and without.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -125,10 +128,56 @@ def speed(n: int, queries: int) -> dict[str, float]:
     return out
 
 
+def command_wall(n: int, runs: int) -> dict[str, float]:
+    """Seconds of the whole `mana similar CLIP -k 10` command (a new process) on a catalog of
+    ``synthetic_catalog(n)``: medians with its search space cached ("hit") and without (the space
+    removed before each run, so the command prepares and keeps it: "miss", what every query
+    paid before the cache), the first run (it also writes the index snapshot), the floor
+    (`python -c "import catalog.similar"`), and in one process the parts of a hit."""
+    from catalog import Catalog
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "cat"
+        ids = synthetic_catalog(root, n)
+        clip = ids[n // 2]
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+        def wall(*args: str) -> float:
+            t = time.perf_counter()
+            r = subprocess.run([sys.executable, *args], capture_output=True, text=True, env=env, timeout=900)
+            if r.returncode:
+                raise SystemExit(f"mana similar failed: {r.stderr.strip()}")
+            return time.perf_counter() - t
+
+        cmd = ("-m", "mana.cli", "similar", clip, "-c", str(root), "-k", "10", "--format", "ids")
+        out = {"first_s": wall(*cmd)}
+        out["hit_s"] = float(np.median([wall(*cmd) for _ in range(runs)]))
+        misses = []
+        for _ in range(runs):
+            for p in (root / "cache").glob("space-*.arrow"):
+                p.unlink()
+            misses.append(wall(*cmd))
+        out["miss_s"] = float(np.median(misses))
+        out["import_s"] = float(np.median([wall("-c", "import catalog.similar") for _ in range(runs)]))
+        t = time.perf_counter()
+        cat = Catalog(root)
+        cat.clips()
+        out["clips_s"] = time.perf_counter() - t
+        t = time.perf_counter()
+        space = Space.cached(cat, "s0", "content")
+        out["cached_s"] = time.perf_counter() - t
+        t = time.perf_counter()
+        space.query(clip, 10, "content")
+        out["query_s"] = time.perf_counter() - t
+        out["space_mib"] = sum(p.stat().st_size for p in (root / "cache").glob("space-*.arrow")) / 2**20
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--clips", type=int, default=100_000, help="synthetic index size for the speed test")
     p.add_argument("--queries", type=int, default=20)
+    p.add_argument("--runs", type=int, default=3, help="whole `mana similar` commands timed per case")
     p.add_argument("--no-write", action="store_true")
     args = p.parse_args(argv)
     from machine import cpu_model, publish
@@ -145,6 +194,22 @@ def main(argv: list[str] | None = None) -> int:
         f"Speed, {args.clips:,} synthetic clips of {LENGTH} float32 values: `Space.of` {s['prepare_s']:.2f} s once; "
         f"a query of 10 by content {s['content_ms_median']:.1f} ms median ({s['content_ms_max']:.1f} max), "
         f"by style {s['style_ms_median']:.1f} ms median ({s['style_ms_max']:.1f} max), {args.queries} queries each.",
+    ]
+    w = command_wall(args.clips, args.runs)
+    lines += [
+        "",
+        f"The whole command, `mana similar CLIP -c CAT -k 10 --format ids` (a new process), on a catalog of those "
+        f"{args.clips:,} clips (10 index parts, no shards: the command reads only the index), median of "
+        f"{args.runs}: {w['hit_s']:.2f} s with its search space cached in `CAT/cache/` "
+        f"({w['space_mib']:.0f} MiB, catalog/spacecache.py); {w['miss_s']:.2f} s without it (removed before each "
+        f"run: the command prepares the space and keeps it, as every query prepared it before the cache); the "
+        f"first run {w['first_s']:.2f} s (it writes the index snapshot too). Of a cached query, in one process: "
+        f"`Catalog.clips()` {w['clips_s']:.2f} s (the index snapshot, checked), `Space.cached` "
+        f"{w['cached_s']:.2f} s (the space read, its SHA-256 checked), the query {w['query_s'] * 1e3:.0f} ms; "
+        f"starting Python with the modules it needs (`python -c \"import catalog.similar\"`) alone takes "
+        f"{w['import_s']:.2f} s. Target ≤ 0.1 s a command: "
+        + ("met." if w["hit_s"] <= 0.1 else "missed — the floor is the interpreter, its imports and the index, "
+           "not the search: only a process that stays up (a browser's `Space`) answers in milliseconds."),
     ]
     head = (
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {cpu_model()}, {os.cpu_count()} cores (shared). "

@@ -18,7 +18,7 @@ import pyarrow.compute as pc
 
 from engine.motion import Motion
 
-from . import descriptors, tagedits
+from . import descriptors, spacecache, tagedits
 from .atomic import ATOMIC_TMP, listdir
 from .derivations import batch_of, check_records
 from .errors import SHARD_ERRORS, CatalogError, first_line
@@ -104,6 +104,8 @@ def fsck(catalog: Catalog, repair: bool = False, recompute: bool = False, sample
     _check_tag_records(catalog, table, report, rel)
     _check_snapshots(catalog, table, report, rel)
     _check_cache(catalog, report, rel)
+    for path, line, damaged in spacecache.survey(catalog):
+        (report.problems if damaged else report.notes).append(f"{rel(path)}: {line}")
     _check_foreign(catalog, report, rel)
     live = _check_runs(catalog, report, rel)
     if recompute:

@@ -111,6 +111,8 @@ class SpaceFiles:
         for path in self.cache_dir.glob(f"{self.prefix(key)}*.arrow"):
             try:
                 meta, table = self._open(path)
+            except FileNotFoundError:
+                continue  # replaced by another query meanwhile
             except (OSError, pa.ArrowException, ValueError) as e:
                 log.warning("%s: search space ignored (%s); it is rebuilt", path, str(e).splitlines()[0])
                 continue
@@ -157,3 +159,21 @@ class SpaceFiles:
             return (meta["skeleton_id"], meta["by"])
         except (OSError, pa.ArrowException, ValueError, KeyError, TypeError):
             return None
+
+
+def survey(catalog: Catalog) -> list[tuple[Path, str, bool]]:
+    """Each space file of the catalog's cache with what it is, and whether that is a problem
+    (`mana fsck`): (path, one line, damaged). Call after ``catalog.clips()``."""
+    files = SpaceFiles(catalog.cache_dir)
+    out = []
+    for path in files.paths():
+        meta, why = files.check(path)
+        if meta is None:
+            out.append((path, f"a search space that cannot be used ({why}); never served, rebuilt by the next "
+                              "`mana similar`; delete it", True))  # fmt: skip
+            continue
+        current = meta.get("key") == state_key(catalog, meta.get("skeleton_id"), str(meta.get("by")))
+        what = "the current index's" if current else "an earlier index's (replaced by the next `mana similar`)"
+        out.append((path, f"search space by {meta.get('by')} of skeleton {meta.get('skeleton_id')}, "
+                          f"{meta['clips']:,} clips: {what} (a cache)", False))  # fmt: skip
+    return out
