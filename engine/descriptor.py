@@ -23,7 +23,10 @@ The descriptor is two parts, each a flat float vector:
 Points and joints fill ``SLOTS`` slots in skeleton order (zeros beyond a small skeleton,
 truncated beyond a large one), so every clip's descriptor has ``LENGTH`` values; two clips
 are comparable when they share a skeleton layout. Change of definition: bump
-``DESCRIPTOR_VERSION`` (the catalog records it beside every descriptor).
+``DESCRIPTOR_VERSION`` (the catalog records it beside every descriptor) and keep ``LENGTH``
+(the index schema's fixed-size list). Version 2 replaced version 1's position spreads by the
+motion shares and its mean turning rate by the net heading change (bench/RESULTS.md,
+"Similar clips").
 """
 
 from __future__ import annotations

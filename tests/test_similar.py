@@ -21,7 +21,17 @@ from catalog.ingest import stage
 from catalog.similar import neighbours
 from catalog.store import Catalog
 from engine.bvh import read_bvh
-from engine.descriptor import CONTENT_LENGTH, DESCRIPTOR_VERSION, LENGTH, PARTS, describe, nearest, part_points
+from engine.descriptor import (
+    CONTENT_LENGTH,
+    DESCRIPTOR_VERSION,
+    LENGTH,
+    PARTS,
+    ROOT_FEATURES,
+    describe,
+    nearest,
+    part_points,
+    velocity_shares,
+)
 from engine.motion import Motion
 from tests.catalogs import BANDAI, sample_catalog
 
@@ -62,6 +72,25 @@ def test_descriptor_ignores_heading_position_and_size():
     np.testing.assert_allclose(big[PARTS["content"]], d[PARTS["content"]], rtol=1e-4, atol=1e-4)
     other = describe(read_bvh(BANDAI / "dataset-2_run_normal_001.bvh"))
     assert np.abs(other[:CONTENT_LENGTH] - d[:CONTENT_LENGTH]).max() > 0.05  # a run is not a walk
+
+
+def test_velocity_shares_say_which_point_moves_which_way_not_how_fast():
+    t = np.arange(300) / 30.0
+    x = np.zeros((300, 3, 3))
+    x[:, 0, 0] = 0.1 * t  # point 0: sideways at 0.1 /s
+    x[:, 1, 1] = 0.2 * t  # point 1: up at 0.2 /s; point 2 still
+    want = np.array([[1.0, 0, 0], [0, 2.0, 0], [0, 0, 0]]) / np.sqrt(5.0)
+    np.testing.assert_allclose(velocity_shares(x, 1 / 30.0), want, atol=1e-9)
+    np.testing.assert_allclose(velocity_shares(3.0 * x, 1 / 30.0), want, atol=1e-9)  # vigour does not count
+    np.testing.assert_allclose(velocity_shares(x[::4], 4 / 30.0), want, atol=1e-9)  # nor the frame rate
+    assert not velocity_shares(np.ones((5, 2, 3)), 0.1).any() and velocity_shares(x[:1], 0.1).shape == (3, 3)
+
+
+def test_heading_change_is_how_far_a_clip_turns():
+    turn = CONTENT_LENGTH - ROOT_FEATURES + 3
+    left = describe(read_bvh(BANDAI / "dataset-2_walk-turn-left_normal_001.bvh"))[turn]
+    straight = describe(read_bvh(BANDAI / "dataset-2_walk_normal_001.bvh"))[turn]
+    assert 1.3 < left < 2.2 and abs(straight) < 0.3  # rad: a left turn of ~100°, a straight walk
 
 
 @pytest.fixture(scope="module")
