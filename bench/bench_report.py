@@ -158,8 +158,20 @@ def main() -> None:
     ap.add_argument("--targets", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--write", action="store_true", help=f"put the section into {RESULTS.name}")
+    ap.add_argument(
+        "--page",
+        type=Path,
+        help="only time this report folder's index.html (a real run's: `mana report -o DIR`, or CAT/reports/...)",
+    )
     args = ap.parse_args()
     when = datetime.now(UTC)
+    if args.page is not None:
+        page = args.page / "index.html" if args.page.is_dir() else args.page
+        n = 50 * len(list(page.parent.glob("clips/*.js")))  # a far row: about the middle target
+        res = measure(page, args.runs, n)
+        for k, v in res.items():
+            print(f"{k}: median {statistics.median(v):.0f} ms (all: {', '.join(f'{x:.0f}' for x in v)})")
+        return
     lines = [
         "| targets | folder | index.html | files | write_report | writer's RSS growth | load event | "
         "first player draw | select a row (new clip file) | far row (filter, click) | sort 1 column | next page |",
