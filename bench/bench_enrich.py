@@ -554,11 +554,14 @@ class ExternalCluster:
 # -- the parent -----------------------------------------------------------------------------
 
 
+CHILD_TIMEOUT = 1800.0  # s; main raises it to 1 s a target (10,000 took over 30 min at load 5-36)
+
+
 def _run(cmd: list, log: Path) -> tuple[float, subprocess.CompletedProcess]:
     """Run a process with this checkout's code and no inherited Prefect/Dask settings; its
     wall time, and its output (also kept in ``log``)."""
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=1800)
+    p = subprocess.run(cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=CHILD_TIMEOUT)
     wall = time.perf_counter() - t0
     log.write_text(p.stdout + "\n--- stderr ---\n" + p.stderr)
     return wall, p
@@ -654,6 +657,8 @@ def main() -> int:
     if a.merge:
         print(report(merge([json.loads(p.read_text()) for p in a.merge]), a.batches.split(",")))
         return 0
+    global CHILD_TIMEOUT
+    CHILD_TIMEOUT = max(CHILD_TIMEOUT, float(a.targets))
     work = a.work or Path(tempfile.mkdtemp(prefix="bench-enrich-"))
     work.mkdir(parents=True, exist_ok=True)
     batches = a.batches.split(",")[: 1 if a.quick else None]
