@@ -18,13 +18,21 @@ from __future__ import annotations
 
 import atexit
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 STOP_S = 15.0  # for the keeper to stop the API once told to
 NEW_DB = 8 * 2**20  # a new prefect.db with its write-ahead log: 4.7 MB measured (Prefect 3)
+
+# How Prefect's ``SubprocessASGIServer`` starts its temporary server (Prefect 3).
+SERVER_ENV = {"PREFECT_UI_ENABLED": "0", "PREFECT__SERVER_EPHEMERAL": "1", "PREFECT__SERVER_FINAL": "1"}
+# Unless the user's settings say otherwise: automations (the triggers and the actions they
+# take) need someone to define them on an API that outlives a command; this one does not.
+SERVER_DEFAULTS = {"PREFECT_SERVER_SERVICES_TRIGGERS_ENABLED": "false"}
 
 _pending: subprocess.Popen | None = None  # a keeper started, its URL not read yet
 
@@ -35,51 +43,140 @@ class LocalApiError(OSError):
 
 
 def keep() -> None:
-    """(The keeper process.) Start Prefect's temporary API, print its URL on one line, and stop it
-    when standard input ends. On failure, print ``error: ...`` and exit 1."""
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # so that `finally` stops the API
-    # The pipe to the command carries the one line; the server inherits standard output, and
-    # what it writes there goes where the command's errors go, not into a pipe nobody reads
-    # (a full pipe would stall the server).
+    """(The keeper process.) Serve Prefect's temporary API in this process, print its URL on one
+    line once it answers, and stop it when standard input ends. On failure, print ``error: ...``
+    and exit 1.
+
+    Prefect's own ``SubprocessASGIServer`` would import Prefect's server here only to start
+    another Python that imports it again: one import of the server (half the start-up, 10 s on a
+    busy machine) and one process fewer when the keeper serves the same application,
+    ``prefect.server.api.server:create_app`` as an ephemeral server, with uvicorn itself. Its
+    socket is bound before the start, on a port the system chose: no port is taken twice.
+    """
+    import socket
+    import threading
+
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    # The pipe to the command carries the one line; what the server writes on standard output goes
+    # where the command's errors go, not into a pipe nobody reads (a full pipe would stall it).
     to_command = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
     # The server's libraries log through the root logger: SQLAlchemy's error for each request
     # cut short as the server stops (at the end of every interrupted run) is none of the user's.
     os.environ.setdefault("PREFECT_LOGGING_ROOT_LEVEL", "CRITICAL")
-    server = _server_class()()
+    # What Prefect's temporary server is started with: no UI, the ephemeral set of services.
+    os.environ.update(SERVER_ENV)
+    for k, v in SERVER_DEFAULTS.items():
+        os.environ.setdefault(k, v)
     try:
-        server.start()
-        print(server.api_url, file=to_command, flush=True)
-        sys.stdin.buffer.read()
+        # Its room on the disk was checked by the command (``room_for_prefect``) before it started this.
+        db = _own_database(Path(os.environ["PREFECT_HOME"]))
+        new = db is not None and not db.exists()
+        if new:
+            _from_template(db)
+        sock = socket.socket()
+        sock.bind(("127.0.0.1", 0))
+        import uvicorn
+
+        config = uvicorn.Config(
+            "prefect.server.api.server:create_app", factory=True, log_level="error", lifespan="on"
+        )
+        server = uvicorn.Server(config)
     except Exception as e:  # noqa: BLE001 - said to the command, which raises it as one line
-        print("error: " + " ".join(str(e).split())[:500], file=to_command, flush=True)
+        _say(to_command, "error: " + " ".join(str(e).split())[:500])
         sys.exit(1)
+    url = f"http://127.0.0.1:{sock.getsockname()[1]}/api"
+
+    def tell_and_wait() -> None:
+        while not (server.started or server.should_exit or done.is_set()):
+            time.sleep(0.05)
+        if server.started:
+            if new:
+                _to_template(db)  # before the run writes to it: the template holds no run
+            _say(to_command, url)
+            sys.stdin.buffer.read()
+        server.should_exit = True
+
+    done = threading.Event()
+    threading.Thread(target=tell_and_wait, daemon=True).start()
+    try:
+        server.run(sockets=[sock])
     finally:
-        server.stop()
+        done.set()
+    if not server.started:
+        _say(to_command, "error: its server's start-up failed (see its log above)")
+        sys.exit(1)
+
+
+def _say(to_command, line: str) -> None:
+    try:
+        print(line, file=to_command, flush=True)
+    except OSError:  # the command is gone
+        pass
+
+
+def _own_database(home: Path) -> Path | None:
+    """The temporary API's SQLite database when it is Prefect's default one in ``home`` (not a
+    database of the user's configuration, which mana leaves alone), else None."""
+    from prefect.settings import get_current_settings
+
+    url = get_current_settings().server.database.connection_url
+    url = url.get_secret_value() if url is not None else None
+    db = home / "prefect.db"
+    return db if url in (None, f"sqlite+aiosqlite:///{db}") else None
+
+
+def template_path() -> Path:
+    """A migrated, empty Prefect database of this Prefect version, per user: a new catalog's
+    temporary API starts from a copy of it rather than running Prefect's migrations (about as
+    long as the rest of the API's start-up). Keyed on Prefect's version, whose migrations made it;
+    Prefect's start-up still checks the copy is at the head of its migrations."""
+    import prefect
+
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return cache / "mana" / f"prefect-{prefect.__version__}.db"
+
+
+def _from_template(db: Path) -> None:
+    template = template_path()
+    if not template.is_file():
+        return
+    part = db.with_name(db.name + ".part")
+    try:
+        db.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(template, part)
+        part.replace(db)  # whole or not at all: Prefect migrates a missing database itself
+    except OSError:
+        part.unlink(missing_ok=True)
+
+
+def _to_template(db: Path) -> None:
+    """Keep a copy of the database just migrated, as the template of the next new one (SQLite's
+    backup: consistent though the server has it open); nothing if it cannot be written."""
+    import sqlite3
+
+    template = template_path()
+    if template.exists():
+        return
+    part = template.with_name(f"{template.name}.{os.getpid()}.part")
+    try:
+        template.parent.mkdir(parents=True, exist_ok=True)
+        with sqlite3.connect(db) as src, sqlite3.connect(part) as dst:
+            src.backup(dst)
+        dst.close()
+        src.close()
+        part.replace(template)
+    except (OSError, sqlite3.Error):
+        part.unlink(missing_ok=True)
 
 
 def room_for_prefect(home: Path) -> None:
     """A ``DiskFull`` naming Prefect's database unless it has room to be written: SQLite on a
-    full disk fails the server's start, and Prefect takes that exit (status 3, as for a port
-    already taken) as a cue to start it again, until its start-up timeout (two minutes)."""
+    full disk fails the server's start in the middle of its migrations, said as a traceback."""
     from catalog.space import RUN_RESERVE, check_room
 
     db = home / "prefect.db"
     check_room(db, 0 if db.exists() else NEW_DB, RUN_RESERVE)
-
-
-def _server_class() -> type:
-    from prefect.server.api.server import SubprocessASGIServer
-    from prefect.settings import get_current_settings
-
-    class Server(SubprocessASGIServer):
-        """Prefect's temporary API server, whose every (re)start first checks the disk."""
-
-        def _run_uvicorn_command(self):
-            room_for_prefect(Path(get_current_settings().home))
-            return super()._run_uvicorn_command()
-
-    return Server
 
 
 def start_local_api(address: str | None = None) -> None:
