@@ -5,7 +5,8 @@ files, `--runner dask` without prefect-dask says what to install, and the progre
 what it waits for while Prefect starts.
 
 One small catalog per module (four sample clips and two real enrich runs of one short target
-each, one with stderr on a pseudo-terminal): the Prefect start is paid twice, not per test.
+each, one with stderr on a pseudo-terminal): the Prefect start is paid twice, not per test,
+and on a migrated Prefect database.
 """
 
 from __future__ import annotations
@@ -118,13 +119,16 @@ def _ids(cat: Path, *selection: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def cat(tmp_path_factory) -> dict:
+def cat(tmp_path_factory, warm_prefect) -> dict:
     """A catalog of four sample clips (all tagged LONG_TAG), enriched by two real runs: the run
-    clip with stderr on a terminal, then the raise-up-left-hand clip with stderr on a pipe."""
+    clip with stderr on a terminal, then the raise-up-left-hand clip with stderr on a pipe.
+    Prefect's state in the catalog is a migrated one (conftest's ``warm_prefect``): the progress
+    line says what it waits for however long the start takes."""
     root = tmp_path_factory.mktemp("habits") / "cat"
     env = _env(MANA_CATALOG=str(root))
     p = _mana("ingest", *FILES, "--tag", LONG_TAG, env=env)
     assert p.returncode == 0, p.stderr
+    warm_prefect(root)
     [walk], [elderly] = _examples(root)
     runs = {}
     for name, on_tty, target in (("habits-tty", True, "run"), ("habits-pipe", False, "raise-up-left-hand")):
@@ -208,7 +212,7 @@ def test_mana_catalog_is_every_command_s_default(tmp_path):
     q = _mana("query", "-c", tmp_path / "other", "--format", "json", env=env)
     assert json_rows(q.stdout) == []
     # neither: one line, naming both ways
-    for verb in (["query"], ["ingest", FILES[0]], ["runs"], ["report", "-o", tmp_path / "r.html"], ["init"]):
+    for verb in (["query"], ["ingest", FILES[0]], ["runs"], ["report", "-o", tmp_path / "r"], ["init"]):
         p = _mana(*verb)
         assert p.returncode == 2 and "no catalog: give --catalog CAT or set MANA_CATALOG" in p.stderr, p.stderr
         assert len(p.stderr.strip().splitlines()) == 1
@@ -235,7 +239,7 @@ def test_runs_lists_the_real_runs_newest_first(cat, tmp_path):
     assert [r["recipe"] for r in runs] == ["habits-pipe", "habits-tty"]
     for r in runs:
         assert r["status"] == "completed" and (r["computed"], r["failed"], r["targets"]) == (1, 0, 1)
-        assert Path(r["report"]).is_file() and Path(r["report"]).parent == root / "reports"
+        assert Path(r["report"]).is_file() and Path(r["report"]).parent.parent == root / "reports"
         assert (root / "runs" / f"{r['run_id']}.json").is_file()
         assert r["started_at"] <= r["finished_at"]
     table = _mana("runs", "-c", root)
@@ -377,5 +381,6 @@ def test_enrich_ends_saying_where_its_report_went(cat):
         last = out.splitlines()[-1]
         assert last.startswith("report: "), out
         report = Path(last.removeprefix("report: "))
-        assert report.is_file() and report.parent == cat["root"] / "reports" and report.name.startswith(name)
+        assert report.is_file() and report.name == "index.html" and report.parent.parent == cat["root"] / "reports"
+        assert report.parent.name.startswith(name)
         assert "<html" in report.read_text()[:200]

@@ -3,8 +3,9 @@
 - SIGKILL a `mana enrich` mid-run: the catalog stays consistent, the rerun finishes exactly
   the rest (reusing the results it finds in CAT/cache/results) and ends with the same B'
   clips, bit for bit, as a clean run in another catalog.
-- A real dask cluster (scheduler + one worker on 127.0.0.1) gives the same clips as the local
-  thread runner.
+- A real dask cluster (`dask scheduler` and two `dask worker` processes on 127.0.0.1) shares
+  the catalog's path, both workers compute, every B' is committed once, and the clips are the
+  process pool's.
 - The nightly deployment carries its schedule and parameters; `mana serve` against a real
   `prefect server` runs it on schedule and the catalog gets the derived clips.
 
@@ -30,17 +31,17 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
-from catalogs import BANDAI, COPIES, N_SAMPLES, N_TARGETS, RECIPE, TARGET_CLIPS, copy_catalog, crowded_catalog
-from subprocs import BIN, MANA, WAIT_S, child_env, signal_group
+from catalogs import COPIES, N_SAMPLES, N_TARGETS, RECIPE, TARGET_CLIPS, copy_catalog, sample_catalog
+from subprocs import BIN, MANA, WAIT_S, Procs, child_env, signal_group
 
 from catalog.enrich import prepare
 from catalog.fsck import fsck
 from catalog.identity import motion_digest
-from catalog.ingest import ingest
 from catalog.recipes import load_recipe
 from catalog.store import Catalog
 
 DASK = shutil.which("dask", path=str(BIN)) or "dask"
+SERVED = ("walk_normal_001", "walk_elderly_001", "wave-right-hand_normal_001", "raise-up-right-hand_normal_001")
 
 
 # -- processes ------------------------------------------------------------------------------
@@ -60,12 +61,12 @@ def _enrich_args(cat: Path, *extra) -> list:
 
 
 @pytest.fixture(scope="module")
-def base_catalog(tmp_path_factory) -> Path:
-    """The sample clips plus perturbed copies of the five the recipe targets."""
-    cat = crowded_catalog(tmp_path_factory.mktemp("pipeline"))
-    the_plan = prepare(Catalog(cat), load_recipe(RECIPE))
+def base_catalog(crowded) -> Path:
+    """The sample clips plus perturbed copies of the five the recipe targets (conftest's
+    ``crowded``: copied before anything is run on it)."""
+    the_plan = prepare(Catalog(crowded), load_recipe(RECIPE))
     assert len(the_plan.todo) == N_TARGETS and not the_plan.done
-    return cat
+    return crowded
 
 
 def _derived(cat: Path) -> dict[str, dict]:
@@ -83,40 +84,28 @@ def _by_target(rows: dict[str, dict]) -> dict[str, tuple[str, str]]:
     return out
 
 
-# -- the Prefect server ---------------------------------------------------------------------
-
-
 @pytest.fixture(scope="module")
-def prefect_server(tmp_path_factory):
-    """A real `prefect server start` on 127.0.0.1 with its own PREFECT_HOME; its API URL."""
-    from flows.prefect_env import start_server
-
-    home = tmp_path_factory.mktemp("prefect-server")
-    port = _free_port()
-    with pytest.MonkeyPatch.context() as mp:  # start_server copies os.environ: scrub it for the child
-        for k in [k for k in os.environ if k.startswith("PREFECT_")]:
-            mp.delenv(k)
-        mp.setenv("PREFECT_LOGGING_LEVEL", "WARNING")
-        server = start_server(port, home)
-    family = []
+def reference(base_catalog, prefect_server, tmp_path_factory) -> tuple[Path, dict]:
+    """A clean run of the recipe on a copy of the base catalog, as a user with a server runs it
+    (default runner: threads at this size; default batch size), that the killed, dask and
+    process-pool runs are compared with: (its catalog, its JSON summary). Read only."""
+    tmp = tmp_path_factory.mktemp("reference")
+    ref = copy_catalog(base_catalog, tmp / "catalog")
+    env = child_env(PREFECT_API_URL=prefect_server, PREFECT_HOME=str(tmp / "prefect-home"))
+    ps = Procs(tmp)
     try:
-        yield f"http://127.0.0.1:{port}/api"
+        clean = ps.json(ps.start("clean", _enrich_args(ref), env), "clean")
     finally:
-        try:
-            family = psutil.Process(server.pid).children(recursive=True)
-        except psutil.NoSuchProcess:
-            pass
-        server.terminate()  # the server shares pytest's process group: end it by pid
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait(timeout=WAIT_S)
-        for c in family:
-            try:
-                c.kill()
-            except psutil.Error:
-                pass
+        ps.close()
+    assert clean["computed"] == N_TARGETS and clean["failed"] == 0 and clean["cached"] == 0
+    assert clean["task_runner"] == "ThreadPoolTaskRunner"  # `--runner local` on a small job
+    assert clean["prefect"]["api"] == prefect_server
+    assert len(_derived(ref)) == N_TARGETS  # every B' is a distinct clip
+    assert fsck(Catalog(ref)).clean
+    return ref, clean
+
+
+# -- the Prefect server (``prefect_server``, conftest.py) ------------------------------------
 
 
 def _api(url: str, path: str, body: dict | None = None):
@@ -137,15 +126,21 @@ def _cache_keys(cat: Path) -> set[str]:
     return {p.stem for p in (cat / "cache" / "results").rglob("*.npz") if not p.name.startswith(".tmp-")}
 
 
-@pytest.mark.parametrize("runner, load", [("local", 0), ("processes", 0), ("processes", 4)])
-def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, procs, tmp_path, runner, load):
+# Threads and a process pool are told of the Ctrl-C differently (the pool's workers leave it to
+# the command and must be stopped mid-batch), so each is run; the pool under a load of 4 busy
+# processes only: that is where its workers were once joined on their batches (16 s on 2
+# cores), and an idle machine exercises the same code with a timing easier to meet.
+@pytest.mark.parametrize("runner, load", [("threads", 0), ("processes", 4)])
+def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(
+    base_catalog, warm_prefect, procs, tmp_path, runner, load
+):
     """A Ctrl-C in the terminal (SIGINT to the command's process group): the command ends with one
     line and status 130, not tracebacks of a temporary Prefect API that the same Ctrl-C stopped
     nor Prefect's "Crash detected!"; at once, even with ``load`` busy processes on the machine
     (its pool's workers, which leave Ctrl-C to the command, were joined on their batches: 16 s at a
     load of 4 on 2 cores); its record says so; nothing of its family is left; the catalog is
     whole; a rerun does the rest."""
-    cat = copy_catalog(base_catalog, tmp_path / runner)
+    cat = warm_prefect(copy_catalog(base_catalog, tmp_path / runner))
     ingest_parts = _parts(cat)
     args = _enrich_args(cat, "--batch-size", "2", "--runner", runner)
     p = procs.start("interrupted", args, child_env(), ctrl_c=True)
@@ -166,7 +161,9 @@ def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, p
     for b in busy:
         procs.stop(b, grace=5)
     assert rc == 130, err[-3000:]
-    lines = err.strip().splitlines()
+    # A target's warning (the run's one line per target with warnings) may come before the
+    # Ctrl-C: it is the run's own output, not noise of the interruption.
+    lines = [line for line in err.strip().splitlines() if "| WARNING | Flow run" not in line]
     assert lines[0].startswith("prefect: temporary local API"), err[-3000:]  # said before the run
     interrupted = "mana enrich: interrupted; what was committed stays, the same command does the rest"
     assert lines[1:] == [interrupted], err[-3000:]
@@ -185,8 +182,8 @@ def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(base_catalog, p
     assert rerun["computed"] + rerun["cached"] == N_TARGETS - len(done)
 
 
-def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_server, procs, tmp_path):
-    cat = copy_catalog(base_catalog, tmp_path / "killed")
+def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, reference, warm_prefect, procs, tmp_path):
+    cat = warm_prefect(copy_catalog(base_catalog, tmp_path / "killed"))
     keys = {j.key: j.target for j in prepare(Catalog(cat), load_recipe(RECIPE)).todo}
     assert len(keys) == N_TARGETS
     ingest_parts = _parts(cat)
@@ -237,12 +234,9 @@ def test_killed_enrich_resumes_and_matches_a_clean_run(base_catalog, prefect_ser
     print(f"\nkilled after {len(done)} of {N_TARGETS} committed; rerun: {rerun['computed']} computed, "
           f"{rerun['cached']} from the cache")  # fmt: skip
 
-    # A clean single run in a second catalog built the same way (other batch size, via a server).
-    ref = copy_catalog(base_catalog, tmp_path / "reference")
-    clean = procs.json(procs.start("clean", _enrich_args(ref), child_env(PREFECT_API_URL=prefect_server)), "clean")
-    assert clean["computed"] == N_TARGETS and clean["failed"] == 0
+    # The clean single run in a second catalog built the same way (other batch size, via a server).
+    ref, _ = reference
     resumed, reference = _derived(cat), _derived(ref)
-    assert len(reference) == N_TARGETS  # every B' is a distinct clip
     assert {c: r["digest"] for c, r in resumed.items()} == {c: r["digest"] for c, r in reference.items()}
     assert _by_target(resumed) == _by_target(reference)
     assert set(rerun["clips"]) | set(done) == set(reference)
@@ -284,79 +278,124 @@ def _temporary_servers_under(pid: int) -> list[int]:
     return out
 
 
-def test_dask_cluster_gives_the_same_clips_as_local_threads(base_catalog, prefect_server, procs, tmp_path):
+def _start_cluster(procs, tmp_path: Path, workers: int) -> tuple[str, list[subprocess.Popen]]:
+    """``dask scheduler`` and ``workers`` separate ``dask worker`` processes (one thread each, with
+    their nannies) on 127.0.0.1, as a user starts them; the scheduler's address and the workers,
+    once all of them have joined."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     # The cluster knows no Prefect API: the tasks use the one their flow's settings name.
-    cluster_env = child_env(PREFECT_HOME=str(tmp_path / "worker-prefect-home"))
-    sched = procs.start(
-        "scheduler", [DASK, "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard"], cluster_env
-    )
-    worker = procs.start(
-        "worker",
-        [DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-         "--local-directory", tmp_path / "dask-worker"],
-        cluster_env,
-    )  # fmt: skip
+    env = child_env(PREFECT_HOME=str(tmp_path / "worker-prefect-home"))
+    sched = procs.start("scheduler", [DASK, "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard"], env)
+    started = [
+        procs.start(f"worker-{i}", [DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                    "--no-dashboard", "--local-directory", tmp_path / f"dask-worker-{i}"], env)
+        for i in range(workers)
+    ]  # fmt: skip
     from distributed import Client
 
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 90
     while True:  # the scheduler may not listen yet
         assert sched.poll() is None, procs.output("scheduler")[1][-3000:]
         try:
             with Client(address, timeout=5) as client:
-                client.wait_for_workers(1, timeout=max(1.0, deadline - time.monotonic()))
-                assert len(client.scheduler_info()["workers"]) == 1
+                client.wait_for_workers(workers, timeout=max(1.0, deadline - time.monotonic()))
+                assert len(client.scheduler_info()["workers"]) == workers
             break
         except OSError:
-            assert time.monotonic() < deadline, "the dask scheduler did not answer within 60 s"
+            assert time.monotonic() < deadline, f"the dask cluster did not have {workers} workers within 90 s"
             time.sleep(0.5)
     procs.note_family()
-    assert worker.poll() is None
+    assert all(w.poll() is None for w in started)
+    return address, started
 
-    cat_local = copy_catalog(base_catalog, tmp_path / "local")
-    cat_dask = copy_catalog(base_catalog, tmp_path / "dask")
-    local_env = child_env(PREFECT_API_URL=prefect_server, PREFECT_HOME=str(tmp_path / "local-prefect-home"))
-    local = procs.json(procs.start("local", [*_enrich_args(cat_local), "--runner", "local"], local_env), "local")
-    before = _analogize_tasks_on(address)
+
+def _tasks_per_worker(address: str) -> dict[str, int]:
+    """Tasks each worker of the cluster has run, by worker address."""
+    from distributed import Client
+
+    with Client(address, timeout=30) as c:
+        return c.run(lambda dask_worker: dask_worker.state.executed_count)
+
+
+def _part_rows(cat: Path) -> list[dict]:
+    """Every row of every committed index part, as the files hold them (``Catalog.table``
+    keeps the first of a repeated clip id: a clip committed twice would not show there)."""
+    import pyarrow.parquet as pq
+
+    return [r for p in sorted((cat / "index").glob("part-*.parquet")) for r in pq.read_table(p).to_pylist()]
+
+
+def test_a_dask_cluster_of_two_worker_processes_commits_every_result_once(base_catalog, procs, tmp_path):
+    """`dask scheduler` and two `dask worker` processes, started as a user starts them: `mana
+    enrich --address` shares the catalog's path with them, both work, every target's B' is
+    committed once, and the clips are the process pool's, bit for bit."""
+    address, workers = _start_cluster(procs, tmp_path, 2)
+    # The run normal clip and its copies: 7 targets, in 4 batches of 2 (two per worker at a time).
+    recipe = tmp_path / "runs-elderly.toml"
+    recipe.write_text(RECIPE.read_text().replace('tags = ["style:normal"]', 'tags = ["style:normal", "content:run"]'))
+    cats = {r: copy_catalog(base_catalog, tmp_path / r) for r in ("processes", "dask")}
+    plan = prepare(Catalog(cats["dask"]), load_recipe(recipe))
+    keys = {j.key: j.target for j in plan.todo}
+    assert len(keys) == COPIES + 1
+
+    def enrich(cat: Path, *extra) -> list:
+        return [MANA, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json", "--batch-size", "2", *extra]
+
+    # Each run starts its own temporary Prefect API and workers that import Prefect: on a loaded
+    # machine that alone took more than WAIT_S.
+    pool = procs.start("processes", enrich(cats["processes"], "--runner", "processes"), child_env())
+    local = procs.json(pool, "processes", timeout=2 * WAIT_S)
+    before = _tasks_per_worker(address)
     # Embedded Prefect (no PREFECT_API_URL anywhere): the workers report to the flow's own API.
-    remote = procs.json(
-        procs.start("dask", [*_enrich_args(cat_dask), "--runner", "dask", "--address", address], child_env()), "dask"
-    )
+    dask_run = procs.start("dask", enrich(cats["dask"], "--runner", "dask", "--address", address), child_env())
+    remote = procs.json(dask_run, "dask", timeout=2 * WAIT_S)
+    after = _tasks_per_worker(address)
     for s in (local, remote):
-        assert s["computed"] == N_TARGETS and s["failed"] == 0 and s["cached"] == 0
-    assert len(set(remote["clips"])) == N_TARGETS
-    assert set(remote["clips"]) == set(local["clips"])
-    assert _by_target(_derived(cat_dask)) == _by_target(_derived(cat_local))
-    # The batches really ran on the cluster (ceil(N / default batch size) tasks), and its
-    # worker started no temporary Prefect server of its own.
-    from flows.scheduler import batch_size_for
-
-    per_task = batch_size_for(N_TARGETS, os.cpu_count() or 2)  # the CLI's default --workers
-    assert _analogize_tasks_on(address) - before == -(-N_TARGETS // per_task)
+        assert (s["computed"], s["failed"], s["cached"]) == (len(keys), 0, 0), s
+    assert remote["task_runner"] == "DaskTaskRunner" and local["task_runner"] == "ProcessPoolTaskRunner"
+    # Both workers ran batches, and the cluster ran the run's 4 batches, no more.
+    ran = {w: after[w] - before.get(w, 0) for w in after}
+    assert len(ran) == 2 and min(ran.values()) >= 1 and sum(ran.values()) == 4, ran
+    # Every B' committed once: one row in all the index parts for each target, under its
+    # derivation key; no derivation record (no B' was found there already); one part per batch.
+    rows = _part_rows(cats["dask"])
+    derived = [r for r in rows if r["kind"] == "derived"]
+    assert len({r["clip_id"] for r in rows}) == len(rows)
+    assert sorted(r["derivation_key"] for r in derived) == sorted(keys)
+    assert {r["clip_id"] for r in derived} == set(remote["clips"]) and len(remote["clips"]) == len(keys)
+    assert len({r["batch"] for r in derived}) == 4
+    assert Catalog(cats["dask"]).derivations().num_rows == 0
+    # The same clips as the process pool's, bit for bit (digests), each made from its own target.
+    assert _by_target(_derived(cats["dask"])) == _by_target(_derived(cats["processes"]))
+    assert all(_b_of(r) == keys[r["derivation_key"]] for r in derived)
     procs.note_family()
-    assert _temporary_servers_under(worker.pid) == []
-    assert fsck(Catalog(cat_dask)).clean
+    for w in workers:  # the workers started no temporary Prefect server of their own
+        assert _temporary_servers_under(w.pid) == []
+    assert fsck(Catalog(cats["dask"])).clean
 
 
-def test_process_pool_gives_the_same_clips_as_threads(base_catalog, procs, tmp_path):
-    # Embedded Prefect: the spawned workers report to the flow's temporary API.
-    cats = {r: copy_catalog(base_catalog, tmp_path / r) for r in ("threads", "processes", "local")}
-    out = {r: procs.json(procs.start(r, [*_enrich_args(c), "--runner", r], child_env()), r) for r, c in cats.items()}
-    assert out["processes"]["task_runner"] == "ProcessPoolTaskRunner"
-    assert out["threads"]["task_runner"] == "ThreadPoolTaskRunner"
-    assert out["local"]["task_runner"] == "ThreadPoolTaskRunner"  # a small job: threads start faster
-    for s in out.values():
-        assert s["computed"] == N_TARGETS and s["failed"] == 0
-    assert _by_target(_derived(cats["processes"])) == _by_target(_derived(cats["threads"]))
-    assert _by_target(_derived(cats["local"])) == _by_target(_derived(cats["threads"]))
+def _b_of(row: dict) -> str:
+    (b,) = [p["clip_id"] for p in row["parents"] if p["role"] == "b"]
+    return b
+
+
+def test_process_pool_gives_the_same_clips_as_threads(base_catalog, reference, warm_prefect, procs, tmp_path):
+    # Embedded Prefect: the spawned workers report to the flow's temporary API. The threads run
+    # it is compared with is ``reference`` (`--runner local`, threads at this size).
+    cat = warm_prefect(copy_catalog(base_catalog, tmp_path / "processes"))
+    out = procs.json(procs.start("processes", [*_enrich_args(cat), "--runner", "processes"], child_env()), "processes")
+    assert out["task_runner"] == "ProcessPoolTaskRunner" and out["prefect"]["api"] == "temporary"
+    assert out["computed"] == N_TARGETS and out["failed"] == 0
+    ref, threads = reference
+    assert _by_target(_derived(cat)) == _by_target(_derived(ref))
     # Nothing left to do: answered from the plan, no flow run (no new run record), exit 0.
-    runs = sorted((cats["local"] / "runs").glob("*.json"))
-    again = subprocess.run([*map(str, _enrich_args(cats["local"]))], env=child_env(), capture_output=True, text=True)
+    runs = sorted((cat / "runs").glob("*.json"))
+    again = subprocess.run([*map(str, _enrich_args(cat))], env=child_env(), capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     noop = json.loads(again.stdout)
     assert (noop["computed"], noop["skipped"], noop["run_id"], noop["clips"]) == (0, N_TARGETS, None, [])
-    assert sorted((cats["local"] / "runs").glob("*.json")) == runs
+    assert sorted((cat / "runs").glob("*.json")) == runs
     dry = copy_catalog(base_catalog, tmp_path / "dry")
     listed = subprocess.run(
         [*map(str, _enrich_args(dry, "--dry-run"))], env=child_env(), capture_output=True, text=True
@@ -419,24 +458,28 @@ def test_nightly_deployment_carries_schedule_and_parameters(tmp_path):
 
 
 def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tmp_path):
-    cat = tmp_path / "served"
-    assert not ingest(Catalog.create(cat), [BANDAI], workers=1).failed
+    # The recipe's example pair and two of its targets: what is served does not depend on how
+    # many targets a run has, and each scheduled run computes two, not five.
+    cat = sample_catalog(tmp_path, SERVED).root
     recipes = tmp_path / "recipes"
     recipes.mkdir()
     shutil.copy(RECIPE, recipes / RECIPE.name)
     targets = len(prepare(Catalog(cat), load_recipe(RECIPE)).todo)
-    assert targets == len(TARGET_CLIPS)
+    assert targets == 2
     name = f"ops-{uuid.uuid4().hex[:8]}"
     env = child_env(
         PREFECT_API_URL=prefect_server,
         PREFECT_HOME=str(tmp_path / "prefect-home"),
         PREFECT_RUNNER_POLL_FREQUENCY="2",
-        PREFECT_RUNNER_PROCESS_LIMIT="2",
+        # One run at a time: a second one at once would only wait for the first's catalog lock
+        # while taking half of the 2 cores from it (five minutes to the first completed run
+        # under load, with two).
+        PREFECT_RUNNER_PROCESS_LIMIT="1",
     )
     serve = procs.start(
         "serve", [MANA, "serve", "--catalog", cat, "--recipes", recipes, "--interval", "5", "--name", name], env
     )
-    # Runs are scheduled every 5 s, two at a time: on a loaded 2-core machine the first one
+    # Runs are scheduled every 5 s, one at a time: on a loaded 2-core machine the first one
     # to complete has taken over two minutes, so this wait is longer than the others.
     deadline = time.monotonic() + 3 * WAIT_S
     deployment = None
@@ -475,4 +518,4 @@ def test_serve_runs_the_nightly_deployment_on_schedule(prefect_server, procs, tm
     records = [json.loads(p.read_text()) for p in (cat / "runs").glob("*.json") if not p.name.startswith(".tmp-")]
     assert records and all(r["recipe"] == "style-elderly" and r["failed"] == 0 for r in records)
     report = fsck(Catalog(cat))  # a run stopped mid-commit may leave an orphan, nothing worse
-    assert report.problems == [] and report.rows == 22 + targets
+    assert report.problems == [] and report.rows == len(SERVED) + targets

@@ -58,6 +58,15 @@ def test_a_summary_round_trips_through_its_record(cat):
     back = load_run(path)
     assert back == s and back.computed == 1 and back.failures == s.failures
     assert find_run(cat, s.run_id[:8]).rows[0].name == "dataset-2_run_normal_001"
+    # Saved again after more rows (as after each batch): each row's line is made once, and the
+    # record is what the summary is now, whatever was written before.
+    s.rows.append(RunRow("e" * 17, "failed", "another", reason="no alignment"))
+    s.rows[0] = RunRow(ids["run_normal_001"], "cached", "run", b_prime="d" * 17)
+    again = load_run(save_run(cat, s))
+    assert again == s and [r.status for r in again.rows] == ["cached", "failed before", "failed"]
+    assert json.loads(path.read_text())["clips"] == ["d" * 17]
+    with pytest.raises(AttributeError):
+        s.rows[0].status = "computed"  # a row says what happened: frozen
     path.unlink()
 
 
@@ -116,7 +125,7 @@ def test_a_record_without_a_schema_version_still_reads(cat, tmp_path):
         out = tmp_path / "old.html"
         p = _mana("report", "--catalog", cat.root, "--run", run_id[:8], "-o", out)
         assert p.returncode == 0, p.stderr
-        html = out.read_text()
+        html = (out / "index.html").read_text()  # the report is a folder
         assert ids["run_normal_001"] in html and "failed: cannot read from shard" in html
         p = _mana("runs", "--catalog", cat.root, "--format", "json")
         assert p.returncode == 0, p.stderr
