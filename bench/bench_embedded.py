@@ -18,13 +18,16 @@ run):
 - enrich 1, no template: the same with an empty user cache (``XDG_CACHE_HOME``): Prefect's
   database is migrated rather than copied from the migrated template (``flows.local_api``).
 
-Wall time, and the CPU time (user + system) of the whole process tree: every descendant is
-waited for by its parent, so ``RUSAGE_CHILDREN`` counts them all.
+Wall time (until the `mana` process exits), and the CPU time (user + system) of the whole
+process tree: this process is made the subreaper of its descendants (Linux), so one that
+outlives `mana` (the keeper of Prefect's API finishing its stop) is waited for here before the
+next case, and ``RUSAGE_CHILDREN`` counts every one of them.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import platform
 import resource
@@ -71,12 +74,21 @@ for i, b in enumerate(bs):
 """
 
 
+PR_SET_CHILD_SUBREAPER = 36  # <linux/prctl.h>
+
+
 def timed(cmd: list[str], env: dict) -> tuple[float, float]:
-    """Wall and CPU seconds of ``cmd``'s whole process tree; fails on a non-zero exit."""
+    """Wall seconds of ``cmd`` and CPU seconds of its whole process tree (its descendants that
+    outlive it included); fails on a non-zero exit."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t
+    while True:  # the orphans it left, re-parented to this process
+        try:
+            os.wait()
+        except ChildProcessError:
+            break
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"{' '.join(map(str, cmd))}: exit {r.returncode}\n{r.stderr[-2000:]}")
@@ -89,7 +101,10 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--src", type=Path, default=ROOT, help="the checkout whose code runs (default: this one)")
     ap.add_argument("--write", action="store_true", help="write the table into bench/RESULTS.md")
+    ap.add_argument("--cases", nargs="+", metavar="CASE", help="only these cases (names as in the table)")
     args = ap.parse_args()
+    if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) != 0:
+        raise SystemExit("bench_embedded: cannot become the subreaper of its descendants (Linux only)")
     src = args.src.resolve()
     py = sys.executable
     mana = [py, "-c", "import sys; from mana.cli import main; sys.exit(main())"]
@@ -127,6 +142,8 @@ def main() -> int:
                 env | {"XDG_CACHE_HOME": str(work / f"empty-{time.monotonic_ns()}")},
             ),
         }
+        if args.cases:
+            cases = {k: v for k, v in cases.items() if k in args.cases}
         res: dict[str, list[tuple[float, float]]] = {k: [] for k in cases}
         for i in range(args.runs):  # interleaved: the machine's load falls on every case alike
             for name, run in cases.items():
@@ -145,7 +162,7 @@ def fresh(base: Path, dest: Path) -> Path:
 
 def report(res: dict[str, list[tuple[float, float]]], src: Path, runs: int) -> str:
     med = {k: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v)) for k, v in res.items()}
-    a1, a5 = med["analogize 1"], med["analogize 5, one process"]
+    a1, a5 = med.get("analogize 1", (float("nan"),) * 2), med.get("analogize 5, one process", (float("nan"),) * 2)
     base = {"analogize 1": a1, "enrich 1": a1, "enrich 1, no template": a1, "analogize 5, one process": a5,
             "enrich 5": a5}
     lines = [

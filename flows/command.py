@@ -1,17 +1,19 @@
 """A run of the pipeline from a command line, owned from its start to its end by one function
 (``own_run``; ``run_enrich`` and ``run_nightly`` say which flow).
 
-Its start, once each and in this order: the catalog must be writable (Prefect's state lives
-in it too: on a read-only one its temporary API would not start), the task runner must be one
-that can be made (said before Prefect is set up), Prefect's API is chosen and set up
+Its start, once each and in this order: Prefect's temporary API starts, before the command
+imports Prefect or plans (``start_first``: it is most of a short run's time, and is not
+used before the flow starts); the catalog must be writable (Prefect's state lives in it too: on
+a read-only one its temporary API would not start), the task runner must be one that can be
+made (said before Prefect is set up), Prefect's API is chosen and set up
 (``flows.prefect_env.prefect_environment``, before anything else imports Prefect), everything
-started from then on ends with this process (``catalog.lifeline.supervise``), Prefect's
-temporary API starts (while the flow's modules load), and the runner is made. Then the
+started from then on ends with this process (``catalog.lifeline.supervise``), and the runner is
+made. Then the
 command's progress display, the flow, and its end: the final state read into the run's summary,
 whether the run Completed or Failed (``flows.publish.summary_of``).
 
 Nothing here imports Prefect before the environment is set: a command imports this module
-first, and plans, before any of that.
+first, calls ``start_first``, and plans, before any of that.
 """
 
 from __future__ import annotations
@@ -28,6 +30,18 @@ if TYPE_CHECKING:
 
     from catalog.enrich import Plan
     from catalog.runs import RunSummary
+
+
+def start_first(catalog: Path, *, address: str | None = None, verbose: bool = False, **_) -> None:
+    """The first step of a command that may run a flow (it knows its catalog and options, not
+    yet whether there is work): start the keeper of Prefect's temporary API, unless a server
+    is configured (``flows.local_api.start_local_api``). It imports Prefect's server meanwhile
+    and writes nothing until the run asks for it; a command that ends without a run ends it.
+    ``address``, ``verbose``: as for ``own_run`` (its other keywords are taken and ignored)."""
+    from flows.local_api import start_local_api
+    from flows.prefect_env import temporary_settings
+
+    start_local_api(*temporary_settings(catalog, verbose), address)
 
 
 def own_run(
@@ -60,15 +74,14 @@ def own_run(
     """
     from catalog import Catalog
     from catalog.lifeline import supervise
-    from flows.local_api import start_local_api, use_local_api
+    from flows.local_api import use_local_api
     from flows.prefect_env import prefect_environment, silence_shutdown_noise
     from flows.runners import check_runner, task_runner
 
     Catalog(catalog).check_writable()  # before anything imports Prefect, which may make its home there
     check_runner(runner, address)
     prefect_environment(catalog, verbose)
-    supervise()  # before anything starts a process: Prefect's API and the runner's workers end with this one
-    start_local_api(address)  # it starts while the flow's modules load
+    supervise()  # Prefect's API (started first: a child, it is seen) and the runner's workers end with this one
     the_runner = task_runner(runner, address, workers, todo)
     silence_shutdown_noise()
     import flows.enrich

@@ -35,9 +35,6 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
     temporary local API, with its state (PREFECT_HOME) in the catalog and quiet unless
     ``verbose``. Returns what was chosen: {"api": URL or "temporary", "profile", "home"}
     (the run record keeps it)."""
-    from catalog import Catalog
-    from catalog.runfolders import RunFolders
-
     url, profile, prefect_home = configured_api()
     if url:
         check_answers(url, profile)
@@ -45,17 +42,10 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
         env = {} if verbose else {"PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL": "WARNING"}
         print(f"prefect: server {url} (profile {profile})", file=sys.stderr, flush=True)
     else:
-        home = os.environ.get("PREFECT_HOME") or str(RunFolders(Catalog(catalog).root).prefect_home)
-        room_for_prefect(Path(home))  # a full disk is said now, not at the API's start-up timeout
-        used = {"api": "temporary", "profile": None, "home": home}
-        env = {
-            "PREFECT_HOME": home,
-            "PREFECT_LOGGING_LEVEL": "INFO" if verbose else "WARNING",
-            "PREFECT_LOGGING_TO_API_ENABLED": "false" if not verbose else "true",
-            # The temporary API's first start creates and migrates CAT/.prefect/prefect.db: ~10 s
-            # on 2 idle cores, past Prefect's default limit of 20 s on a busy machine.
-            "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
-        }
+        home, env = temporary_settings(catalog, verbose)
+        room_for_prefect(home)  # a full disk is said now, not at the API's start-up timeout
+        used = {"api": "temporary", "profile": None, "home": str(home)}
+        env = {"PREFECT_HOME": str(home), **env}
         print(f"prefect: temporary local API (state in {home})", file=sys.stderr, flush=True)
     env["PREFECT_LOGGING_SERVER_LEVEL"] = "CRITICAL"
     for k, v in env.items():
@@ -66,6 +56,23 @@ def prefect_environment(catalog: Path, verbose: bool = False) -> dict:
 
     refresh_global_settings_context()  # Prefect read its settings on import: read them again
     return used
+
+
+def temporary_settings(catalog: Path, verbose: bool = False) -> tuple[Path, dict[str, str]]:
+    """The temporary local API's PREFECT_HOME (the user's PREFECT_HOME if set, else the
+    catalog's) and the Prefect settings a run with it sets unless the environment does (quiet
+    unless ``verbose``); without importing Prefect (the keeper is started with them)."""
+    from catalog.runfolders import RunFolders
+
+    home = Path(os.environ.get("PREFECT_HOME") or RunFolders(catalog).prefect_home)
+    return home, {
+        "PREFECT_LOGGING_LEVEL": "INFO" if verbose else "WARNING",
+        "PREFECT_LOGGING_TO_API_ENABLED": "false" if not verbose else "true",
+        # The temporary API's first start creates and migrates CAT/.prefect/prefect.db: ~10 s
+        # on 2 idle cores, past Prefect's default limit of 20 s on a busy machine.
+        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
+        "PREFECT_LOGGING_SERVER_LEVEL": "CRITICAL",
+    }
 
 
 def check_answers(url: str, profile: str | None) -> None:

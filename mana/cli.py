@@ -249,9 +249,41 @@ def _disk_full(e: BaseException) -> str | None:
     return disk_full_message(e)
 
 
+_status: int | None = None  # what the command returned, for ``_exit_now``
+
+
+def _exit_now() -> None:
+    """(At exit, last.) End the process with the command's status once every other exit
+    handler ran (Prefect's last log and event flushes among them), without the interpreter's
+    teardown of Prefect's, numba's and the catalog's modules (about a second here) that
+    writes nothing."""
+    if _status is None:  # ended by an exception: the interpreter reports it as usual
+        return
+    import logging
+
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(_status)
+
+
 def main(argv: list[str] | None = None) -> int:
+    global _status
     args = _parser().parse_args(argv)
     _resolve_catalog(args)
+    if argv is None and args.command in ("enrich", "nightly"):
+        # Registered before anything of Prefect's: exit handlers run last registered first.
+        import atexit
+
+        atexit.register(_exit_now)
+    _status = _main(args)
+    return _status
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         status = args.func(args)
         sys.stdout.flush()  # a reader that went away is found here, not at exit

@@ -196,20 +196,27 @@ def _recipe_of(args: argparse.Namespace) -> str | dict:
 
 
 def _enrich(args: argparse.Namespace) -> int:
+    from flows.command import start_first
+
+    if not args.dry_run:
+        start_first(args.catalog, **_how(args))  # Prefect's API starts while this plans
     from catalog import Catalog
     from catalog.enrich import prepare
     from catalog.recipes import recipe_of
     from catalog.runs import RunSummary
 
     recipe = _recipe_of(args)
-    # Planned here, once, before Prefect starts: a broken recipe fails at once, `local` picks
+    # Planned here, once, before Prefect is set up: a broken recipe fails at once, `local` picks
     # its pool by the job's size, and a dry run or a run with nothing to compute is answered
-    # from the plan without starting Prefect's temporary API (~7 s here, ~16 s on a new
-    # catalog) for a flow that would do nothing. The flow runs this same plan.
+    # from the plan without Prefect's temporary API serving (its keeper, still importing, is
+    # ended having written nothing) for a flow that would do nothing. The flow runs this plan.
     the_recipe = recipe_of(recipe)
     cat = Catalog(args.catalog)
     the_plan = prepare(cat, the_recipe, args.retry_failed)
     if args.dry_run or not the_plan.todo:
+        from flows.local_api import drop_local_api
+
+        drop_local_api()
         summary = RunSummary.planned(the_plan, run_id=None)
         print_summary(summary, args.format, args.dry_run, the_plan.name_of)
         return 1 if summary.failed and not args.dry_run else 0
@@ -231,7 +238,9 @@ def _enrich(args: argparse.Namespace) -> int:
 
 
 def _nightly(args: argparse.Namespace) -> int:
-    from flows.command import run_nightly
+    from flows.command import run_nightly, start_first
+
+    start_first(args.catalog, **_how(args))  # Prefect's API starts while the flow's modules load
     from flows.scheduler import add_progress_listener
 
     with _runner_errors():

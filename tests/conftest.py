@@ -1,8 +1,9 @@
 """Shared fixtures: the committed sample clips and, where present, the full developer set;
 ``procs``, the real processes a test starts (``subprocs.py``); and what is costly to make and
 the same for every test, made once per session: a real `prefect server` (``prefect_server``),
-the crowded catalog (``crowded``, copied by each test that writes) and a Prefect home that the
-temporary API has already set up (``warm_prefect``)."""
+the crowded catalog (``crowded``, copied by each test that writes), a Prefect home that the
+temporary API has already set up (``warm_prefect``) and a user cache of the session's own
+(``user_cache``)."""
 
 from __future__ import annotations
 
@@ -28,6 +29,17 @@ def _load(path: Path):
     from engine.bvh import read_bvh
 
     return read_bvh(path)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def user_cache(tmp_path_factory) -> Path:
+    """XDG_CACHE_HOME for the session, inherited by every `mana` a test starts: the temporary
+    API's template database (flows/local_api.py) is made there, not in the real user's
+    ~/.cache. The session's first new catalog makes it; later ones copy it."""
+    cache = tmp_path_factory.mktemp("user-cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_CACHE_HOME", str(cache))
+        yield cache
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,8 @@
   environment) gets `mana enrich`'s run: a flow run named for the recipe and the time, tagged,
   task runs named by batch, its logs, artifacts with clip names and a link to the report.
 - With no profile and no PREFECT_API_URL, the temporary local API, state in CAT/.prefect, and
-  the command says so.
+  the command says so; a new catalog's database is a copy of the user's migrated template
+  (XDG_CACHE_HOME/mana), which a first run makes and a damaged one does not stop.
 - `mana serve`, then `prefect deploy --name nightly` (prefect.yaml), then stopping serve: the
   yaml's deployment stays scheduled; each schedule has its time zone.
 - A nightly run with nothing to do prints a line per recipe, not a row per target.
@@ -184,6 +185,80 @@ def test_without_a_profile_the_temporary_api_is_used_and_named(base, prefect_ser
     assert not (tmp_path / ".prefect").exists()  # mana left no Prefect home in the user's HOME
     with pytest.raises(OSError, match="404"):  # the server knows nothing of this run
         _api(prefect_server, f"/flow_runs/{summary['run_id']}")
+
+
+def _one_target_run(base: Path, tmp: Path, name: str, cache: Path, procs) -> Path:
+    """`mana enrich` of the wave on a new copy of the catalog, nothing configured, with ``cache``
+    as the user's cache; the catalog."""
+    cat = tmp / name
+    shutil.copytree(base / "catalog", cat)
+    recipe = tmp / "one.toml"
+    recipe.write_text(
+        TINY.replace('"content:walk-turn-left"]', '"content:walk-turn-left", "content:raise-up-right-hand"]')
+    )
+    env = _user_env(tmp, XDG_CACHE_HOME=str(cache))
+    args = [MANA, "enrich", "--catalog", cat, "--recipe", recipe, "--format", "json"]
+    rc, out, err = procs.run(name, args, env)
+    assert rc == 0, err[-3000:]
+    assert json.loads(out)["computed"] == 1
+    return cat
+
+
+def _revision(db: Path) -> str:
+    import sqlite3
+
+    con = sqlite3.connect(db)
+    try:
+        (row,) = con.execute("SELECT version_num FROM alembic_version").fetchall()
+    finally:
+        con.close()
+    return row[0]
+
+
+def test_a_new_catalog_starts_from_the_template_a_first_run_made(base, procs, tmp_path):
+    import sqlite3
+
+    import prefect
+
+    cache = tmp_path / "cache"  # a user's first run: no template
+    first = _one_target_run(base, tmp_path, "first", cache, procs)
+    template = cache / "mana" / f"prefect-{prefect.__version__}.db"
+    assert template.is_file()
+    head = _revision(first / ".prefect" / "prefect.db")  # migrated by Prefect itself
+    assert _revision(template) == head
+    con = sqlite3.connect(template)  # the template holds no run of the first catalog
+    try:
+        assert con.execute("SELECT count(*) FROM flow_run").fetchone() == (0,)
+        assert con.execute("SELECT count(*) FROM block_type").fetchone()[0] > 0  # registered
+        con.execute("CREATE TABLE copied_from_the_template (x)")  # what a copy would carry
+        con.commit()
+    finally:
+        con.close()
+    second = _one_target_run(base, tmp_path, "second", cache, procs)
+    con = sqlite3.connect(second / ".prefect" / "prefect.db")
+    try:
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        assert con.execute("SELECT count(*) FROM flow_run").fetchone() == (1,)
+    finally:
+        con.close()
+    assert "copied_from_the_template" in tables and _revision(second / ".prefect" / "prefect.db") == head
+    assert not (second / ".prefect" / "memo_store.toml").exists()  # its block types came with it
+
+
+def test_a_damaged_template_is_replaced_not_used(base, procs, tmp_path):
+    import prefect
+
+    cache = tmp_path / "cache"
+    good = _one_target_run(base, tmp_path, "good", cache, procs)
+    template = cache / "mana" / f"prefect-{prefect.__version__}.db"
+    size = template.stat().st_size
+    with open(template, "r+b") as f:  # cut short, as a full disk or a kill might leave it
+        f.truncate(size // 2)
+    cat = _one_target_run(base, tmp_path, "after-damage", cache, procs)
+    head = _revision(good / ".prefect" / "prefect.db")
+    assert _revision(cat / ".prefect" / "prefect.db") == head  # migrated, not a copy of half a file
+    assert template.stat().st_size == size and _revision(template) == head  # made again, whole
+    assert sorted(p.name for p in template.parent.iterdir()) == [template.name]  # no partial copies left
 
 
 def test_a_profile_naming_a_server_that_is_down_is_one_line(base, procs, tmp_path):
