@@ -47,10 +47,10 @@ SERVER_DEFAULTS = {
     "PREFECT_SERVER_SERVICES_TRIGGERS_ENABLED": ("server.services.triggers", "enabled", "false"),
     "PREFECT_SERVER_ANALYTICS_ENABLED": ("server", "analytics_enabled", "false"),
 }
-# On a database that has them already (a copy of the template, or one made before): the block
-# types are registered (Prefect loads every installed collection, prefect-dask's dask with it,
-# only to see that), and a database at the template's migration needs no migrating (alembic
-# reads its whole history to see that).
+# On a database at the template's migration (a copy of it, or one this Prefect made before): it
+# needs no migrating (alembic reads Prefect's whole history to see that), and its block types
+# are registered (Prefect loads every installed collection, prefect-dask's dask with it, only
+# to see that).
 REGISTERED = {
     "PREFECT_SERVER_REGISTER_BLOCKS_ON_START": ("server", "register_blocks_on_start", "false"),
     "PREFECT_SERVER_MEMOIZE_BLOCK_AUTO_REGISTRATION": ("server", "memoize_block_auto_registration", "false"),
@@ -115,8 +115,8 @@ def keep() -> None:
     try:
         new = db is not None and not db.exists()
         template = _from_template(db) if new else None
-        if db is not None and db.exists():
-            _set_up(REGISTERED | (MIGRATED if _at_template_migration(db) else {}))
+        if db is not None and db.exists() and _at_template_migration(db):
+            _set_up(REGISTERED | MIGRATED)
         sock = socket.socket()
         sock.bind(("127.0.0.1", 0))
         config = uvicorn.Config(
