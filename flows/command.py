@@ -2,15 +2,15 @@
 (``own_run``; ``run_enrich`` and ``run_nightly`` say which flow).
 
 Its start, once each and in this order: Prefect's temporary API starts, before the command
-imports Prefect or plans (``start_first``: it is most of a short run's time, and is not
-used before the flow starts); the catalog must be writable (Prefect's state lives in it too: on
-a read-only one its temporary API would not start), the task runner must be one that can be
-made (said before Prefect is set up), Prefect's API is chosen and set up
-(``flows.prefect_env.prefect_environment``, before anything else imports Prefect), everything
-started from then on ends with this process (``catalog.lifeline.supervise``), and the runner is
-made. Then the
-command's progress display, the flow, and its end: the final state read into the run's summary,
-whether the run Completed or Failed (``flows.publish.summary_of``).
+imports Prefect (``start_first``: it is most of a short run's time, and is not used before
+the flow starts; before the command plans, on a catalog's first run); the catalog must be
+writable (Prefect's state lives in it too: on a read-only one its temporary API would not
+start), the task runner must be one that can be made (said before Prefect is set up),
+Prefect's API is chosen and set up (``flows.prefect_env.prefect_environment``, before anything
+else imports Prefect), everything started from then on ends with this process
+(``catalog.lifeline.supervise``), and the runner is made. Then the command's progress display,
+the flow, and its end: the final state read into the run's summary, whether the run Completed
+or Failed (``flows.publish.summary_of``).
 
 Nothing here imports Prefect before the environment is set: a command imports this module
 first, calls ``start_first``, and plans, before any of that.
@@ -32,16 +32,30 @@ if TYPE_CHECKING:
     from catalog.runs import RunSummary
 
 
-def start_first(catalog: Path, *, address: str | None = None, verbose: bool = False, **_) -> None:
-    """The first step of a command that may run a flow (it knows its catalog and options, not
-    yet whether there is work): start the keeper of Prefect's temporary API, unless a server
-    is configured (``flows.local_api.start_local_api``). It imports Prefect's server meanwhile
-    and writes nothing until the run asks for it; a command that ends without a run ends it.
-    ``address``, ``verbose``: as for ``own_run`` (its other keywords are taken and ignored)."""
+def start_first(
+    catalog: Path, *, unplanned: bool = False, address: str | None = None, verbose: bool = False, **_
+) -> None:
+    """The first step of a run that will report to Prefect: start the keeper of Prefect's
+    temporary API, unless a server is configured (``flows.local_api.start_local_api``); it
+    imports Prefect's server meanwhile and writes nothing until the run asks for it.
+
+    Parameters
+    ----------
+    unplanned : bool
+        Called before the command knows there is work: the keeper starts only for a catalog
+        whose temporary API never ran (its first run; one with nothing to do, rare, ends the
+        keeper before it wrote anything). A rerun, which may have nothing to do, starts nothing
+        of Prefect before its plan says there is work.
+    address, verbose :
+        As for ``own_run`` (its other keywords are taken and ignored).
+    """
     from flows.local_api import start_local_api
     from flows.prefect_env import temporary_settings
 
-    start_local_api(*temporary_settings(catalog, verbose), address)
+    home, settings = temporary_settings(catalog, verbose)
+    if unplanned and (home / "prefect.db").exists():
+        return
+    start_local_api(home, settings, address)
 
 
 def own_run(

@@ -198,8 +198,8 @@ def _recipe_of(args: argparse.Namespace) -> str | dict:
 def _enrich(args: argparse.Namespace) -> int:
     from flows.command import start_first
 
-    if not args.dry_run:
-        start_first(args.catalog, **_how(args))  # Prefect's API starts while this plans
+    if not args.dry_run:  # a catalog's first run: Prefect's API starts while this plans
+        start_first(args.catalog, unplanned=True, **_how(args))
     from catalog import Catalog
     from catalog.enrich import prepare
     from catalog.recipes import recipe_of
@@ -208,8 +208,9 @@ def _enrich(args: argparse.Namespace) -> int:
     recipe = _recipe_of(args)
     # Planned here, once, before Prefect is set up: a broken recipe fails at once, `local` picks
     # its pool by the job's size, and a dry run or a run with nothing to compute is answered
-    # from the plan without Prefect's temporary API serving (its keeper, still importing, is
-    # ended having written nothing) for a flow that would do nothing. The flow runs this plan.
+    # from the plan without starting Prefect (on a catalog's first run, its keeper, started
+    # first, is ended having written nothing) for a flow that would do nothing. The flow runs
+    # this same plan.
     the_recipe = recipe_of(recipe)
     cat = Catalog(args.catalog)
     the_plan = prepare(cat, the_recipe, args.retry_failed)
@@ -223,6 +224,7 @@ def _enrich(args: argparse.Namespace) -> int:
     from flows.command import run_enrich
     from flows.scheduler import add_progress_listener
 
+    start_first(args.catalog, **_how(args))  # there is work: before this imports Prefect
     with _runner_errors():
         summary = run_enrich(
             args.catalog,
