@@ -140,7 +140,8 @@ def silence_shutdown_noise() -> None:
     for name in ("sqlalchemy", "sqlalchemy.pool", "prefect.server", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
     logging.getLogger("prefect.flow_runs").addFilter(_skip_catalog_errors)
-    logging.getLogger("prefect.flow_runs").addFilter(_skip_interrupt_crash)
+    for name in ("prefect.flow_runs", "prefect.task_runs"):
+        logging.getLogger(name).addFilter(_skip_interrupt_crash)
 
 
 def _skip_catalog_errors(record) -> bool:
@@ -155,10 +156,19 @@ def _skip_catalog_errors(record) -> bool:
 
 
 def _skip_interrupt_crash(record) -> bool:
-    """Log filter: leave out Prefect's "Crash detected! Execution was aborted by an interrupt
-    signal." of a run stopped by Ctrl-C: `mana` says that it was interrupted, in one line (the
-    run's state on the server is Crashed all the same)."""
-    return not (str(record.msg).startswith("Crash detected!") and "interrupt" in record.getMessage())
+    """Log filter: leave out Prefect's reports of a run stopped by Ctrl-C — the flow's "Crash
+    detected! Execution was aborted by an interrupt signal.", and each batch task that the
+    interruption cancelled on its thread ("Crash detected! ... cancelled", with its
+    ``CancelledError``): `mana` says that it was interrupted, in one line (the runs' states on
+    the server are Crashed all the same). A task that crashes for any other reason is still
+    reported."""
+    import asyncio
+
+    e = record.exc_info[1] if record.exc_info else None
+    if isinstance(e, KeyboardInterrupt | asyncio.CancelledError):
+        return False
+    text = record.getMessage()
+    return not ("Crash" in text and ("interrupt" in text or "cancelled" in text.lower()))
 
 
 def prefect_label() -> str:

@@ -135,8 +135,9 @@ def _spawned(kids: list[psutil.Process]) -> list[psutil.Process]:
     return [c for c in kids if "spawn_main" in _cmd(c)]
 
 
-def _uvicorn(kids: list[psutil.Process]) -> list[psutil.Process]:
-    return [c for c in kids if "uvicorn" in _cmd(c)]
+def _api_keeper(kids: list[psutil.Process]) -> list[psutil.Process]:
+    """The temporary API's process (flows/local_api.py: its keeper serves Prefect's app itself)."""
+    return [c for c in kids if "flows.local_api" in _cmd(c)]
 
 
 # -- data -----------------------------------------------------------------------------------
@@ -191,7 +192,7 @@ def test_killed_enrich_leaves_no_server_and_no_worker(base_catalog, warm_prefect
     # The temporary API server and both pool workers exist, and the workers are computing
     # (the first results come ~50 s after the start on 2 loaded cores).
     def ready(kids):
-        return _uvicorn(kids) and len(_spawned(kids)) >= 2 and _results(cat)
+        return _api_keeper(kids) and len(_spawned(kids)) >= 2 and _results(cat)
 
     family = _wait_for_family(procs, p, "enrich", ready, timeout=2 * WAIT_S)
     family = procs.descendants(p) or family  # everything alive at the kill
