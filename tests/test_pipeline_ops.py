@@ -263,7 +263,8 @@ def _analogize_tasks_on(address: str) -> int:
 
 
 def _temporary_servers_under(pid: int) -> list[int]:
-    """Prefect temporary API servers (uvicorn) among the descendants of ``pid``."""
+    """Prefect temporary API servers among the descendants of ``pid``: Prefect's own (uvicorn
+    serving its app) or mana's keeper (flows/local_api.py, which serves it in-process)."""
     try:
         kids = psutil.Process(pid).children(recursive=True)
     except psutil.NoSuchProcess:
@@ -271,7 +272,8 @@ def _temporary_servers_under(pid: int) -> list[int]:
     out = []
     for c in kids:
         try:
-            if "prefect.server.api.server:create_app" in " ".join(c.cmdline()):
+            cmd = " ".join(c.cmdline())
+            if "prefect.server.api.server:create_app" in cmd or "flows.local_api" in cmd:
                 out.append(c.pid)
         except psutil.Error:
             pass
