@@ -32,9 +32,10 @@ demo: $(COMPILED)
 		$(SAMPLES)/dataset-2_run_normal_001.bvh -o $(OUT)/run_elderly.bvh --report $(OUT)/run_elderly.json
 	@echo "== outputs in $(OUT)/"
 
+# A worker per core; tests sharing a module's costly fixture stay on one (tests/conftest.py).
 test: $(COMPILED)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadgroup
 
 bench: $(COMPILED)
 	$(BIN)/python bench/bench_analogize.py

@@ -1,18 +1,25 @@
 """Shared fixtures: the committed sample clips and, where present, the full developer set;
 ``procs``, the real processes a test starts (``subprocs.py``); and what is costly to make and
-the same for every test, made once per session: a real `prefect server` (``prefect_server``),
-the crowded catalog (``crowded``, copied by each test that writes) and a Prefect home that the
-temporary API has already set up (``warm_prefect``); and ``browser``, a headless Chromium per
-test module (``browser.py``)."""
+the same for every test, made once per session: a real `prefect server` (``prefect_server``,
+one per pytest-xdist worker), the crowded catalog (``crowded``, copied by each test that
+writes) and a Prefect home that the temporary API has already set up (``warm_prefect``), these
+two made once for the whole run however many workers share it; and ``browser``, a headless
+Chromium per test module (``browser.py``).
+
+`make test` runs the tests on pytest-xdist workers (``-n auto --dist loadgroup``): tests
+sharing a module's costly fixture run on one worker (``pytest_collection_modifyitems``), and a
+test marked ``alone`` runs with no other beside it (``pytest_runtest_protocol``)."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
 import socket
 import sqlite3
 import subprocess
 import sys
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 
@@ -22,6 +29,87 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "data_samples"
 SHARED = ROOT.parent / "shared" / "data_samples_src"
 sys.path.insert(0, str(ROOT / "bench"))  # bench/quadruples.py: the scored quadruples
+WORKER = os.environ.get("PYTEST_XDIST_WORKER")  # "gw0", "gw1"...: a pytest-xdist worker; None: a plain run
+
+
+# -- beside other pytest-xdist workers -------------------------------------------------------
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "alone: runs with no other test beside it, under pytest-xdist too (a time limit that a "
+        "second busy test on the same 2 cores would make a coin toss)",
+    )
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (``--dist loadgroup``) the tests that use the `prefect server`
+    (``prefect_server``) go to one worker, so one server runs (it costs CPU while it idles:
+    ~7 s a minute measured), and the tests of a module that use the same module-scoped
+    fixtures go to one worker, so each such fixture (a catalog with real enrich runs, a Prefect
+    test harness) is made once, not once per worker that gets one of them."""
+    if not getattr(config.option, "numprocesses", None):
+        return
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None or item.get_closest_marker("xdist_group"):
+            continue
+        if "prefect_server" in item.fixturenames:
+            item.add_marker(pytest.mark.xdist_group("prefect_server"))
+            continue
+        shared = sorted(n for n, defs in info.name2fixturedefs.items() if defs and defs[-1].scope == "module")
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(f"{item.module.__name__}:{'+'.join(shared)}"))
+
+
+def _run_dir(config) -> Path:
+    """The folder the workers of this run share: the parent of each one's basetemp (what the
+    ``tmp_path_factory`` fixture gives, read before any fixture is set up)."""
+    return config._tmp_path_factory.getbasetemp().parent
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Under pytest-xdist each test, its fixtures' setup and teardown included, holds the run's
+    turn lock: shared, or exclusive for a test marked ``alone``. Each first passes the
+    turnstile, which an ``alone`` test holds while it waits for its turn: so the other
+    workers' next tests wait behind it instead of keeping it waiting."""
+    if WORKER is None:
+        yield
+        return
+    run = _run_dir(item.config)
+    alone = item.get_closest_marker("alone") is not None
+    with open(run / "turnstile.lock", "a") as turnstile, open(run / "turn.lock", "a") as turn:
+        fcntl.flock(turnstile, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(turn, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+        finally:
+            fcntl.flock(turnstile, fcntl.LOCK_UN)
+        try:
+            yield
+        finally:
+            fcntl.flock(turn, fcntl.LOCK_UN)
+
+
+def made_once(tmp_path_factory, name: str, make: Callable[[Path], None]) -> Path:
+    """A folder ``name`` that ``make(folder)`` fills, made once for the whole run: under
+    pytest-xdist by the first worker that asks (the others wait for it, then read the same
+    folder); in a plain run, in the session's own temporary folder. Its users only read it."""
+    if WORKER is None:
+        folder = tmp_path_factory.mktemp(name)
+        make(folder)
+        return folder
+    run = tmp_path_factory.getbasetemp().parent
+    folder, done = run / name, run / f"{name}.made"
+    with open(run / f"{name}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)  # left by a worker that died making it
+            folder.mkdir()
+            make(folder)
+            done.touch()
+    return folder
 
 
 @cache
@@ -108,26 +196,18 @@ def prefect_server(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def crowded(tmp_path_factory) -> Path:
-    """``catalogs.crowded_catalog``, ingested once per session. Read it in place; a test that
-    writes (or runs anything that may) works on ``catalogs.copy_catalog`` of it."""
+    """``catalogs.crowded_catalog``, ingested once per run (``made_once``). Read it in place; a
+    test that writes (or runs anything that may) works on ``catalogs.copy_catalog`` of it."""
     from catalogs import crowded_catalog
 
-    return crowded_catalog(tmp_path_factory.mktemp("crowded"))
+    return made_once(tmp_path_factory, "crowded", crowded_catalog) / "catalog"
 
 
-@pytest.fixture(scope="session")
-def warm_prefect(tmp_path_factory):
-    """``warm(cat)``: give catalog ``cat`` the Prefect home (CAT/.prefect) that a first run with
-    the temporary local API leaves: its database migrated, its block types registered.
-
-    A catalog's first embedded run creates and migrates prefect.db (117 migrations: ~10 s on
-    2 idle cores, 30 s and more loaded); every later run starts on the migrated one. Tests that
-    are about anything but that first start begin where a user's second run does. The first
-    start itself is still run for real by the tests that do not take this (`mana demo`, the
-    full-disk tests, the CLI's habits)."""
+def _migrated_prefect_home(folder: Path) -> None:
+    """``folder/.prefect``: the Prefect home a first start of the temporary local API leaves."""
     from subprocs import WAIT_S, child_env
 
-    template = tmp_path_factory.mktemp("prefect-home") / ".prefect"
+    template = folder / ".prefect"
     template.mkdir()
     start_stop = (
         "from prefect.server.api.server import SubprocessASGIServer\n"
@@ -149,6 +229,20 @@ def warm_prefect(tmp_path_factory):
     for name in ("prefect.db-wal", "prefect.db-shm"):
         (template / name).unlink(missing_ok=True)
     assert (template / "memo_store.toml").is_file()  # the block types were registered
+
+
+@pytest.fixture(scope="session")
+def warm_prefect(tmp_path_factory):
+    """``warm(cat)``: give catalog ``cat`` the Prefect home (CAT/.prefect) that a first run with
+    the temporary local API leaves: its database migrated, its block types registered (made
+    once per run, ``made_once``).
+
+    A catalog's first embedded run creates and migrates prefect.db (117 migrations: ~10 s on
+    2 idle cores, 30 s and more loaded); every later run starts on the migrated one. Tests that
+    are about anything but that first start begin where a user's second run does. The first
+    start itself is still run for real by the tests that do not take this (`mana demo`, the
+    full-disk tests, the CLI's habits)."""
+    template = made_once(tmp_path_factory, "prefect-home", _migrated_prefect_home) / ".prefect"
 
     def warm(cat: Path) -> Path:
         assert not (cat / ".prefect").exists(), cat

@@ -90,6 +90,7 @@ def test_ingest_onto_a_full_disk_says_so_in_one_line(small_disk, tmp_path):
         assert _readable(cat) == 1
 
 
+@pytest.mark.alone  # its time limit is for this command alone on the machine
 def test_enrich_on_a_full_disk_says_so_at_once(small_disk):
     disk = small_disk(16)
     cat = disk / "cat"

@@ -407,15 +407,26 @@ def test_where_on_columns_holding_nulls(mixed):
 def test_demo_runs_twice_into_the_folder_it_made(tmp_path):
     """`make demo` twice: the second run replaces the catalog the first one made (and Prefect's
     home inside it does not make the new folder look foreign). Its preview goes inside the
-    --export folder: a file next to that folder is not the demo's to overwrite."""
+    --export folder: a file next to that folder is not the demo's to overwrite.
+
+    The first run is `make demo`'s own, on data_samples/; the second, on three of its clips
+    (one example pair and one target), needs no more to show the replacement: the catalog then
+    holds its clips only."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_")}
     env["PREFECT_PROFILES_PATH"] = "/dev/null"  # the temporary local API, whatever the user set up
     cat, export = tmp_path / "demo" / "catalog", tmp_path / "demo" / "export"
     (tmp_path / "demo").mkdir()
     (tmp_path / "demo" / "preview.png").write_text("mine")
-    for _ in range(2):
+    few = tmp_path / "few"
+    few.mkdir()
+    for label in ("walk_normal_001", "walk_elderly_001", "walk_normal_002"):
+        (few / f"dataset-2_{label}.bvh").write_bytes((BANDAI / f"dataset-2_{label}.bvh").read_bytes())
+    # The elderly example set: on data_samples/, the 3 normal clips without an elderly take of
+    # their own; on the three, the second walk.
+    for samples, computed, counterparts, captured in ((None, 3, 4, 23), (few, 1, 1, 3)):
+        extra = [] if samples is None else ["--samples", str(samples)]
         p = subprocess.run(
-            [sys.executable, "-m", "mana.cli", "demo", "--catalog", str(cat), "--export", str(export)],
+            [sys.executable, "-m", "mana.cli", "demo", "--catalog", str(cat), "--export", str(export), *extra],
             capture_output=True,
             text=True,
             timeout=600,
@@ -423,12 +434,12 @@ def test_demo_runs_twice_into_the_folder_it_made(tmp_path):
             env=env,
         )
         assert p.returncode == 0, p.stderr
-        # The elderly example set: the 3 normal clips without an elderly take of their own.
-        assert "computed 3" in p.stdout
-        assert p.stdout.count("captured counterpart dataset-2_") == 4, p.stdout
+        assert f"computed {computed}" in p.stdout
+        assert p.stdout.count("captured counterpart dataset-2_") == counterparts, p.stdout
         assert f"preview (A, A', B, B'): {export / 'preview.png'}" in p.stdout
-    assert (export / "preview.png").read_bytes().startswith(b"\x89PNG")
-    assert (tmp_path / "demo" / "preview.png").read_text() == "mine"
-    rows = Catalog(cat).table().to_pylist()
-    assert sum(r["kind"] == "derived" for r in rows) == 3 and sum(r["kind"] == "captured" for r in rows) == 23
-    assert fsck(Catalog(cat)).clean
+        assert (export / "preview.png").read_bytes().startswith(b"\x89PNG")
+        assert (tmp_path / "demo" / "preview.png").read_text() == "mine"
+        rows = Catalog(cat).table().to_pylist()
+        assert sum(r["kind"] == "derived" for r in rows) == computed
+        assert sum(r["kind"] == "captured" for r in rows) == captured
+        assert fsck(Catalog(cat)).clean

@@ -130,6 +130,8 @@ def _cache_keys(cat: Path) -> set[str]:
 # the command and must be stopped mid-batch), so each is run; the pool under a load of 4 busy
 # processes only: that is where its workers were once joined on their batches (16 s on 2
 # cores), and an idle machine exercises the same code with a timing easier to meet.
+# Alone: under pytest-xdist no other test adds its own load to the one chosen here.
+@pytest.mark.alone
 @pytest.mark.parametrize("runner, load", [("threads", 0), ("processes", 4)])
 def test_ctrl_c_ends_an_enrich_at_once_keeping_what_it_committed(
     base_catalog, warm_prefect, procs, tmp_path, runner, load
