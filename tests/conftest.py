@@ -43,13 +43,14 @@ def pytest_configure(config):
     )
 
 
+@pytest.hookimpl(tryfirst=True)  # before pytest-xdist reads the groups off the items
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist (``--dist loadgroup``) the tests that use the `prefect server`
     (``prefect_server``) go to one worker, so one server runs (it costs CPU while it idles:
     ~7 s a minute measured), and the tests of a module that use the same module-scoped
     fixtures go to one worker, so each such fixture (a catalog with real enrich runs, a Prefect
     test harness) is made once, not once per worker that gets one of them."""
-    if not getattr(config.option, "numprocesses", None):
+    if WORKER is None:  # a plain run; under xdist, the workers collect
         return
     for item in items:
         info = getattr(item, "_fixtureinfo", None)
