@@ -110,12 +110,15 @@ SHOWN = """async (pick) => {
 }"""
 
 
-def measure(page_path: Path, runs: int, n: int) -> dict[str, list[float]]:
+def measure(page_path: Path, runs: int, n: int | None) -> dict[str, list[float]]:
+    """Times of ``runs`` fresh pages; ``n`` the bench's target count (its rows are named
+    ``#NNNNN``, so a far row is found by filtering for one), None for a real run's report (no
+    far row)."""
     from playwright.sync_api import sync_playwright
 
     keys = ("load", "first_draw", "select", "far_row", "sort", "next_page", "wall")
     out: dict[str, list[float]] = {k: [] for k in keys}
-    far = f"#{n // 2 + 17:05d}"  # a target in the middle of the report, not in the first files
+    far = f"#{n // 2 + 17:05d}" if n else None  # a target in the middle of the report, not in the first files
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         for _ in range(runs):
@@ -130,9 +133,10 @@ def measure(page_path: Path, runs: int, n: int) -> dict[str, list[float]]:
             out["first_draw"].append(page.evaluate("window.manaFirstDraw"))
             last_row = "() => [...document.querySelectorAll('#targets tbody tr')].pop()"
             out["select"].append(page.evaluate(f"({SHOWN})({last_row})"))
-            page.fill("#filter", far)
-            out["far_row"].append(page.evaluate(f"({SHOWN})(() => document.querySelector('#targets tbody tr'))"))
-            page.fill("#filter", "")
+            if far is not None:
+                page.fill("#filter", far)
+                out["far_row"].append(page.evaluate(f"({SHOWN})(() => document.querySelector('#targets tbody tr'))"))
+                page.fill("#filter", "")
             out["sort"].append(page.evaluate(
                 """() => { const t0 = performance.now();
                 [...document.querySelectorAll('#targets th')].find(h => h.textContent === 'fit_residual').click();
@@ -167,9 +171,8 @@ def main() -> None:
     when = datetime.now(UTC)
     if args.page is not None:
         page = args.page / "index.html" if args.page.is_dir() else args.page
-        n = 50 * len(list(page.parent.glob("clips/*.js")))  # a far row: about the middle target
-        res = measure(page, args.runs, n)
-        for k, v in res.items():
+        res = measure(page, args.runs, None)
+        for k, v in ((k, v) for k, v in res.items() if v):
             print(f"{k}: median {statistics.median(v):.0f} ms (all: {', '.join(f'{x:.0f}' for x in v)})")
         return
     lines = [
