@@ -49,9 +49,12 @@ def start_first(
     address, verbose :
         As for ``own_run`` (its other keywords are taken and ignored).
     """
+    from catalog.files import CATALOG_MARKER
     from flows.local_api import start_local_api
     from flows.prefect_env import temporary_settings
 
+    if unplanned and not (Path(catalog) / CATALOG_MARKER).is_file():
+        return  # not a catalog: the command's own check says so in one line, and nothing starts
     home, settings = temporary_settings(catalog, verbose)
     if unplanned and (home / "prefect.db").exists():
         return
