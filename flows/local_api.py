@@ -244,14 +244,13 @@ def _from_template(db: Path) -> Path | None:
     template = template_path()
     if migration_of(template) is None:
         return None
-    part = db.with_name(db.name + ".part")
+    from catalog.atomic import atomic_write
+
     try:
         db.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(template, part)
-        _fsync(part)
-        part.replace(db)  # whole or not at all: Prefect migrates a missing database itself
+        # whole or not at all: Prefect migrates a missing database itself
+        atomic_write(db, lambda tmp: shutil.copyfile(template, tmp))
     except OSError:
-        part.unlink(missing_ok=True)
         return None
     return template
 
@@ -265,9 +264,9 @@ def _to_template(db: Path) -> None:
     template = template_path()
     if migration_of(template) is not None:
         return  # another command made one meanwhile
-    part = template.with_name(f"{template.name}.{os.getpid()}.part")
-    try:
-        template.parent.mkdir(parents=True, exist_ok=True)
+    from catalog.atomic import atomic_write
+
+    def backup(part: Path) -> None:
         src, dst = sqlite3.connect(db), sqlite3.connect(part)
         try:
             src.backup(dst)
@@ -275,18 +274,12 @@ def _to_template(db: Path) -> None:
         finally:
             dst.close()
             src.close()
-        _fsync(part)
-        part.replace(template)  # readers see the old file or the whole new one
-    except (OSError, sqlite3.Error):
-        part.unlink(missing_ok=True)
 
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
     try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+        template.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(template, backup)  # readers see the old file or the whole new one
+    except (OSError, sqlite3.Error):
+        pass
 
 
 def room_for_prefect(home: Path) -> None:
