@@ -13,9 +13,9 @@ from pathlib import Path
 from . import derivations
 from .atomic import ATOMIC_TMP, TMP_SUFFIX, fsync_dir, temp_name
 from .errors import CatalogError, CatalogReadOnly
+from .marker import FORMAT
 from .schema import INDEX_VERSION
 
-FORMAT = "mana-catalog"
 LAYOUT = ("shards", "index", "skeletons", "cache", derivations.FOLDER)  # what ``make_catalog`` makes first
 
 

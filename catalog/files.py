@@ -26,8 +26,8 @@ from typing import IO
 from engine.files import file_kind
 
 from .atomic import fsync_dir, open_nofollow
-from .creation import FORMAT
 from .errors import CatalogError
+from .marker import CATALOG_MARKER, FORMAT
 
 __all__ = [
     "PathRefused",
@@ -40,7 +40,6 @@ __all__ = [
     "temp_path",
 ]
 
-CATALOG_MARKER = "catalog.json"
 _MARKER_LIMIT = 1 << 16  # bytes of a catalog.json read to tell its format: the real one is ~100
 
 PathLike = str | os.PathLike[str]

@@ -30,12 +30,13 @@ from engine.motion import Motion, Skeleton
 from . import derivations, descriptors, suggest, tagedits
 from .atomic import atomic_write, open_nofollow
 from .cache import ResultCache
-from .creation import FORMAT, check_writable, make_catalog, utc_now
+from .creation import check_writable, make_catalog, utc_now
 from .describe import write_clip
 from .errors import SHARD_ERRORS, CatalogError, UnknownClip, first_line
 from .identity import StagedClip, check_motion, skeleton_from_json, skeleton_json
 from .integrity import PART_DIGEST_ATTR, CommitRecords
 from .lock import write_lock
+from .marker import FORMAT
 from .records import RecordFiles, to_bytes
 from .schema import COLUMNS, INDEX_SCHEMA, INDEX_VERSION
 from .snapshot import IndexSnapshots, same_rows

@@ -49,7 +49,7 @@ def start_first(
     address, verbose :
         As for ``own_run`` (its other keywords are taken and ignored).
     """
-    from catalog.files import CATALOG_MARKER
+    from catalog.marker import CATALOG_MARKER
     from flows.local_api import start_local_api
     from flows.prefect_env import temporary_settings
 
