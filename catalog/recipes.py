@@ -98,7 +98,10 @@ class Resolved:
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
-PLAN_LEAVES = ("descriptor",)
+# A target's row as the plan keeps it (``catalog.enrich.prepare`` and the run's names read
+# these): a plan holds one per target for the whole run, and a whole index row as Python
+# objects is ~26 KiB with its descriptor, ~2.7 KiB without (bench/RESULTS.md, "Enrich pipeline").
+PLAN_KEEPS = ("clip_id", "digest", "kind", "tags", "shard", "skeleton_id", "name", "source", "frames", "fps")
 
 
 def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
@@ -128,9 +131,7 @@ def resolve(catalog: Catalog, recipe: Recipe) -> Resolved:
     if len(skeletons) > 1:
         raise recipe_error(src, "examples", f"example clips have {len(skeletons)} different skeletons")
     targets = select(table, recipe.target_tags, recipe.target_any, kind=recipe.target_kind)
-    # A target's row as the plan keeps it, without its descriptor: 423 numbers a clip that no
-    # step of a run reads, and as Python floats 26 KiB a target (260 MiB at 10,000 targets).
-    targets = targets.drop_columns([c for c in PLAN_LEAVES if c in targets.column_names])
+    targets = targets.select([c for c in PLAN_KEEPS if c in targets.column_names])
     excluded = set(recipe.exclude)
     rows = [r for r in targets.to_pylist() if not excluded & set(r["tags"])]
     if not rows:

@@ -12,6 +12,7 @@ Nothing here imports Prefect: a command registers its listeners before Prefect i
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import queue
 import signal
@@ -136,3 +137,28 @@ def release(fut, outcomes) -> None:
     release = getattr(getattr(fut, "wrapped_future", None), "release", None)  # a dask future
     if callable(release):
         release()
+    give_back_freed_memory()
+
+
+def give_back_freed_memory() -> None:
+    """Return to the system the memory a committed batch freed. glibc keeps freed blocks in
+    its arenas (one per thread: Prefect runs several) and Arrow in its pool, so a flow process
+    that commits batch after batch grew by what fragmentation kept (bench/RESULTS.md, "Enrich
+    pipeline": 90 of its 470 MiB after 1,000 targets were free memory held so)."""
+    import sys
+
+    if "pyarrow" in sys.modules:
+        sys.modules["pyarrow"].default_memory_pool().release_unused()
+    libc = _libc()
+    if libc is not None:
+        libc.malloc_trim(0)
+
+
+@functools.cache
+def _libc():
+    """The C library this process runs on, if it has ``malloc_trim`` (glibc); else None (musl,
+    macOS: nothing to trim)."""
+    import ctypes
+
+    libc = ctypes.CDLL(None)  # the symbols already loaded: the C library among them
+    return libc if hasattr(libc, "malloc_trim") else None
