@@ -211,9 +211,10 @@ def _enrich(args: argparse.Namespace) -> int:
     # from the plan without starting Prefect (on a catalog's first run, its keeper, started
     # first, is ended having written nothing) for a flow that would do nothing. The flow runs
     # this same plan.
-    the_recipe = recipe_of(recipe)
-    cat = Catalog(args.catalog)
-    the_plan = prepare(cat, the_recipe, args.retry_failed)
+    # The Catalog read to plan is not kept: it holds the index as read (descriptors included),
+    # which the flow's own Catalog reads again as it commits; kept for the run, the two copies
+    # grew the command's memory with the catalog's size (bench/RESULTS.md, "Enrich pipeline").
+    the_plan = prepare(Catalog(args.catalog), recipe_of(recipe), args.retry_failed)
     if args.dry_run or not the_plan.todo:
         from flows.local_api import drop_local_api
 
