@@ -145,10 +145,9 @@ def give_back_freed_memory() -> None:
     its arenas (one per thread: Prefect runs several) and Arrow in its pool, so a flow process
     that commits batch after batch grew by what fragmentation kept (bench/RESULTS.md, "Enrich
     pipeline": 90 of its 470 MiB after 1,000 targets were free memory held so)."""
-    import sys
+    import pyarrow as pa  # loaded already: every commit reads and writes the index with it
 
-    if "pyarrow" in sys.modules:
-        sys.modules["pyarrow"].default_memory_pool().release_unused()
+    pa.default_memory_pool().release_unused()
     libc = _libc()
     if libc is not None:
         libc.malloc_trim(0)
@@ -160,5 +159,8 @@ def _libc():
     macOS: nothing to trim)."""
     import ctypes
 
-    libc = ctypes.CDLL(None)  # the symbols already loaded: the C library among them
+    try:
+        libc = ctypes.CDLL(None)  # the symbols already loaded: the C library among them
+    except (OSError, TypeError):  # a platform without a process-wide symbol table
+        return None
     return libc if hasattr(libc, "malloc_trim") else None
