@@ -13,6 +13,8 @@ from subprocs import WAIT_S, child_env
 # mmap threshold, all freed but the last (which pins the heap's top, so that free() alone
 # cannot shrink it), then the RSS before and after the call.
 HELD_FREE = """
+import pyarrow  # loaded in every flow process: its own libraries are not what is measured
+from flows.scheduler import give_back_freed_memory
 def rss():
     for line in open("/proc/self/status"):
         if line.startswith("VmRSS"):
@@ -21,7 +23,6 @@ blocks = [bytearray(64 * 1024) for _ in range(2048)]
 keep = blocks[-1]
 del blocks
 before = rss()
-from flows.scheduler import give_back_freed_memory
 give_back_freed_memory()
 print(before, rss())
 """
