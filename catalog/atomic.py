@@ -85,3 +85,17 @@ def open_nofollow(path: Path, flags: int = os.O_RDONLY, mode: int = 0o644) -> in
         os.close(fd)
         raise
     return fd
+
+
+def creation_refused(folder: Path) -> OSError | None:
+    """Why a file cannot be created in ``folder`` (the OSError), or None if it can. A read-only
+    mount (which stops root too) shows only when a file is created, so one is: an unnamed
+    temporary file where the platform has them, which nothing can leave behind."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder, prefix=".tmp-", suffix=TMP_SUFFIX):
+            pass
+    except OSError as e:
+        return e
+    return None

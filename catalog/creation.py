@@ -6,12 +6,11 @@ from __future__ import annotations
 import errno
 import json
 import os
-import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 
 from . import derivations
-from .atomic import ATOMIC_TMP, TMP_SUFFIX, fsync_dir, temp_name
+from .atomic import ATOMIC_TMP, creation_refused, fsync_dir, temp_name
 from .errors import CatalogError, CatalogReadOnly
 from .marker import FORMAT
 from .schema import INDEX_VERSION
@@ -63,18 +62,11 @@ def make_catalog(root: Path) -> None:
 
 
 def check_writable(root: Path) -> None:
-    """Raise ``CatalogReadOnly`` at once if the catalog at ``root`` cannot be written.
-
-    A read-only mount (which stops root too) shows only when a file is created, so one is
-    in the catalog's folder: an unnamed temporary file where the platform has them, which
-    nothing can leave behind. ``os.access`` then answers for the permissions of the
-    folders inside.
-    """
-    try:
-        with tempfile.TemporaryFile(dir=root, prefix=".tmp-", suffix=TMP_SUFFIX):
-            pass
-    except OSError as e:
-        raise CatalogReadOnly(f"{root}: catalog is read-only ({e.strerror or e})") from None
+    """Raise ``CatalogReadOnly`` at once if the catalog at ``root`` cannot be written: a file
+    cannot be created in its folder (``atomic.creation_refused``), or ``os.access`` refuses a
+    folder inside."""
+    if (e := creation_refused(root)) is not None:
+        raise CatalogReadOnly(f"{root}: catalog is read-only ({e.strerror or e})")
     for sub in LAYOUT:
         d = root / sub
         if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):

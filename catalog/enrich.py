@@ -42,6 +42,11 @@ from .space import RUN_RESERVE, check_room, clips_bytes, disk_full_message
 from .store import Catalog
 from .style_score import StyleScorer
 
+# The index columns a run's own Catalog leaves out (``Catalog(..., without=...)``): its commits,
+# its style scores and its report never read a clip's descriptor, 1.7 KiB a clip that the flow's
+# process would hold for the whole run (bench/RESULTS.md, "Enrich pipeline").
+RUN_WITHOUT = ("descriptor",)
+
 
 @dataclass(frozen=True)
 class Job:

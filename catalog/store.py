@@ -55,8 +55,12 @@ class Catalog:
 
     snapshot_rows = SNAPSHOT_ROWS  # indexes at least this big keep a merged Arrow copy in cache/
 
-    def __init__(self, root: str | os.PathLike[str]):
+    def __init__(self, root: str | os.PathLike[str], *, without: tuple[str, ...] = ()):
+        """``without``: index columns this Catalog leaves out of ``table()``, for a writer that
+        never reads them (an enrich run's: ``catalog.enrich.RUN_WITHOUT``), whose memory would
+        otherwise hold them for every clip; such a Catalog does not answer ``clips()``."""
         self.root = Path(root)
+        self.without = tuple(without)
         meta = self.root / "catalog.json"
         if not meta.is_file():
             raise CatalogError(f"{self.root}: not a mana catalog (no catalog.json); create it with `mana init`")
@@ -135,7 +139,7 @@ class Catalog:
     def accept_part(self, name: str, rows: pa.Table) -> None:
         """Keep an index part's rows that a check (``fsck``) has just passed, so ``table()``
         does not check the same bytes again."""
-        self._part_tables[name] = rows
+        self._part_tables[name] = self._kept(rows)
 
     def skip_part(self, name: str, why: str) -> None:
         """Leave an index part out of ``table()``: it failed a check (``skipped`` says why)."""
@@ -166,18 +170,18 @@ class Catalog:
                         self.skipped[p.name] = why
                         log.warning("%s: skipped, %s; see `mana fsck`", p, why)
                     else:
-                        known[p.name] = rows
+                        known[p.name] = self._kept(rows)
             good = [known[p.name] for p in parts if p.name in known]
-            table = pa.concat_tables(good) if good else INDEX_SCHEMA.empty_table()
+            table = pa.concat_tables(good) if good else self._kept(INDEX_SCHEMA.empty_table())
             # all ids distinct (the usual case): checked in C; np.unique sorts Python strings
             if pc.count_distinct(table.column("clip_id")).as_py() != table.num_rows:
                 ids = table.column("clip_id").to_numpy(zero_copy_only=False)
                 _, first = np.unique(ids, return_index=True)
                 table = table.take(np.sort(first))
-            if cold and not self.skipped and table.num_rows >= self.snapshot_rows:
+            if cold and not self.skipped and not self.without and table.num_rows >= self.snapshot_rows:
                 self.snapshots.write(key, table, self._records_of(parts))
         elif table is None:
-            table = INDEX_SCHEMA.empty_table()
+            table = self._kept(INDEX_SCHEMA.empty_table())
         self._index_cache = (key, table)
         return table
 
@@ -194,7 +198,12 @@ class Catalog:
         if rows is None or not same_rows(table, rows):
             log.warning("%s: index snapshot ignored (it does not hold %s as committed)", self.cache_dir, parts[-1].name)
             return None
-        return table
+        return self._kept(table)
+
+    def _kept(self, table: pa.Table) -> pa.Table:
+        """``table`` without the columns this Catalog leaves out."""
+        gone = [c for c in self.without if c in table.column_names]
+        return table.drop_columns(gone) if gone else table
 
     def derivations(self) -> pa.Table:
         """The derivation records of the committed index parts that belong to a clip of the
@@ -244,6 +253,8 @@ class Catalog:
     def descriptor_records(self) -> pa.Table:
         """The descriptor records of the committed index parts that belong to a clip of the
         index with the same digest (catalog/descriptors.py)."""
+        if "descriptor" in self.without:
+            raise CatalogError(f"{self.root}: this reader of the catalog keeps no descriptors")
         table = self.table()
         accepted = [name for name in self._index_key() if name not in self.skipped]
         return descriptors.belonging(table, self.descriptor_files.committed(accepted))

@@ -45,16 +45,21 @@ def start_first(
         Called before the command knows there is work: the keeper starts only for a catalog
         whose temporary API never ran (its first run; one with nothing to do, rare, ends the
         keeper before it wrote anything). A rerun, which may have nothing to do, starts nothing
-        of Prefect before its plan says there is work.
+        of Prefect before its plan says there is work. Nothing starts for a folder that is not
+        a catalog or cannot be written: the run's own checks say so, in one line.
     address, verbose :
         As for ``own_run`` (its other keywords are taken and ignored).
     """
+    from catalog.atomic import creation_refused
     from catalog.marker import CATALOG_MARKER
     from flows.local_api import start_local_api
     from flows.prefect_env import temporary_settings
 
     if unplanned and not (Path(catalog) / CATALOG_MARKER).is_file():
         return  # not a catalog: the command's own check says so in one line, and nothing starts
+    if creation_refused(Path(catalog)) is not None:
+        return  # read-only: ``own_run``'s check says so in one line (Prefect would warn that it
+        # cannot make its home there), and nothing starts
     home, settings = temporary_settings(catalog, verbose)
     if unplanned and (home / "prefect.db").exists():
         return

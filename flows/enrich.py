@@ -22,7 +22,7 @@ from prefect.context import FlowRunContext
 from prefect.states import Completed, Failed, State
 
 from catalog import Catalog
-from catalog.enrich import Plan, batches, commit_patiently
+from catalog.enrich import RUN_WITHOUT, Plan, batches, commit_patiently
 from catalog.recipe_parse import load_recipe, recipe_of
 from catalog.recipes import RecipeError
 from catalog.runs import FAILED_BEFORE, RunSummary, save_run
@@ -74,7 +74,7 @@ def enrich(
     summary, info = _planned(the_plan)
     if dry_run:
         return Completed(message=f"dry run: {len(the_plan.todo)} to compute", data=summary)
-    cat = Catalog(catalog)
+    cat = Catalog(catalog, without=RUN_WITHOUT)
     _started(cat, summary, the_plan, log)
     progress = Progress(summary.recipe, len(the_plan.todo))
     # The report streams: each batch's targets go to it as the batch is committed, with the

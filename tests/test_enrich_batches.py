@@ -93,3 +93,26 @@ def test_a_damaged_cache_entry_is_a_miss(cat):
     assert cache.get(job.key) is not None
     hit = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), [job])
     assert hit[0].status == "cached"
+
+
+def test_a_run_commits_through_a_catalog_that_keeps_no_descriptors(cat):
+    # The flow's own Catalog (``RUN_WITHOUT``): its index without descriptors, the same rows
+    # otherwise; what it commits is described in the index all the same.
+    from catalog.enrich import RUN_WITHOUT
+    from catalog.errors import CatalogError
+
+    lean = Catalog(cat.root, without=RUN_WITHOUT)
+    full = cat.table()
+    assert "descriptor" not in lean.table().column_names
+    assert lean.table().equals(full.drop_columns(["descriptor"]))
+    with pytest.raises(CatalogError, match="keeps no descriptors"):
+        lean.clips()
+    the_plan = prepare(cat, RECIPE)
+    outcomes = compute_batch(cat.root, RECIPE, the_plan.pair_ids(), the_plan.todo[:2])
+    ids = commit_outcomes(lean, the_plan, outcomes)
+    assert len(ids) == 2 and lean.table().num_rows == full.num_rows + 2
+    after = Catalog(cat.root).clips()
+    rows = {r["clip_id"]: r for r in after.to_pylist() if r["clip_id"] in ids.values()}
+    assert len(rows) == 2
+    for o in outcomes:
+        np.testing.assert_allclose(rows[ids[o.job.target]]["descriptor"], o.described["descriptor"], rtol=1e-6)
