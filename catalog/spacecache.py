@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from engine.descriptor import BLOCKS, DESCRIPTOR_VERSION
 
@@ -104,6 +105,11 @@ class SpaceFiles:
         names = ["clip_id", "norms2", "points"]
         if not isinstance(meta, dict) or table.schema.names != names or table.column("points").null_count:
             raise ValueError("not a search space of this mana")
+        # A cache file is input like any other: one whose numbers are not all finite would
+        # rank clips by NaN distances, so it is refused as a damaged one is.
+        values = [pc.list_flatten(table.column("points")), table.column("norms2")]
+        if not all(pc.all(pc.is_finite(v)).as_py() is not False for v in values):
+            raise ValueError("it holds non-finite numbers (damaged)")
         return {**meta, "clips": table.num_rows}, table
 
     def read(self, key: str) -> Prepared | None:

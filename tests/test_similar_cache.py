@@ -95,3 +95,21 @@ def test_a_damaged_space_is_never_served_and_fsck_names_it(cat):
 def test_a_small_catalog_keeps_no_space(cat):
     neighbours(Catalog(cat.root), _id(cat, "walk_normal_001"), 2)
     assert _spaces(cat) == []
+
+
+def test_a_space_with_non_finite_points_is_never_served(cat):
+    # Bound to today's state and named by its own SHA-256, yet holding a NaN: refused as damaged.
+    wave = _id(cat, "wave-right-hand_normal_001")
+    want = [(n.clip_id, n.distance) for n in neighbours(Catalog(cat.root), wave, 3)]
+    reader = small(cat.root)
+    clips = reader.clips()
+    sid = clips.column("skeleton_id")[0].as_py()
+    ids = clips.column("clip_id").combine_chunks()
+    pts = np.ones((len(ids), 2))
+    pts[0, 1] = np.nan
+    key = state_key(reader, sid, "content")
+    SpaceFiles(cat.cache_dir).write(key, sid, "content", Prepared(ids, pts, (pts**2).sum(axis=1)))
+    (path,) = _spaces(cat)
+    assert any(path.name in p and "non-finite" in p for p in fsck(small(cat.root)).problems)
+    got = neighbours(small(cat.root), wave, 3)
+    assert [(n.clip_id, n.distance) for n in got] == want
