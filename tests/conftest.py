@@ -1,7 +1,7 @@
 """Shared fixtures: the committed sample clips and, where present, the full developer set;
 ``procs``, the real processes a test starts (``subprocs.py``); and what is costly to make and
-the same for every test, made once per session: a real `prefect server` (``prefect_server``,
-one per pytest-xdist worker), the crowded catalog (``crowded``, copied by each test that
+the same for every test, made once per session: a real `prefect server` (``prefect_server``:
+one, its tests grouped on one pytest-xdist worker), the crowded catalog (``crowded``, copied by each test that
 writes) and a Prefect home that the temporary API has already set up (``warm_prefect``), these
 two made once for the whole run however many workers share it; a user cache of the session's
 own (``user_cache``); and ``browser``, a headless Chromium per test module (``browser.py``).
